@@ -1,0 +1,185 @@
+"""Frozen, validated configuration of the payload-carrying task.
+
+Every field carries its unit in its docstring. Validation lives in ``__post_init__`` and raises
+``ValueError`` naming the field and the allowed range (``assert`` would vanish under ``python -O``).
+Derived quantities are properties, never stored twice.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+HUMAN, ROBOT = 0, 1
+"""Row indices of the two players in every ``(2, ...)`` array of this project."""
+
+AGENTS = ("human", "robot")
+"""Agent names in row order."""
+
+
+def check_finite(name: str, value: float) -> None:
+    """Raise ``ValueError`` if ``value`` is NaN or infinite."""
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+
+
+def check_positive(name: str, value: float) -> None:
+    """Raise ``ValueError`` unless ``value`` is finite and > 0."""
+    check_finite(name, value)
+    if value <= 0:
+        raise ValueError(f"{name} must be in (0, inf), got {value!r}")
+
+
+def check_range(name: str, value: float, low: float, high: float, *, closed: bool = False) -> None:
+    """Raise ``ValueError`` unless ``low < value < high`` (``<=`` on both sides if ``closed``)."""
+    check_finite(name, value)
+    inside = low <= value <= high if closed else low < value < high
+    if not inside:
+        brackets = "[]" if closed else "()"
+        raise ValueError(f"{name} must be in {brackets[0]}{low}, {high}{brackets[1]}, got {value!r}")
+
+
+def as_pair(name: str, value: float | tuple[float, float]) -> tuple[float, float]:
+    """Turn a scalar or a (human, robot) pair into a validated pair of positive floats."""
+    values = [float(v) for v in np.ravel(value)]
+    if len(values) == 1:
+        values *= 2
+    if len(values) != 2:
+        raise ValueError(f"{name} must be a scalar or a (human, robot) pair, got {value!r}")
+    for who, v in zip(AGENTS, values, strict=True):
+        check_positive(f"{name}[{who}]", v)
+    return values[0], values[1]
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights of the players' objectives (SPEC §1).
+
+    ``J_i = Σ_k ‖x_i(k) − x_i,f‖² + λ_a Σ_k ‖a_i(k)‖²`` and the robot adds ``λ_s Σ_k s(k)²``.
+    """
+
+    lambda_a: float = 0.1
+    """Acceleration weight λ_a [1/(m/s²)² relative to 1/m²]; the project default 0.1 (SPEC §1)."""
+    lambda_s: float = 1e3
+    """Slack weight λ_s of the robot [1/m⁴]; the project default 1e3 (SPEC §1)."""
+
+    def __post_init__(self) -> None:
+        check_positive("lambda_a", self.lambda_a)
+        check_positive("lambda_s", self.lambda_s)
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Penalties added to the negative stage cost of each player (see the env docstring)."""
+
+    band_penalty: float = 1.0
+    """Reward subtracted from both players for every step the payload is outside ``d ± ε`` [-]."""
+    collision_penalty: float = 100.0
+    """Reward subtracted from both players on the step the payload penetrates an obstacle [-]."""
+    drop_penalty: float = 100.0
+    """Reward subtracted from both players on the step the payload is dropped [-]."""
+
+    def __post_init__(self) -> None:
+        for name in ("band_penalty", "collision_penalty", "drop_penalty"):
+            value = getattr(self, name)
+            check_finite(name, value)
+            if value < 0:
+                raise ValueError(f"{name} must be in [0, inf), got {value!r}")
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Physical and episode parameters of the payload task (SPEC §1 and §4, paper Table I)."""
+
+    dt: float = 0.1
+    """Sampling period [s]."""
+    payload_length: float = 3.0
+    """Payload length d [m]: the nominal human-robot distance."""
+    band_tolerance: float = 0.05
+    """Band half-width ε [m]: the distance must stay in [d − ε, d + ε]."""
+    v_max: tuple[float, float] = (1.5, 3.0)
+    """Speed limits (human, robot) [m/s]; a scalar is used for both."""
+    a_max: tuple[float, float] = (5.0, 25.0)
+    """Acceleration limits (human, robot) [m/s²]; a scalar is used for both."""
+    episode_length: float = 10.0
+    """Episode length T_f [s]."""
+    goal_tolerance: float = 0.05
+    """Distance to its target under which a player has arrived [m]."""
+    drop_threshold: float | None = None
+    """|‖x_1 − x_2‖ − d| above which the payload is dropped [m]; ``None`` means 10·ε."""
+    max_obstacles: int = 3
+    """Maximum number of obstacles K carried in observations and state [-]."""
+    workspace_bound: float = 100.0
+    """Scenario starts, targets, obstacle centres and radii must lie in [−bound, bound] [m]; finite
+    observation bounds follow from it."""
+    cost: CostWeights = field(default_factory=CostWeights)
+    """Objective weights shared by the rewards and the game."""
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    """Penalties of the reward."""
+    terminate_on_collision: bool = True
+    """End the episode when the payload penetrates an obstacle (``False`` keeps running and counts it)."""
+    terminate_on_drop: bool = True
+    """End the episode when the payload is dropped (``False`` keeps running and counts it)."""
+
+    def __post_init__(self) -> None:
+        check_positive("dt", self.dt)
+        check_positive("payload_length", self.payload_length)
+        check_positive("band_tolerance", self.band_tolerance)
+        if self.band_tolerance >= self.payload_length:
+            raise ValueError(
+                f"band_tolerance must be in (0, payload_length={self.payload_length}), got {self.band_tolerance!r}"
+            )
+        object.__setattr__(self, "v_max", as_pair("v_max", self.v_max))
+        object.__setattr__(self, "a_max", as_pair("a_max", self.a_max))
+        check_positive("episode_length", self.episode_length)
+        if self.episode_length < self.dt:
+            raise ValueError(f"episode_length must be in [dt={self.dt}, inf), got {self.episode_length!r}")
+        check_positive("goal_tolerance", self.goal_tolerance)
+        if self.drop_threshold is not None:
+            check_positive("drop_threshold", self.drop_threshold)
+            if self.drop_threshold <= self.band_tolerance:
+                raise ValueError(
+                    f"drop_threshold must be in (band_tolerance={self.band_tolerance}, inf), "
+                    f"got {self.drop_threshold!r}"
+                )
+        if isinstance(self.max_obstacles, bool) or not isinstance(self.max_obstacles, (int, np.integer)):
+            raise ValueError(f"max_obstacles must be an integer in [0, 64], got {self.max_obstacles!r}")
+        if not 0 <= self.max_obstacles <= 64:
+            raise ValueError(f"max_obstacles must be in [0, 64], got {self.max_obstacles!r}")
+        check_positive("workspace_bound", self.workspace_bound)
+        if not isinstance(self.cost, CostWeights):
+            raise ValueError(f"cost must be a CostWeights, got {type(self.cost).__name__}")
+        if not isinstance(self.reward, RewardConfig):
+            raise ValueError(f"reward must be a RewardConfig, got {type(self.reward).__name__}")
+
+    @property
+    def drop_distance(self) -> float:
+        """The effective drop threshold [m] (``drop_threshold`` or 10·ε)."""
+        return 10.0 * self.band_tolerance if self.drop_threshold is None else self.drop_threshold
+
+    @property
+    def max_steps(self) -> int:
+        """Number of steps in a full episode, ``round(T_f / dt)``."""
+        return max(1, round(self.episode_length / self.dt))
+
+    @property
+    def reach(self) -> float:
+        """Largest coordinate magnitude a player can reach in an episode, ``bound + T_f·max(v_max)`` [m]."""
+        return self.workspace_bound + self.episode_length * max(self.v_max)
+
+    @property
+    def band(self) -> tuple[float, float]:
+        """The admissible distance interval ``(d − ε, d + ε)`` [m]."""
+        return self.payload_length - self.band_tolerance, self.payload_length + self.band_tolerance
+
+    @property
+    def v_max_array(self) -> np.ndarray:
+        """Speed limits as a ``(2,)`` array [m/s]."""
+        return np.asarray(self.v_max, dtype=float)
+
+    @property
+    def a_max_array(self) -> np.ndarray:
+        """Acceleration limits as a ``(2,)`` array [m/s²]."""
+        return np.asarray(self.a_max, dtype=float)

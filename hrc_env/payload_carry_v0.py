@@ -1,0 +1,203 @@
+"""PettingZoo environment ``payload_carry_v0``: a human and a robot carry a rigid payload past obstacles.
+
+Use ``parallel_env(**kwargs)`` (native parallel API), ``env(**kwargs)`` (AEC, through PettingZoo's
+conversion, with the order-enforcing wrapper) or ``raw_env(**kwargs)`` (the AEC env without wrappers).
+
+Each agent is a planar double integrator (SPEC §1). Agents: ``"human"`` and ``"robot"``.
+
+## Action Space
+``Box(-1, 1, (2,), float32)`` per agent: a normalized acceleration ``u``; the applied acceleration is
+``a = a_max · u``. A ``u`` outside the unit disc is projected radially onto it (so ``‖a‖ ≤ a_max``, the disc of
+SPEC §1). NaN or infinite actions raise ``ValueError``. Speeds above ``v_max`` after a step are scaled back to
+``v_max``.
+
+## Observation Space
+``Box(float32, (16 + 4K,))`` per agent; K = ``config.max_obstacles`` (default 3, so 28 entries). The table
+(index, meaning, unit, bounds) is in :mod:`hrc_env.observation`: own position and velocity, the partner's
+relative position and velocity, own and partner targets relative to the own position, the payload distance
+error, the K nearest obstacles (relative centre, radius, presence mask), α, β and the fraction of the episode
+left. ``state()`` / ``state_space`` give the global state (absolute positions, velocities, targets, obstacle
+slots, α, β, time left), and ``unwrapped.situation()`` the exact float64 situation an expert solves from.
+
+## Rewards
+Per player, the negative stage cost of its SPEC §1 objective at the step, ``−‖x_i(k+1) − x_i,f‖² −
+λ_a‖a_i(k)‖²``; the robot also pays ``λ_s s²`` with ``s`` the least slack that puts the payload on the band.
+Both players then lose ``band_penalty`` (default 1.0) on every step with ``|‖x_1 − x_2‖ − d| > ε``,
+``collision_penalty`` (default 100) on a step the payload penetrates an obstacle and ``drop_penalty``
+(default 100) on a step it is dropped. Weights and penalties come from ``TaskConfig.cost`` and
+``TaskConfig.reward`` (defaults λ_a = 0.1, λ_s = 1e3).
+
+## Episode End
+* Terminated, success: both players are within ``goal_tolerance`` (0.05 m) of their targets.
+* Terminated, failure: the payload *segment* penetrates an obstacle (exact segment–disc distance below the
+  radius), or the payload is dropped (``|‖x_1 − x_2‖ − d|`` above ``drop_threshold``, default 10·ε). Either
+  can be turned into a non-terminal event with ``terminate_on_collision`` / ``terminate_on_drop``.
+* Truncated: after ``min(T_f / dt, max_cycles)`` steps (default 100).
+
+``infos[agent]`` carry ``distance_error`` [m], ``min_clearance`` [m] (exact, ``inf`` without obstacles),
+``collision``, ``dropped``, ``success`` and the step ``t``; at the end of an episode also ``episode``, the SPEC
+§4 metrics of the run (:func:`hrc_env.metrics.episode_metrics`).
+
+## Arguments
+* ``scenario``: a :class:`~hrc_env.scenarios.Scenario`, a paper scenario number (1, 2, 3), a sampler
+  ``rng -> Scenario`` (e.g. :class:`~hrc_env.scenarios.ScenarioSampler`), or ``None`` for random feasible
+  scenarios. ``reset(options={"scenario": ...})`` overrides it for one episode.
+* ``config``: a :class:`~hrc_env.config.TaskConfig`.
+* ``alpha``, ``beta``: responsibility weights in (0, 1) shown in the observations (default 0.05; β = α when
+  ``None``), or ``(low, high)`` ranges drawn per episode; ``reset`` options ``alpha`` / ``beta`` override.
+* ``render_mode``: ``"rgb_array"`` or ``"human"``.
+* ``max_cycles``: truncation step budget.
+
+## Version History
+* v0: initial release.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils import wrappers
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+
+from hrc_env.config import AGENTS, TaskConfig
+from hrc_env.core import PayloadCore
+from hrc_env.episode import EpisodeParameters, ScenarioSource, WeightSpec
+from hrc_env.observation import Situation, observation_space, state_space
+from hrc_env.rendering import Renderer
+
+__all__ = ["PayloadCarryParallelEnv", "env", "parallel_env", "raw_env"]
+
+_ZERO = (0.0, 0.0)
+
+
+def action_space() -> spaces.Box:
+    """A new normalized-acceleration space (one object per agent and env, so seeding one seeds only it)."""
+    return spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+
+
+class PayloadCarryParallelEnv(ParallelEnv):
+    """The parallel payload-carrying environment; see the module docstring for the full description."""
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "name": "payload_carry_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        scenario: ScenarioSource = None,
+        config: TaskConfig | None = None,
+        alpha: WeightSpec = 0.05,
+        beta: WeightSpec | None = None,
+        render_mode: str | None = None,
+        max_cycles: int | None = None,
+    ) -> None:
+        self.config = config if config is not None else TaskConfig()
+        if not isinstance(self.config, TaskConfig):
+            raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
+        self.core = PayloadCore(self.config, max_cycles)
+        self.episode = EpisodeParameters(self.config, scenario, alpha, beta)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self._renderer: Renderer | None = None
+        self.possible_agents = list(AGENTS)
+        self.agents: list[str] = []
+        self.observation_spaces = {name: observation_space(self.config, i) for i, name in enumerate(AGENTS)}
+        self.action_spaces = {name: action_space() for name in AGENTS}
+        self.state_space = state_space(self.config)
+        self.np_random = np.random.default_rng()
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        """The observation space of ``agent``."""
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        """The action space of ``agent``."""
+        return self.action_spaces[agent]
+
+    @property
+    def max_cycles(self) -> int:
+        """The truncation step budget."""
+        return self.core.horizon
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        self.core = PayloadCore(self.config, value)
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
+        """Start an episode; ``options`` may hold ``scenario``, ``alpha`` and ``beta``."""
+        if seed is not None:
+            self.np_random = np.random.default_rng(seed)
+            for i, agent in enumerate(AGENTS):
+                self.action_spaces[agent].seed(seed + i)
+        scenario, alpha, beta = self.episode.draw(self.np_random, options)
+        self.core.reset(scenario, alpha, beta)
+        self.agents = list(AGENTS)
+        obs = self.core.observations()
+        info = self.core.info()
+        return {"human": obs[0], "robot": obs[1]}, {"human": info, "robot": dict(info)}
+
+    def step(self, actions: dict[str, np.ndarray]) -> tuple[dict, dict, dict, dict, dict]:
+        """Apply both agents' normalized accelerations (a missing agent applies zero)."""
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        core = self.core
+        core.step(actions.get("human", _ZERO), actions.get("robot", _ZERO))
+        obs = core.observations()
+        info = core.info()
+        done, cut = core.terminated, core.truncated
+        if done or cut:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        r = core.rewards
+        return (
+            {"human": obs[0], "robot": obs[1]},
+            {"human": float(r[0]), "robot": float(r[1])},
+            {"human": done, "robot": done},
+            {"human": cut, "robot": cut},
+            {"human": info, "robot": dict(info)},
+        )
+
+    def state(self) -> np.ndarray:
+        """The global state vector (see :mod:`hrc_env.observation`)."""
+        return self.core.state()
+
+    def situation(self) -> Situation:
+        """The exact physical situation (float64) for an expert."""
+        return self.core.situation()
+
+    def render(self) -> np.ndarray | None:
+        """Draw the current state (``rgb_array``: an ``(H, W, 3)`` uint8 frame)."""
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            self._renderer = Renderer(self.render_mode)
+        return self._renderer.draw(self.core)
+
+    def close(self) -> None:
+        """Close the renderer."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def parallel_env(**kwargs: Any) -> PayloadCarryParallelEnv:
+    """The native parallel environment (keyword arguments: see the module docstring)."""
+    return PayloadCarryParallelEnv(**kwargs)
+
+
+def raw_env(**kwargs: Any) -> Any:
+    """The AEC environment converted from the parallel one, without wrappers."""
+    return parallel_to_aec_wrapper(parallel_env(**kwargs))
+
+
+def env(**kwargs: Any) -> Any:
+    """The AEC environment with PettingZoo's order-enforcing wrapper."""
+    return wrappers.OrderEnforcingWrapper(raw_env(**kwargs))
