@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 from hrc_env import payload_carry_v0
 from hrc_env.config import TaskConfig
@@ -38,20 +39,19 @@ class _HumanPolicy:
         return self.model.act(obs)
 
 
-def _policies(
-    controller: str, scenario: int, alpha: float, beta: float, seed: int, config: TaskConfig
-) -> dict[str, Policy]:
+def _policies(controller: str, scenario: int, seed: int, config: TaskConfig) -> tuple[dict[str, Policy], Any]:
+    """The policy of each agent, and the expert (for its statistics) if there is one."""
+    expert = None
     if controller == "game":
-        from experts import GNEExpert  # type: ignore[attr-defined]  # experts builds on hrc_env: import late
+        from experts.expert import GNEExpert  # experts builds on hrc_env: import it late
 
-        robot: Policy = GNEExpert(players="robot", config=config)
-        human: Policy = GNEExpert(players="human", config=config)
+        expert = GNEExpert(players="both" if scenario != 3 else "robot", config=config)
+        policies: dict[str, Policy] = expert.policies() if scenario != 3 else {"robot": expert}
     else:
-        robot = FormationRobot(config)
-        human = _HumanPolicy(GoalSeekingHuman(), seed, config)
+        policies = {"robot": FormationRobot(config), "human": _HumanPolicy(GoalSeekingHuman(), seed, config)}
     if scenario == 3:
-        human = _HumanPolicy(VirtualTargetHuman(), seed, config)
-    return {"human": human, "robot": robot}
+        policies["human"] = _HumanPolicy(VirtualTargetHuman(), seed, config)
+    return policies, expert
 
 
 def simulate(args: argparse.Namespace) -> int:
@@ -71,7 +71,7 @@ def simulate(args: argparse.Namespace) -> int:
             render_mode=mode,
             max_cycles=args.max_steps,
         )
-        policies = _policies(args.controller, args.scenario, alpha, beta, args.seed, config)
+        policies, expert = _policies(args.controller, args.scenario, args.seed, config)
         label = f"α = {alpha:g}"
         frames: list = []
         grab = partial(_grab_frame, env, frames) if args.video else None
@@ -81,16 +81,10 @@ def simulate(args: argparse.Namespace) -> int:
         if args.video:
             write_video(frames, out / f"{stem}.mp4", fps=float(env.metadata["render_fps"]))
         runs.append(trajectory)
-        rows.append(
-            {
-                "scenario": args.scenario,
-                "alpha": alpha,
-                "beta": beta,
-                "controller": args.controller,
-                **metrics,
-            }
-        )
-        print(f"{label}: " + ", ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
+        solver = {f"solver_{k}": v for k, v in expert.stats.summary().items()} if expert is not None else {}
+        row = {"scenario": args.scenario, "alpha": alpha, "beta": beta, "controller": args.controller}
+        rows.append({**row, **metrics, **solver})
+        print(f"{label}: " + ", ".join(f"{k}={v:.4g}" for k, v in {**metrics, **solver}.items()))
     figure = out / f"scenario{args.scenario}.png"
     plot_runs(runs, title=f"Scenario {args.scenario} ({args.controller} controller)", path=figure)
     with open(out / f"scenario{args.scenario}_metrics.csv", "w", newline="") as handle:

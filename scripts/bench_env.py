@@ -23,7 +23,7 @@ from hrc_env.gym_env import PayloadCarryRobotEnv
 from hrc_env.humans import GoalSeekingHuman
 
 
-def time_parallel(env, steps: int, seed: int = 0) -> float:  # noqa: ANN001
+def time_parallel(env, steps: int, seed: int = 0) -> float:
     """Mean seconds per ``step`` of a PettingZoo parallel env under random actions (resets included)."""
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
@@ -40,7 +40,7 @@ def time_parallel(env, steps: int, seed: int = 0) -> float:  # noqa: ANN001
     return (time.perf_counter() - start) / steps
 
 
-def time_gym(env, steps: int, seed: int = 0) -> float:  # noqa: ANN001
+def time_gym(env, steps: int, seed: int = 0) -> float:
     """Mean seconds per ``step`` of a Gymnasium env under random actions (resets included)."""
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)

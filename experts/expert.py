@@ -1,0 +1,235 @@
+"""The receding-horizon GNE expert (SPEC §3): solve the game from the measured state, apply the first input.
+
+Every step the expert rebuilds the physical situation from an observation (or the env state), solves the
+non-normalized GNE (:func:`experts.game.solve_game`) warm-started from the previous solution shifted by one
+step (primal and dual), and returns the first acceleration of the players it controls, normalized by
+``a_max``. A failed solve is never a crash: the expert retries from a re-initialised guess, then falls back
+to the previous plan's next input, and counts all of it in :class:`ExpertStats`.
+
+It follows the project's ``act(obs)`` protocol and plugs in everywhere:
+
+* ``GNEExpert(players="robot")`` drives the robot of the Gymnasium env (``act(robot_obs)``);
+* ``GNEExpert(players="human")`` is the game's human side (``act(human_obs)``), e.g. inside
+  :class:`hrc_env.humans.PolicyHuman`;
+* ``GNEExpert(players="both").policies()`` drives both agents of the PettingZoo env with one solve per step;
+* :meth:`GNEExpert.label` labels any env state (``state()`` or ``situation()``) for DAgger.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from experts.game import GameSolution, build_game, solve_game
+from experts.mcp import SolverOptions
+from hrc_env.config import TaskConfig, check_range
+from hrc_env.observation import Situation, decode_observation, decode_state
+
+PLAYERS = {"human": (0,), "robot": (1,), "both": (0, 1)}
+
+
+@dataclass
+class ExpertStats:
+    """Per-step solver statistics of a :class:`GNEExpert` (cumulative until :meth:`clear`).
+
+    Attributes:
+        solve_times: Wall time of every solve, retries included [s].
+        iterations: Newton iterations of every solve.
+        residuals: Natural-residual ∞-norm of every solve.
+        warm: Whether each solve was warm-started.
+        steps: Control steps (calls that computed a new action).
+        failures: Solves that did not converge (warm or cold).
+        cold_restarts: Steps whose warm solve failed and that retried from a re-initialised guess.
+        fallbacks: Steps that applied the previous plan's next input.
+        unrecovered: Steps with no converged solve and no previous plan (the last iterate was applied).
+    """
+
+    solve_times: list[float] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+    residuals: list[float] = field(default_factory=list)
+    warm: list[bool] = field(default_factory=list)
+    steps: int = 0
+    failures: int = 0
+    cold_restarts: int = 0
+    fallbacks: int = 0
+    unrecovered: int = 0
+
+    def record(self, solution: GameSolution, warm: bool) -> None:
+        """Append one solve."""
+        self.solve_times.append(solution.solve_time)
+        self.iterations.append(solution.iterations)
+        self.residuals.append(solution.residual)
+        self.warm.append(warm)
+        self.failures += not solution.converged
+
+    def clear(self) -> None:
+        """Forget everything."""
+        self.__init__()  # type: ignore[misc]
+
+    def summary(self) -> dict[str, float]:
+        """Medians, tails and counts, for logs and tables."""
+        times = np.asarray(self.solve_times) if self.solve_times else np.zeros(1)
+        return {
+            "steps": self.steps,
+            "solves": len(self.solve_times),
+            "failures": self.failures,
+            "cold_restarts": self.cold_restarts,
+            "fallbacks": self.fallbacks,
+            "unrecovered": self.unrecovered,
+            "solve_time_median": float(np.median(times)),
+            "solve_time_p95": float(np.percentile(times, 95)),
+            "solve_time_max": float(times.max()),
+            "iterations_median": float(np.median(self.iterations)) if self.iterations else 0.0,
+        }
+
+
+class GNEExpert:
+    """Receding-horizon non-normalized GNE controller.
+
+    Args:
+        players: ``"robot"``, ``"human"`` or ``"both"``: whose actions :meth:`act` returns and whose
+            observation it reads (``"both"`` reads the robot's and returns a ``(2, 2)`` array).
+        config: The task configuration (limits, dt, d, ε, cost weights, obstacle slots K).
+        horizon: Prediction horizon N.
+        segment_samples: ``n_p`` of the sampled obstacle constraints.
+        alpha: Override of the band weight; ``None`` uses the α in the observation.
+        beta: Override of the obstacle weight; ``None`` uses the β in the observation.
+        options: MCP solver options.
+        inflate: Inflate each obstacle radius to ``√(r² + (h/2)²)`` with ``h = (d + ε)/n_p`` the spacing of the
+            sampled payload points. If every sample clears the inflated disc, the whole segment clears the
+            true one (the chord between two samples dips at most ``h/2``-sagitta), which is what the
+            environment checks exactly. ``False`` solves the paper's sampled constraint as is.
+    """
+
+    def __init__(
+        self,
+        players: str = "both",
+        config: TaskConfig | None = None,
+        *,
+        horizon: int = 10,
+        segment_samples: int = 10,
+        alpha: float | None = None,
+        beta: float | None = None,
+        options: SolverOptions | None = None,
+        inflate: bool = True,
+    ) -> None:
+        if players not in PLAYERS:
+            raise ValueError(f"players must be one of {sorted(PLAYERS)}, got {players!r}")
+        for name, value in (("alpha", alpha), ("beta", beta)):
+            if value is not None:
+                check_range(name, value, 0.0, 1.0)
+        self.players = players
+        self.config = config if config is not None else TaskConfig()
+        self.horizon, self.segment_samples = horizon, segment_samples
+        self.alpha, self.beta, self.options = alpha, beta, options
+        spacing = (self.config.payload_length + self.config.band_tolerance) / segment_samples
+        self._half_spacing2 = (0.5 * spacing) ** 2 if inflate else 0.0
+        self.structure = build_game(horizon, self.config.max_obstacles, segment_samples)  # built once, cached
+        self.stats = ExpertStats()
+        self._a_max = self.config.a_max_array[:, None]
+        self.reset()
+
+    # ------------------------------------------------------------------------------------------ protocol
+    def reset(self) -> None:
+        """Start a new episode: forget the warm start and the previous plan (statistics are kept)."""
+        self.solution: GameSolution | None = None
+        self._plan_offset = 0
+        self._last: tuple[Situation, np.ndarray] | None = None
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Normalized action(s) for an observation of the controlled player (the robot's for ``"both"``)."""
+        agent = 0 if self.players == "human" else 1
+        actions = self.act_situation(decode_observation(obs, agent, self.config.max_obstacles))
+        return actions if self.players == "both" else actions[PLAYERS[self.players][0]]
+
+    def label(self, state: np.ndarray | Situation) -> np.ndarray:
+        """Both players' normalized actions ``(2, 2)`` for an env ``state()`` vector or a ``situation()``.
+
+        For DAgger: the label comes from the true state, not from a policy's observation. It does not touch
+        the warm start of the closed loop.
+        """
+        situation = state if isinstance(state, Situation) else decode_state(state, self.config.max_obstacles)
+        solution = self._solve(situation, warm_start=None)
+        return self._normalize(solution.accelerations[:, 0])
+
+    def policies(self) -> dict[str, Any]:
+        """One ``act(obs)`` view per PettingZoo agent, sharing this expert's solve of each step."""
+        return {"human": _AgentView(self, 0), "robot": _AgentView(self, 1)}
+
+    # ------------------------------------------------------------------------------------------ solving
+    def act_situation(self, situation: Situation) -> np.ndarray:
+        """Both players' normalized actions ``(2, 2)`` from the physical situation (with warm start)."""
+        if self._last is not None and _same(self._last[0], situation):
+            return self._last[1]
+        self.stats.steps += 1
+        warm = self.solution.shifted() if self.solution is not None else None
+        solution = self._solve(situation, warm)
+        if not solution.converged and warm is not None:
+            self.stats.cold_restarts += 1
+            solution = self._solve(situation, None)
+        if solution.converged:
+            self.solution, self._plan_offset = solution, 0
+            accelerations = solution.accelerations[:, 0]
+        elif self.solution is not None and self._plan_offset + 1 < self.horizon:
+            self.stats.fallbacks += 1
+            self._plan_offset += 1
+            accelerations = self.solution.accelerations[:, self._plan_offset]
+        else:
+            self.stats.unrecovered += 1
+            self.solution, self._plan_offset = None, 0
+            accelerations = np.nan_to_num(solution.accelerations[:, 0])
+        actions = self._normalize(accelerations)
+        self._last = (situation, actions)
+        return actions
+
+    def _solve(self, situation: Situation, warm_start: Any) -> GameSolution:
+        cfg = self.config
+        alpha = situation.alpha if self.alpha is None else self.alpha
+        beta = situation.beta if self.beta is None else self.beta
+        obstacles = situation.obstacles.copy()
+        obstacles[:, 2] = np.sqrt(obstacles[:, 2] ** 2 + self._half_spacing2)
+        solution = solve_game(
+            situation.x0, situation.targets, obstacles, alpha, beta,
+            horizon=self.horizon, dt=cfg.dt, payload_length=cfg.payload_length, band_tolerance=cfg.band_tolerance,
+            lambda_a=cfg.cost.lambda_a, lambda_s=cfg.cost.lambda_s, segment_samples=self.segment_samples,
+            v_max=cfg.v_max, a_max=cfg.a_max, warm_start=warm_start, max_obstacles=cfg.max_obstacles,
+            options=self.options,
+        )  # fmt: skip
+        self.stats.record(solution, warm_start is not None)
+        return solution
+
+    def _normalize(self, accelerations: np.ndarray) -> np.ndarray:
+        u = accelerations / self._a_max
+        norms = np.maximum(np.sqrt((u * u).sum(axis=1, keepdims=True)), 1.0)
+        return u / norms
+
+
+class _AgentView:
+    """``act(obs)`` of one PettingZoo agent, backed by a shared :class:`GNEExpert`."""
+
+    def __init__(self, expert: GNEExpert, agent: int) -> None:
+        self.expert, self.agent = expert, agent
+
+    def reset(self) -> None:
+        """Reset the shared expert (idempotent within a step: both views call it)."""
+        self.expert.reset()
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """This agent's normalized action."""
+        situation = decode_observation(obs, self.agent, self.expert.config.max_obstacles)
+        return self.expert.act_situation(situation)[self.agent]
+
+
+def _same(a: Situation, b: Situation, tol: float = 1e-4) -> bool:
+    """Whether two decoded situations are the same step (observations are float32, so not bit-equal)."""
+    return (
+        a.obstacles.shape == b.obstacles.shape
+        and abs(a.time_left - b.time_left) < 1e-6
+        and abs(a.alpha - b.alpha) < 1e-6
+        and abs(a.beta - b.beta) < 1e-6
+        and bool(np.all(np.abs(a.x0 - b.x0) < tol))
+        and bool(np.all(np.abs(a.targets - b.targets) < tol))
+        and bool(np.all(np.abs(a.obstacles - b.obstacles) < tol))
+    )
