@@ -31,9 +31,15 @@ class HumanModel:
     config: TaskConfig = TaskConfig()
     rng: np.random.Generator | None = None
 
-    def reset(self, rng: np.random.Generator, config: TaskConfig) -> None:
-        """Start an episode; ``rng`` is the only source of randomness the model may use."""
-        self.rng, self.config = rng, config
+    def reset(self, rng: np.random.Generator | None = None, config: TaskConfig | None = None) -> None:
+        """Start an episode; ``rng`` is the only source of randomness the model may use.
+
+        Called without arguments (the ``Policy.reset()`` protocol) it keeps its generator and config.
+        """
+        if rng is not None:
+            self.rng = rng
+        if config is not None:
+            self.config = config
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The human's normalized acceleration for its observation ``obs``."""
@@ -163,7 +169,7 @@ class PolicyHuman(HumanModel):
             raise ValueError(f"policy must have an act(obs) method, got {type(policy).__name__}")
         self.policy = policy
 
-    def reset(self, rng: np.random.Generator, config: TaskConfig) -> None:
+    def reset(self, rng: np.random.Generator | None = None, config: TaskConfig | None = None) -> None:
         """Reset the wrapped policy too."""
         super().reset(rng, config)
         reset = getattr(self.policy, "reset", None)

@@ -31,6 +31,20 @@ def test_simulate_video(tmp_path):
     assert frames.shape[0] == 5 and frames.shape[-1] == 3
 
 
-def test_bad_arguments_exit_with_usage():
+def test_simulate_game_expert_tiny_budget(tmp_path):
+    """The README's main command, on a 3-step budget."""
+    assert main(["simulate", "--scenario", "2", "--alpha", "0.05", "--max-steps", "3", "--out", str(tmp_path)]) == 0
+    with open(tmp_path / "scenario2_metrics.csv") as handle:
+        row = next(csv.DictReader(handle))
+    assert row["controller"] == "game" and float(row["solver_steps"]) == 3
+    assert float(row["solver_unrecovered"]) == 0 and (tmp_path / "scenario2.png").exists()
+
+
+def test_bad_arguments_exit_with_usage(capsys):
     with pytest.raises(SystemExit):
         main(["simulate", "--scenario", "7"])
+    with pytest.raises(SystemExit):
+        main(["fly"])
+    with pytest.raises(SystemExit):
+        main([])
+    assert "simulate" in capsys.readouterr().out

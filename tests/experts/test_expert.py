@@ -1,0 +1,119 @@
+"""The receding-horizon expert: protocol, plug-in points, fallbacks, and closed-loop acceptance."""
+
+import numpy as np
+import pytest
+
+from experts.expert import GNEExpert
+from experts.mcp import SolverOptions
+from hrc_env import TaskConfig, paper_scenario, payload_carry_v0
+from hrc_env.controllers import rollout_parallel
+from hrc_env.gym_env import PayloadCarryRobotEnv
+from hrc_env.humans import PolicyHuman, VirtualTargetHuman
+
+STRAIGHT = float(np.hypot(8.0 + 1.5, 2.0 - 6.5))  # the human's start-to-target distance in the paper scenarios
+
+
+@pytest.fixture(scope="module")
+def closed_loop():
+    """Paper scenarios 1 and 2 at α ∈ {0.05, 0.5}, both players driven by one expert."""
+    runs = {}
+    for scenario in (1, 2):
+        for alpha in (0.05, 0.5):
+            env = payload_carry_v0.parallel_env(scenario=scenario, alpha=alpha)
+            expert = GNEExpert("both")
+            trajectory, metrics = rollout_parallel(env, expert.policies(), seed=0)
+            runs[scenario, alpha] = (trajectory, metrics, expert.stats)
+            stats = expert.stats.summary()
+            print(f"scenario {scenario} α={alpha}: {metrics} | solver {stats}")
+    return runs
+
+
+@pytest.mark.parametrize("key", [(1, 0.05), (1, 0.5), (2, 0.05), (2, 0.5)])
+def test_paper_scenarios_reach_the_goal_without_unrecovered_failures(closed_loop, key):
+    _, metrics, stats = closed_loop[key]
+    assert metrics["reached_goal"] == 1.0 and metrics["collision_free"] == 1.0
+    assert metrics["max_distance_error"] <= TaskConfig().drop_distance
+    assert stats.unrecovered == 0
+
+
+def test_leader_follower_human_walks_straight(closed_loop):
+    _, metrics, _ = closed_loop[1, 0.05]
+    assert metrics["human_path_length"] <= 1.05 * STRAIGHT
+
+
+def test_obstacle_normalized_human_path_is_longer(closed_loop):
+    # The paper's claim (scenario 2): with α = 0.5 the human shares the avoidance and walks further.
+    assert closed_loop[2, 0.5][1]["human_path_length"] > closed_loop[2, 0.05][1]["human_path_length"]
+
+
+def test_players_select_the_returned_actions():
+    env = payload_carry_v0.parallel_env(scenario=2, alpha=0.05)
+    obs, _ = env.reset(seed=0)
+    both = GNEExpert("both").act(obs["robot"])
+    robot = GNEExpert("robot").act(obs["robot"])
+    human = GNEExpert("human").act(obs["human"])
+    assert both.shape == (2, 2) and robot.shape == (2,) and human.shape == (2,)
+    np.testing.assert_allclose(robot, both[1], atol=1e-6)
+    np.testing.assert_allclose(human, both[0], atol=1e-6)
+    assert np.all(np.linalg.norm(both, axis=1) <= 1.0 + 1e-12)
+    with pytest.raises(ValueError, match="players"):
+        GNEExpert("dog")
+    with pytest.raises(ValueError, match="alpha"):
+        GNEExpert(alpha=1.5)
+
+
+def test_policies_share_one_solve_per_step():
+    env = payload_carry_v0.parallel_env(scenario=1, alpha=0.05, max_cycles=5)
+    expert = GNEExpert("both")
+    rollout_parallel(env, expert.policies(), seed=0)
+    assert expert.stats.steps == 5 and len(expert.stats.solve_times) == 5
+
+
+def test_label_from_state_matches_the_closed_loop_action():
+    env = payload_carry_v0.parallel_env(scenario=1, alpha=0.05)
+    obs, _ = env.reset(seed=0)
+    expert = GNEExpert("both")
+    np.testing.assert_allclose(expert.label(env.state()), expert.label(env.situation()), atol=1e-4)
+    np.testing.assert_allclose(expert.label(env.situation()), expert.act(obs["robot"]), atol=1e-4)
+
+
+def test_drives_the_gym_robot_with_the_virtual_target_human():
+    env = PayloadCarryRobotEnv(scenario=3, human=VirtualTargetHuman(), alpha=0.05, max_cycles=15)
+    expert = GNEExpert("robot")
+    obs, _ = env.reset(seed=3)
+    while True:
+        obs, _, term, trunc, info = env.step(expert.act(obs))
+        if term or trunc:
+            break
+    assert expert.stats.steps == info["t"] and expert.stats.unrecovered == 0
+    assert abs(info["distance_error"]) <= 0.1
+
+
+def test_expert_human_side_drives_the_gym_human():
+    human_expert = GNEExpert("human")
+    robot_expert = GNEExpert("robot")
+    env = PayloadCarryRobotEnv(scenario=1, human=PolicyHuman(human_expert), alpha=0.05, max_cycles=10)
+    obs, _ = env.reset(seed=0)
+    for _ in range(10):
+        obs, *_, info = env.step(robot_expert.act(obs))
+    # Both sides solve the same game from the same state, so the human did what the robot's plan expected.
+    assert abs(info["distance_error"]) <= 0.051 and human_expert.stats.steps == 10
+
+
+def test_failing_solver_falls_back_and_never_crashes():
+    """With a one-iteration budget most solves fail: the expert must use its fallbacks and keep going."""
+    scenario = paper_scenario(2)
+    env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=12)
+    good = GNEExpert("both")
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):  # a few converged steps give the starved expert a plan to fall back on
+        obs, *_ = env.step({a: good.policies()[a].act(obs[a]) for a in env.agents})
+    starved = GNEExpert("both", options=SolverOptions(max_iter=1))
+    starved.solution = good.solution
+    while env.agents:
+        actions = starved.act(obs["robot"])
+        assert np.all(np.isfinite(actions)) and np.all(np.linalg.norm(actions, axis=1) <= 1 + 1e-12)
+        obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+    stats = starved.stats
+    assert stats.failures > 0 and stats.cold_restarts > 0 and stats.fallbacks > 0
+    assert stats.steps == 9 and stats.summary()["failures"] == stats.failures
