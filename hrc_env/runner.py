@@ -1,0 +1,176 @@
+"""Parallel, deterministic, resumable job runner for Monte-Carlo runs and dataset shards.
+
+A *job* is a picklable key plus picklable arguments; its result depends only on them (seeds live in the job,
+never in the worker), so results do not depend on the worker count or the backend. Each finished job is
+written at once to its own file in a store directory (atomically: a temporary file, then a rename), so an
+interrupted run resumes by skipping the jobs whose file exists: nothing is lost or computed twice.
+
+Backends: ``"serial"`` (in-process, for debugging and tests), ``"process"`` (a local process pool, the default,
+one worker per core) and ``"ray"`` (``pip install .[ray]``; a local ``ray.init()`` or an existing cluster via
+``address``).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import re
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tqdm.auto import tqdm
+
+BACKENDS = ("serial", "process", "ray")
+_SAFE = re.compile(r"[^A-Za-z0-9_.=-]+")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work: ``key`` names its result file, ``kwargs`` are the task's arguments."""
+
+    key: str
+    kwargs: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        if not self.key or _SAFE.sub("", self.key) != self.key:
+            raise ValueError(f"key must be non-empty and use only [A-Za-z0-9_.=-], got {self.key!r}")
+
+
+class ResultStore:
+    """One pickle per finished job in ``root``; the presence of the file means the job is done."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    def path(self, key: str) -> Path:
+        """Where the result of ``key`` lives."""
+        return self.root / f"{key}.pkl"
+
+    def done(self, key: str) -> bool:
+        """Whether ``key`` has a stored result."""
+        return self.path(key).exists()
+
+    def save(self, key: str, result: Any) -> None:
+        """Store atomically: a killed process leaves either no file or a complete one."""
+        final = self.path(key)
+        tmp = final.with_suffix(f".tmp{os.getpid()}")
+        with open(tmp, "wb") as handle:
+            pickle.dump(result, handle, protocol=pickle.HIGHEST_PROTOCOL)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, final)
+
+    def load(self, key: str) -> Any:
+        """The stored result of ``key``."""
+        with open(self.path(key), "rb") as handle:
+            return pickle.load(handle)
+
+    def finished(self) -> list[str]:
+        """Keys of all stored results, sorted."""
+        return sorted(p.stem for p in self.root.glob("*.pkl"))
+
+
+def default_workers() -> int:
+    """One worker per available core."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _check(backend: str, workers: int | None) -> int:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    n = default_workers() if workers is None else workers
+    if isinstance(n, bool) or int(n) != n or n < 1:
+        raise ValueError(f"workers must be an integer in [1, inf), got {workers!r}")
+    return int(n)
+
+
+def _run_serial(task: Callable[..., Any], jobs: list[Job]) -> Iterator[tuple[str, Any]]:
+    for job in jobs:
+        yield job.key, task(**job.kwargs)
+
+
+def _run_process(task: Callable[..., Any], jobs: list[Job], workers: int) -> Iterator[tuple[str, Any]]:
+    # Bounded submission keeps memory flat for many jobs; results are yielded as they finish.
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        pending: dict[Any, str] = {}
+        queue = iter(jobs)
+        for job in queue:
+            pending[pool.submit(task, **job.kwargs)] = job.key
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                yield pending.pop(future), future.result()
+                job = next(queue, None)
+                if job is not None:
+                    pending[pool.submit(task, **job.kwargs)] = job.key
+
+
+def _run_ray(task: Callable[..., Any], jobs: list[Job], address: str | None) -> Iterator[tuple[str, Any]]:
+    try:
+        import ray
+    except ImportError as error:  # pragma: no cover - depends on the optional extra
+        raise RuntimeError("backend='ray' needs the optional extra: pip install '.[ray]'") from error
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    remote = ray.remote(task)
+    refs = {remote.remote(**job.kwargs): job.key for job in jobs}
+    while refs:
+        ready, _ = ray.wait(list(refs), num_returns=1)
+        for ref in ready:
+            yield refs.pop(ref), ray.get(ref)
+
+
+def run_jobs(
+    task: Callable[..., Any],
+    jobs: Iterable[Job],
+    store: ResultStore,
+    *,
+    backend: str = "process",
+    workers: int | None = None,
+    address: str | None = None,
+    progress: bool | str = True,
+) -> dict[str, Any]:
+    """Run every job not yet in ``store`` and return all results (stored and new), keyed and sorted.
+
+    Args:
+        task: A module-level (picklable) function called as ``task(**job.kwargs)``.
+        jobs: The jobs; keys must be unique.
+        store: Where results go, one file per job, written as soon as the job finishes.
+        backend: ``"serial"``, ``"process"`` or ``"ray"``.
+        workers: Process count (default: one per core); ignored by ``"serial"`` and ``"ray"``.
+        address: Ray cluster address (``None``: a local Ray).
+        progress: Show a tqdm bar; a string is its description.
+
+    Raises:
+        ValueError: duplicate keys, an unknown backend, or a bad worker count.
+    """
+    n = _check(backend, workers)
+    jobs = list(jobs)
+    keys = [job.key for job in jobs]
+    if len(set(keys)) != len(keys):
+        raise ValueError("jobs must have unique keys")
+    todo = [job for job in jobs if not store.done(job.key)]
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), disable=progress is False,
+               desc=progress if isinstance(progress, str) else None, smoothing=0.05)  # fmt: skip
+    if backend == "serial" or (backend == "process" and n == 1):
+        stream = _run_serial(task, todo)
+    elif backend == "process":
+        stream = _run_process(task, todo, n)
+    else:
+        stream = _run_ray(task, todo, address)
+    try:
+        for key, result in stream:
+            store.save(key, result)
+            bar.update(1)
+    finally:
+        bar.close()
+    return {key: store.load(key) for key in sorted(keys)}
