@@ -109,9 +109,9 @@ def _run_process(task: Callable[..., Any], jobs: list[Job], workers: int) -> Ite
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in finished:
                 yield pending.pop(future), future.result()
-                job = next(queue, None)
-                if job is not None:
-                    pending[pool.submit(task, **job.kwargs)] = job.key
+                following = next(queue, None)
+                if following is not None:
+                    pending[pool.submit(task, **following.kwargs)] = following.key
 
 
 def _run_ray(task: Callable[..., Any], jobs: list[Job], address: str | None) -> Iterator[tuple[str, Any]]:
