@@ -4,7 +4,7 @@ import types
 
 import numpy as np
 import pytest
-from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, render_test
+from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, render_test, seed_test
 
 from hrc_env import Scenario, ScenarioSampler, TaskConfig, dynamics, payload_carry_v0
 from hrc_env.observation import decode_observation, decode_state, observation_size
@@ -26,6 +26,11 @@ def test_aec_api(scenario):
 @pytest.mark.parametrize("scenario", [2, None])
 def test_parallel_seed(scenario):
     parallel_seed_test(lambda: payload_carry_v0.parallel_env(scenario=scenario, alpha=(0.05, 0.5)), num_cycles=200)
+
+
+@pytest.mark.parametrize("scenario", [3, None])
+def test_aec_seed(scenario):
+    seed_test(lambda: payload_carry_v0.env(scenario=scenario, alpha=(0.05, 0.5)), num_cycles=200)
 
 
 def test_render():
