@@ -4,8 +4,7 @@ import re
 
 import numpy as np
 
-import hrc_env.observation as observation
-from hrc_env import RewardConfig, TaskConfig, payload_carry_v0
+from hrc_env import RewardConfig, TaskConfig, observation, payload_carry_v0
 from hrc_env.observation import observation_size, state_size
 
 
@@ -19,8 +18,8 @@ def test_observation_table_covers_every_index_once():
     K = 2
     covered: list[int] = []
     for index, *_ in _table_rows(observation.__doc__):
-        for part in index.split(","):
-            part = part.strip()
+        for raw in index.split(","):
+            part = raw.strip()
             if "j" in part:  # one entry per obstacle slot
                 base = int(part.split("+")[0])
                 covered += [base + 4 * j for j in range(K)]
