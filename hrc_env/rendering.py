@@ -62,12 +62,11 @@ class Renderer:
             self.figure = Figure(figsize=(size / 100, size / 100), dpi=100)
             FigureCanvasAgg(self.figure)
             self._window = False
-        self.ax = self.figure.add_axes((0.08, 0.08, 0.88, 0.88))
+        self.ax = self.figure.add_axes((0.1, 0.07, 0.86, 0.85))
         self.ax.set_aspect("equal")
         (self._trail_h,) = self.ax.plot([], [], "-", color=HUMAN_COLOR, lw=1.2, alpha=0.7)
         (self._trail_r,) = self.ax.plot([], [], "-", color=ROBOT_COLOR, lw=1.2, alpha=0.7)
         (self._payload,) = self.ax.plot([], [], "-", color=PAYLOAD_COLOR, lw=4, solid_capstyle="round")
-        (self._players,) = self.ax.plot([], [], "o", ms=9, mec="k")
         (self._targets,) = self.ax.plot([], [], "x", ms=10, mew=2, color="k")
         self._human = self.ax.plot([], [], "o", ms=9, color=HUMAN_COLOR, mec="k", zorder=5)[0]
         self._robot = self.ax.plot([], [], "s", ms=9, color=ROBOT_COLOR, mec="k", zorder=5)[0]
