@@ -1,7 +1,8 @@
 """Mixed complementarity problems and their solver.
 
 ``MCPProblem`` is what a model (``experts.game``) hands over; ``MCPSolver`` is built once per problem and
-solved many times.
+solved many times: semismooth Newton (warm starts), a primal-dual interior point (:mod:`experts.interior`,
+cold starts) or the measured combination ``method="auto"`` (see :class:`MCPSolver`).
 
 A box-constrained MCP with parameters ``p``: find ``z ∈ [l, u]`` such that for every ``i``
 
@@ -14,6 +15,7 @@ Free variables have ``l_i = −∞, u_i = +∞`` (so ``F_i = 0``); a multiplier 
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 import time
@@ -24,6 +26,7 @@ import casadi as ca
 import numpy as np
 
 from experts._kernels import Kernel, compile_kernels
+from experts.interior import InteriorPoint, InteriorSets, InteriorSettings, Polisher, build_interior_functions
 
 
 class RowKind(enum.IntEnum):
@@ -100,6 +103,7 @@ class MCPProblem:
 
 # ============================================================================================ options & result
 _LINEAR_SOLVERS = ("qr", "csparse", "lapacklu", "lapackqr", "mumps")
+METHODS = ("auto", "semismooth", "interior")
 
 
 @dataclass(frozen=True)
@@ -108,7 +112,8 @@ class SolverOptions:
 
     Attributes:
         tol: Convergence tolerance on the ∞-norm of the natural residual, in ``(0, 1)``.
-        max_iter: Maximum number of Newton iterations, in ``[1, 10⁵]``.
+        max_iter: Maximum number of Newton iterations of one solve, all methods and fallbacks together, in
+            ``[1, 10⁵]`` (a semismooth run alone also stops at ``stall_iter`` without progress).
         penalty: Weight ``λ ∈ (0, 1]`` of the penalised Fischer–Burmeister function
             ``λ·φ_FB + (1 − λ)·a₊b₊`` (``1`` is the plain FB function).
         armijo: Armijo constant ``σ ∈ (0, 0.5)`` of the line search.
@@ -127,10 +132,24 @@ class SolverOptions:
         codegen: Compile the iteration functions to C with gcc (cached on disk); falls back to the
             interpreted CasADi functions if compilation fails.
         cache_dir: Directory of compiled code; ``None`` uses ``$HRC_MCP_CACHE`` or ``~/.cache/hrc_game/mcp``.
+        method: ``"semismooth"`` (the penalised Fischer–Burmeister Newton method), ``"interior"`` (the
+            primal-dual interior-point method of :mod:`experts.interior`, polished) or ``"auto"``: interior
+            point for cold starts and semismooth Newton for warm starts, each falling back to the other (see
+            :class:`MCPSolver` for the measurements behind it).
+        ip_max_iter: Maximum interior-point iterations per attempt, in ``[1, 10⁵]``.
+        ip_proximal: Proximal shift ``δ_w ≥ 0`` on the stationarity rows of the interior-point matrix.
+        ip_mu0: Initial barrier parameter ``μ₀ > 0`` (also the centring of the initial multipliers).
+        ip_switch: Natural residual at which the interior point hands over to the polish, in ``(0, 1)``.
+        polish_steps: Min-map Newton polish steps after a phase ends near a solution, in ``[0, 100]``.
+        polish_from: Largest natural residual from which a failed semismooth solve is polished, in ``(0, inf)``.
+        polish_shift: Levenberg–Marquardt damping of the polish, relative to the natural residual, in ``(0, inf)``.
+        cold_semismooth_iter: ``"auto"`` cold starts first try this many semismooth iterations (0: none): where
+            they suffice they keep the semismooth method's equilibrium (the interior point, which has no
+            second-order safeguard, can end at a KKT point that is not a player's local minimum).
     """
 
     tol: float = 1e-6
-    max_iter: int = 200
+    max_iter: int = 1000
     penalty: float = 0.95
     armijo: float = 1e-4
     backtrack: float = 0.5
@@ -144,9 +163,34 @@ class SolverOptions:
     linear_solver: str = "qr"
     codegen: bool = True
     cache_dir: str | None = None
+    method: str = "auto"
+    ip_max_iter: int = 150
+    ip_proximal: float = 0.1
+    ip_retry: tuple[float, ...] = (1.0, 3.0)
+    ip_mu0: float = 0.1
+    ip_switch: float = 1e-5
+    polish_steps: int = 5
+    polish_from: float = 1e-3
+    polish_shift: float = 1e-2
+    cold_semismooth_iter: int = 25
 
     def __post_init__(self) -> None:
         _check_open("tol", self.tol, 0.0, 1.0)
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        _check_int("ip_max_iter", self.ip_max_iter, 1, 100_000)
+        if not (isinstance(self.ip_proximal, float | int) and 0.0 <= self.ip_proximal < math.inf):
+            raise ValueError(f"ip_proximal must be in [0, inf), got {self.ip_proximal!r}")
+        if not isinstance(self.ip_retry, tuple) or not all(
+            isinstance(v, float | int) and not isinstance(v, bool) and 0.0 <= v < math.inf for v in self.ip_retry
+        ):
+            raise ValueError(f"ip_retry must be a tuple of proximal shifts in [0, inf), got {self.ip_retry!r}")
+        _check_open("ip_mu0", self.ip_mu0, 0.0, math.inf)
+        _check_open("ip_switch", self.ip_switch, 0.0, 1.0)
+        _check_int("polish_steps", self.polish_steps, 0, 100)
+        _check_open("polish_from", self.polish_from, 0.0, math.inf)
+        _check_open("polish_shift", self.polish_shift, 0.0, math.inf)
+        _check_int("cold_semismooth_iter", self.cold_semismooth_iter, 0, 100_000)
         _check_int("max_iter", self.max_iter, 1, 100_000)
         _check_open("penalty", self.penalty, 0.0, 1.0, closed_high=True)
         _check_open("armijo", self.armijo, 0.0, 0.5)
@@ -363,6 +407,23 @@ class MCPSolver:
     Every kernel (merit, Newton step with its factorisation, fallbacks) is one CasADi Function, optionally
     compiled to C, called through preallocated buffers: the Python loop only compares floats.
 
+    **Methods** (``SolverOptions.method``). ``"interior"`` is the primal-dual interior-point method of
+    :mod:`experts.interior` (Nocedal & Wright ch. 19; Facchinei & Pang ch. 11; MixedComplementarityProblems.jl):
+    regularised Newton steps on ``[F − w; y∘w − μ] = 0`` with fraction-to-the-boundary, one compiled kernel and
+    one sparse QR of a fixed pattern per iteration, handed at natural residual ``ip_switch`` to a min-map Newton
+    polish (Levenberg–Marquardt damped, so dependent active constraints do not blow it up); if the polish fails
+    the interior point resumes to ``0.1·tol``, then semismooth Newton starts from its best iterate; a failed
+    attempt is retried with the larger proximal shifts ``ip_retry``. ``"auto"`` (the default) runs the interior
+    point first for cold starts and semismooth Newton first for warm starts (``solve(..., warm=True)``), each
+    falling back to the other. Measured on the payload game (n = 600, K = 3, 2-core CPU, compiled kernels):
+
+    * cold, 1024 random instances (``scripts/bench_expert.py``): semismooth 26 % failures on the first 200
+      (local minima of the FB merit, residual 1e-2..30); interior point without the proximal shift 3–9 %,
+      with ``δ_w = 0.1`` 0.7 % (divergences and polish stalls at 2e-6 where LICQ fails), with the resume and
+      the ``δ_w ∈ {1, 3}`` retries 0/1024 failures (median 19 ms, p95 84 ms);
+    * warm, scenario 2 closed loop, 94 steps: semismooth first 2.2 ms median (7 iterations, 2 fall back to
+      the interior point); min-map Newton first 4.9 ms; the interior point warm-starts poorly (it re-centres).
+
     Attributes:
         problem: The MCP.
         options: The solver options.
@@ -378,6 +439,10 @@ class MCPSolver:
         self._z, self._trial = np.zeros(n), np.zeros(n)
         self._p, self._mu, self._delta = np.zeros(problem.n_param), np.zeros(1), np.zeros(1)
         funs = _build_functions(problem, self.options)
+        sets = InteriorSets.of(problem.lower, problem.upper, problem.n_primal)
+        funs.update(
+            build_interior_functions(problem, problem.row_kind == RowKind.STATIONARITY, self.options.linear_solver)
+        )
         compiled = compile_kernels(funs, self.options.cache_dir) if self.options.codegen else None
         self.compiled = compiled is not None
         funs = compiled or funs
@@ -386,16 +451,25 @@ class MCPSolver:
         self._lm = Kernel(funs["lm"], [self._z, self._p, self._mu])
         self._gradient = Kernel(funs["gradient"], [self._z, self._p])
         self._report = Kernel(funs["report"], [self._z, self._p])
+        self._interior = InteriorPoint(funs, sets, problem.lower, problem.upper, self._z, self._p, self._report)
+        self._polisher = Polisher(funs, self._z, self._p, self._trial, self._merit, self.options.polish_shift)
+        self._settings = InteriorSettings(
+            max_iter=self.options.ip_max_iter, switch=self.options.ip_switch, mu0=self.options.ip_mu0,
+            proximal=self.options.ip_proximal,
+        )  # fmt: skip
         self._default_z0 = np.clip(0.0, problem.lower, problem.upper)
+        self._start = np.zeros(n)
         self.build_time = time.perf_counter() - start
 
     # ------------------------------------------------------------------------------------------ public
-    def solve(self, p: Any, z0: Any = None) -> MCPResult:
+    def solve(self, p: Any, z0: Any = None, *, warm: bool | None = None) -> MCPResult:
         """Solve the MCP at parameters ``p`` from ``z0``; never raises on failure (see ``status``).
 
         Args:
             p: Parameters, ``(n_param,)`` or ``(n_param, 1)``, finite.
             z0: Initial guess ``(n,)`` (e.g. the previous solution shifted); ``None`` uses ``clip(0, l, u)``.
+            warm: Whether ``z0`` is a warm start (a nearby solution, primal and dual); it selects the first
+                method of ``method="auto"``. ``None`` means ``z0 is not None``.
 
         Returns:
             The result; ``result.converged`` tells whether the natural residual is ≤ ``tol``.
@@ -405,15 +479,93 @@ class MCPSolver:
         """
         start = time.perf_counter()
         self._p[:] = _as_vector("p", p, self.problem.n_param)
-        self._z[:] = self._default_z0 if z0 is None else _as_vector("z0", z0, self.problem.n)
-        self._trial[:] = self._z
+        self._start[:] = self._default_z0 if z0 is None else _as_vector("z0", z0, self.problem.n)
+        warm = z0 is not None if warm is None else bool(warm)
         counters = _Counters()
-        status, iterations = self._run(counters)
+        opts = self.options
+        interior = [("interior", proximal) for proximal in (opts.ip_proximal, *opts.ip_retry)]
+        if opts.method == "semismooth":
+            phases = [("semismooth", 0.0)]
+        elif opts.method == "interior":
+            phases = interior
+        elif warm:
+            phases = [("semismooth", 0.0), *interior]
+        else:
+            phases = [("semismooth", float(opts.cold_semismooth_iter)), *interior, ("semismooth", 0.0)]
+        status, iterations = MCPStatus.MAX_ITERATIONS, 0
+        for phase, parameter in phases:
+            remaining = opts.max_iter - iterations
+            if remaining <= 0:
+                break
+            self._z[:] = self._start
+            self._trial[:] = self._z
+            if phase == "semismooth":
+                status, used = self._semismooth(counters, min(int(parameter) or remaining, remaining))
+            else:
+                status, used = self._interior_point(counters, parameter, remaining)
+            iterations += used
+            if status is MCPStatus.CONVERGED:
+                break
         return self._finish(status, iterations, counters, start)
 
     # ------------------------------------------------------------------------------------------ internals
-    def _run(self, counters: _Counters) -> tuple[MCPStatus, int]:
+    def _semismooth(self, counters: _Counters, max_iter: int | None = None) -> tuple[MCPStatus, int]:
+        """The semismooth Newton method from ``z``, then the polish if it ends near a solution."""
+        status, iterations = self._run(counters, max_iter or self.options.max_iter)
+        if status is MCPStatus.CONVERGED or status is MCPStatus.NUMERICAL_ERROR:
+            return status, iterations
+        return self._polish(status, iterations, counters)
+
+    def _interior_point(self, counters: _Counters, proximal: float, budget: int) -> tuple[MCPStatus, int]:
+        """The interior-point method from ``z``, then the polish.
+
+        If the polish fails the interior point resumes to the tolerance, then semismooth Newton starts from its
+        best iterate.
+        """
         opts = self.options
+        settings = dataclasses.replace(self._settings, proximal=proximal, max_iter=min(self._settings.max_iter, budget))
+        reached, iterations, best = self._interior.run(settings, counters)
+        if not math.isfinite(best):
+            return MCPStatus.NUMERICAL_ERROR, iterations
+        if best <= opts.tol:
+            return MCPStatus.CONVERGED, iterations
+        status = MCPStatus.MAX_ITERATIONS
+        if reached or best <= opts.polish_from:
+            status, iterations = self._polish(status, iterations, counters)
+            if status is MCPStatus.CONVERGED:
+                return status, iterations
+        if reached and iterations < budget:
+            settings = dataclasses.replace(
+                settings, switch=0.1 * opts.tol, max_iter=min(settings.max_iter, budget - iterations)
+            )
+            _, used, best = self._interior.run(settings, counters, resume=True)
+            iterations += used
+            if best <= opts.tol:
+                return MCPStatus.CONVERGED, iterations
+        if iterations >= budget:
+            return status, iterations
+        self._trial[:] = self._z
+        status, used = self._semismooth(counters, budget - iterations)
+        return status, iterations + used
+
+    def _polish(self, status: MCPStatus, iterations: int, counters: _Counters) -> tuple[MCPStatus, int]:
+        """Min-map Newton steps from ``z`` when its natural residual is ≤ ``polish_from``."""
+        opts = self.options
+        self._trial[:] = self._z
+        counters.fevals += 1
+        if opts.polish_steps == 0 or not self._merit() or not self._merit.out[1][0] <= opts.polish_from:
+            return status, iterations
+        before = self._z.copy()
+        natural = self._polisher.run(1e-2 * opts.tol, opts.polish_steps, counters)
+        if natural <= opts.tol:
+            return MCPStatus.CONVERGED, iterations + 1
+        self._z[:] = before
+        return status, iterations + 1
+
+    def _run(self, counters: _Counters, max_iter: int) -> tuple[MCPStatus, int]:
+        opts = (
+            dataclasses.replace(self.options, max_iter=max_iter) if max_iter != self.options.max_iter else self.options
+        )
         counters.fevals += 1
         if not self._merit() or not np.isfinite(self._merit.out[0][0]):
             return MCPStatus.NUMERICAL_ERROR, 0

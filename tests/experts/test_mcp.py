@@ -1,4 +1,4 @@
-"""Tests of the semismooth Newton MCP solver (``experts.mcp``)."""
+"""Tests of the MCP solver (``experts.mcp``): semismooth Newton, interior point, the ``auto`` combination."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from experts.mcp import MCPProblem, MCPResult, MCPSolver, MCPStatus, RowKind, So
 
 TOL = 1e-6
 FAST = SolverOptions(codegen=False)  # interpreted kernels: build in milliseconds, same arithmetic
+METHODS = ("semismooth", "interior", "auto")
 
 
 # ----------------------------------------------------------------------------------------- helpers
@@ -106,9 +107,10 @@ def box_qp(A: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> MCPProblem:
 
 
 # ----------------------------------------------------------------------------------------- LCPs
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("n_degenerate", [0, 3])
 @pytest.mark.parametrize("kind", ["monotone", "p_matrix"])
-def test_constructed_lcp_recovers_known_solution(kind: str, n_degenerate: int) -> None:
+def test_constructed_lcp_recovers_known_solution(kind: str, n_degenerate: int, method: str) -> None:
     rng = np.random.default_rng(1 + n_degenerate)
     n = 12
     if kind == "monotone":  # positive definite symmetric part plus a skew part
@@ -119,7 +121,7 @@ def test_constructed_lcp_recovers_known_solution(kind: str, n_degenerate: int) -
         M = rng.uniform(-1.0, 1.0, (n, n))
         np.fill_diagonal(M, np.abs(M).sum(axis=1) + 0.5)
     q, z_star = constructed_lcp(rng, M, n_degenerate)
-    result = MCPSolver(lcp(M), FAST).solve(q)
+    result = MCPSolver(lcp(M), SolverOptions(codegen=False, method=method)).solve(q)
     assert_solution(result)
     np.testing.assert_allclose(result.z, z_star, atol=1e-5)
     assert np.all(result.z >= 0.0)  # projected into the box on exit
@@ -134,8 +136,9 @@ def test_fully_degenerate_lcp() -> None:
 
 
 # ----------------------------------------------------------------------------------------- nonlinear
-def test_kojima_shindo_reaches_one_of_its_two_solutions() -> None:
-    solver = MCPSolver(ncp(kojima_shindo), FAST)
+@pytest.mark.parametrize("method", METHODS)
+def test_kojima_shindo_reaches_one_of_its_two_solutions(method: str) -> None:
+    solver = MCPSolver(ncp(kojima_shindo), SolverOptions(codegen=False, method=method))
     solutions = [np.array([1.0, 0.0, 3.0, 0.0]), np.array([math.sqrt(6) / 2, 0.0, 0.0, 0.5])]
     for z0 in (np.zeros(4), np.ones(4), np.array([1.0, 0.0, 3.0, 0.0]) + 0.1):
         result = solver.solve([0.0], z0=z0)
@@ -143,10 +146,13 @@ def test_kojima_shindo_reaches_one_of_its_two_solutions() -> None:
         assert min(np.max(np.abs(result.z - s)) for s in solutions) < 1e-5
 
 
-def test_josephy_known_solution() -> None:
-    result = MCPSolver(ncp(josephy), FAST).solve([0.0], z0=np.ones(4))
+@pytest.mark.parametrize("method", METHODS)
+def test_josephy_known_solution(method: str) -> None:
+    result = MCPSolver(ncp(josephy), SolverOptions(codegen=False, method=method)).solve([0.0], z0=np.ones(4))
     assert_solution(result)
-    np.testing.assert_allclose(result.z, [math.sqrt(6) / 2, 0.0, 0.0, 0.5], atol=1e-6)
+    # (1, 0, 3, 0) also solves it (F = (0, 31, 0, 4)); the interior point's central path reaches that one.
+    expected = [1.0, 0.0, 3.0, 0.0] if method == "interior" else [math.sqrt(6) / 2, 0.0, 0.0, 0.5]
+    np.testing.assert_allclose(result.z, expected, atol=1e-6)
 
 
 def test_equality_qp_kkt_matches_linear_algebra() -> None:
@@ -162,7 +168,7 @@ def test_equality_qp_kkt_matches_linear_algebra() -> None:
     problem = MCPProblem(z=ca.vertcat(x, nu), p=p, F=F, lower=np.full(n + m, -np.inf),
                          upper=np.full(n + m, np.inf), row_kind=kinds, n_primal=n)  # fmt: skip
     cv, bv = rng.normal(size=n), rng.normal(size=m)
-    result = MCPSolver(problem, FAST).solve(np.r_[cv, bv])
+    result = MCPSolver(problem, SolverOptions(codegen=False, method="semismooth")).solve(np.r_[cv, bv])
     kkt = np.block([[Q, -A.T], [A, np.zeros((m, m))]])
     expected = np.linalg.solve(kkt, np.r_[-cv, bv])
     assert_solution(result)
@@ -172,13 +178,14 @@ def test_equality_qp_kkt_matches_linear_algebra() -> None:
 
 
 # ----------------------------------------------------------------------------------------- bounds
-def test_two_sided_and_one_sided_boxes_match_bounded_least_squares() -> None:
+@pytest.mark.parametrize("method", METHODS)
+def test_two_sided_and_one_sided_boxes_match_bounded_least_squares(method: str) -> None:
     rng = np.random.default_rng(4)
     m, n = 14, 8
     A = rng.normal(size=(m, n))
     lower = np.array([-0.2, -np.inf, 0.0, -0.1, -np.inf, -0.3, 0.0, -np.inf])
     upper = np.array([0.2, 0.1, np.inf, 0.1, np.inf, 0.3, 0.05, -0.05])  # two-sided, upper-only, lower-only
-    solver = MCPSolver(box_qp(A, lower, upper), FAST)
+    solver = MCPSolver(box_qp(A, lower, upper), SolverOptions(codegen=False, method=method))
     for _ in range(3):
         y = 3.0 * rng.normal(size=m)
         result = solver.solve(y)
@@ -189,11 +196,13 @@ def test_two_sided_and_one_sided_boxes_match_bounded_least_squares() -> None:
         assert np.any(np.isclose(result.z, upper)) and np.any(np.isclose(result.z, lower))
 
 
-def test_fixed_variable() -> None:
+@pytest.mark.parametrize("method", METHODS)
+def test_fixed_variable(method: str) -> None:
     A = np.eye(2)
-    result = MCPSolver(box_qp(A, np.array([0.5, -1.0]), np.array([0.5, 1.0])), FAST).solve([3.0, 0.2])
+    options = SolverOptions(codegen=False, method=method)
+    result = MCPSolver(box_qp(A, np.array([0.5, -1.0]), np.array([0.5, 1.0])), options).solve([3.0, 0.2])
     assert_solution(result)
-    np.testing.assert_allclose(result.z, [0.5, 0.2], atol=1e-9)
+    np.testing.assert_allclose(result.z, [0.5, 0.2], atol=1e-9 if method == "semismooth" else 1e-6)
 
 
 # ----------------------------------------------------------------------------------------- warm start
@@ -264,7 +273,8 @@ def test_bad_arguments_raise_value_error_naming_them() -> None:
     ("field", "value"),
     [("tol", 0.0), ("tol", math.nan), ("max_iter", 0), ("max_iter", 2.5), ("penalty", 1.5), ("armijo", 0.7),
      ("backtrack", 1.0), ("memory", 0), ("regularization", -1.0), ("lm_max", 1e-12), ("linear_solver", "nope"),
-     ("codegen", 1)],
+     ("codegen", 1), ("method", "newton"), ("ip_max_iter", 0), ("ip_proximal", -0.1), ("ip_retry", [1.0]),
+     ("ip_mu0", 0.0), ("ip_switch", 1.0), ("polish_steps", -1), ("polish_from", 0.0), ("polish_shift", 0.0)],
 )  # fmt: skip
 def test_invalid_options(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=field):
@@ -301,3 +311,127 @@ def test_compiled_kernels_are_cached_and_agree(tmp_path) -> None:  # type: ignor
     b = MCPSolver(ncp(josephy), FAST).solve([0.0], z0=np.ones(4))
     assert_solution(a)
     np.testing.assert_allclose(a.z, b.z, atol=1e-10)
+
+
+# ----------------------------------------------------------------------------------------- interior point
+def test_interior_point_on_equality_qp_needs_no_bounds() -> None:
+    """Free rows only: the interior point is plain Newton; one step is exact."""
+    rng = np.random.default_rng(3)
+    n = 6
+    B = rng.normal(size=(n, n))
+    Q = B @ B.T + np.eye(n)
+    x, c = ca.SX.sym("x", n), ca.SX.sym("c", n)
+    problem = MCPProblem(z=x, p=c, F=ca.mtimes(ca.DM(Q), x) + c, lower=np.full(n, -np.inf),
+                         upper=np.full(n, np.inf), row_kind=np.zeros(n, dtype=int), n_primal=n)  # fmt: skip
+    cv = rng.normal(size=n)
+    result = MCPSolver(problem, SolverOptions(codegen=False, method="interior", ip_proximal=0.0)).solve(cv)
+    assert_solution(result)
+    np.testing.assert_allclose(result.z, np.linalg.solve(Q, -cv), atol=1e-9)
+
+
+def test_interior_point_is_deterministic_and_ignores_the_warm_flag() -> None:
+    solver = MCPSolver(ncp(kojima_shindo), SolverOptions(codegen=False, method="interior"))
+    a = solver.solve([0.0], z0=np.ones(4), warm=True)
+    b = solver.solve([0.0], z0=np.ones(4), warm=False)
+    assert_solution(a)
+    assert np.array_equal(a.z, b.z) and a.iterations == b.iterations and a.residual == b.residual
+
+
+def test_auto_infeasible_problem_returns_a_status_within_the_iteration_budget() -> None:
+    options = SolverOptions(codegen=False, max_iter=60, ip_max_iter=20, stall_iter=5)
+    result = MCPSolver(lcp(-np.eye(2)), options).solve([-1.0, -1.0])
+    assert not result.converged and result.residual > 1e-3
+    assert 20 < result.iterations <= 61  # several phases ran, within the total budget (+1 for a polish)
+
+
+# ----------------------------------------------------------------------------------------- the game
+GAME_OPTIONS = SolverOptions(codegen=False)
+
+
+def _cold_game(index: int) -> tuple[object, np.ndarray]:
+    from experts.game import build_game
+    from hrc_env.scenarios import random_scenario
+
+    structure = build_game(10, 3, 10)
+    rng = np.random.default_rng([0, index])  # the seeds of scripts/bench_expert.py
+    scenario = random_scenario(rng)
+    alpha, beta = rng.uniform(0.05, 0.95, 2)
+    p = structure.parameters(scenario.initial_state(), scenario.targets(3.0), scenario.obstacles, alpha, beta)
+    return structure, p
+
+
+@pytest.fixture(scope="module")
+def game_solvers() -> dict[str, MCPSolver]:
+    from experts.game import build_game
+
+    problem = build_game(10, 3, 10).problem
+    return {method: MCPSolver(problem, SolverOptions(codegen=False, method=method)) for method in METHODS}
+
+
+@pytest.mark.parametrize(
+    "index",
+    [3, 13, 87, 130, 233],  # cold failures of the semismooth method; 130: LICQ fails (a speed disc implied by
+)  # three saturated acceleration discs); 233 needs the proximal retry
+def test_cold_game_instances_that_semismooth_newton_fails(index: int, game_solvers: dict[str, MCPSolver]) -> None:
+    structure, p = _cold_game(index)
+    z0 = structure.initial_guess(p)  # type: ignore[attr-defined]
+    assert not game_solvers["semismooth"].solve(p, z0, warm=False).converged
+    result = game_solvers["auto"].solve(p, z0, warm=False)
+    assert_solution(result)
+    assert np.all(result.dual >= 0.0) or np.all(result.z[structure.problem.lower == 0] >= 0.0)  # type: ignore[attr-defined]
+
+
+def test_game_warm_start_is_cheaper_than_cold_and_agrees(game_solvers: dict[str, MCPSolver]) -> None:
+    structure, p = _cold_game(1)
+    solver = game_solvers["auto"]
+    cold = solver.solve(p, structure.initial_guess(p), warm=False)  # type: ignore[attr-defined]
+    assert_solution(cold)
+    again = solver.solve(p, cold.z, warm=True)
+    assert_solution(again)
+    assert again.iterations == 0
+    nudged = solver.solve(p, cold.z + 1e-6, warm=True)
+    assert_solution(nudged)
+    assert nudged.iterations <= 5 < cold.iterations
+    np.testing.assert_allclose(nudged.primal, cold.primal, atol=1e-5)
+    interior = game_solvers["interior"].solve(p, structure.initial_guess(p))  # type: ignore[attr-defined]
+    assert_solution(interior)
+    np.testing.assert_allclose(interior.primal, cold.primal, atol=1e-5)  # the same equilibrium (same path)
+
+
+def test_game_cold_solve_is_deterministic(game_solvers: dict[str, MCPSolver]) -> None:
+    structure, p = _cold_game(3)
+    z0 = structure.initial_guess(p)  # type: ignore[attr-defined]
+    a, b = game_solvers["auto"].solve(p, z0, warm=False), game_solvers["auto"].solve(p, z0, warm=False)
+    assert np.array_equal(a.z, b.z) and a.iterations == b.iterations and a.status is b.status
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
+def test_production_game_solver_is_compiled_and_converges_cold_and_warm() -> None:
+    """The default options (compiled kernels, on-disk cache): the path the expert runs, cold then warm."""
+    from experts.game import game_solver, solve_game
+    from hrc_env.scenarios import random_scenario
+
+    rng = np.random.default_rng([0, 3])
+    scenario = random_scenario(rng)
+    alpha, beta = rng.uniform(0.05, 0.95, 2)
+    targets = scenario.targets(3.0)
+    cold = solve_game(scenario.initial_state(), targets, scenario.obstacles, alpha, beta, max_obstacles=3)
+    assert game_solver(cold.structure.key).compiled
+    for solution in (cold, solve_game(
+        np.concatenate([cold.positions[:, 1], cold.velocities[:, 1]], axis=1), targets, scenario.obstacles, alpha,
+        beta, max_obstacles=3, warm_start=cold.shifted(),
+    )):  # fmt: skip
+        assert solution.converged and solution.residual <= TOL
+        assert solution.stationarity <= 10 * TOL and solution.feasibility <= 10 * TOL
+        assert solution.complementarity <= 10 * TOL
+
+
+@pytest.mark.slow
+def test_cold_robustness_on_200_random_games(game_solvers: dict[str, MCPSolver]) -> None:
+    failures = []
+    for index in range(200):
+        structure, p = _cold_game(index)
+        result = game_solvers["auto"].solve(p, structure.initial_guess(p), warm=False)  # type: ignore[attr-defined]
+        if not result.converged:
+            failures.append(index)
+    assert len(failures) <= 1, failures
