@@ -89,18 +89,27 @@ class Trajectory:
         return np.sqrt(dynamics.squared_norm(np.diff(self.positions, axis=0))).sum(axis=0)
 
 
-def episode_metrics(trajectory: Trajectory, goal_tolerance: float = 0.05) -> dict[str, float]:
+def episode_metrics(
+    trajectory: Trajectory, goal_tolerance: float = 0.05, drop_distance: float | None = None
+) -> dict[str, float]:
     """The run metrics of SPEC §4 and a few more, from a trajectory.
 
     Time averages run over the ``T`` states after each step (``k = 1..T``), so the measured initial state
     does not dilute them; accelerations are averaged over the ``T`` applied inputs.
+
+    Args:
+        trajectory: The run.
+        goal_tolerance: Distance to its target under which a player has arrived [m].
+        drop_distance: The drop threshold on ``|‖x_1 − x_2‖ − d|`` [m] (``TaskConfig.drop_distance``); if
+            given, the result also holds ``dropped`` (1.0 if the error ever exceeded it, as the env's rule).
 
     Returns:
         ``collision_free`` (1.0 if the payload never penetrated an obstacle: the paper's "success"), ``collided``,
         ``mean_distance_error`` and ``max_distance_error`` (of ``|‖x_1 − x_2‖ − d|``) [m],
         ``robot_effort`` and ``human_effort`` (time-averaged ``‖a_i‖``) [m/s²], ``min_clearance`` [m],
         ``human_path_length`` and ``robot_path_length`` [m], ``final_time`` [s], ``reached_goal`` (1.0 if
-        both players end within ``goal_tolerance`` of their targets) and ``steps``.
+        both players end within ``goal_tolerance`` of their targets) and ``steps``; with ``drop_distance``
+        also ``dropped``.
     """
     steps = trajectory.steps
     errors = np.abs(trajectory.distance_errors[1:]) if steps else np.zeros(1)
@@ -109,7 +118,7 @@ def episode_metrics(trajectory: Trajectory, goal_tolerance: float = 0.05) -> dic
     lengths = trajectory.path_lengths()
     final_gap = np.sqrt(dynamics.squared_distance(trajectory.positions[-1], trajectory.targets))
     min_clearance = float(clearance.min())
-    return {
+    metrics = {
         "collision_free": float(min_clearance >= 0.0),
         "collided": float(min_clearance < 0.0),
         "mean_distance_error": float(errors.mean()),
@@ -123,6 +132,9 @@ def episode_metrics(trajectory: Trajectory, goal_tolerance: float = 0.05) -> dic
         "reached_goal": float(np.all(final_gap <= goal_tolerance)),
         "steps": float(steps),
     }
+    if drop_distance is not None:
+        metrics["dropped"] = float(np.abs(trajectory.distance_errors).max() > drop_distance)
+    return metrics
 
 
 def save_trajectory(run: Trajectory, path: str | Path) -> Path:
