@@ -126,7 +126,12 @@ class GNEExpert:
         self.alpha, self.beta, self.options = alpha, beta, options
         spacing = (self.config.payload_length + self.config.band_tolerance) / segment_samples
         self._half_spacing2 = (0.5 * spacing) ** 2 if inflate else 0.0
-        self.structure = build_game(horizon, self.config.max_obstacles, segment_samples)  # built once, cached
+        # One structure per present-obstacle count M ≤ K: absent slots would only add dead rows to every Newton
+        # system (scenario 2: n = 380 instead of 600, 2.5× faster warm solves). Each is built and compiled once
+        # (cached in memory and, for the compiled kernels, on disk); an episode keeps its M, so its warm start
+        # always matches.
+        for count in range(self.config.max_obstacles + 1):
+            build_game(horizon, count, segment_samples)
         self.stats = ExpertStats()
         self._a_max = self.config.a_max_array[:, None]
         self.reset()
@@ -164,7 +169,9 @@ class GNEExpert:
         if self._last is not None and _same(self._last[0], situation):
             return self._last[1]
         self.stats.steps += 1
-        warm = self.solution.shifted() if self.solution is not None else None
+        warm = None
+        if self.solution is not None and self.solution.structure.n_obstacles == len(situation.obstacles):
+            warm = self.solution.shifted()
         solution = self._solve(situation, warm)
         if not solution.converged and warm is not None:
             self.stats.cold_restarts += 1
@@ -194,7 +201,7 @@ class GNEExpert:
             situation.x0, situation.targets, obstacles, alpha, beta,
             horizon=self.horizon, dt=cfg.dt, payload_length=cfg.payload_length, band_tolerance=cfg.band_tolerance,
             lambda_a=cfg.cost.lambda_a, lambda_s=cfg.cost.lambda_s, segment_samples=self.segment_samples,
-            v_max=cfg.v_max, a_max=cfg.a_max, warm_start=warm_start, max_obstacles=cfg.max_obstacles,
+            v_max=cfg.v_max, a_max=cfg.a_max, warm_start=warm_start, max_obstacles=len(obstacles),
             options=self.options,
         )  # fmt: skip
         self.stats.record(solution, warm_start is not None)
