@@ -1,0 +1,104 @@
+"""Inference speed of the learned policy against the expert's solve, measured in the same run.
+
+Single-observation latency (TorchScript on one thread, through the raw module and through the numpy
+``act(obs)``), batched throughput, and the expert's time per action (its receding-horizon solve, on the same
+machine, in this process) over closed-loop episodes; prints a Markdown table for the README.
+
+Timings are the best of ``--repeats`` blocks (the machine may be shared: the minimum is the least disturbed
+estimate of the code's own cost); the expert's are medians over all its steps.
+
+    python scripts/bench_policy.py --policy results/bc/policy.pt
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from training.episodes import EpisodeDistribution, EpisodeRunner
+from training.policy import MLPPolicy, PolicyConfig, TorchPolicy, load_policy, script
+
+
+def per_call(fn: Callable[[], object], calls: int, repeats: int) -> float:
+    """Best-of-``repeats`` mean seconds per call of ``fn``."""
+    for _ in range(min(calls, 1000)):
+        fn()  # warm-up (TorchScript profiles and optimises on the first calls)
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        best = min(best, (time.perf_counter() - start) / calls)
+    return best
+
+
+def expert_times(episodes: int, seed: int) -> tuple[np.ndarray, int]:
+    """The expert's per-step solve times over closed-loop episodes (all solves of a step summed)."""
+    runner = EpisodeRunner(EpisodeDistribution())
+    times = [runner.run(runner.distribution.draw(seed + k)).act_time for k in range(episodes)]
+    runner.close()
+    return np.concatenate(times), episodes
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--policy", default=None, help="checkpoint (.pt); default: a fresh default-size policy")
+    parser.add_argument("--calls", type=int, default=20000)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--batches", type=int, nargs="+", default=[1024, 8192, 65536])
+    parser.add_argument("--expert-episodes", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=7_000_000)
+    args = parser.parse_args()
+
+    torch.set_num_threads(1)
+    if args.policy:
+        policy = load_policy(args.policy)
+    else:
+        torch.manual_seed(0)
+        policy = MLPPolicy(28, PolicyConfig())
+        policy.set_normalization(np.random.default_rng(0).normal(size=(1000, 28)))
+    policy.eval()
+    scripted = script(policy)
+    wrapper = TorchPolicy(scripted, policy.obs_dim)
+    obs = np.random.default_rng(1).normal(size=policy.obs_dim).astype(np.float32)
+    x = torch.from_numpy(obs)
+    rows: list[tuple[str, str]] = []
+    with torch.no_grad():
+        eager = per_call(lambda: policy(x), args.calls // 4, args.repeats)
+        forward = per_call(lambda: scripted(x), args.calls, args.repeats)
+    act = per_call(lambda: wrapper.act(obs), args.calls, args.repeats)
+    rows += [
+        ("eager torch forward, 1 obs, 1 thread", f"{1e6 * eager:.1f} µs"),
+        ("TorchScript forward, 1 obs, 1 thread", f"{1e6 * forward:.1f} µs"),
+        ("TorchScript `act(obs)` numpy → numpy, 1 thread", f"{1e6 * act:.1f} µs"),
+    ]
+    for threads in sorted({1, torch.get_num_threads(), os.cpu_count() or 1}):
+        torch.set_num_threads(threads)
+        for batch in args.batches:
+            xb = torch.from_numpy(np.random.default_rng(2).normal(size=(batch, policy.obs_dim)).astype(np.float32))
+            with torch.no_grad():
+                seconds = per_call(lambda xb=xb: scripted(xb), max(3, 200_000 // batch), args.repeats)
+            rows.append((f"TorchScript batch {batch}, {threads} thread(s)", f"{batch / seconds / 1e6:.2f} M actions/s"))
+    torch.set_num_threads(1)
+    times, episodes = expert_times(args.expert_episodes, args.seed)
+    median, mean = float(np.median(times)), float(np.mean(times))
+    rows += [
+        (f"expert solve per action, median ({times.size} steps, {episodes} episodes)", f"{1e6 * median:.0f} µs"),
+        ("expert solve per action, mean", f"{1e6 * mean:.0f} µs"),
+        ("speed-up of `act(obs)` over the expert (median)", f"{median / act:.0f}×"),
+        ("speed-up of TorchScript forward over the expert (median)", f"{median / forward:.0f}×"),
+    ]
+    hidden = "×".join(str(h) for h in policy.config.hidden)
+    print(f"Policy MLP {hidden} ({policy.config.activation}), torch {torch.__version__}\n")
+    print("| measurement | value |\n|---|---|")
+    for name, value in rows:
+        print(f"| {name} | {value} |")
+
+
+if __name__ == "__main__":
+    main()

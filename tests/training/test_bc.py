@@ -1,0 +1,104 @@
+"""Behaviour cloning: it learns, it is seeded, it resumes exactly, and bad input fails clearly."""
+
+import numpy as np
+import pytest
+import torch
+
+from hrc_env import ENV_ID
+from training.bc import BCConfig, train_bc
+from training.data import Demonstrations
+from training.episodes import STATUS
+
+
+def synthetic(n_episodes: int = 20, steps: int = 30, seed: int = 0) -> Demonstrations:
+    """Labels are a smooth function of the (relative) observation entries, inside the unit disc."""
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(0.0, 2.0, size=(n_episodes * steps, 28)).astype(np.float32)
+    z = np.stack([obs[:, 8] - 0.5 * obs[:, 6], obs[:, 9] - 0.5 * obs[:, 7]], axis=1)
+    r = np.linalg.norm(z, axis=1, keepdims=True) + 1e-9
+    actions = (z * np.tanh(r) / r).astype(np.float32)
+    episodes = np.repeat(np.arange(n_episodes), steps)
+    status = np.zeros(len(obs), dtype=np.int8)
+    status[::17] = STATUS["unrecovered"]
+    meta = {"env_id": ENV_ID, "env_version": 0, "seeds": [[0, n_episodes]], "alpha_range": [0.05, 0.5]}
+    return Demonstrations(obs, actions, episodes, status, meta)
+
+
+def test_bc_learns_and_keeps_the_best_checkpoint(tmp_path):
+    demos = synthetic()
+    result = train_bc(demos, config=BCConfig(epochs=40, lr=3e-3, patience=40), out_dir=tmp_path, progress=False)
+    losses = [row["val_loss"] for row in result.history]
+    assert result.best_loss == min(losses) and result.best_loss < 0.2 * losses[0]
+    assert (tmp_path / "policy.pt").exists() and (tmp_path / "policy.ts").exists()
+    assert (tmp_path / "log.csv").read_text().count("\n") == len(result.history) + 1
+    assert result.policy.meta["train_seeds"] == [[0, 20]] and result.policy.meta["env_id"] == ENV_ID
+
+
+def test_same_seed_same_weights_and_resume_is_exact(tmp_path):
+    demos = synthetic(n_episodes=8)
+    config = BCConfig(epochs=6, patience=100, seed=3)
+    straight = train_bc(demos, config=config, out_dir=tmp_path / "a", progress=False).policy
+    again = train_bc(demos, config=config, progress=False).policy
+    for p, q in zip(straight.parameters(), again.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+    # an interrupted run (3 epochs), resumed to 6, ends where the straight run did
+    train_bc(demos, config=BCConfig(epochs=3, patience=100, seed=3), out_dir=tmp_path / "b", progress=False)
+    resumed = train_bc(demos, config=config, out_dir=tmp_path / "b", resume=True, progress=False)
+    assert len(resumed.history) == 6
+    for p, q in zip(straight.parameters(), resumed.policy.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_split_is_by_episode_and_filters_apply():
+    demos = synthetic(n_episodes=10)
+    train, val = demos.split(0.2, seed=0)
+    assert not set(train.episodes) & set(val.episodes) and len(set(val.episodes)) == 2
+    assert len(demos.filter("no_unrecovered")) == len(demos) - int((demos.status == STATUS["unrecovered"]).sum())
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"epochs": 0}, "epochs"),
+        ({"lr": 2.0}, "lr"),
+        ({"val_fraction": 1.0}, "val_fraction"),
+        ({"label_filter": "some"}, "label_filter"),
+        ({"device": "tpu"}, "device"),
+    ],
+)
+def test_bad_bc_config(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        BCConfig(**kwargs)
+
+
+def test_unavailable_cuda_is_a_clear_error():
+    if torch.cuda.is_available():
+        pytest.skip("CUDA is available here")
+    with pytest.raises(ValueError, match="not available"):
+        train_bc(synthetic(n_episodes=2), config=BCConfig(epochs=1, device="cuda"), progress=False)
+
+
+def test_mismatched_observations_are_refused():
+    demos = synthetic(n_episodes=4)
+    other = Demonstrations(demos.observations[:, :24], demos.actions, demos.episodes, demos.status, demos.meta)
+    with pytest.raises(ValueError, match="dimensions differ"):
+        demos.concat(other)
+    policy = train_bc(demos, config=BCConfig(epochs=1), progress=False).policy
+    with pytest.raises(ValueError, match="observation entries"):
+        train_bc(other, config=BCConfig(epochs=1), init=policy, progress=False)
+
+
+def test_planar_augmentation_is_a_symmetry_of_the_labels():
+    from training.symmetry import PlanarAugmentation, planar_pairs
+
+    assert planar_pairs(28)[-1] == (21, 22)
+    demos = synthetic(n_episodes=2)
+    x, y = torch.as_tensor(demos.observations), torch.as_tensor(demos.actions)
+    xr, yr = PlanarAugmentation(28)(x, y, torch.Generator().manual_seed(0))
+    # the synthetic labels are an equivariant function of planar entries 6..9: they must transform alike
+    z = torch.stack([xr[:, 8] - 0.5 * xr[:, 6], xr[:, 9] - 0.5 * xr[:, 7]], dim=1)
+    r = z.norm(dim=1, keepdim=True)
+    torch.testing.assert_close(yr, z * torch.tanh(r) / r, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(xr[:, 12], x[:, 12])  # scalars untouched
+    torch.testing.assert_close(xr[:, 4:6].norm(dim=1), x[:, 4:6].norm(dim=1))  # lengths kept
+    assert not torch.allclose(xr[:, 4:6], x[:, 4:6])

@@ -1,0 +1,161 @@
+"""A tiny end-to-end run through the CLI: dataset → train → dagger → evaluate (and the scenario-3 table)."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from hrc_env.cli import main
+from training.evaluate import check_held_out, summarize, wilson_interval
+from training.policy import load_policy
+
+
+def test_tiny_end_to_end(tmp_path):
+    root, out = tmp_path / "minari", tmp_path / "out"
+    common = ["--max-steps", "10", "--obstacles", "0", "1"]
+    backend = ["--backend", "serial"]
+    assert (
+        main(
+            [
+                "dataset",
+                "--dataset-id",
+                "hrc/test/e2e-v0",
+                "--episodes",
+                "4",
+                "--episodes-per-shard",
+                "2",
+                "--root",
+                str(root),
+                "--work-dir",
+                str(out / "work"),
+                *common,
+                *backend,
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "train",
+                "--dataset",
+                "hrc/test/e2e-v0",
+                "--root",
+                str(root),
+                "--out",
+                str(out / "bc"),
+                "--epochs",
+                "3",
+                "--hidden",
+                "16",
+                "16",
+                "--val-fraction",
+                "0.25",
+            ]
+        )
+        == 0
+    )
+    bc = load_policy(out / "bc" / "policy.pt")
+    assert bc.meta["train_seeds"] == [[0, 4]] and bc.config.hidden == (16, 16)
+    assert (
+        main(
+            [
+                "dagger",
+                "--dataset",
+                "hrc/test/e2e-v0",
+                "--root",
+                str(root),
+                "--out",
+                str(out / "dagger"),
+                "--init",
+                str(out / "bc" / "policy.pt"),
+                "--iterations",
+                "1",
+                "--episodes",
+                "2",
+                "--eval-episodes",
+                "2",
+                "--retrain-epochs",
+                "2",
+                "--hidden",
+                "16",
+                "16",
+                *common,
+                *backend,
+            ]
+        )
+        == 0
+    )
+    rows = list(csv.DictReader((out / "dagger" / "dagger.csv").read_text().splitlines()))
+    assert [int(r["iteration"]) for r in rows] == [0, 1] and float(rows[1]["beta_mix"]) == 0.5
+    assert int(rows[1]["samples"]) > int(rows[0]["samples"])  # the learner's states were labelled and added
+    # each iteration's policy is evaluated afresh (its own shard store), the expert once
+    assert (out / "dagger" / "iter0" / "eval").is_dir() and (out / "dagger" / "iter1" / "eval").is_dir()
+    assert len(list((out / "dagger" / "eval_expert").glob("*.pkl"))) == 1
+    final = load_policy(out / "dagger" / "iter1" / "policy.pt")
+    assert [5_000_000, 5_000_002] in final.meta["train_seeds"] and final.meta["trained_by"] == "dagger-1"
+    assert (
+        main(
+            [
+                "evaluate",
+                "--policy",
+                f"bc={out / 'bc' / 'policy.ts'}",
+                f"dagger={out / 'dagger' / 'iter1' / 'policy.pt'}",
+                "--episodes",
+                "2",
+                "--out",
+                str(out / "eval"),
+                "--scenario3",
+                "--scenario3-runs",
+                "1",
+                *common,
+                *backend,
+            ]
+        )
+        == 0
+    )
+    summary = json.loads((out / "eval" / "summary.json").read_text())
+    assert set(summary["summary"]) == {"expert", "bc", "dagger"} and summary["seeds"] == [1_000_000, 1_000_002]
+    assert len(summary["scenario3"]) == 3 * 4
+    text = (out / "eval" / "summary.md").read_text()
+    assert "Held-out seeds 1000000..1000001" in text and "| dagger |" in text and "time/action" in text
+    episodes = list(csv.DictReader((out / "eval" / "episodes.csv").read_text().splitlines()))
+    by = {(r["controller"], r["seed"]): r for r in episodes}
+    assert by[("expert", "1000000")]["alpha"] == by[("bc", "1000000")]["alpha"]  # same held-out episodes
+
+
+def test_overlapping_evaluation_seeds_are_refused():
+    check_held_out({"train_seeds": [[0, 100]]}, range(100, 200), "p")
+    with pytest.raises(ValueError, match="overlap"):
+        check_held_out(
+            {
+                "train_seeds": [[0, 100]],
+            },
+            range(50, 60),
+            "p",
+        )
+
+
+def test_wilson_interval_and_summary():
+    low, high = wilson_interval(190, 200)
+    assert 0.90 < low < 0.95 < high < 0.98
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+    rows = [
+        {
+            "success": s,
+            "collided": 0.0,
+            "dropped": 1.0 - s,
+            "reached_goal": s,
+            "mean_distance_error": 0.01,
+            "max_distance_error": 0.05,
+            "robot_effort": 2.0,
+            "steps": 10.0,
+            "act_time_sum": 1e-3,
+            "act_time_max": 2e-4,
+            "human": "expert",
+        }
+        for s in (1.0, 1.0, 0.0, 1.0)
+    ]
+    s = summarize(rows)
+    assert s["success"] == 0.75 and s["drop"] == 0.25 and np.isclose(s["time_per_action"], 1e-4)

@@ -1,0 +1,122 @@
+"""The policy: unit-disc output, normalisation stored, TorchScript parity, checkpoints and their checks."""
+
+import numpy as np
+import pytest
+import torch
+
+from hrc_env import ENV_ID
+from training.policy import (
+    MLPPolicy,
+    PolicyConfig,
+    TorchPolicy,
+    disc_squash,
+    export_torchscript,
+    feature_index,
+    load_controller,
+    load_policy,
+    load_torchscript,
+    save_policy,
+)
+
+META = {"env_id": ENV_ID, "env_version": 0, "train_seeds": [[0, 10]], "alpha_range": [0.05, 0.5]}
+
+
+def make_policy(seed: int = 0) -> MLPPolicy:
+    torch.manual_seed(seed)
+    policy = MLPPolicy(28, PolicyConfig(hidden=(32, 16)), META)
+    rng = np.random.default_rng(seed)
+    policy.set_normalization(rng.normal(5.0, 3.0, size=(200, 28)))
+    return policy.eval()
+
+
+def test_actions_stay_inside_the_unit_disc():
+    policy = make_policy()
+    obs = torch.as_tensor(np.random.default_rng(1).normal(0, 1e3, size=(500, 28)), dtype=torch.float32)
+    with torch.no_grad():
+        norms = policy(obs).norm(dim=-1)
+    assert float(norms.max()) < 1.0
+    z = torch.tensor([[1e4, -1e4], [0.0, 0.0], [1e-3, 0.0]])
+    squashed = disc_squash(z)
+    assert float(squashed.norm(dim=-1).max()) <= 1.0 and float(squashed[0].norm()) > 0.999
+    torch.testing.assert_close(squashed[2], z[2], rtol=1e-5, atol=1e-8)  # identity-like near 0
+
+
+def test_excluded_features_do_not_matter():
+    policy = make_policy()
+    assert feature_index(28, ("own_position", "time_left")) == list(range(2, 27))
+    obs = torch.randn(28)
+    moved = obs.clone()
+    moved[0] += 100.0
+    moved[27] = 0.3
+    with torch.no_grad():
+        torch.testing.assert_close(policy(obs), policy(moved))
+
+
+def test_torchscript_matches_the_eager_model(tmp_path):
+    policy = make_policy()
+    path = export_torchscript(policy, tmp_path / "policy.ts")
+    deployed = load_torchscript(path)
+    obs = np.random.default_rng(2).normal(3.0, 4.0, size=(64, 28)).astype(np.float32)
+    with torch.no_grad():
+        eager = policy(torch.from_numpy(obs)).numpy()
+    np.testing.assert_allclose(deployed.act_batch(obs), eager, atol=1e-5)
+    np.testing.assert_allclose(np.stack([deployed.act(o) for o in obs]), eager, atol=1e-5)
+    assert deployed.meta["train_seeds"] == [[0, 10]]
+    eager_wrapper = TorchPolicy(policy, 28)
+    np.testing.assert_allclose(eager_wrapper.act(obs[0]), eager[0], atol=1e-6)
+
+
+def test_checkpoint_round_trip_keeps_weights_and_normalisation(tmp_path):
+    policy = make_policy()
+    path = save_policy(policy, tmp_path / "p.pt")
+    loaded = load_policy(path)
+    obs = torch.randn(8, 28) * 5
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(obs), policy(obs))
+    torch.testing.assert_close(loaded.mean, policy.mean)
+    assert loaded.meta["alpha_range"] == [0.05, 0.5] and loaded.config == policy.config
+    np.testing.assert_allclose(load_controller(path).act(obs[0].numpy()), policy(obs[0]).detach().numpy(), atol=1e-5)
+
+
+def test_policy_of_another_env_version_is_refused(tmp_path):
+    policy = make_policy()
+    policy.meta["env_id"] = "hrc_env/PayloadCarry-v1"
+    path = save_policy(policy, tmp_path / "v1.pt")
+    with pytest.raises(ValueError, match="PayloadCarry-v1"):
+        load_policy(path)
+    with pytest.raises(ValueError, match="PayloadCarry-v1"):
+        load_torchscript(export_torchscript(policy, tmp_path / "v1.ts"))
+
+
+def test_mismatched_observation_dimension_is_refused(tmp_path):
+    policy = make_policy()
+    path = save_policy(policy, tmp_path / "p.pt")
+    with pytest.raises(ValueError, match="24"):
+        load_policy(path, obs_dim=24)
+    with pytest.raises(ValueError, match=r"shape \(28,\)"):
+        load_controller(path).act(np.zeros(24))
+    with pytest.raises(ValueError, match="28"):
+        load_controller(path).act_batch(np.zeros((3, 24)))
+
+
+def test_missing_or_foreign_files(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        load_policy(tmp_path / "none.pt")
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a policy checkpoint"):
+        load_policy(junk)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"hidden": ()}, "hidden"),
+        ({"hidden": (0,)}, "hidden"),
+        ({"activation": "gelu"}, "activation"),
+        ({"exclude": ("alpha",)}, "exclude"),
+    ],
+)
+def test_bad_policy_config(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PolicyConfig(**kwargs)

@@ -1,0 +1,397 @@
+"""``hrc train``: behaviour cloning of :class:`~training.policy.MLPPolicy` on expert demonstrations.
+
+Mean-squared error between the policy's action and the expert's, Adam, a validation split by episode, early
+stopping on the validation loss, and the best checkpoint kept (``policy.pt``, written atomically whenever
+the validation loss improves) plus its TorchScript export (``policy.ts``). Every epoch appends a row to
+``log.csv`` (TensorBoard too with ``tensorboard=True``, if installed) and saves ``last.pt`` (weights,
+optimiser, generator state and history), so an interrupted run resumes (``resume=True``) and ends exactly as
+an uninterrupted one would. All randomness (initial weights, split, batch order) comes from ``config.seed``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm.auto import tqdm
+
+from training.data import LABEL_FILTERS, Demonstrations, load_demonstrations
+from training.dataset import DEFAULT_DATASET_ID, code_version
+from training.policy import ACTIVATIONS, MLPPolicy, PolicyConfig, export_torchscript, save_policy
+from training.symmetry import PlanarAugmentation
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Behaviour-cloning hyper-parameters.
+
+    Attributes:
+        epochs: Maximum epochs, in ``[1, 10⁵]``.
+        batch_size: Minibatch size, in ``[1, 10⁶]``.
+        lr: Adam learning rate, in ``(0, 1)``.
+        weight_decay: Adam weight decay, in ``[0, 1)``.
+        val_fraction: Fraction of episodes held out for validation, in ``[0, 1)`` (0: no early stopping).
+        patience: Epochs without a validation improvement before stopping, in ``[1, inf)``.
+        seed: Seed of the weights, the split and the batch order.
+        device: ``"cpu"`` or ``"cuda"`` (``"cuda:N"``), when available.
+        label_filter: Which labels to train on, one of :data:`training.data.LABEL_FILTERS`.
+        tensorboard: Also log to TensorBoard (needs the ``tensorboard`` package).
+        augment: Train on randomly rotated and mirrored copies of each minibatch (the task's planar symmetry,
+            :mod:`training.symmetry`); the input statistics are then those of the symmetrised data.
+    """
+
+    epochs: int = 300
+    batch_size: int = 256
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    val_fraction: float = 0.1
+    patience: int = 30
+    seed: int = 0
+    device: str = "cpu"
+    label_filter: str = "no_unrecovered"
+    tensorboard: bool = False
+    augment: bool = True
+
+    def __post_init__(self) -> None:
+        _integer("epochs", self.epochs, 1, 10**5)
+        _integer("batch_size", self.batch_size, 1, 10**6)
+        _integer("patience", self.patience, 1, 10**9)
+        _integer("seed", self.seed, 0, 2**63 - 1)
+        if not (math.isfinite(self.lr) and 0 < self.lr < 1):
+            raise ValueError(f"lr must be in (0, 1), got {self.lr!r}")
+        if not (math.isfinite(self.weight_decay) and 0 <= self.weight_decay < 1):
+            raise ValueError(f"weight_decay must be in [0, 1), got {self.weight_decay!r}")
+        if not 0 <= self.val_fraction < 1:
+            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction!r}")
+        if self.label_filter not in LABEL_FILTERS:
+            raise ValueError(f"label_filter must be one of {LABEL_FILTERS}, got {self.label_filter!r}")
+        if not (self.device == "cpu" or self.device.startswith("cuda")):
+            raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
+
+
+def _integer(name: str, value: int, low: int, high: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+
+
+def resolve_device(device: str) -> torch.device:
+    """The torch device, with a clear error when CUDA is asked for and missing."""
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device: {device!r} is not available on this machine (no CUDA); use 'cpu'")
+    return torch.device(device)
+
+
+@dataclass
+class BCResult:
+    """Outcome of :func:`train_bc`: the best policy (on CPU) and the per-epoch history."""
+
+    policy: MLPPolicy
+    history: list[dict[str, float]] = field(default_factory=list)
+    best_epoch: int = 0
+    best_loss: float = math.inf
+    checkpoint: Path | None = None
+
+
+def policy_meta(demos: Demonstrations, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The provenance a trained policy carries (env, observation size, α range, training seeds, code)."""
+    meta = {
+        "env_id": demos.meta.get("env_id"),
+        "env_version": demos.meta.get("env_version"),
+        "obs_dim": demos.obs_dim,
+        "max_obstacles": demos.meta.get("max_obstacles"),
+        "alpha_range": demos.meta.get("alpha_range"),
+        "train_seeds": demos.meta.get("seeds", []),
+        "sources": demos.meta.get("sources", []),
+        "code_version": code_version(),
+    }
+    meta.update(extra or {})
+    return meta
+
+
+def _loss(policy: MLPPolicy, obs: torch.Tensor, target: torch.Tensor, batch: int) -> float:
+    with torch.no_grad():
+        total = sum(
+            float(((policy(obs[i : i + batch]) - target[i : i + batch]) ** 2).sum()) for i in range(0, len(obs), batch)
+        )
+    return total / max(1, len(obs))
+
+
+class _Logger:
+    """CSV (always) and TensorBoard (optional) per-epoch logs."""
+
+    def __init__(self, out: Path | None, tensorboard: bool, append: bool) -> None:
+        self.path = out / "log.csv" if out is not None else None
+        self.fields = ["epoch", "train_loss", "val_loss", "best_val_loss", "seconds"]
+        if self.path is not None and not (append and self.path.exists()):
+            with open(self.path, "w", newline="") as handle:
+                csv.DictWriter(handle, self.fields).writeheader()
+        self.board = None
+        if tensorboard and out is not None:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError as error:  # pragma: no cover - optional dependency
+                raise RuntimeError("tensorboard=True needs the tensorboard package: pip install tensorboard") from error
+            self.board = SummaryWriter(str(out / "tensorboard"))
+
+    def write(self, row: dict[str, float]) -> None:
+        if self.path is not None:
+            with open(self.path, "a", newline="") as handle:
+                csv.DictWriter(handle, self.fields).writerow(row)
+        if self.board is not None:
+            for key in ("train_loss", "val_loss"):
+                self.board.add_scalar(key, row[key], int(row["epoch"]))
+
+    def close(self) -> None:
+        if self.board is not None:
+            self.board.close()
+
+
+def train_bc(
+    demos: Demonstrations,
+    *,
+    policy_config: PolicyConfig | None = None,
+    config: BCConfig | None = None,
+    out_dir: str | Path | None = None,
+    init: MLPPolicy | None = None,
+    meta: dict[str, Any] | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> BCResult:
+    """Behaviour cloning.
+
+    Args:
+        demos: The demonstrations (filtered here by ``config.label_filter``).
+        policy_config: The architecture of a new policy (ignored with ``init``).
+        config: Hyper-parameters.
+        out_dir: Where ``policy.pt``, ``policy.ts``, ``last.pt`` and ``log.csv`` go (``None``: nothing written).
+        init: Start from this policy (DAgger's warm start; its normalisation is kept).
+        meta: Extra metadata for the checkpoint.
+        resume: Continue from ``out_dir/last.pt`` if it exists.
+        progress: Show a progress bar.
+
+    Raises:
+        ValueError: no usable labels, or an unavailable device.
+    """
+    config = config or BCConfig()
+    device = resolve_device(config.device)
+    data = demos.filter(config.label_filter)
+    if len(data) == 0:
+        raise ValueError(f"demonstrations: no labels left after label_filter={config.label_filter!r}")
+    train, val = data.split(config.val_fraction, config.seed)
+    augment = PlanarAugmentation(data.obs_dim) if config.augment else None
+    policy = _initial_policy(data, train, init, policy_config, meta, config.seed, augment).to(device)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    generator = torch.Generator().manual_seed(config.seed)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    result = BCResult(policy)
+    best_state = _copy(policy)
+    start_epoch = 0
+    if resume and out is not None and (out / "last.pt").exists():
+        state = torch.load(out / "last.pt", map_location=device, weights_only=True)
+        policy.load_state_dict(state["policy"])
+        optimizer.load_state_dict(state["optimizer"])
+        generator.set_state(state["generator"])
+        best_state, start_epoch = state["best_state"], state["epoch"]
+        result.history, result.best_epoch, result.best_loss = state["history"], state["best_epoch"], state["best_loss"]
+    logger = _Logger(out, config.tensorboard, append=start_epoch > 0)
+    x, y = (torch.as_tensor(a, device=device) for a in (train.observations, train.actions))
+    xv, yv = (torch.as_tensor(a, device=device) for a in (val.observations, val.actions))
+    bar = tqdm(range(start_epoch, config.epochs), disable=not progress, desc="behaviour cloning", unit="epoch")
+    try:
+        for epoch in bar:
+            tic = time.perf_counter()
+            train_loss = _epoch(policy, optimizer, x, y, config.batch_size, generator, augment)
+            val_loss = _loss(policy, xv, yv, 8192) if len(xv) else train_loss
+            if val_loss < result.best_loss - 1e-9:
+                result.best_loss, result.best_epoch, best_state = val_loss, epoch + 1, _copy(policy)
+                if out is not None:
+                    _save_best(policy, best_state, out)
+            row = {
+                "epoch": epoch + 1,
+                "train_loss": train_loss,
+                "val_loss": val_loss,
+                "best_val_loss": result.best_loss,
+                "seconds": time.perf_counter() - tic,
+            }
+            result.history.append(row)
+            logger.write(row)
+            bar.set_postfix(train=f"{train_loss:.2e}", val=f"{val_loss:.2e}", best=result.best_epoch)
+            if out is not None:
+                state = {
+                    "policy": policy.state_dict(),
+                    "optimizer": optimizer.state_dict(),
+                    "generator": generator.get_state(),
+                    "best_state": best_state,
+                    "epoch": epoch + 1,
+                    "history": result.history,
+                    "best_epoch": result.best_epoch,
+                    "best_loss": result.best_loss,
+                }
+                _atomic_save(state, out / "last.pt")
+            if len(xv) and epoch + 1 - result.best_epoch >= config.patience:
+                break
+    finally:
+        bar.close()
+        logger.close()
+    policy.load_state_dict(best_state)
+    result.policy = policy.cpu().eval()
+    if out is not None:
+        result.checkpoint = _save_best(result.policy, result.policy.state_dict(), out)
+    return result
+
+
+def _copy(policy: MLPPolicy) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in policy.state_dict().items()}
+
+
+def _atomic_save(state: dict[str, Any], path: Path) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    tmp.replace(path)  # a kill mid-write leaves the previous epoch's state
+
+
+def _initial_policy(
+    data: Demonstrations,
+    train: Demonstrations,
+    init: MLPPolicy | None,
+    policy_config: PolicyConfig | None,
+    meta: dict[str, Any] | None,
+    seed: int,
+    augment: PlanarAugmentation | None,
+) -> MLPPolicy:
+    """A fresh policy normalised on the training split, or a copy of ``init`` (its normalisation kept)."""
+    torch.manual_seed(seed)  # the initial weights
+    if init is None:
+        policy = MLPPolicy(data.obs_dim, policy_config, policy_meta(data, meta))
+        observations = torch.as_tensor(train.observations)
+        if augment is not None:  # statistics of the data the network will see: four random turns of each state
+            generator = torch.Generator().manual_seed(seed)
+            turns = [augment(observations, torch.zeros(len(observations), 2), generator)[0] for _ in range(4)]
+            observations = torch.cat(turns)
+        policy.set_normalization(observations.numpy())
+        return policy
+    if init.obs_dim != data.obs_dim:
+        raise ValueError(f"init policy takes {init.obs_dim} observation entries, the data has {data.obs_dim}")
+    policy = MLPPolicy(init.obs_dim, init.config, policy_meta(data, meta))
+    policy.load_state_dict(init.state_dict())
+    return policy
+
+
+def _epoch(
+    policy: MLPPolicy,
+    optimizer: torch.optim.Optimizer,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    batch: int,
+    generator: torch.Generator,
+    augment: PlanarAugmentation | None,
+) -> float:
+    policy.train()
+    order = torch.randperm(len(x), generator=generator).to(x.device)
+    total = 0.0
+    for i in range(0, len(x), batch):
+        index = order[i : i + batch]
+        xb, yb = (x[index], y[index]) if augment is None else augment(x[index], y[index], generator)
+        loss = ((policy(xb) - yb) ** 2).sum(dim=-1).mean()
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        total += float(loss.detach()) * len(index)
+    policy.eval()
+    return total / max(1, len(x))
+
+
+def _save_best(policy: MLPPolicy, state: dict[str, torch.Tensor], out: Path) -> Path:
+    best = MLPPolicy(policy.obs_dim, policy.config, policy.meta)
+    best.load_state_dict({k: v.detach().cpu() for k, v in state.items()})
+    path = save_policy(best, out / "policy.pt")
+    export_torchscript(best.eval(), out / "policy.ts")
+    return path
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+def add_training_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of :class:`PolicyConfig` and :class:`BCConfig` (shared with ``hrc dagger``)."""
+    parser.add_argument("--hidden", type=int, nargs="+", default=[128, 128], help="hidden layer widths")
+    parser.add_argument("--activation", choices=sorted(ACTIVATIONS), default="tanh")
+    parser.add_argument("--epochs", type=int, default=300)
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--weight-decay", type=float, default=0.0)
+    parser.add_argument("--val-fraction", type=float, default=0.1)
+    parser.add_argument("--patience", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+    parser.add_argument("--label-filter", choices=LABEL_FILTERS, default="no_unrecovered")
+    parser.add_argument("--tensorboard", action="store_true", help="also log to TensorBoard (needs tensorboard)")
+    parser.add_argument("--no-augment", action="store_true", help="no random rotations/reflections of minibatches")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch CPU threads (default 1: faster for a small MLP than contended intra-op threads)",
+    )
+
+
+def configs_from_args(args: argparse.Namespace) -> tuple[PolicyConfig, BCConfig]:
+    """The configs of parsed :func:`add_training_arguments`."""
+    if args.threads < 1:
+        raise ValueError(f"--threads must be in [1, inf), got {args.threads}")
+    torch.set_num_threads(args.threads)
+    policy = PolicyConfig(hidden=tuple(args.hidden), activation=args.activation)
+    bc = BCConfig(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        weight_decay=args.weight_decay,
+        val_fraction=args.val_fraction,
+        patience=args.patience,
+        seed=args.seed,
+        device=args.device,
+        label_filter=args.label_filter,
+        tensorboard=args.tensorboard,
+        augment=not args.no_augment,
+    )
+    return policy, bc
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``hrc train``."""
+    policy_config, config = configs_from_args(args)
+    demos = load_demonstrations(args.dataset, root=args.root)
+    result = train_bc(
+        demos,
+        policy_config=policy_config,
+        config=config,
+        out_dir=args.out,
+        resume=args.resume,
+        meta={"trained_by": "bc", "bc": asdict(config)},
+    )
+    summary = {
+        "samples": len(demos),
+        "best_epoch": result.best_epoch,
+        "best_val_loss": result.best_loss,
+        "epochs_run": len(result.history),
+        "checkpoint": str(result.checkpoint),
+    }
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    """Add the ``hrc train`` arguments to ``parser``."""
+    parser.add_argument("--dataset", default=DEFAULT_DATASET_ID, help="Minari dataset id or directory")
+    parser.add_argument("--root", default=None, help="Minari datasets directory (default $MINARI_DATASETS_PATH)")
+    parser.add_argument("--out", default="results/bc", help="checkpoint, TorchScript and log directory")
+    parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    add_training_arguments(parser)
+    parser.set_defaults(func=main)

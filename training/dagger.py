@@ -1,0 +1,331 @@
+"""``hrc dagger``: DAgger, the expert labelling the states the learner visits.
+
+Iteration 0 is behaviour cloning on the demonstrations (or a given checkpoint). Iteration ``i ≥ 1`` rolls out
+the current policy mixed with the expert (each step executes the expert's action with probability
+``β_mix,i = beta_mix · decay^(i−1)``, a decaying schedule), the expert labels every visited state from the
+exact env state (one warm-started game solve per step, shared with the expert human when there is one),
+the labels are aggregated with everything so far, and the policy is retrained (warm-started from the
+previous one, normalisation kept). After each iteration the policy is evaluated in closed loop on a fixed
+validation seed range next to the expert, and a row goes to ``dagger.csv``.
+
+Every iteration lives in ``OUT/iterN/`` (``policy.pt``, ``policy.ts``, rollout and evaluation shards), and
+each piece is skipped when already there, so a killed run resumes where it stopped. Rollout seeds
+(``seed + i·episodes + k``) and evaluation seeds are disjoint from each other and from the default training
+and test ranges.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from dataclasses import asdict, dataclass, field, replace
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hrc_env.runner import Job, ResultStore, run_jobs
+from training.bc import BCConfig, add_training_arguments, configs_from_args, train_bc
+from training.data import Demonstrations, load_demonstrations
+from training.dataset import (
+    DEFAULT_DATASET_ID,
+    add_backend_arguments,
+    add_distribution_arguments,
+    distribution_from_args,
+    shared_runner,
+)
+from training.episodes import EpisodeDistribution, EpisodeRecord
+from training.evaluate import EXPERT, run_controllers, summarize
+from training.policy import MLPPolicy, PolicyConfig, load_policy
+
+
+@dataclass(frozen=True)
+class DaggerConfig:
+    """DAgger schedule.
+
+    Attributes:
+        iterations: DAgger iterations after the initial behaviour cloning, in ``[1, 1000]``.
+        episodes: Learner rollouts per iteration, in ``[1, 10⁶]``.
+        beta_mix: Probability of executing the expert's action at iteration 1, in ``[0, 1]``.
+        decay: Factor of ``beta_mix`` per further iteration, in ``[0, 1]``.
+        seed: First rollout seed (iteration ``i`` uses ``seed + (i−1)·episodes ..``).
+        eval_episodes: Closed-loop validation episodes per iteration, in ``[0, 10⁶]`` (0: none).
+        eval_seed: First validation seed.
+        episodes_per_shard: Episodes per parallel job.
+        retrain_epochs: Epochs of each retraining (the BC config's ``epochs`` for the initial BC).
+        distribution: Where the rollouts and validation episodes come from.
+    """
+
+    iterations: int = 4
+    episodes: int = 50
+    beta_mix: float = 0.5
+    decay: float = 0.5
+    seed: int = 5_000_000
+    eval_episodes: int = 50
+    eval_seed: int = 6_000_000
+    episodes_per_shard: int = 10
+    retrain_epochs: int = 100
+    distribution: EpisodeDistribution = field(default_factory=EpisodeDistribution)
+
+    def __post_init__(self) -> None:
+        for name, low, high in (
+            ("iterations", 1, 1000),
+            ("episodes", 1, 10**6),
+            ("eval_episodes", 0, 10**6),
+            ("episodes_per_shard", 1, 10**6),
+            ("retrain_epochs", 1, 10**5),
+            ("seed", 0, 2**62),
+            ("eval_seed", 0, 2**62),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        for name in ("beta_mix", "decay"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0 <= value <= 1):
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        rollouts = range(self.seed, self.seed + self.iterations * self.episodes)
+        evaluation = range(self.eval_seed, self.eval_seed + self.eval_episodes)
+        if rollouts.start < evaluation.stop and evaluation.start < rollouts.stop:
+            raise ValueError(f"eval_seed: validation seeds {evaluation} overlap the rollout seeds {rollouts}")
+
+    def mix(self, iteration: int) -> float:
+        """``β_mix`` of DAgger iteration ``iteration ≥ 1``."""
+        return self.beta_mix * self.decay ** (iteration - 1)
+
+    def seeds(self, iteration: int) -> range:
+        """Rollout seeds of iteration ``iteration ≥ 1``."""
+        start = self.seed + (iteration - 1) * self.episodes
+        return range(start, start + self.episodes)
+
+
+@lru_cache(maxsize=4)
+def _learner(path: str) -> Any:
+    import torch
+
+    from training.policy import load_controller
+
+    torch.set_num_threads(1)
+    return load_controller(path)
+
+
+def rollout_shard(policy: str, distribution: EpisodeDistribution, seeds: range, beta_mix: float) -> list[EpisodeRecord]:
+    """Learner rollouts with expert labels on ``seeds`` (the job of one shard)."""
+    runner = shared_runner(distribution)
+    learner = _learner(policy)
+    return [
+        # The mixture generator depends on the seed only: the same episodes whatever the worker.
+        runner.run(
+            distribution.draw(seed),
+            learner,
+            label=True,
+            beta_mix=beta_mix,
+            mix_rng=np.random.default_rng([seed, 0xDA66E5]),
+        )
+        for seed in seeds
+    ]
+
+
+def _evaluate(path: str, config: DaggerConfig, expert_dir: Path, here: Path, jobs: dict[str, Any]) -> dict[str, Any]:
+    """Closed-loop metrics of the policy of one iteration and of the expert (computed once) on the validation seeds."""
+    seeds = range(config.eval_seed, config.eval_seed + config.eval_episodes)
+    shared = {"distribution": config.distribution, "seeds": seeds, "tag": "val",
+              "episodes_per_shard": config.episodes_per_shard, **jobs}  # fmt: skip
+    expert = run_controllers({EXPERT: EXPERT}, store_dir=expert_dir, **shared)[EXPERT]
+    policy = run_controllers({"policy": path}, store_dir=here / "eval", **shared)["policy"]
+    return {EXPERT: summarize(expert), "policy": summarize(policy)}
+
+
+def run_dagger(
+    demos: Demonstrations,
+    config: DaggerConfig,
+    out_dir: str | Path,
+    *,
+    policy_config: PolicyConfig | None = None,
+    bc_config: BCConfig | None = None,
+    init: str | Path | None = None,
+    backend: str = "process",
+    workers: int | None = None,
+    address: str | None = None,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Run (or resume) DAgger; returns one row of closed-loop metrics per iteration (0 = BC).
+
+    Args:
+        demos: The expert demonstrations (iteration 0's data).
+        config: The schedule.
+        out_dir: Where the iterations live.
+        policy_config: Architecture of the initial policy.
+        bc_config: Training hyper-parameters (``epochs`` for the initial BC; ``retrain_epochs`` after).
+        init: A checkpoint to start from instead of training the initial BC.
+        backend: Job backend of rollouts and evaluations.
+        workers: Processes.
+        address: Ray address.
+        progress: Progress bars.
+    """
+    out = Path(out_dir)
+    bc_config = bc_config or BCConfig()
+    jobs = {"backend": backend, "workers": workers, "address": address, "progress": progress}
+    data, rows = demos, []
+    policy: MLPPolicy | None = None
+    for iteration in range(config.iterations + 1):
+        here = out / f"iter{iteration}"
+        if iteration > 0:
+            assert policy is not None
+            previous = str((out / f"iter{iteration - 1}" / "policy.ts").resolve())
+            seeds = config.seeds(iteration)
+            blocks = [seeds[i : i + config.episodes_per_shard] for i in range(0, len(seeds), config.episodes_per_shard)]
+            work = [
+                Job(
+                    f"rollout{b:05d}",
+                    {
+                        "policy": previous,
+                        "distribution": config.distribution,
+                        "seeds": block,
+                        "beta_mix": config.mix(iteration),
+                    },
+                )
+                for b, block in enumerate(blocks)
+            ]
+            results = run_jobs(
+                rollout_shard,
+                work,
+                ResultStore(here / "rollouts"),
+                backend=backend,
+                workers=workers,
+                address=address,
+                progress=f"DAgger {iteration} rollouts" if progress else False,
+            )
+            records = [r for key in sorted(results) for r in results[key]]
+            meta = {"seeds": [[seeds.start, seeds.stop]], "sources": [f"dagger-iter{iteration}"]}
+            data = data.concat(Demonstrations.from_records(records, meta))
+        policy = _train(iteration, data, policy, here, config, policy_config, bc_config, init, progress)
+        row: dict[str, Any] = {
+            "iteration": iteration,
+            "beta_mix": config.mix(iteration) if iteration else 1.0,
+            "samples": len(data),
+        }
+        if config.eval_episodes:
+            summary = _evaluate(str((here / "policy.ts").resolve()), config, out / "eval_expert", here, jobs)
+            row.update({f"policy_{k}": v for k, v in summary["policy"].items()})
+            row.update({f"expert_{k}": v for k, v in summary[EXPERT].items()})
+        rows.append(row)
+        _write(out / "dagger.csv", rows)
+    return rows
+
+
+def _train(
+    iteration: int,
+    data: Demonstrations,
+    previous: MLPPolicy | None,
+    here: Path,
+    config: DaggerConfig,
+    policy_config: PolicyConfig | None,
+    bc_config: BCConfig,
+    init: str | Path | None,
+    progress: bool,
+) -> MLPPolicy:
+    """The policy of ``iteration``: loaded if finished, else trained (and saved to ``here``)."""
+    if (here / "policy.ts").exists() and (here / "done").exists():
+        return load_policy(here / "policy.pt")
+    if iteration == 0 and init is not None:
+        policy = load_policy(init)
+        here.mkdir(parents=True, exist_ok=True)
+        from training.policy import export_torchscript, save_policy
+
+        save_policy(policy, here / "policy.pt")
+        export_torchscript(policy, here / "policy.ts")
+    else:
+        cfg = bc_config if iteration == 0 else replace(bc_config, epochs=config.retrain_epochs)
+        meta = {
+            "trained_by": "bc" if iteration == 0 else f"dagger-{iteration}",
+            "bc": asdict(cfg),
+            "dagger": json.loads(json.dumps(asdict(config), default=str)),
+        }
+        policy = train_bc(
+            data,
+            policy_config=policy_config,
+            config=cfg,
+            out_dir=here,
+            init=previous,
+            meta=meta,
+            resume=True,
+            progress=progress,
+        ).policy
+    (here / "done").write_text("ok\n")
+    return policy
+
+
+def _write(path: Path, rows: list[dict[str, Any]]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fields = list(dict.fromkeys(k for row in rows for k in row))
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``hrc dagger``."""
+    policy_config, bc_config = configs_from_args(args)
+    config = DaggerConfig(
+        iterations=args.iterations,
+        episodes=args.episodes,
+        beta_mix=args.beta_mix,
+        decay=args.decay,
+        seed=args.rollout_seed,
+        eval_episodes=args.eval_episodes,
+        eval_seed=args.eval_seed,
+        episodes_per_shard=args.episodes_per_shard,
+        retrain_epochs=args.retrain_epochs,
+        distribution=distribution_from_args(args),
+    )
+    demos = load_demonstrations(args.dataset, root=args.root)
+    rows = run_dagger(
+        demos,
+        config,
+        args.out,
+        policy_config=policy_config,
+        bc_config=bc_config,
+        init=args.init,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+    )
+    keys = (
+        "iteration",
+        "beta_mix",
+        "samples",
+        "policy_success",
+        "policy_mean_distance_error",
+        "expert_success",
+        "expert_mean_distance_error",
+    )
+    for row in rows:
+        print(", ".join(f"{k}={row[k]:.4g}" if isinstance(row.get(k), float) else f"{k}={row.get(k)}" for k in keys))
+    print(f"final policy: {Path(args.out) / f'iter{config.iterations}' / 'policy.pt'}")
+    return 0
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    """Add the ``hrc dagger`` arguments to ``parser``."""
+    parser.add_argument("--dataset", default=DEFAULT_DATASET_ID, help="Minari dataset id or directory")
+    parser.add_argument("--root", default=None, help="Minari datasets directory (default $MINARI_DATASETS_PATH)")
+    parser.add_argument("--init", default=None, help="start from this checkpoint instead of training BC")
+    parser.add_argument("--out", default="results/dagger")
+    parser.add_argument("--iterations", type=int, default=4)
+    parser.add_argument("--episodes", type=int, default=50, help="learner rollouts per iteration")
+    parser.add_argument("--beta-mix", type=float, default=0.5, help="expert-action probability at iteration 1")
+    parser.add_argument("--decay", type=float, default=0.5, help="factor of beta-mix per iteration")
+    parser.add_argument("--rollout-seed", type=int, default=5_000_000)
+    parser.add_argument("--eval-episodes", type=int, default=50)
+    parser.add_argument("--eval-seed", type=int, default=6_000_000)
+    parser.add_argument("--episodes-per-shard", type=int, default=10)
+    parser.add_argument("--retrain-epochs", type=int, default=100)
+    add_training_arguments(parser)
+    add_distribution_arguments(parser)
+    add_backend_arguments(parser)
+    parser.set_defaults(func=main)

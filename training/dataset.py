@@ -1,0 +1,397 @@
+"""``hrc dataset``: expert demonstrations over randomised scenarios, as a Minari dataset.
+
+Generation is sharded: a shard is a fixed block of episode seeds and one job of :func:`hrc_env.runner.run_jobs`,
+which runs shards in a process pool (default), serially, or on Ray, and stores each finished shard at once in
+its own file of a work directory. A killed run therefore resumes where it stopped, with no episode lost or
+generated twice; the same seeds give the same data whatever the backend or the worker count (episodes depend
+only on their seed, see :mod:`training.episodes`). When every shard is done the episodes are assembled, in
+seed order, into a Minari dataset (HDF5 storage) that ``minari.load_dataset(dataset_id)`` reads offline from
+``$MINARI_DATASETS_PATH`` (or ``~/.minari/datasets``).
+
+Layout of one Minari episode of ``T`` steps: ``observations`` ``(T+1, n_obs)`` robot observations;
+``actions`` ``(T, 2)`` the executed robot actions (the expert's); ``rewards``, ``terminations``,
+``truncations``; ``infos`` with ``T+1`` rows (Minari's convention: row 0 belongs to ``reset``, row ``k+1`` to
+the step from ``observations[k]``): ``expert_action``, ``human_action``, ``alpha``, ``beta``,
+``solver_status`` (:data:`training.episodes.STATUS`, -1 in row 0), ``solver_iterations``, ``solver_time``,
+``solver_failed`` (the step's solve did not converge at the first try), ``fallback`` (the action is not a
+converged solve: the previous plan's next input, or an unrecovered iterate), ``expert_executed`` and
+``act_time``. Failed solves and fallbacks are flagged there, never dropped. Each episode's Minari ``seed`` is
+its episode seed and its ``options`` hold the scenario, α, β and the human model. The dataset metadata holds
+the generator's config (``hrc_generator``), the code version, the env id and version, and the seed range.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import json
+import os
+import subprocess
+import time
+import warnings
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hrc_env.registration import ENV_ID
+from hrc_env.runner import BACKENDS, Job, ResultStore, run_jobs
+from training.episodes import HUMANS, STATUS, EpisodeDistribution, EpisodeRecord, EpisodeRunner
+
+DEFAULT_DATASET_ID = "hrc/payload-carry/expert-v0"
+"""Minari id of the default demonstrations (``namespace/env/name-vN``)."""
+
+
+def env_version(env_id: str = ENV_ID) -> int:
+    """The version number of a Gymnasium id ``name-vN``."""
+    try:
+        return int(env_id.rsplit("-v", 1)[1])
+    except (IndexError, ValueError):
+        raise ValueError(f"env id must end in -vN, got {env_id!r}") from None
+
+
+def code_version() -> str:
+    """The package version, plus the git commit when run from a checkout (``unknown`` parts otherwise)."""
+    try:
+        version = importlib_metadata.version("hrc-game")
+    except importlib_metadata.PackageNotFoundError:
+        version = "unknown"
+    try:
+        root = Path(__file__).resolve().parent.parent
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5, check=True
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = "unknown"
+    return f"hrc-game {version} (git {commit})"
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """What to generate: the episodes (seed range and distribution) and the sharding.
+
+    Attributes:
+        dataset_id: Minari id ``namespace/env/name-vN``.
+        episodes: Number of episodes, in ``[1, 10⁷]``.
+        seed: First episode seed; episodes use seeds ``seed .. seed + episodes − 1``.
+        episodes_per_shard: Episodes per shard (one job, one file), in ``[1, inf)``; the last shard may be shorter.
+        distribution: Scenarios, weights, human models and episode length.
+    """
+
+    dataset_id: str = DEFAULT_DATASET_ID
+    episodes: int = 200
+    seed: int = 0
+    episodes_per_shard: int = 10
+    distribution: EpisodeDistribution = field(default_factory=EpisodeDistribution)
+
+    def __post_init__(self) -> None:
+        from minari.dataset.minari_dataset import parse_dataset_id
+
+        try:
+            parse_dataset_id(self.dataset_id)
+        except (ValueError, AssertionError) as error:
+            raise ValueError(f"dataset_id must look like 'namespace/env/name-v0', got {self.dataset_id!r}") from error
+        if not (isinstance(self.episodes, int) and 1 <= self.episodes <= 10**7):
+            raise ValueError(f"episodes must be an integer in [1, 10000000], got {self.episodes!r}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"seed must be an integer in [0, inf), got {self.seed!r}")
+        if not (isinstance(self.episodes_per_shard, int) and self.episodes_per_shard >= 1):
+            raise ValueError(f"episodes_per_shard must be an integer in [1, inf), got {self.episodes_per_shard!r}")
+
+    @property
+    def seeds(self) -> range:
+        """The episode seeds."""
+        return range(self.seed, self.seed + self.episodes)
+
+    def shards(self) -> list[range]:
+        """The seed blocks, one per shard."""
+        n = self.episodes_per_shard
+        return [self.seeds[i : i + n] for i in range(0, self.episodes, n)]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description (the dataset metadata's ``hrc_generator``)."""
+        out = asdict(self)
+        out["distribution"] = self.distribution.to_dict()
+        return out
+
+    def fingerprint(self) -> str:
+        """A hash of everything that determines the data (guards a work directory against mixed configs)."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+@lru_cache(maxsize=4)
+def shared_runner(distribution: EpisodeDistribution) -> EpisodeRunner:
+    """One runner (env and compiled expert) per worker process and distribution."""
+    return EpisodeRunner(distribution)
+
+
+def generate_shard(distribution: EpisodeDistribution, seeds: range) -> dict[str, Any]:
+    """Expert rollouts of ``seeds`` (the job of one shard): the records, their step count and wall time."""
+    runner = shared_runner(distribution)
+    start = time.perf_counter()
+    records = [runner.run(distribution.draw(seed)) for seed in seeds]
+    return {"records": records, "steps": sum(r.steps for r in records), "time": time.perf_counter() - start}
+
+
+@contextlib.contextmanager
+def datasets_root(root: str | Path | None) -> Iterator[None]:
+    """Point Minari at ``root`` (``$MINARI_DATASETS_PATH``) for the duration of the block."""
+    if root is None:
+        yield
+        return
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(Path(root).resolve())
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def _infos(record: EpisodeRecord) -> dict[str, np.ndarray]:
+    """Per-step extras with Minari's ``T+1`` rows (row 0 is the reset)."""
+    T = record.steps
+
+    def rows(values: np.ndarray, fill: Any) -> np.ndarray:
+        head = np.full((1, *values.shape[1:]), fill, dtype=values.dtype)
+        return np.concatenate([head, values])
+
+    status = record.solver_status
+    return {
+        "expert_action": rows(record.expert_actions, np.nan),
+        "human_action": rows(record.human_actions, 0.0),
+        "alpha": np.full(T + 1, record.spec.alpha, dtype=np.float32),
+        "beta": np.full(T + 1, record.spec.beta, dtype=np.float32),
+        "solver_status": rows(status, STATUS["none"]),
+        "solver_iterations": rows(record.solver_iterations, 0),
+        "solver_time": rows(record.solver_time, 0.0),
+        "solver_failed": rows(status >= STATUS["cold_restart"], False),
+        "fallback": rows(status >= STATUS["fallback"], False),
+        "expert_executed": rows(record.expert_executed, False),
+        "act_time": rows(record.act_time, 0.0),
+    }
+
+
+def episode_buffer(index: int, record: EpisodeRecord, max_obstacles: int) -> Any:
+    """One record as a Minari ``EpisodeBuffer``."""
+    from minari.data_collector import EpisodeBuffer
+
+    return EpisodeBuffer(
+        id=index,
+        seed=record.spec.seed,
+        options=record.spec.record(max_obstacles),
+        observations=record.observations,
+        actions=record.actions,
+        rewards=record.rewards,
+        terminations=record.terminations,
+        truncations=record.truncations,
+        infos=_infos(record),
+    )
+
+
+def write_minari(
+    records: list[EpisodeRecord], dataset_id: str, extra_metadata: dict[str, Any], *, description: str, force: bool
+) -> Any:
+    """Write ``records`` as the local Minari dataset ``dataset_id`` and return it (a ``MinariDataset``)."""
+    import minari
+
+    if dataset_id in minari.list_local_datasets():
+        if not force:
+            raise FileExistsError(f"dataset_id: the Minari dataset {dataset_id!r} exists; pass force=True (--force)")
+        minari.delete_dataset(dataset_id)
+    K = int(extra_metadata["hrc_max_obstacles"])
+    buffers = [episode_buffer(i, record, K) for i, record in enumerate(records)]
+    with warnings.catch_warnings():
+        # Minari nags about author e-mail and the like; the metadata that matters is in ``extra_metadata``.
+        warnings.filterwarnings("ignore", category=UserWarning, module="minari")
+        dataset = minari.create_dataset_from_buffers(
+            dataset_id=dataset_id,
+            buffer=buffers,
+            env=ENV_ID,
+            eval_env=ENV_ID,
+            algorithm_name="GNEExpert: receding-horizon non-normalized GNE (experts.expert)",
+            author="hrc-game developers",
+            code_permalink=extra_metadata["hrc_code_version"],
+            description=description,
+        )
+    dataset.storage.update_metadata(extra_metadata)
+    return dataset
+
+
+def generate(
+    config: DatasetConfig,
+    work_dir: str | Path,
+    *,
+    backend: str = "process",
+    workers: int | None = None,
+    address: str | None = None,
+    progress: bool = True,
+    force: bool = False,
+    root: str | Path | None = None,
+) -> dict[str, Any]:
+    """Generate (or resume) the shards in ``work_dir`` and assemble the Minari dataset.
+
+    Args:
+        config: What to generate.
+        work_dir: The shard store; re-running with the same ``work_dir`` resumes.
+        backend: ``"process"``, ``"serial"`` or ``"ray"``.
+        workers: Process count (default: one per core).
+        address: Ray cluster address (``None``: local Ray).
+        progress: Show a progress bar.
+        force: Overwrite an existing Minari dataset with the same id.
+        root: Minari datasets directory (default: ``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``).
+
+    Returns:
+        A report: the dataset, episode and step counts, solver flags and throughput.
+
+    Raises:
+        ValueError: ``work_dir`` holds shards of another config.
+        FileExistsError: the dataset exists and ``force`` is false.
+    """
+    work = Path(work_dir)
+    work.mkdir(parents=True, exist_ok=True)
+    stamp = work / "config.json"
+    described = {"fingerprint": config.fingerprint(), "config": config.to_dict()}
+    if stamp.exists() and json.loads(stamp.read_text())["fingerprint"] != described["fingerprint"]:
+        raise ValueError(f"work_dir {work} holds shards of a different config; use another work_dir or remove it")
+    stamp.write_text(json.dumps(described, indent=2, default=str))
+    jobs = [
+        Job(f"shard{i:06d}", {"distribution": config.distribution, "seeds": seeds})
+        for i, seeds in enumerate(config.shards())
+    ]
+    start = time.perf_counter()
+    store = ResultStore(work / "shards")
+    results = run_jobs(
+        generate_shard,
+        jobs,
+        store,
+        backend=backend,
+        workers=workers,
+        address=address,
+        progress="expert episodes (shards)" if progress else False,
+    )
+    wall = time.perf_counter() - start
+    records = [record for key in sorted(results) for record in results[key]["records"]]
+    report = _report(records, results, wall)
+    extra = {
+        "hrc_generator": json.dumps(config.to_dict(), default=str),
+        "hrc_code_version": code_version(),
+        "hrc_env_id": ENV_ID,
+        "hrc_env_version": env_version(),
+        "hrc_max_obstacles": config.distribution.config.max_obstacles,
+        "hrc_seeds": [config.seeds.start, config.seeds.stop],
+        "hrc_alpha_range": list(config.distribution.alpha_range),
+        "hrc_solver_flags": {k: report[k] for k in ("failed_steps", "fallback_steps", "unrecovered_steps")},
+    }
+    description = (
+        f"{config.episodes} receding-horizon GNE expert episodes of {ENV_ID} (seeds {config.seeds.start}.."
+        f"{config.seeds.stop - 1}); see training/dataset.py for the layout."
+    )
+    with datasets_root(root):
+        dataset = write_minari(records, config.dataset_id, extra, description=description, force=force)
+        report["path"] = str(Path(dataset.storage.data_path).parent)
+    report["dataset_id"] = config.dataset_id
+    return report
+
+
+def _report(records: list[EpisodeRecord], results: dict[str, Any], wall: float) -> dict[str, Any]:
+    status = np.concatenate([r.solver_status for r in records])
+    steps = int(status.size)
+    busy = sum(float(r["time"]) for r in results.values())
+    return {
+        "episodes": len(records),
+        "steps": steps,
+        "failed_steps": int((status >= STATUS["cold_restart"]).sum()),
+        "fallback_steps": int((status == STATUS["fallback"]).sum()),
+        "unrecovered_steps": int((status == STATUS["unrecovered"]).sum()),
+        "success_rate": float(np.mean([r.metrics["success"] for r in records])),
+        "steps_per_s_per_worker": steps / busy if busy > 0 else float("nan"),
+        "wall_time": wall,
+    }
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+def add_distribution_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments of an :class:`EpisodeDistribution` (shared by ``dataset``, ``dagger`` and ``evaluate``)."""
+    parser.add_argument("--obstacles", type=int, nargs=2, default=(0, 2), metavar=("MIN", "MAX"))
+    parser.add_argument("--alpha", type=float, nargs=2, default=(0.05, 0.5), metavar=("LOW", "HIGH"))
+    parser.add_argument("--alpha-set", type=float, nargs="+", default=(), help="draw α from these values instead")
+    parser.add_argument("--beta", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"), help="default: β = α")
+    parser.add_argument("--beta-set", type=float, nargs="+", default=())
+    parser.add_argument(
+        "--humans",
+        nargs="+",
+        default=["expert=0.5", "virtual_target=0.5"],
+        metavar="NAME=WEIGHT",
+        help=f"mix of human models, NAME in {HUMANS}",
+    )
+    parser.add_argument("--noise-std", type=float, default=None, help="virtual-target noise [m/s²] (default a_max/5)")
+    parser.add_argument("--max-steps", type=int, default=None, help="step budget per episode (default T_f/dt)")
+
+
+def distribution_from_args(args: argparse.Namespace, **overrides: Any) -> EpisodeDistribution:
+    """The :class:`EpisodeDistribution` of parsed :func:`add_distribution_arguments`."""
+    humans = []
+    for item in args.humans:
+        name, _, weight = item.partition("=")
+        try:
+            humans.append((name, float(weight or 1.0)))
+        except ValueError:
+            raise ValueError(f"--humans: expected NAME=WEIGHT, got {item!r}") from None
+    kwargs: dict[str, Any] = {
+        "obstacles": tuple(args.obstacles),
+        "alpha": tuple(args.alpha),
+        "alpha_set": tuple(args.alpha_set),
+        "beta": tuple(args.beta) if args.beta is not None else None,
+        "beta_set": tuple(args.beta_set),
+        "humans": tuple(humans),
+        "noise_std": args.noise_std,
+        "max_steps": args.max_steps,
+    }
+    kwargs.update(overrides)
+    return EpisodeDistribution(**kwargs)
+
+
+def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--backend``, ``--workers`` and ``--address``."""
+    parser.add_argument("--backend", choices=BACKENDS, default="process")
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    parser.add_argument("--address", default=None, help="Ray cluster address (default: a local ray.init())")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``hrc dataset``."""
+    config = DatasetConfig(
+        dataset_id=args.dataset_id,
+        episodes=args.episodes,
+        seed=args.seed,
+        episodes_per_shard=args.episodes_per_shard,
+        distribution=distribution_from_args(args),
+    )
+    work = args.work_dir or Path("results/datasets") / config.dataset_id.replace("/", "_")
+    report = generate(
+        config, work, backend=args.backend, workers=args.workers, address=args.address, force=args.force, root=args.root
+    )
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    """Add the ``hrc dataset`` arguments to ``parser``."""
+    parser.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=0, help="first episode seed (episodes use seed..seed+N-1)")
+    parser.add_argument("--episodes-per-shard", type=int, default=10)
+    parser.add_argument("--work-dir", default=None, help="shard store, for resuming (default results/datasets/ID)")
+    parser.add_argument("--root", default=None, help="Minari datasets directory (default $MINARI_DATASETS_PATH)")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing dataset with the same id")
+    add_distribution_arguments(parser)
+    add_backend_arguments(parser)
+    parser.set_defaults(func=main)

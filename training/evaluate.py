@@ -1,0 +1,299 @@
+"""``hrc evaluate``: closed-loop evaluation of learned policies side by side with the expert, on the same seeds.
+
+Every controller (the expert and each policy) drives the robot of ``hrc_env/PayloadCarry-v0`` on the same
+held-out episodes: a seed range that must not overlap the seeds a policy was trained on (checked against its
+metadata, and stated in the output). The table reports, per controller: the success rate (the payload is
+neither dropped nor driven into an obstacle) with its 95 % Wilson interval, the collision, drop and
+goal-reached rates, the mean and max distance error, the robot effort and the time per action (the policy's
+forward pass through its numpy ``act``, or the expert's solve).
+
+``--scenario3`` also runs the paper's scenario-3 Monte-Carlo table (SPEC §4: the noisy virtual-target human,
+one row per α) with each policy in place of the expert.
+
+Episodes run through :func:`hrc_env.runner.run_jobs`: parallel, resumable (one file per shard in the output
+directory), and the same whatever the worker count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hrc_env.runner import Job, ResultStore, run_jobs
+from training.dataset import add_backend_arguments, add_distribution_arguments, distribution_from_args, shared_runner
+from training.episodes import EpisodeDistribution
+
+EXPERT = "expert"
+DEFAULT_EVAL_SEED = 1_000_000
+"""First seed of the default held-out range (training data uses small seeds; DAgger uses 5·10⁶ and up)."""
+
+SCENARIO3_ALPHAS = (0.05, 0.1, 0.3, 0.5)
+
+
+try:  # the project's statistics module (shared with the paper reproduction)
+    from hrc_env.stats import wilson_interval
+except ImportError:  # pragma: no cover - only until hrc_env.stats is part of the installed tree
+
+    def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+        """The Wilson score interval of a binomial proportion (95 %: z = 1.96)."""
+        if n == 0:
+            return (math.nan, math.nan)
+        z = 1.959964 if confidence == 0.95 else float(__import__("scipy").stats.norm.ppf(0.5 + confidence / 2))
+        p = successes / n
+        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+        half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+        return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+@lru_cache(maxsize=8)
+def _controller(path: str) -> Any:
+    """The deployed policy of ``path``, loaded once per worker process and run on one thread."""
+    import torch
+
+    from training.policy import load_controller
+
+    torch.set_num_threads(1)
+    return load_controller(path)
+
+
+def evaluate_shard(controller: str, distribution: EpisodeDistribution, seeds: range) -> list[dict[str, Any]]:
+    """Per-episode rows of one controller (``"expert"`` or a policy path) on ``seeds``."""
+    runner = shared_runner(distribution)
+    robot = None if controller == EXPERT else _controller(controller)
+    rows = []
+    for seed in seeds:
+        spec = distribution.draw(seed)
+        record = runner.run(spec, robot, label=False)
+        rows.append(
+            {
+                "seed": seed,
+                "human": spec.human,
+                "alpha": spec.alpha,
+                "beta": spec.beta,
+                "n_obstacles": spec.scenario.n_obstacles,
+                **record.metrics,
+                "act_time_sum": float(record.act_time.sum()),
+                "act_time_max": float(record.act_time.max()),
+                "fallback_steps": int((record.solver_status >= 2).sum()) if robot is None else 0,
+            }
+        )
+    return rows
+
+
+def check_held_out(meta: dict[str, Any], seeds: range, where: str) -> None:
+    """Raise ``ValueError`` if ``seeds`` overlaps a training seed range of a policy's metadata."""
+    for start, stop in meta.get("train_seeds", []):
+        if seeds.start < stop and start < seeds.stop:
+            raise ValueError(
+                f"{where}: evaluation seeds [{seeds.start}, {seeds.stop}) overlap its training seeds "
+                f"[{start}, {stop}); choose a disjoint --seed"
+            )
+
+
+def run_controllers(
+    controllers: dict[str, str],
+    distribution: EpisodeDistribution,
+    seeds: range,
+    store_dir: str | Path,
+    *,
+    episodes_per_shard: int = 10,
+    backend: str = "process",
+    workers: int | None = None,
+    address: str | None = None,
+    progress: bool = True,
+    tag: str = "eval",
+) -> dict[str, list[dict[str, Any]]]:
+    """Per-episode rows of every controller (name → ``"expert"`` or a policy path) on the same ``seeds``."""
+    for name, path in controllers.items():
+        if path != EXPERT:
+            from training.policy import load_controller
+
+            check_held_out(load_controller(path).meta, seeds, f"policy {name!r} ({path})")
+    blocks = [seeds[i : i + episodes_per_shard] for i in range(0, len(seeds), episodes_per_shard)]
+    jobs = [
+        Job(f"{tag}_{name}_{b:05d}", {"controller": path, "distribution": distribution, "seeds": block})
+        for name, path in controllers.items()
+        for b, block in enumerate(blocks)
+    ]
+    results = run_jobs(
+        evaluate_shard,
+        jobs,
+        ResultStore(store_dir),
+        backend=backend,
+        workers=workers,
+        address=address,
+        progress=f"closed-loop {tag}" if progress else False,
+    )
+    return {name: [row for b in range(len(blocks)) for row in results[f"{tag}_{name}_{b:05d}"]] for name in controllers}
+
+
+def summarize(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """The table row of one controller."""
+    n = len(rows)
+    success = int(sum(r["success"] for r in rows))
+    low, high = wilson_interval(success, n)
+    col = {key: np.array([r[key] for r in rows], dtype=float) for key in rows[0] if not isinstance(rows[0][key], str)}
+    steps = col["steps"].sum()
+    return {
+        "episodes": n,
+        "success": success / n,
+        "success_low": low,
+        "success_high": high,
+        "collision": float(col["collided"].mean()),
+        "drop": float(col["dropped"].mean()),
+        "reached_goal": float(col["reached_goal"].mean()),
+        "mean_distance_error": float(col["mean_distance_error"].mean()),
+        "mean_max_distance_error": float(col["max_distance_error"].mean()),
+        "max_distance_error": float(col["max_distance_error"].max()),
+        "robot_effort": float(col["robot_effort"].mean()),
+        "robot_effort_std": float(col["robot_effort"].std()),
+        "time_per_action": float(col["act_time_sum"].sum() / steps) if steps else math.nan,
+        "time_per_action_max": float(col["act_time_max"].max()),
+    }
+
+
+def markdown_table(summary: dict[str, dict[str, float]]) -> str:
+    """The main evaluation table (one row per controller)."""
+    lines = [
+        "| controller | episodes | success [%] (95 % CI) | collision [%] | drop [%] | goal reached [%] | "
+        "mean dist. err. [m] | mean max dist. err. [m] | max dist. err. [m] | robot effort [m/s²] | time/action [µs] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, s in summary.items():
+        lines.append(
+            f"| {name} | {s['episodes']} | {100 * s['success']:.1f} ({100 * s['success_low']:.1f}–"
+            f"{100 * s['success_high']:.1f}) | {100 * s['collision']:.1f} | {100 * s['drop']:.1f} | "
+            f"{100 * s['reached_goal']:.1f} | {s['mean_distance_error']:.4f} | {s['mean_max_distance_error']:.4f} | "
+            f"{s['max_distance_error']:.3f} | {s['robot_effort']:.3f} | {1e6 * s['time_per_action']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def scenario3_table(summary: dict[tuple[str, float], dict[str, float]]) -> str:
+    """Scenario 3's Monte-Carlo table in the paper's form, one row per (controller, α).
+
+    Success is the paper's (collision-free); the drop column is there because a run that drops the payload
+    early ends before it can reach the obstacle and so counts as collision-free.
+    """
+    lines = [
+        "| controller | α | runs | success [%] (95 % CI) | drop [%] | mean dist. err. [m] | mean max dist. err. [m] | "
+        "mean robot effort [m/s²] | std robot effort [m/s²] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (name, alpha), s in summary.items():
+        lines.append(
+            f"| {name} | {alpha:g} | {s['episodes']} | {100 * s['collision_free']:.1f} ({100 * s['cf_low']:.1f}–"
+            f"{100 * s['cf_high']:.1f}) | {100 * s['drop']:.1f} | {s['mean_distance_error']:.3f} | "
+            f"{s['mean_max_distance_error']:.3f} | "
+            f"{s['robot_effort']:.3f} | {s['robot_effort_std']:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+def run_scenario3(
+    controllers: dict[str, str], runs: int, seed: int, out: Path, *, beta: float | None, **backend: Any
+) -> dict[tuple[str, float], dict[str, float]]:
+    """Scenario 3 (paper obstacle, noisy virtual-target human) for every α of the paper; success = collision-free."""
+    summary = {}
+    for alpha in SCENARIO3_ALPHAS:
+        distribution = EpisodeDistribution(
+            paper_scenario=3, alpha_set=(alpha,), beta_set=(beta,) if beta else (), humans=(("virtual_target", 1.0),)
+        )
+        rows = run_controllers(
+            controllers, distribution, range(seed, seed + runs), out / "jobs", tag=f"s3a{alpha:g}", **backend
+        )
+        for name, r in rows.items():
+            s = summarize(r)
+            free = int(sum(row["collision_free"] for row in r))
+            s["collision_free"] = free / len(r)
+            s["cf_low"], s["cf_high"] = wilson_interval(free, len(r))
+            summary[(name, alpha)] = s
+    return summary
+
+
+def _write_rows(path: Path, rows: dict[str, list[dict[str, Any]]]) -> None:
+    flat = [{"controller": name, **row} for name, r in rows.items() for row in r]
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(flat[0]))
+        writer.writeheader()
+        writer.writerows(flat)
+
+
+def _parse_policies(items: list[str]) -> dict[str, str]:
+    controllers = {EXPERT: EXPERT}
+    for i, item in enumerate(items):
+        name, sep, path = item.partition("=")
+        name, path = (name, path) if sep else (f"policy{i}" if len(items) > 1 else "policy", item)
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"--policy: no file at {path}")
+        controllers[name] = str(Path(path).resolve())
+    return controllers
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``hrc evaluate``."""
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    controllers = _parse_policies(args.policy)
+    backend = {"backend": args.backend, "workers": args.workers, "address": args.address}
+    distribution = distribution_from_args(args)
+    seeds = range(args.seed, args.seed + args.episodes)
+    rows = run_controllers(controllers, distribution, seeds, out / "jobs", **backend)
+    _write_rows(out / "episodes.csv", rows)
+    summary = {name: summarize(r) for name, r in rows.items()}
+    text = f"Held-out seeds {seeds.start}..{seeds.stop - 1} ({len(seeds)} episodes per controller).\n\n"
+    text += markdown_table(summary) + "\n"
+    expert = summary[EXPERT]
+    for name, s in summary.items():
+        if name != EXPERT:
+            ratio = s["success"] / expert["success"] if expert["success"] > 0 else math.nan
+            err = s["mean_distance_error"] / expert["mean_distance_error"]
+            speed = expert["time_per_action"] / s["time_per_action"]
+            text += (
+                f"\n{name}: success {100 * ratio:.1f} % of the expert's; mean distance error {err:.2f}× the "
+                f"expert's; {speed:.0f}× faster per action."
+            )
+    result: dict[str, Any] = {
+        "seeds": [seeds.start, seeds.stop],
+        "distribution": distribution.to_dict(),
+        "summary": summary,
+    }
+    if args.scenario3:
+        s3 = run_scenario3(
+            controllers, args.scenario3_runs, args.scenario3_seed, out, beta=args.scenario3_beta, **backend
+        )
+        text += f"\n\nScenario 3 (seeds {args.scenario3_seed}..{args.scenario3_seed + args.scenario3_runs - 1}):\n\n"
+        text += scenario3_table(s3) + "\n"
+        result["scenario3"] = [{"controller": n, "alpha": a, **s} for (n, a), s in s3.items()]
+    (out / "summary.json").write_text(json.dumps(result, indent=2, default=str))
+    (out / "summary.md").write_text(text + "\n")
+    print(text)
+    return 0
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    """Add the ``hrc evaluate`` arguments to ``parser``."""
+    parser.add_argument(
+        "--policy",
+        nargs="+",
+        default=[],
+        metavar="[NAME=]PATH",
+        help="policy checkpoints (.pt) or TorchScript exports (.ts); the expert always runs",
+    )
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="first held-out seed")
+    parser.add_argument("--out", default="results/evaluate")
+    parser.add_argument("--scenario3", action="store_true", help="also run the scenario-3 Monte-Carlo table")
+    parser.add_argument("--scenario3-runs", type=int, default=200)
+    parser.add_argument("--scenario3-seed", type=int, default=2_000_000)
+    parser.add_argument("--scenario3-beta", type=float, default=None, help="β of scenario 3 (default: β = α)")
+    add_distribution_arguments(parser)
+    add_backend_arguments(parser)
+    parser.set_defaults(func=main)

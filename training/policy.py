@@ -1,0 +1,317 @@
+"""The fast controller: an α-conditioned MLP on the robot's observation, its checkpoints and its deployment.
+
+:class:`MLPPolicy` maps the robot's observation (α and β included, so one network serves every α of its
+training range) to a normalized acceleration strictly inside the unit disc, through the radial squash
+``u = z·tanh(‖z‖)/‖z‖``. The input normalisation (mean and standard deviation of the training observations)
+is stored as buffers, so it travels with the weights. By default two groups of entries are left out: the
+own absolute position (the task is translation invariant: everything the expert uses is relative, so the
+policy should not learn where the data happened to be) and the fraction of the episode left (the
+receding-horizon expert ignores it).
+
+Deployment: :meth:`MLPPolicy.deployable` folds the feature selection and the normalisation into the first
+layer (one fewer op per layer on the critical path), :func:`export_torchscript` scripts and freezes it, and
+:class:`TorchPolicy` is the numpy ``act(obs)`` wrapper, the same protocol as the expert.
+
+Checkpoints (:func:`save_policy`, :func:`load_policy`) are plain ``torch.save`` dicts of tensors and JSON-like
+metadata (``weights_only`` loading), carrying the env id and version, the observation size, the α range and
+the seed ranges seen in training, so a policy for another env version or observation layout fails loudly.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import json
+import math
+import warnings
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from hrc_env.registration import ENV_ID
+
+FEATURES = {"own_position": (0, 1), "time_left": (-1,)}
+"""Observation entries that :attr:`PolicyConfig.exclude` can leave out, by name."""
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
+
+FORMAT = "hrc-policy-v1"
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Architecture of :class:`MLPPolicy`.
+
+    Attributes:
+        hidden: Hidden layer widths, each in ``[1, 4096]`` (at least one layer).
+        activation: One of :data:`ACTIVATIONS`.
+        exclude: Names in :data:`FEATURES` of observation entries the policy does not see.
+    """
+
+    hidden: tuple[int, ...] = (128, 128)
+    activation: str = "tanh"
+    exclude: tuple[str, ...] = ("own_position", "time_left")
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        object.__setattr__(self, "exclude", tuple(self.exclude))
+        if not self.hidden or any(not 1 <= h <= 4096 for h in self.hidden):
+            raise ValueError(f"hidden must be one or more widths in [1, 4096], got {self.hidden!r}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}")
+        for name in self.exclude:
+            if name not in FEATURES:
+                raise ValueError(f"exclude entries must be in {sorted(FEATURES)}, got {name!r}")
+
+
+def feature_index(obs_dim: int, exclude: tuple[str, ...]) -> list[int]:
+    """Indices of the observation entries the policy sees."""
+    dropped = {i % obs_dim for name in exclude for i in FEATURES[name]}
+    return [i for i in range(obs_dim) if i not in dropped]
+
+
+def disc_squash(z: torch.Tensor) -> torch.Tensor:
+    """Map ``R²`` onto the open unit disc radially: ``z·tanh(‖z‖)/‖z‖`` (smooth, identity-like near 0)."""
+    r = torch.sqrt((z * z).sum(dim=-1, keepdim=True) + 1e-12)
+    return z * (torch.tanh(r) / r)
+
+
+def _mlp(sizes: list[int], activation: str) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
+        layers.append(nn.Linear(n_in, n_out))
+        if i < len(sizes) - 2:
+            layers.append(ACTIVATIONS[activation]())
+    return nn.Sequential(*layers)
+
+
+class MLPPolicy(nn.Module):
+    """Observation ``(..., obs_dim)`` → normalized robot acceleration ``(..., 2)`` inside the unit disc.
+
+    Args:
+        obs_dim: Observation length (``16 + 4K``).
+        config: The architecture.
+        meta: Provenance carried into checkpoints (env id and version, α range, training seeds, ...).
+    """
+
+    index: torch.Tensor
+    mean: torch.Tensor
+    std: torch.Tensor
+
+    def __init__(self, obs_dim: int, config: PolicyConfig | None = None, meta: dict[str, Any] | None = None) -> None:
+        super().__init__()
+        self.config = config or PolicyConfig()
+        self.obs_dim = int(obs_dim)
+        self.meta: dict[str, Any] = dict(meta or {})
+        index = feature_index(self.obs_dim, self.config.exclude)
+        self.register_buffer("index", torch.tensor(index, dtype=torch.long))
+        self.register_buffer("mean", torch.zeros(len(index)))
+        self.register_buffer("std", torch.ones(len(index)))
+        self.net = _mlp([len(index), *self.config.hidden, 2], self.config.activation)
+
+    def set_normalization(self, observations: np.ndarray) -> None:
+        """Set the input statistics from training observations (constant entries keep unit scale)."""
+        x = torch.as_tensor(np.asarray(observations, dtype=np.float32))[:, self.index.cpu()]
+        std = x.std(dim=0)
+        self.mean.copy_(x.mean(dim=0))
+        self.std.copy_(torch.where(std > 1e-6, std, torch.ones_like(std)))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """The normalized action(s) for ``obs``."""
+        x = (torch.index_select(obs, -1, self.index) - self.mean) / self.std
+        return disc_squash(self.net(x))
+
+    def deployable(self) -> nn.Module:
+        """An equivalent module with selection and normalisation folded into the first layer (CPU, no grad)."""
+        layers = [m for m in self.net if isinstance(m, nn.Linear)]
+        first = layers[0]
+        weight = torch.zeros(first.out_features, self.obs_dim)
+        with torch.no_grad():
+            scaled = first.weight.detach().cpu() / self.std.cpu()
+            weight[:, self.index.cpu()] = scaled
+            bias = first.bias.detach().cpu() - scaled @ self.mean.cpu()
+            folded = nn.Linear(self.obs_dim, first.out_features)
+            folded.weight.copy_(weight)
+            folded.bias.copy_(bias)
+        modules = [folded] + [_copy_cpu(m) for m in list(self.net)[1:]]
+        deployed = _Deployed(nn.Sequential(*modules)).eval()
+        for parameter in deployed.parameters():
+            parameter.requires_grad_(False)
+        return deployed
+
+
+def _copy_cpu(module: nn.Module) -> nn.Module:
+    if isinstance(module, nn.Linear):
+        out = nn.Linear(module.in_features, module.out_features)
+        out.load_state_dict({k: v.detach().cpu() for k, v in module.state_dict().items()})
+        return out
+    return type(module)()
+
+
+class _Deployed(nn.Module):
+    """The folded MLP.
+
+    ``raw`` is the output before the squash: the numpy wrapper squashes two floats in Python, cheaper than five
+    more tensor ops for one observation.
+    """
+
+    def __init__(self, net: nn.Sequential) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return disc_squash(self.net(obs))
+
+    @torch.jit.export
+    def raw(self, obs: torch.Tensor) -> torch.Tensor:
+        """The network output before :func:`disc_squash`."""
+        return self.net(obs)
+
+
+@contextlib.contextmanager
+def _quiet_jit() -> Iterator[None]:
+    # torch >= 2.10 marks TorchScript deprecated; it is still the portable, Python-free deployment format the
+    # project promises (C++ ``torch::jit::load``), so the warnings are silenced here rather than in every caller.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torch\.jit")
+        yield
+
+
+def script(policy: MLPPolicy) -> torch.jit.ScriptModule:
+    """The deployable policy, scripted, frozen and optimised for inference (``forward`` and ``raw``)."""
+    with _quiet_jit():
+        return torch.jit.optimize_for_inference(torch.jit.script(policy.deployable()), other_methods=["raw"])
+
+
+# ---------------------------------------------------------------------------------------------- checkpoints
+def save_policy(policy: MLPPolicy, path: str | Path) -> Path:
+    """Write a checkpoint (weights, normalisation, architecture and metadata)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": FORMAT,
+        "obs_dim": policy.obs_dim,
+        "config": asdict(policy.config),
+        "meta": json.loads(json.dumps(policy.meta, default=str)),
+        "state_dict": {k: v.detach().cpu() for k, v in policy.state_dict().items()},
+    }
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(payload, tmp)
+    tmp.replace(path)  # atomic: a killed run leaves the previous checkpoint intact
+    return path
+
+
+def check_meta(meta: dict[str, Any], where: str, env_id: str, obs_dim: int | None) -> None:
+    """Raise ``ValueError`` if a policy's metadata does not fit ``env_id`` (and ``obs_dim``)."""
+    found = meta.get("env_id")
+    if found != env_id:
+        raise ValueError(f"{where}: the policy was trained for {found!r}, not {env_id!r} (another env or version)")
+    if obs_dim is not None and int(meta.get("obs_dim", -1)) != obs_dim:
+        raise ValueError(f"{where}: the policy takes {meta.get('obs_dim')} observation entries, this env has {obs_dim}")
+
+
+def load_policy(
+    path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None, device: str = "cpu"
+) -> MLPPolicy:
+    """Read a checkpoint of :func:`save_policy`.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not a policy checkpoint, or one for another env id/version or observation size.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"policy: no checkpoint at {path}")
+    try:
+        payload = torch.load(path, map_location=device, weights_only=True)
+    except Exception as error:  # torch raises several types for foreign files
+        raise ValueError(f"policy: {path} is not a policy checkpoint ({error})") from error
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise ValueError(f"policy: {path} is not a {FORMAT} checkpoint")
+    meta = dict(payload["meta"])
+    meta.setdefault("obs_dim", payload["obs_dim"])
+    check_meta(meta, f"policy {path}", env_id, obs_dim)
+    raw = payload["config"]
+    config = PolicyConfig(hidden=tuple(raw["hidden"]), activation=str(raw["activation"]), exclude=tuple(raw["exclude"]))
+    policy = MLPPolicy(payload["obs_dim"], config, meta)
+    policy.load_state_dict(payload["state_dict"])
+    return policy.to(device).eval()
+
+
+# ---------------------------------------------------------------------------------------------- deployment
+def export_torchscript(policy: MLPPolicy, path: str | Path) -> Path:
+    """Script, freeze and save the deployable policy; the metadata goes in the archive's ``meta.json``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    scripted = script(policy)
+    meta = dict(policy.meta, obs_dim=policy.obs_dim)
+    with _quiet_jit():
+        torch.jit.save(scripted, str(path), _extra_files={"meta.json": json.dumps(meta, default=str)})
+    return path
+
+
+def load_torchscript(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None) -> TorchPolicy:
+    """A :class:`TorchPolicy` around an exported TorchScript policy (metadata checked as in :func:`load_policy`)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"policy: no TorchScript file at {path}")
+    extra = {"meta.json": ""}
+    with _quiet_jit():
+        module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+    meta = json.loads(extra["meta.json"] or "{}")
+    check_meta(meta, f"policy {path}", env_id, obs_dim)
+    return TorchPolicy(module, int(meta["obs_dim"]), meta)
+
+
+def load_controller(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None) -> TorchPolicy:
+    """The deployable ``act(obs)`` of a checkpoint (``.pt``) or a TorchScript export (``.ts``/``.jit``)."""
+    if Path(path).suffix in (".ts", ".jit"):
+        return load_torchscript(path, env_id=env_id, obs_dim=obs_dim)
+    policy = load_policy(path, env_id=env_id, obs_dim=obs_dim)
+    return TorchPolicy(script(policy), policy.obs_dim, dict(policy.meta))
+
+
+class TorchPolicy:
+    """Numpy ``act(obs)`` around a torch policy module (eager or TorchScript), like the expert's protocol.
+
+    Args:
+        module: Maps a float32 ``(obs_dim,)`` or ``(B, obs_dim)`` tensor to actions.
+        obs_dim: Observation length.
+        meta: The policy's metadata.
+    """
+
+    def __init__(self, module: Any, obs_dim: int, meta: dict[str, Any] | None = None) -> None:
+        self.module = module
+        self.obs_dim = int(obs_dim)
+        self.meta = dict(meta or {})
+        self._raw = getattr(module, "raw", None)
+
+    def reset(self) -> None:
+        """Stateless: nothing to reset."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The normalized action ``(2,)`` (float64) for one observation."""
+        x = np.asarray(obs, dtype=np.float32)
+        if x.shape != (self.obs_dim,):
+            raise ValueError(f"obs must have shape ({self.obs_dim},) for this policy, got {x.shape}")
+        with torch.no_grad():
+            if self._raw is None:
+                return self.module(torch.from_numpy(x)).numpy().astype(np.float64)
+            z = self._raw(torch.from_numpy(x)).numpy()
+        zx, zy = float(z[0]), float(z[1])
+        r = math.sqrt(zx * zx + zy * zy + 1e-12)  # disc_squash on two floats
+        k = math.tanh(r) / r
+        return np.array((zx * k, zy * k))
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Actions ``(B, 2)`` for observations ``(B, obs_dim)``."""
+        x = np.ascontiguousarray(obs, dtype=np.float32)
+        if x.ndim != 2 or x.shape[1] != self.obs_dim:
+            raise ValueError(f"obs must have shape (B, {self.obs_dim}) for this policy, got {x.shape}")
+        with torch.no_grad():
+            return self.module(torch.from_numpy(x)).numpy()
