@@ -28,12 +28,12 @@ from hrc_env.config import TaskConfig
 from hrc_env.core import PayloadCore
 from hrc_env.episode import EpisodeParameters, ScenarioSource, WeightSpec
 from hrc_env.humans import HumanModel, Policy, make_human
-from hrc_env.observation import Situation, observation_space, state_space
+from hrc_env.observation import observation_space, state_space
 from hrc_env.payload_carry_v0 import action_space
-from hrc_env.rendering import Renderer
+from hrc_env.rendering import CoreRendering, Renderer
 
 
-class PayloadCarryRobotEnv(gym.Env):
+class PayloadCarryRobotEnv(CoreRendering, gym.Env):
     """Single-agent payload carrying: the robot learns, the human is a model (see the module docstring)."""
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}  # noqa: RUF012
@@ -85,25 +85,3 @@ class PayloadCarryRobotEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return obs[1], float(core.rewards[1]), core.terminated, core.truncated, info
-
-    def state(self) -> np.ndarray:
-        """The global state vector (see :mod:`hrc_env.observation`)."""
-        return self.core.state()
-
-    def situation(self) -> Situation:
-        """The exact physical situation (float64) for an expert."""
-        return self.core.situation()
-
-    def render(self) -> np.ndarray | None:
-        """Draw the current state (``rgb_array``: an ``(H, W, 3)`` uint8 frame)."""
-        if self.render_mode is None:
-            return None
-        if self._renderer is None:
-            self._renderer = Renderer(self.render_mode)
-        return self._renderer.draw(self.core)
-
-    def close(self) -> None:
-        """Close the renderer."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None

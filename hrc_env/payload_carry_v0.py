@@ -65,8 +65,8 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from hrc_env.config import AGENTS, TaskConfig
 from hrc_env.core import PayloadCore
 from hrc_env.episode import EpisodeParameters, ScenarioSource, WeightSpec
-from hrc_env.observation import Situation, observation_space, state_space
-from hrc_env.rendering import Renderer
+from hrc_env.observation import observation_space, state_space
+from hrc_env.rendering import CoreRendering, Renderer
 
 __all__ = ["PayloadCarryParallelEnv", "env", "parallel_env", "raw_env"]
 
@@ -78,7 +78,7 @@ def action_space() -> spaces.Box:
     return spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
 
 
-class PayloadCarryParallelEnv(ParallelEnv):
+class PayloadCarryParallelEnv(CoreRendering, ParallelEnv):
     """The parallel payload-carrying environment; see the module docstring for the full description."""
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -164,28 +164,6 @@ class PayloadCarryParallelEnv(ParallelEnv):
             {"human": cut, "robot": cut},
             {"human": info, "robot": dict(info)},
         )
-
-    def state(self) -> np.ndarray:
-        """The global state vector (see :mod:`hrc_env.observation`)."""
-        return self.core.state()
-
-    def situation(self) -> Situation:
-        """The exact physical situation (float64) for an expert."""
-        return self.core.situation()
-
-    def render(self) -> np.ndarray | None:
-        """Draw the current state (``rgb_array``: an ``(H, W, 3)`` uint8 frame)."""
-        if self.render_mode is None:
-            return None
-        if self._renderer is None:
-            self._renderer = Renderer(self.render_mode)
-        return self._renderer.draw(self.core)
-
-    def close(self) -> None:
-        """Close the renderer."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
 
 
 def parallel_env(**kwargs: Any) -> PayloadCarryParallelEnv:
