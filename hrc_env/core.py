@@ -207,7 +207,7 @@ class PayloadCore:
             "t": self.t,
         }
         if self.t > 0 and (self.terminated or self.truncated):
-            info["episode"] = episode_metrics(self.trajectory(), self.config.goal_tolerance)
+            info["episode"] = episode_metrics(self.trajectory(), self.config.goal_tolerance, self.config.drop_distance)
         return info
 
     def trajectory(self, label: str = "") -> Trajectory:

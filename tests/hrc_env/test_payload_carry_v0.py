@@ -148,7 +148,7 @@ def test_drop_terminates():
         if terms["robot"]:
             break
     assert infos["robot"]["dropped"] and abs(infos["robot"]["distance_error"]) > 0.5
-    assert not truncs["robot"] and "episode" in infos["robot"]
+    assert not truncs["robot"] and infos["robot"]["episode"]["dropped"] == 1.0
 
 
 def test_success_terminates_at_the_goal():
@@ -167,6 +167,7 @@ def test_truncation_at_episode_length():
         *_, truncs, infos = env.step({"human": np.zeros(2), "robot": np.zeros(2)})
         steps += 1
     assert steps == 100 and truncs["human"] and infos["human"]["episode"]["final_time"] == pytest.approx(10.0)
+    assert infos["human"]["episode"]["dropped"] == 0.0
 
 
 def test_reset_options_and_weight_ranges():
