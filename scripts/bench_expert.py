@@ -113,9 +113,9 @@ def _shift_blocks(vector: np.ndarray, blocks: list[tuple[int, int, int]]) -> np.
 
 def speed(records: list[dict[str, Any]], alpha: float, repeats: int) -> dict[str, np.ndarray]:
     """Re-solve each recorded warm step with the MCP solver and IPOPT (same states, same kind of warm start)."""
-    structure = build_game(10, 3, 10)
+    structure = records[0]["solution"].structure  # the expert sizes the game to the obstacles present
     solver = game_solver(structure.key)
-    reference = weighted_nlp(10, 3, 10)
+    reference = weighted_nlp(*structure.key)
     ipopt = _warm_ipopt(structure)
     N = structure.horizon
     primal_blocks = [(structure.z_layout.offsets[name][0], N, 2) for name in ("x1", "v1", "a1", "x2", "v2", "a2")]
