@@ -34,9 +34,9 @@ def plot_runs(
     """
     if not runs:
         raise ValueError("runs must hold at least one trajectory")
-    fig = Figure(figsize=(12, 6.5), dpi=110, layout="constrained")
+    fig = Figure(figsize=(13, 6.5), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
-    grid = fig.add_gridspec(3, 2, width_ratios=(1.25, 1))
+    grid = fig.add_gridspec(3, 2, width_ratios=(1.7, 1))
     ax_xy = fig.add_subplot(grid[:, 0])
     ax_v, ax_a, ax_d = (fig.add_subplot(grid[i, 1]) for i in range(3))
     colors = [f"C{i}" for i in range(len(runs))]
