@@ -47,7 +47,9 @@ def expert_times(episodes: int, seed: int) -> tuple[np.ndarray, int]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--policy", default=None, help="checkpoint (.pt); default: a fresh default-size policy")
+    parser.add_argument("--policy", default=None, help="checkpoint (.pt); default: a fresh policy of --hidden")
+    parser.add_argument("--hidden", type=int, nargs="+", default=[128, 128], help="widths of the fresh policy")
+    parser.add_argument("--no-expert", action="store_true", help="skip the expert's timing (policy speed only)")
     parser.add_argument("--calls", type=int, default=20000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--batches", type=int, nargs="+", default=[1024, 8192, 65536])
@@ -60,7 +62,7 @@ def main() -> None:
         policy = load_policy(args.policy)
     else:
         torch.manual_seed(0)
-        policy = MLPPolicy(28, PolicyConfig())
+        policy = MLPPolicy(28, PolicyConfig(hidden=tuple(args.hidden)))
         policy.set_normalization(np.random.default_rng(0).normal(size=(1000, 28)))
     policy.eval()
     scripted = script(policy)
@@ -85,6 +87,13 @@ def main() -> None:
                 seconds = per_call(lambda xb=xb: scripted(xb), max(3, 200_000 // batch), args.repeats)
             rows.append((f"TorchScript batch {batch}, {threads} thread(s)", f"{batch / seconds / 1e6:.2f} M actions/s"))
     torch.set_num_threads(1)
+    hidden = "×".join(str(h) for h in policy.config.hidden)
+    print(
+        f"Policy MLP {hidden} ({policy.config.activation}), torch {torch.__version__}, load average {os.getloadavg()}\n"
+    )
+    if args.no_expert:
+        _table(rows)
+        return
     times, episodes = expert_times(args.expert_episodes, args.seed)
     median, mean = float(np.median(times)), float(np.mean(times))
     rows += [
@@ -93,8 +102,10 @@ def main() -> None:
         ("speed-up of `act(obs)` over the expert (median)", f"{median / act:.0f}×"),
         ("speed-up of TorchScript forward over the expert (median)", f"{median / forward:.0f}×"),
     ]
-    hidden = "×".join(str(h) for h in policy.config.hidden)
-    print(f"Policy MLP {hidden} ({policy.config.activation}), torch {torch.__version__}\n")
+    _table(rows)
+
+
+def _table(rows: list[tuple[str, str]]) -> None:
     print("| measurement | value |\n|---|---|")
     for name, value in rows:
         print(f"| {name} | {value} |")

@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 
 from training.data import LABEL_FILTERS, Demonstrations, load_demonstrations
 from training.dataset import DEFAULT_DATASET_ID, code_version
-from training.policy import ACTIVATIONS, MLPPolicy, PolicyConfig, export_torchscript, save_policy
+from training.policy import ACTIVATIONS, MLPPolicy, PolicyConfig, check_margin, export_torchscript, save_policy
 from training.symmetry import PlanarAugmentation
 
 
@@ -36,6 +36,9 @@ class BCConfig:
         epochs: Maximum epochs, in ``[1, 10⁵]``.
         batch_size: Minibatch size, in ``[1, 10⁶]``.
         lr: Adam learning rate, in ``(0, 1)``.
+        lr_patience: Epochs without a validation improvement before the learning rate is multiplied by
+            ``lr_factor`` (``ReduceLROnPlateau``), in ``[0, inf)``; 0 keeps it constant.
+        lr_factor: The learning-rate decay factor, in ``(0, 1)``.
         weight_decay: Adam weight decay, in ``[0, 1)``.
         val_fraction: Fraction of episodes held out for validation, in ``[0, 1)`` (0: no early stopping).
         patience: Epochs without a validation improvement before stopping, in ``[1, inf)``.
@@ -45,11 +48,16 @@ class BCConfig:
         tensorboard: Also log to TensorBoard (needs the ``tensorboard`` package).
         augment: Train on randomly rotated and mirrored copies of each minibatch (the task's planar symmetry,
             :mod:`training.symmetry`); the input statistics are then those of the symmetrised data.
+        obstacle_margin: The obstacle margin δ [m] the saved policy (``policy.pt``, ``policy.ts``, the returned
+            policy) runs with, in ``[0, 1]`` (:mod:`training.policy`); training itself always sees the true
+            radii.
     """
 
     epochs: int = 300
     batch_size: int = 256
     lr: float = 1e-3
+    lr_patience: int = 10
+    lr_factor: float = 0.5
     weight_decay: float = 0.0
     val_fraction: float = 0.1
     patience: int = 30
@@ -58,14 +66,19 @@ class BCConfig:
     label_filter: str = "no_unrecovered"
     tensorboard: bool = False
     augment: bool = True
+    obstacle_margin: float = 0.0
 
     def __post_init__(self) -> None:
+        check_margin(self.obstacle_margin)
         _integer("epochs", self.epochs, 1, 10**5)
         _integer("batch_size", self.batch_size, 1, 10**6)
         _integer("patience", self.patience, 1, 10**9)
         _integer("seed", self.seed, 0, 2**63 - 1)
         if not (math.isfinite(self.lr) and 0 < self.lr < 1):
             raise ValueError(f"lr must be in (0, 1), got {self.lr!r}")
+        _integer("lr_patience", self.lr_patience, 0, 10**9)
+        if not (math.isfinite(self.lr_factor) and 0 < self.lr_factor < 1):
+            raise ValueError(f"lr_factor must be in (0, 1), got {self.lr_factor!r}")
         if not (math.isfinite(self.weight_decay) and 0 <= self.weight_decay < 1):
             raise ValueError(f"weight_decay must be in [0, 1), got {self.weight_decay!r}")
         if not 0 <= self.val_fraction < 1:
@@ -128,7 +141,7 @@ class _Logger:
 
     def __init__(self, out: Path | None, tensorboard: bool, append: bool) -> None:
         self.path = out / "log.csv" if out is not None else None
-        self.fields = ["epoch", "train_loss", "val_loss", "best_val_loss", "seconds"]
+        self.fields = ["epoch", "train_loss", "val_loss", "best_val_loss", "seconds", "lr"]
         if self.path is not None and not (append and self.path.exists()):
             with open(self.path, "w", newline="") as handle:
                 csv.DictWriter(handle, self.fields).writeheader()
@@ -188,6 +201,18 @@ def train_bc(
     augment = PlanarAugmentation(data.obs_dim) if config.augment else None
     policy = _initial_policy(data, train, init, policy_config, meta, config.seed, augment).to(device)
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    scheduler = (
+        torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer,
+            factor=config.lr_factor,
+            patience=config.lr_patience,
+            threshold=1e-9,
+            threshold_mode="abs",
+            min_lr=config.lr * 1e-3,
+        )
+        if config.lr_patience
+        else None
+    )
     generator = torch.Generator().manual_seed(config.seed)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
@@ -199,6 +224,8 @@ def train_bc(
         state = torch.load(out / "last.pt", map_location=device, weights_only=True)
         policy.load_state_dict(state["policy"])
         optimizer.load_state_dict(state["optimizer"])
+        if scheduler is not None and state.get("scheduler") is not None:
+            scheduler.load_state_dict(state["scheduler"])
         generator.set_state(state["generator"])
         best_state, start_epoch = state["best_state"], state["epoch"]
         result.history, result.best_epoch, result.best_loss = state["history"], state["best_epoch"], state["best_loss"]
@@ -211,16 +238,19 @@ def train_bc(
             tic = time.perf_counter()
             train_loss = _epoch(policy, optimizer, x, y, config.batch_size, generator, augment)
             val_loss = _loss(policy, xv, yv, 8192) if len(xv) else train_loss
+            if scheduler is not None:
+                scheduler.step(val_loss)
             if val_loss < result.best_loss - 1e-9:
                 result.best_loss, result.best_epoch, best_state = val_loss, epoch + 1, _copy(policy)
                 if out is not None:
-                    _save_best(policy, best_state, out)
+                    _save_best(policy, best_state, out, config.obstacle_margin)
             row = {
                 "epoch": epoch + 1,
                 "train_loss": train_loss,
                 "val_loss": val_loss,
                 "best_val_loss": result.best_loss,
                 "seconds": time.perf_counter() - tic,
+                "lr": optimizer.param_groups[0]["lr"],
             }
             result.history.append(row)
             logger.write(row)
@@ -229,6 +259,7 @@ def train_bc(
                 state = {
                     "policy": policy.state_dict(),
                     "optimizer": optimizer.state_dict(),
+                    "scheduler": scheduler.state_dict() if scheduler is not None else None,
                     "generator": generator.get_state(),
                     "best_state": best_state,
                     "epoch": epoch + 1,
@@ -243,9 +274,10 @@ def train_bc(
         bar.close()
         logger.close()
     policy.load_state_dict(best_state)
+    policy.obstacle_margin = config.obstacle_margin
     result.policy = policy.cpu().eval()
     if out is not None:
-        result.checkpoint = _save_best(result.policy, result.policy.state_dict(), out)
+        result.checkpoint = _save_best(result.policy, result.policy.state_dict(), out, config.obstacle_margin)
     return result
 
 
@@ -310,8 +342,8 @@ def _epoch(
     return total / max(1, len(x))
 
 
-def _save_best(policy: MLPPolicy, state: dict[str, torch.Tensor], out: Path) -> Path:
-    best = MLPPolicy(policy.obs_dim, policy.config, policy.meta)
+def _save_best(policy: MLPPolicy, state: dict[str, torch.Tensor], out: Path, margin: float) -> Path:
+    best = MLPPolicy(policy.obs_dim, policy.config, policy.meta, obstacle_margin=margin)
     best.load_state_dict({k: v.detach().cpu() for k, v in state.items()})
     path = save_policy(best, out / "policy.pt")
     export_torchscript(best.eval(), out / "policy.ts")
@@ -326,6 +358,8 @@ def add_training_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=300)
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--lr-patience", type=int, default=10, help="plateau epochs before the lr decays (0: never)")
+    parser.add_argument("--lr-factor", type=float, default=0.5, help="lr decay factor on a plateau")
     parser.add_argument("--weight-decay", type=float, default=0.0)
     parser.add_argument("--val-fraction", type=float, default=0.1)
     parser.add_argument("--patience", type=int, default=30)
@@ -334,6 +368,12 @@ def add_training_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--label-filter", choices=LABEL_FILTERS, default="no_unrecovered")
     parser.add_argument("--tensorboard", action="store_true", help="also log to TensorBoard (needs tensorboard)")
     parser.add_argument("--no-augment", action="store_true", help="no random rotations/reflections of minibatches")
+    parser.add_argument(
+        "--obstacle-margin",
+        type=float,
+        default=0.0,
+        help="obstacle margin [m] the saved policy runs with (radii it sees are inflated by it; training: none)",
+    )
     parser.add_argument(
         "--threads",
         type=int,
@@ -352,6 +392,8 @@ def configs_from_args(args: argparse.Namespace) -> tuple[PolicyConfig, BCConfig]
         epochs=args.epochs,
         batch_size=args.batch_size,
         lr=args.lr,
+        lr_patience=args.lr_patience,
+        lr_factor=args.lr_factor,
         weight_decay=args.weight_decay,
         val_fraction=args.val_fraction,
         patience=args.patience,
@@ -360,6 +402,7 @@ def configs_from_args(args: argparse.Namespace) -> tuple[PolicyConfig, BCConfig]
         label_filter=args.label_filter,
         tensorboard=args.tensorboard,
         augment=not args.no_augment,
+        obstacle_margin=args.obstacle_margin,
     )
     return policy, bc
 

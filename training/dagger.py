@@ -5,8 +5,11 @@ the current policy mixed with the expert (each step executes the expert's action
 ``β_mix,i = beta_mix · decay^(i−1)``, a decaying schedule), the expert labels every visited state from the
 exact env state (one warm-started game solve per step, shared with the expert human when there is one),
 the labels are aggregated with everything so far, and the policy is retrained (warm-started from the
-previous one, normalisation kept). After each iteration the policy is evaluated in closed loop on a fixed
-validation seed range next to the expert, and a row goes to ``dagger.csv``.
+previous one, normalisation kept). Rollouts and evaluations run the exported policy, so with an obstacle
+margin (``--obstacle-margin``, :mod:`training.policy`) the learner visits the states of the margined policy it
+will be deployed as, while its labels stay the expert's for the true obstacles. After each iteration the
+policy is evaluated in closed loop on a fixed validation seed range next to the expert, and a row goes to
+``dagger.csv``.
 
 Every iteration lives in ``OUT/iterN/`` (``policy.pt``, ``policy.ts``, rollout and evaluation shards), and
 each piece is skipped when already there, so a killed run resumes where it stopped. Rollout seeds
@@ -56,6 +59,8 @@ class DaggerConfig:
         eval_seed: First validation seed.
         episodes_per_shard: Episodes per parallel job.
         retrain_epochs: Epochs of each retraining (the BC config's ``epochs`` for the initial BC).
+        repeat: How many times each labelled learner state is aggregated, in ``[1, 1000]`` (the learner's states
+            are otherwise a few percent of a large demonstration set, and most of its loss).
         distribution: Where the rollouts and validation episodes come from.
     """
 
@@ -68,6 +73,7 @@ class DaggerConfig:
     eval_seed: int = 6_000_000
     episodes_per_shard: int = 10
     retrain_epochs: int = 100
+    repeat: int = 1
     distribution: EpisodeDistribution = field(default_factory=EpisodeDistribution)
 
     def __post_init__(self) -> None:
@@ -77,6 +83,7 @@ class DaggerConfig:
             ("eval_episodes", 0, 10**6),
             ("episodes_per_shard", 1, 10**6),
             ("retrain_epochs", 1, 10**5),
+            ("repeat", 1, 1000),
             ("seed", 0, 2**62),
             ("eval_seed", 0, 2**62),
         ):
@@ -201,7 +208,7 @@ def run_dagger(
             )
             records = [r for key in sorted(results) for r in results[key]]
             meta = {"seeds": [[seeds.start, seeds.stop]], "sources": [f"dagger-iter{iteration}"]}
-            data = data.concat(Demonstrations.from_records(records, meta))
+            data = data.concat(Demonstrations.from_records(records, meta).repeat(config.repeat))
         policy = _train(iteration, data, policy, here, config, policy_config, bc_config, init, progress)
         row: dict[str, Any] = {
             "iteration": iteration,
@@ -232,7 +239,8 @@ def _train(
     if (here / "policy.ts").exists() and (here / "done").exists():
         return load_policy(here / "policy.pt")
     if iteration == 0 and init is not None:
-        policy = load_policy(init)
+        # the whole run deploys with the BC config's obstacle margin, the initial policy included
+        policy = load_policy(init, obstacle_margin=bc_config.obstacle_margin)
         here.mkdir(parents=True, exist_ok=True)
         from training.policy import export_torchscript, save_policy
 
@@ -281,6 +289,7 @@ def main(args: argparse.Namespace) -> int:
         eval_seed=args.eval_seed,
         episodes_per_shard=args.episodes_per_shard,
         retrain_epochs=args.retrain_epochs,
+        repeat=args.repeat,
         distribution=distribution_from_args(args),
     )
     demos = load_demonstrations(args.dataset, root=args.root)
@@ -325,6 +334,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--eval-seed", type=int, default=6_000_000)
     parser.add_argument("--episodes-per-shard", type=int, default=10)
     parser.add_argument("--retrain-epochs", type=int, default=100)
+    parser.add_argument("--repeat", type=int, default=1, help="times each labelled learner state is aggregated")
     add_training_arguments(parser)
     add_distribution_arguments(parser)
     add_backend_arguments(parser)

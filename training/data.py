@@ -99,6 +99,20 @@ class Demonstrations:
             meta,
         )
 
+    def repeat(self, times: int) -> Demonstrations:
+        """Every row ``times`` times (over-weighting a source when aggregated; episodes stay whole in a split)."""
+        if not (isinstance(times, int) and times >= 1):
+            raise ValueError(f"times must be an integer in [1, inf), got {times!r}")
+        if times == 1:
+            return self
+        return Demonstrations(
+            np.tile(self.observations, (times, 1)),
+            np.tile(self.actions, (times, 1)),
+            np.tile(self.episodes, times),
+            np.tile(self.status, times),
+            dict(self.meta),
+        )
+
     def split(self, val_fraction: float, seed: int) -> tuple[Demonstrations, Demonstrations]:
         """Split by episode (never inside one: consecutive states are nearly equal) into train and validation."""
         unique = np.unique(self.episodes)

@@ -26,6 +26,7 @@ import argparse
 import contextlib
 import hashlib
 import json
+import math
 import os
 import subprocess
 import time
@@ -131,11 +132,20 @@ def shared_runner(distribution: EpisodeDistribution) -> EpisodeRunner:
 
 
 def generate_shard(distribution: EpisodeDistribution, seeds: range) -> dict[str, Any]:
-    """Expert rollouts of ``seeds`` (the job of one shard): the records, their step count and wall time."""
+    """Expert rollouts of ``seeds`` (the job of one shard): the records, their step count, wall and CPU time.
+
+    The CPU time (of this process) is what the throughput per core is computed from: on a shared machine the
+    wall time also counts the time the worker waited for a core.
+    """
     runner = shared_runner(distribution)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     records = [runner.run(distribution.draw(seed)) for seed in seeds]
-    return {"records": records, "steps": sum(r.steps for r in records), "time": time.perf_counter() - start}
+    return {
+        "records": records,
+        "steps": sum(r.steps for r in records),
+        "time": time.perf_counter() - start,
+        "cpu_time": time.process_time() - cpu,
+    }
 
 
 @contextlib.contextmanager
@@ -305,6 +315,7 @@ def _report(records: list[EpisodeRecord], results: dict[str, Any], wall: float) 
     status = np.concatenate([r.solver_status for r in records])
     steps = int(status.size)
     busy = sum(float(r["time"]) for r in results.values())
+    cpu = sum(float(r.get("cpu_time", math.nan)) for r in results.values())  # shards stored before had no CPU time
     return {
         "episodes": len(records),
         "steps": steps,
@@ -313,6 +324,7 @@ def _report(records: list[EpisodeRecord], results: dict[str, Any], wall: float) 
         "unrecovered_steps": int((status == STATUS["unrecovered"]).sum()),
         "success_rate": float(np.mean([r.metrics["success"] for r in records])),
         "steps_per_s_per_worker": steps / busy if busy > 0 else float("nan"),
+        "steps_per_cpu_s": steps / cpu if cpu > 0 else float("nan"),
         "wall_time": wall,
     }
 

@@ -52,21 +52,23 @@ except ImportError:  # pragma: no cover - only until hrc_env.stats is part of th
         return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-@lru_cache(maxsize=8)
-def _controller(path: str) -> Any:
-    """The deployed policy of ``path``, loaded once per worker process and run on one thread."""
+@lru_cache(maxsize=16)
+def _controller(path: str, margin: float | None = None) -> Any:
+    """The deployed policy of ``path`` (with obstacle margin ``margin``), loaded once per process, one thread."""
     import torch
 
     from training.policy import load_controller
 
     torch.set_num_threads(1)
-    return load_controller(path)
+    return load_controller(path, obstacle_margin=margin)
 
 
-def evaluate_shard(controller: str, distribution: EpisodeDistribution, seeds: range) -> list[dict[str, Any]]:
-    """Per-episode rows of one controller (``"expert"`` or a policy path) on ``seeds``."""
+def evaluate_shard(
+    controller: str, distribution: EpisodeDistribution, seeds: range, margin: float | None = None
+) -> list[dict[str, Any]]:
+    """Per-episode rows of one controller (``"expert"`` or a policy path, with ``margin``) on ``seeds``."""
     runner = shared_runner(distribution)
-    robot = None if controller == EXPERT else _controller(controller)
+    robot = None if controller == EXPERT else _controller(controller, margin)
     rows = []
     for seed in seeds:
         spec = distribution.draw(seed)
@@ -109,16 +111,26 @@ def run_controllers(
     address: str | None = None,
     progress: bool = True,
     tag: str = "eval",
+    margins: dict[str, float] | None = None,
 ) -> dict[str, list[dict[str, Any]]]:
-    """Per-episode rows of every controller (name → ``"expert"`` or a policy path) on the same ``seeds``."""
+    """Per-episode rows of every controller (name → ``"expert"`` or a policy path) on the same ``seeds``.
+
+    ``margins`` maps controller names to the obstacle margin their policy runs with (default: its own).
+    """
+    margins = margins or {}
     for name, path in controllers.items():
         if path != EXPERT:
             from training.policy import load_controller
 
-            check_held_out(load_controller(path).meta, seeds, f"policy {name!r} ({path})")
+            check_held_out(
+                load_controller(path, obstacle_margin=margins.get(name)).meta, seeds, f"policy {name!r} ({path})"
+            )
     blocks = [seeds[i : i + episodes_per_shard] for i in range(0, len(seeds), episodes_per_shard)]
     jobs = [
-        Job(f"{tag}_{name}_{b:05d}", {"controller": path, "distribution": distribution, "seeds": block})
+        Job(
+            f"{tag}_{name}_{b:05d}",
+            {"controller": path, "distribution": distribution, "seeds": block, "margin": margins.get(name)},
+        )
         for name, path in controllers.items()
         for b, block in enumerate(blocks)
     ]
@@ -237,15 +249,33 @@ def _parse_policies(items: list[str]) -> dict[str, str]:
     return controllers
 
 
+def _with_margins(controllers: dict[str, str], values: list[float]) -> tuple[dict[str, str], dict[str, float]]:
+    """Every policy once per obstacle margin in ``values`` (named ``NAME_mδ``); no values: as given."""
+    if not values:
+        return controllers, {}
+    out, margins = {EXPERT: EXPERT}, {}
+    for name, path in controllers.items():
+        if path == EXPERT:
+            continue
+        if Path(path).suffix != ".pt":
+            raise ValueError(
+                f"--obstacle-margin needs .pt checkpoints (a TorchScript export has its margin built in): {path}"
+            )
+        for value in values:
+            out[f"{name}_m{value:g}"] = path
+            margins[f"{name}_m{value:g}"] = float(value)
+    return out, margins
+
+
 def main(args: argparse.Namespace) -> int:
     """Run ``hrc evaluate``."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    controllers = _parse_policies(args.policy)
+    controllers, margins = _with_margins(_parse_policies(args.policy), args.obstacle_margin)
     backend = {"backend": args.backend, "workers": args.workers, "address": args.address}
     distribution = distribution_from_args(args)
     seeds = range(args.seed, args.seed + args.episodes)
-    rows = run_controllers(controllers, distribution, seeds, out / "jobs", **backend)
+    rows = run_controllers(controllers, distribution, seeds, out / "jobs", margins=margins, **backend)
     _write_rows(out / "episodes.csv", rows)
     summary = {name: summarize(r) for name, r in rows.items()}
     text = f"Held-out seeds {seeds.start}..{seeds.stop - 1} ({len(seeds)} episodes per controller).\n\n"
@@ -286,6 +316,14 @@ def register(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="[NAME=]PATH",
         help="policy checkpoints (.pt) or TorchScript exports (.ts); the expert always runs",
+    )
+    parser.add_argument(
+        "--obstacle-margin",
+        type=float,
+        nargs="+",
+        default=[],
+        metavar="DELTA",
+        help="run every policy (.pt) with each of these obstacle margins [m] (default: the checkpoint's own)",
     )
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="first held-out seed")

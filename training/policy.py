@@ -8,6 +8,13 @@ own absolute position (the task is translation invariant: everything the expert 
 policy should not learn where the data happened to be) and the fraction of the episode left (the
 receding-horizon expert ignores it).
 
+Obstacle margin (optional, deployment only): the expert's plans run with the payload close to the boundary
+of its obstacle constraints, where a small imitation error penetrates. :attr:`MLPPolicy.obstacle_margin` δ
+makes the policy act as if every present obstacle's radius were larger by δ (the radius entries are input
+features and training radii span a range, so this stays near what the network has seen). Training always
+uses δ = 0; δ is chosen afterwards in closed loop on validation seeds (``hrc evaluate --obstacle-margin``).
+It is linear in the input, so the deployable policy folds it into the first layer at no inference cost.
+
 Deployment: :meth:`MLPPolicy.deployable` folds the feature selection and the normalisation into the first
 layer (one fewer op per layer on the critical path), :func:`export_torchscript` scripts and freezes it, and
 :class:`TorchPolicy` is the numpy ``act(obs)`` wrapper, the same protocol as the expert.
@@ -33,6 +40,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from hrc_env.observation import N_FIXED
 from hrc_env.registration import ENV_ID
 
 FEATURES = {"own_position": (0, 1), "time_left": (-1,)}
@@ -75,6 +83,22 @@ def feature_index(obs_dim: int, exclude: tuple[str, ...]) -> list[int]:
     return [i for i in range(obs_dim) if i not in dropped]
 
 
+def obstacle_slots(obs_dim: int) -> tuple[list[int], list[int]]:
+    """Indices of the obstacle radius entries and of their presence flags, ``(radii, flags)``."""
+    K, rest = divmod(obs_dim - N_FIXED - 3, 4)
+    if rest or K < 0:
+        raise ValueError(f"obs_dim must be 16 + 4K, got {obs_dim}")
+    return [N_FIXED + 4 * j + 2 for j in range(K)], [N_FIXED + 4 * j + 3 for j in range(K)]
+
+
+def check_margin(margin: float) -> float:
+    """``margin`` as a float in ``[0, 1]`` m (``ValueError`` otherwise)."""
+    margin = float(margin)
+    if not (math.isfinite(margin) and 0.0 <= margin <= 1.0):
+        raise ValueError(f"obstacle_margin must be in [0, 1] m, got {margin!r}")
+    return margin
+
+
 def disc_squash(z: torch.Tensor) -> torch.Tensor:
     """Map ``R²`` onto the open unit disc radially: ``z·tanh(‖z‖)/‖z‖`` (smooth, identity-like near 0)."""
     r = torch.sqrt((z * z).sum(dim=-1, keepdim=True) + 1e-12)
@@ -97,17 +121,26 @@ class MLPPolicy(nn.Module):
         obs_dim: Observation length (``16 + 4K``).
         config: The architecture.
         meta: Provenance carried into checkpoints (env id and version, α range, training seeds, ...).
+        obstacle_margin: δ [m] added to the radius of every present obstacle the policy sees (see the module).
     """
 
     index: torch.Tensor
     mean: torch.Tensor
     std: torch.Tensor
 
-    def __init__(self, obs_dim: int, config: PolicyConfig | None = None, meta: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        obs_dim: int,
+        config: PolicyConfig | None = None,
+        meta: dict[str, Any] | None = None,
+        obstacle_margin: float = 0.0,
+    ) -> None:
         super().__init__()
         self.config = config or PolicyConfig()
         self.obs_dim = int(obs_dim)
         self.meta: dict[str, Any] = dict(meta or {})
+        self.obstacle_margin = check_margin(obstacle_margin)
+        self._radii, self._flags = obstacle_slots(self.obs_dim)
         index = feature_index(self.obs_dim, self.config.exclude)
         self.register_buffer("index", torch.tensor(index, dtype=torch.long))
         self.register_buffer("mean", torch.zeros(len(index)))
@@ -123,6 +156,9 @@ class MLPPolicy(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """The normalized action(s) for ``obs``."""
+        if self.obstacle_margin:
+            obs = obs.clone()
+            obs[..., self._radii] += self.obstacle_margin * obs[..., self._flags]
         x = (torch.index_select(obs, -1, self.index) - self.mean) / self.std
         return disc_squash(self.net(x))
 
@@ -134,6 +170,8 @@ class MLPPolicy(nn.Module):
         with torch.no_grad():
             scaled = first.weight.detach().cpu() / self.std.cpu()
             weight[:, self.index.cpu()] = scaled
+            # radius_j + δ·present_j enters linearly: fold δ into the presence flags' columns
+            weight[:, self._flags] += self.obstacle_margin * weight[:, self._radii]
             bias = first.bias.detach().cpu() - scaled @ self.mean.cpu()
             folded = nn.Linear(self.obs_dim, first.out_features)
             folded.weight.copy_(weight)
@@ -197,6 +235,7 @@ def save_policy(policy: MLPPolicy, path: str | Path) -> Path:
         "format": FORMAT,
         "obs_dim": policy.obs_dim,
         "config": asdict(policy.config),
+        "obstacle_margin": policy.obstacle_margin,
         "meta": json.loads(json.dumps(policy.meta, default=str)),
         "state_dict": {k: v.detach().cpu() for k, v in policy.state_dict().items()},
     }
@@ -216,9 +255,14 @@ def check_meta(meta: dict[str, Any], where: str, env_id: str, obs_dim: int | Non
 
 
 def load_policy(
-    path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None, device: str = "cpu"
+    path: str | Path,
+    *,
+    env_id: str = ENV_ID,
+    obs_dim: int | None = None,
+    device: str = "cpu",
+    obstacle_margin: float | None = None,
 ) -> MLPPolicy:
-    """Read a checkpoint of :func:`save_policy`.
+    """Read a checkpoint of :func:`save_policy` (``obstacle_margin``: override the stored margin).
 
     Raises:
         FileNotFoundError: no such file.
@@ -238,7 +282,8 @@ def load_policy(
     check_meta(meta, f"policy {path}", env_id, obs_dim)
     raw = payload["config"]
     config = PolicyConfig(hidden=tuple(raw["hidden"]), activation=str(raw["activation"]), exclude=tuple(raw["exclude"]))
-    policy = MLPPolicy(payload["obs_dim"], config, meta)
+    margin = payload.get("obstacle_margin", 0.0) if obstacle_margin is None else obstacle_margin
+    policy = MLPPolicy(payload["obs_dim"], config, meta, obstacle_margin=margin)
     policy.load_state_dict(payload["state_dict"])
     return policy.to(device).eval()
 
@@ -249,7 +294,7 @@ def export_torchscript(policy: MLPPolicy, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     scripted = script(policy)
-    meta = dict(policy.meta, obs_dim=policy.obs_dim)
+    meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin)
     with _quiet_jit():
         torch.jit.save(scripted, str(path), _extra_files={"meta.json": json.dumps(meta, default=str)})
     return path
@@ -268,12 +313,26 @@ def load_torchscript(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | N
     return TorchPolicy(module, int(meta["obs_dim"]), meta)
 
 
-def load_controller(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None) -> TorchPolicy:
-    """The deployable ``act(obs)`` of a checkpoint (``.pt``) or a TorchScript export (``.ts``/``.jit``)."""
+def load_controller(
+    path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None, obstacle_margin: float | None = None
+) -> TorchPolicy:
+    """The deployable ``act(obs)`` of a checkpoint (``.pt``) or a TorchScript export (``.ts``/``.jit``).
+
+    ``obstacle_margin`` overrides a checkpoint's margin; a TorchScript export has its margin folded in, so
+    asking for another one is an error.
+    """
     if Path(path).suffix in (".ts", ".jit"):
-        return load_torchscript(path, env_id=env_id, obs_dim=obs_dim)
-    policy = load_policy(path, env_id=env_id, obs_dim=obs_dim)
-    return TorchPolicy(script(policy), policy.obs_dim, dict(policy.meta))
+        controller = load_torchscript(path, env_id=env_id, obs_dim=obs_dim)
+        stored = float(controller.meta.get("obstacle_margin", 0.0))
+        if obstacle_margin is not None and check_margin(obstacle_margin) != stored:
+            raise ValueError(
+                f"policy {path}: a TorchScript export has its obstacle margin ({stored}) built in; "
+                "pass the .pt checkpoint to use another one"
+            )
+        return controller
+    policy = load_policy(path, env_id=env_id, obs_dim=obs_dim, obstacle_margin=obstacle_margin)
+    meta = dict(policy.meta, obstacle_margin=policy.obstacle_margin)
+    return TorchPolicy(script(policy), policy.obs_dim, meta)
 
 
 class TorchPolicy:

@@ -1,5 +1,7 @@
 """Behaviour cloning: it learns, it is seeded, it resumes exactly, and bad input fails clearly."""
 
+import itertools
+
 import numpy as np
 import pytest
 import torch
@@ -49,6 +51,23 @@ def test_same_seed_same_weights_and_resume_is_exact(tmp_path):
         torch.testing.assert_close(p, q, rtol=0, atol=0)
 
 
+def test_plateau_decays_the_learning_rate_and_resumes_exactly(tmp_path):
+    demos = synthetic(n_episodes=8)
+    # lr 0.2 overshoots: the validation loss stalls and the plateau schedule must halve the rate, repeatedly
+    config = BCConfig(epochs=8, patience=100, seed=1, lr=0.2, lr_patience=1, lr_factor=0.5)
+    straight = train_bc(demos, config=config, progress=False)
+    rates = [row["lr"] for row in straight.history]
+    assert rates[0] == 0.2 and min(rates) <= 0.05 and all(b <= a for a, b in itertools.pairwise(rates))
+    constant = train_bc(demos, config=BCConfig(epochs=8, patience=100, seed=1, lr=0.2, lr_patience=0), progress=False)
+    assert {row["lr"] for row in constant.history} == {0.2}
+    # interrupted after 5 epochs (mid-plateau), resumed to 8
+    train_bc(demos, config=BCConfig(**{**config.__dict__, "epochs": 5}), out_dir=tmp_path, progress=False)
+    resumed = train_bc(demos, config=config, out_dir=tmp_path, resume=True, progress=False)
+    assert [row["lr"] for row in resumed.history] == rates  # the scheduler state came back with last.pt
+    for p, q in zip(straight.policy.parameters(), resumed.policy.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
 def test_split_is_by_episode_and_filters_apply():
     demos = synthetic(n_episodes=10)
     train, val = demos.split(0.2, seed=0)
@@ -61,6 +80,9 @@ def test_split_is_by_episode_and_filters_apply():
     [
         ({"epochs": 0}, "epochs"),
         ({"lr": 2.0}, "lr"),
+        ({"lr_patience": -1}, "lr_patience"),
+        ({"lr_factor": 1.0}, "lr_factor"),
+        ({"obstacle_margin": -0.01}, "obstacle_margin"),
         ({"val_fraction": 1.0}, "val_fraction"),
         ({"label_filter": "some"}, "label_filter"),
         ({"device": "tpu"}, "device"),
@@ -102,3 +124,19 @@ def test_planar_augmentation_is_a_symmetry_of_the_labels():
     torch.testing.assert_close(xr[:, 12], x[:, 12])  # scalars untouched
     torch.testing.assert_close(xr[:, 4:6].norm(dim=1), x[:, 4:6].norm(dim=1))  # lengths kept
     assert not torch.allclose(xr[:, 4:6], x[:, 4:6])
+
+
+def test_repeat_over_weights_a_source_and_keeps_episodes_whole():
+    from training.dagger import DaggerConfig
+
+    demos = synthetic(n_episodes=6, steps=5)
+    tripled = demos.repeat(3)
+    assert len(tripled) == 3 * len(demos) and demos.repeat(1) is demos
+    np.testing.assert_array_equal(tripled.actions[len(demos) : 2 * len(demos)], demos.actions)
+    train, val = tripled.split(0.34, seed=0)
+    assert not set(train.episodes) & set(val.episodes)  # copies of an episode never straddle the split
+    assert len(val) == 3 * 5 * len(set(val.episodes))
+    with pytest.raises(ValueError, match="times"):
+        demos.repeat(0)
+    with pytest.raises(ValueError, match="repeat"):
+        DaggerConfig(repeat=0)

@@ -24,6 +24,8 @@ ROOT = str(Path(__file__).resolve().parents[2])
 def test_minari_round_trip(tiny_dataset, minari_root):
     config, report = tiny_dataset
     assert report["episodes"] == 6 and report["steps"] > 6
+    # throughput per worker (wall) and per CPU-second of the workers (the per-core rate on a shared machine)
+    assert 0 < report["steps_per_s_per_worker"] < float("inf") and 0 < report["steps_per_cpu_s"] < float("inf")
     with datasets_root(minari_root):
         dataset = minari.load_dataset(config.dataset_id)  # offline, from the local root
     assert dataset.total_episodes == 6 and dataset.total_steps == report["steps"]

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from hrc_env.cli import main
+from hrc_env.runner import ResultStore
+from training.data import Demonstrations
 from training.evaluate import check_held_out, summarize, wilson_interval
-from training.policy import load_policy
+from training.policy import load_controller, load_policy
 
 
 def test_tiny_end_to_end(tmp_path):
@@ -78,6 +80,10 @@ def test_tiny_end_to_end(tmp_path):
                 "2",
                 "--retrain-epochs",
                 "2",
+                "--obstacle-margin",
+                "0.03",
+                "--repeat",
+                "2",
                 "--hidden",
                 "16",
                 "16",
@@ -89,12 +95,19 @@ def test_tiny_end_to_end(tmp_path):
     )
     rows = list(csv.DictReader((out / "dagger" / "dagger.csv").read_text().splitlines()))
     assert [int(r["iteration"]) for r in rows] == [0, 1] and float(rows[1]["beta_mix"]) == 0.5
-    assert int(rows[1]["samples"]) > int(rows[0]["samples"])  # the learner's states were labelled and added
+    # the learner's states were labelled and added, each twice (--repeat 2)
+    store = ResultStore(out / "dagger" / "iter1" / "rollouts")
+    records = [record for key in store.finished() for record in store.load(key)]
+    labelled = len(Demonstrations.from_records(records, {}))
+    assert labelled > 0 and int(rows[1]["samples"]) - int(rows[0]["samples"]) == 2 * labelled
     # each iteration's policy is evaluated afresh (its own shard store), the expert once
     assert (out / "dagger" / "iter0" / "eval").is_dir() and (out / "dagger" / "iter1" / "eval").is_dir()
     assert len(list((out / "dagger" / "eval_expert").glob("*.pkl"))) == 1
     final = load_policy(out / "dagger" / "iter1" / "policy.pt")
     assert [5_000_000, 5_000_002] in final.meta["train_seeds"] and final.meta["trained_by"] == "dagger-1"
+    # the margin of the run is deployed by every iteration's exports (and so by its rollouts and evaluations)
+    assert final.obstacle_margin == 0.03 and load_policy(out / "dagger" / "iter0" / "policy.pt").obstacle_margin == 0.03
+    assert load_controller(out / "dagger" / "iter1" / "policy.ts").meta["obstacle_margin"] == 0.03
     assert (
         main(
             [
@@ -123,6 +136,13 @@ def test_tiny_end_to_end(tmp_path):
     episodes = list(csv.DictReader((out / "eval" / "episodes.csv").read_text().splitlines()))
     by = {(r["controller"], r["seed"]): r for r in episodes}
     assert by[("expert", "1000000")]["alpha"] == by[("bc", "1000000")]["alpha"]  # same held-out episodes
+    # a margin sweep: every checkpoint once per margin, on the same episodes
+    sweep = ["evaluate", "--episodes", "1", "--out", str(out / "sweep"), *common, *backend, "--policy"]
+    assert main([*sweep, f"d={out / 'dagger' / 'iter1' / 'policy.pt'}", "--obstacle-margin", "0", "0.05"]) == 0
+    summary = json.loads((out / "sweep" / "summary.json").read_text())
+    assert set(summary["summary"]) == {"expert", "d_m0", "d_m0.05"}
+    with pytest.raises(ValueError, match="built in"):
+        main([*sweep, str(out / "bc" / "policy.ts"), "--obstacle-margin", "0.05"])
 
 
 def test_overlapping_evaluation_seeds_are_refused():

@@ -120,3 +120,32 @@ def test_missing_or_foreign_files(tmp_path):
 def test_bad_policy_config(kwargs, match):
     with pytest.raises(ValueError, match=match):
         PolicyConfig(**kwargs)
+
+
+def test_obstacle_margin_is_a_radius_inflation_folded_into_deployment(tmp_path):
+    policy = make_policy()
+    obs = torch.as_tensor(np.random.default_rng(3).normal(0.0, 1.0, size=(16, 28)), dtype=torch.float32)
+    obs[:, [16, 20, 24]] = torch.tensor([1.0, 1.0, 0.0])  # obstacles 0 and 1 present, slot 2 absent
+    obs[:, 15:27:4] = torch.tensor([0.5, 0.4, 0.0])
+    inflated = obs.clone()
+    inflated[:, [15, 19]] += 0.05  # present radii only
+    margined = MLPPolicy(28, policy.config, META, obstacle_margin=0.05)
+    margined.load_state_dict(policy.state_dict())
+    margined.eval()
+    with torch.no_grad():
+        expected = policy(inflated)
+        torch.testing.assert_close(margined(obs), expected)
+        assert not torch.allclose(margined(obs), policy(obs), atol=1e-4)  # the margin changes the action
+        torch.testing.assert_close(margined.deployable()(obs), expected, atol=1e-5, rtol=1e-5)
+    # stored in the checkpoint, built into the TorchScript export, overridable from a checkpoint only
+    path = save_policy(margined, tmp_path / "m.pt")
+    assert load_policy(path).obstacle_margin == 0.05 and load_policy(path, obstacle_margin=0.0).obstacle_margin == 0
+    ts = load_controller(export_torchscript(load_policy(path), tmp_path / "m.ts"))
+    np.testing.assert_allclose(ts.act_batch(obs.numpy()), expected.numpy(), atol=1e-5)
+    assert ts.meta["obstacle_margin"] == 0.05
+    plain = load_controller(path, obstacle_margin=0.0)
+    np.testing.assert_allclose(plain.act(obs[0].numpy()), policy(obs[0]).detach().numpy(), atol=1e-5)
+    with pytest.raises(ValueError, match="built in"):
+        load_controller(tmp_path / "m.ts", obstacle_margin=0.0)
+    with pytest.raises(ValueError, match="obstacle_margin"):
+        MLPPolicy(28, obstacle_margin=-0.1)
