@@ -13,8 +13,10 @@ import numpy as np
 
 from hrc_env import dynamics
 from hrc_env.config import AGENTS, TaskConfig, check_range
+from hrc_env.episode import EpisodeParameters, ScenarioSource, WeightSpec
 from hrc_env.metrics import Trajectory, episode_metrics
 from hrc_env.observation import Situation, encode_observations, encode_state
+from hrc_env.rendering import Renderer
 from hrc_env.scenarios import Scenario
 
 
@@ -223,3 +225,54 @@ class PayloadCore:
             payload_length=self.config.payload_length,
             label=label,
         )
+
+
+class CoreEnvMixin:
+    """Mixin of both environments: set-up of a ``self.core`` (a ``PayloadCore``), its state views and rendering."""
+
+    core: PayloadCore
+    render_mode: str | None
+    _renderer: Renderer | None = None
+
+    def _setup(
+        self,
+        scenario: ScenarioSource,
+        config: TaskConfig | None,
+        alpha: WeightSpec,
+        beta: WeightSpec | None,
+        render_mode: str | None,
+        max_cycles: int | None,
+        render_modes: list[str],
+    ) -> None:
+        """Validate the shared constructor arguments and build the core and the episode parameters."""
+        self.config = config if config is not None else TaskConfig()
+        if not isinstance(self.config, TaskConfig):
+            raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
+        if render_mode is not None and render_mode not in render_modes:
+            raise ValueError(f"render_mode must be one of {render_modes} or None, got {render_mode!r}")
+        self.core = PayloadCore(self.config, max_cycles)
+        self.episode = EpisodeParameters(self.config, scenario, alpha, beta)
+        self.render_mode = render_mode
+        self._renderer = None
+
+    def state(self) -> np.ndarray:
+        """The global state vector (see :mod:`hrc_env.observation`)."""
+        return self.core.state()
+
+    def situation(self) -> Situation:
+        """The exact physical situation (float64) for an expert."""
+        return self.core.situation()
+
+    def render(self) -> np.ndarray | None:
+        """Draw the current state (``rgb_array``: an ``(H, W, 3)`` uint8 frame)."""
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            self._renderer = Renderer(self.render_mode)
+        return self._renderer.draw(self.core)
+
+    def close(self) -> None:
+        """Close the renderer."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -25,15 +25,14 @@ import gymnasium as gym
 import numpy as np
 
 from hrc_env.config import TaskConfig
-from hrc_env.core import PayloadCore
-from hrc_env.episode import EpisodeParameters, ScenarioSource, WeightSpec
+from hrc_env.core import CoreEnvMixin
+from hrc_env.episode import ScenarioSource, WeightSpec
 from hrc_env.humans import HumanModel, Policy, make_human
 from hrc_env.observation import observation_space, state_space
 from hrc_env.payload_carry_v0 import action_space
-from hrc_env.rendering import CoreRendering, Renderer
 
 
-class PayloadCarryRobotEnv(CoreRendering, gym.Env):
+class PayloadCarryRobotEnv(CoreEnvMixin, gym.Env):
     """Single-agent payload carrying: the robot learns, the human is a model (see the module docstring)."""
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}  # noqa: RUF012
@@ -48,16 +47,8 @@ class PayloadCarryRobotEnv(CoreRendering, gym.Env):
         render_mode: str | None = None,
         max_cycles: int | None = None,
     ) -> None:
-        self.config = config if config is not None else TaskConfig()
-        if not isinstance(self.config, TaskConfig):
-            raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.core = PayloadCore(self.config, max_cycles)
-        self.episode = EpisodeParameters(self.config, scenario, alpha, beta)
+        self._setup(scenario, config, alpha, beta, render_mode, max_cycles, self.metadata["render_modes"])
         self.human = make_human(human)
-        self.render_mode = render_mode
-        self._renderer: Renderer | None = None
         self.observation_space = observation_space(self.config, 1)
         self.action_space = action_space()
         self.state_space = state_space(self.config)

@@ -63,10 +63,9 @@ from pettingzoo.utils import wrappers
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from hrc_env.config import AGENTS, TaskConfig
-from hrc_env.core import PayloadCore
-from hrc_env.episode import EpisodeParameters, ScenarioSource, WeightSpec
+from hrc_env.core import CoreEnvMixin, PayloadCore
+from hrc_env.episode import ScenarioSource, WeightSpec
 from hrc_env.observation import observation_space, state_space
-from hrc_env.rendering import CoreRendering, Renderer
 
 __all__ = ["PayloadCarryParallelEnv", "env", "parallel_env", "raw_env"]
 
@@ -78,7 +77,7 @@ def action_space() -> spaces.Box:
     return spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
 
 
-class PayloadCarryParallelEnv(CoreRendering, ParallelEnv):
+class PayloadCarryParallelEnv(CoreEnvMixin, ParallelEnv):
     """The parallel payload-carrying environment; see the module docstring for the full description."""
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -97,15 +96,7 @@ class PayloadCarryParallelEnv(CoreRendering, ParallelEnv):
         render_mode: str | None = None,
         max_cycles: int | None = None,
     ) -> None:
-        self.config = config if config is not None else TaskConfig()
-        if not isinstance(self.config, TaskConfig):
-            raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
-        self.core = PayloadCore(self.config, max_cycles)
-        self.episode = EpisodeParameters(self.config, scenario, alpha, beta)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.render_mode = render_mode
-        self._renderer: Renderer | None = None
+        self._setup(scenario, config, alpha, beta, render_mode, max_cycles, self.metadata["render_modes"])
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
         self.observation_spaces = {name: observation_space(self.config, i) for i, name in enumerate(AGENTS)}

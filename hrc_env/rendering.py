@@ -17,7 +17,6 @@ from matplotlib.patches import Circle
 
 if TYPE_CHECKING:
     from hrc_env.core import PayloadCore
-    from hrc_env.observation import Situation
 
 HUMAN_COLOR, ROBOT_COLOR, PAYLOAD_COLOR, OBSTACLE_COLOR = "tab:blue", "tab:red", "0.25", "0.55"
 
@@ -120,36 +119,6 @@ class Renderer:
             import matplotlib.pyplot as plt
 
             plt.close(self.figure)
-
-
-class CoreRendering:
-    """Mixin of both environments: the state views and the rendering of a ``self.core`` (a ``PayloadCore``)."""
-
-    core: PayloadCore
-    render_mode: str | None
-    _renderer: Renderer | None = None
-
-    def state(self) -> np.ndarray:
-        """The global state vector (see :mod:`hrc_env.observation`)."""
-        return self.core.state()
-
-    def situation(self) -> Situation:
-        """The exact physical situation (float64) for an expert."""
-        return self.core.situation()
-
-    def render(self) -> np.ndarray | None:
-        """Draw the current state (``rgb_array``: an ``(H, W, 3)`` uint8 frame)."""
-        if self.render_mode is None:
-            return None
-        if self._renderer is None:
-            self._renderer = Renderer(self.render_mode)
-        return self._renderer.draw(self.core)
-
-    def close(self) -> None:
-        """Close the renderer."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
 
 
 def write_video(frames: Iterable[np.ndarray], path: str | Path, fps: float = 10.0) -> Path:
