@@ -346,6 +346,10 @@ def add_distribution_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--noise-std", type=float, default=None, help="virtual-target noise [m/s²] (default a_max/5)")
     parser.add_argument("--max-steps", type=int, default=None, help="step budget per episode (default T_f/dt)")
+    parser.add_argument(
+        "--expert-margin", type=float, default=0.0, metavar="DELTA",
+        help="obstacle margin [m] of the expert that drives and labels the episodes (default 0: the paper's expert)",
+    )  # fmt: skip
 
 
 def distribution_from_args(args: argparse.Namespace, **overrides: Any) -> EpisodeDistribution:
@@ -366,6 +370,7 @@ def distribution_from_args(args: argparse.Namespace, **overrides: Any) -> Episod
         "humans": tuple(humans),
         "noise_std": args.noise_std,
         "max_steps": args.max_steps,
+        "expert_margin": args.expert_margin,
     }
     kwargs.update(overrides)
     return EpisodeDistribution(**kwargs)

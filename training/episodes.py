@@ -66,6 +66,9 @@ class EpisodeDistribution:
             ``a_max / 5``.
         paper_scenario: A paper scenario number (1, 2, 3) used for every episode instead of random ones.
         max_steps: Step budget per episode (``None``: the full ``T_f / dt``).
+        expert_margin: Obstacle margin δ [m] of the expert that drives, labels and is compared in these
+            episodes (:class:`experts.expert.GNEExpert` ``margin``), in ``[0, config.workspace_bound]``; ``0`` is
+            the paper's expert. The environment always checks the true obstacles.
         config: The task configuration.
     """
 
@@ -78,6 +81,7 @@ class EpisodeDistribution:
     noise_std: float | None = None
     paper_scenario: int | None = None
     max_steps: int | None = None
+    expert_margin: float = 0.0
     config: TaskConfig = field(default_factory=TaskConfig)
 
     def __post_init__(self) -> None:
@@ -104,6 +108,7 @@ class EpisodeDistribution:
             raise ValueError(f"paper_scenario must be 1, 2, 3 or None, got {self.paper_scenario!r}")
         if self.max_steps is not None and not (isinstance(self.max_steps, int) and self.max_steps >= 1):
             raise ValueError(f"max_steps must be an integer in [1, inf) or None, got {self.max_steps!r}")
+        check_range("expert_margin", self.expert_margin, 0.0, self.config.workspace_bound, closed=True)
 
     @property
     def alpha_range(self) -> tuple[float, float]:
@@ -239,7 +244,7 @@ class EpisodeRunner:
         if expert is None:
             from experts.expert import GNEExpert
 
-            expert = GNEExpert("both", config=distribution.config)
+            expert = GNEExpert("both", config=distribution.config, margin=distribution.expert_margin)
         self.distribution = distribution
         self.expert = expert
         self._expert_human = PolicyHuman(expert.policies()["human"])

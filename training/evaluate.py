@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import math
 from functools import lru_cache
@@ -63,12 +64,33 @@ def _controller(path: str, margin: float | None = None) -> Any:
     return load_controller(path, obstacle_margin=margin)
 
 
+def expert_controller(margin: float) -> str:
+    """The controller string of the expert with obstacle margin ``margin`` [m] (``"expert"`` for none)."""
+    return EXPERT if margin == 0 else f"{EXPERT}:{margin:g}"
+
+
+def _expert_margin(controller: str) -> float | None:
+    """The obstacle margin of an expert controller string, ``None`` for a policy path."""
+    if controller == EXPERT:
+        return 0.0
+    if controller.startswith(EXPERT + ":"):
+        return float(controller.partition(":")[2])
+    return None
+
+
 def evaluate_shard(
     controller: str, distribution: EpisodeDistribution, seeds: range, margin: float | None = None
 ) -> list[dict[str, Any]]:
-    """Per-episode rows of one controller (``"expert"`` or a policy path, with ``margin``) on ``seeds``."""
+    """Per-episode rows of one controller on ``seeds``.
+
+    ``controller`` is ``"expert"`` (the distribution's expert), ``"expert:δ"`` (the expert with obstacle margin
+    δ, e.g. a margined teacher) or a policy path (run with obstacle margin ``margin``).
+    """
+    teacher = _expert_margin(controller)
+    if teacher is not None and controller != EXPERT:
+        distribution = dataclasses.replace(distribution, expert_margin=teacher)
     runner = shared_runner(distribution)
-    robot = None if controller == EXPERT else _controller(controller, margin)
+    robot = None if teacher is not None else _controller(controller, margin)
     rows = []
     for seed in seeds:
         spec = distribution.draw(seed)
@@ -119,7 +141,7 @@ def run_controllers(
     """
     margins = margins or {}
     for name, path in controllers.items():
-        if path != EXPERT:
+        if _expert_margin(path) is None:
             from training.policy import load_controller
 
             check_held_out(
@@ -272,6 +294,11 @@ def main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     controllers, margins = _with_margins(_parse_policies(args.policy), args.obstacle_margin)
+    if args.teacher_margin:
+        from training.policy import check_margin
+
+        for value in args.teacher_margin:
+            controllers[f"{EXPERT}_m{value:g}"] = expert_controller(check_margin(value))
     backend = {"backend": args.backend, "workers": args.workers, "address": args.address}
     distribution = distribution_from_args(args)
     seeds = range(args.seed, args.seed + args.episodes)
@@ -324,6 +351,14 @@ def register(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="DELTA",
         help="run every policy (.pt) with each of these obstacle margins [m] (default: the checkpoint's own)",
+    )
+    parser.add_argument(
+        "--teacher-margin",
+        type=float,
+        nargs="+",
+        default=[],
+        metavar="DELTA",
+        help="also run the expert with each of these obstacle margins [m] (e.g. a margined teacher) next to it",
     )
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="first held-out seed")

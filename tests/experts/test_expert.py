@@ -46,6 +46,24 @@ def test_obstacle_normalized_human_path_is_longer(closed_loop):
     assert closed_loop[2, 0.5][1]["human_path_length"] > closed_loop[2, 0.05][1]["human_path_length"]
 
 
+def test_margin_keeps_the_payload_that_far_from_the_obstacle(closed_loop):
+    """A teacher margin δ: the closed loop then clears the obstacle by about δ instead of riding its edge."""
+    margin = 0.1
+    env = payload_carry_v0.parallel_env(scenario=2, alpha=0.05)
+    expert = GNEExpert("both", margin=margin)
+    _, metrics = rollout_parallel(env, expert.policies(), seed=0)
+    plain = closed_loop[2, 0.05][1]["min_clearance"]
+    assert plain < 0.02  # the paper's expert touches the obstacle: its constraint is active
+    assert metrics["min_clearance"] >= margin - 0.01 and metrics["reached_goal"] == 1.0
+    assert expert.stats.unrecovered == 0
+
+
+@pytest.mark.parametrize("margin", [-0.1, float("nan"), 1e6])
+def test_margin_out_of_range_names_the_field(margin):
+    with pytest.raises(ValueError, match="margin"):
+        GNEExpert("robot", margin=margin)
+
+
 def test_players_select_the_returned_actions():
     env = payload_carry_v0.parallel_env(scenario=2, alpha=0.05)
     obs, _ = env.reset(seed=0)
