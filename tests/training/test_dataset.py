@@ -162,6 +162,7 @@ def test_bad_dataset_config(kwargs, match):
         ({"alpha_set": (1.5,)}, "alpha_set"),
         ({"max_steps": 0}, "max_steps"),
         ({"paper_scenario": 4}, "paper_scenario"),
+        ({"expert_margin": -0.1}, "expert_margin"),
     ],
 )
 def test_bad_distribution(kwargs, match):

@@ -1,6 +1,7 @@
 """A tiny end-to-end run through the CLI: dataset → train → dagger → evaluate (and the scenario-3 table)."""
 
 import csv
+import dataclasses
 import json
 
 import numpy as np
@@ -9,7 +10,9 @@ import pytest
 from hrc_env.cli import main
 from hrc_env.runner import ResultStore
 from training.data import Demonstrations
-from training.evaluate import check_held_out, summarize, wilson_interval
+from training.dataset import shared_runner
+from training.episodes import EpisodeDistribution
+from training.evaluate import check_held_out, evaluate_shard, expert_controller, summarize, wilson_interval
 from training.policy import load_controller, load_policy
 
 
@@ -138,11 +141,22 @@ def test_tiny_end_to_end(tmp_path):
     assert by[("expert", "1000000")]["alpha"] == by[("bc", "1000000")]["alpha"]  # same held-out episodes
     # a margin sweep: every checkpoint once per margin, on the same episodes
     sweep = ["evaluate", "--episodes", "1", "--out", str(out / "sweep"), *common, *backend, "--policy"]
-    assert main([*sweep, f"d={out / 'dagger' / 'iter1' / 'policy.pt'}", "--obstacle-margin", "0", "0.05"]) == 0
+    checkpoint = f"d={out / 'dagger' / 'iter1' / 'policy.pt'}"
+    assert main([*sweep, checkpoint, "--obstacle-margin", "0", "0.05", "--teacher-margin", "0.1"]) == 0
     summary = json.loads((out / "sweep" / "summary.json").read_text())
-    assert set(summary["summary"]) == {"expert", "d_m0", "d_m0.05"}
+    assert set(summary["summary"]) == {"expert", "d_m0", "d_m0.05", "expert_m0.1"}
     with pytest.raises(ValueError, match="built in"):
         main([*sweep, str(out / "bc" / "policy.ts"), "--obstacle-margin", "0.05"])
+
+
+def test_teacher_margin_reaches_the_expert_that_drives_and_labels():
+    """``expert:δ`` controllers and ``--expert-margin`` distributions run a GNEExpert with obstacle margin δ."""
+    distribution = EpisodeDistribution(obstacles=(1, 1), max_steps=2)
+    rows = {c: evaluate_shard(c, distribution, range(3, 4)) for c in ("expert", expert_controller(0.1))}
+    assert rows["expert"][0]["seed"] == rows["expert:0.1"][0]["seed"] == 3
+    assert shared_runner(distribution).expert.margin == 0.0
+    margined = dataclasses.replace(distribution, expert_margin=0.1)
+    assert shared_runner(margined).expert.margin == 0.1 and expert_controller(0.0) == "expert"
 
 
 def test_overlapping_evaluation_seeds_are_refused():
