@@ -383,6 +383,16 @@ def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--address", default=None, help="Ray cluster address (default: a local ray.init())")
 
 
+def default_work_dir(dataset_id: str) -> Path:
+    """The shard store of ``dataset_id`` when ``--work-dir`` is not given: ``$HRC_WORK_DIR/<id>``.
+
+    ``HRC_WORK_DIR`` defaults to ``~/.cache/hrc_game/datasets``: the shards are a resumable cache, not a
+    result, so they stay out of the working tree.
+    """
+    root = os.environ.get("HRC_WORK_DIR") or Path.home() / ".cache" / "hrc_game" / "datasets"
+    return Path(root) / dataset_id.replace("/", "_")
+
+
 def main(args: argparse.Namespace) -> int:
     """Run ``hrc dataset``."""
     config = DatasetConfig(
@@ -392,7 +402,7 @@ def main(args: argparse.Namespace) -> int:
         episodes_per_shard=args.episodes_per_shard,
         distribution=distribution_from_args(args),
     )
-    work = args.work_dir or Path("results/datasets") / config.dataset_id.replace("/", "_")
+    work = args.work_dir or default_work_dir(config.dataset_id)
     report = generate(
         config, work, backend=args.backend, workers=args.workers, address=args.address, force=args.force, root=args.root
     )
@@ -406,7 +416,11 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0, help="first episode seed (episodes use seed..seed+N-1)")
     parser.add_argument("--episodes-per-shard", type=int, default=10)
-    parser.add_argument("--work-dir", default=None, help="shard store, for resuming (default results/datasets/ID)")
+    parser.add_argument(
+        "--work-dir",
+        default=None,
+        help="shard store, for resuming (default $HRC_WORK_DIR/ID, HRC_WORK_DIR=~/.cache/hrc_game/datasets)",
+    )
     parser.add_argument("--root", default=None, help="Minari datasets directory (default $MINARI_DATASETS_PATH)")
     parser.add_argument("--force", action="store_true", help="overwrite an existing dataset with the same id")
     add_distribution_arguments(parser)

@@ -13,7 +13,7 @@ import pytest
 
 from hrc_env import ENV_ID
 from training.data import load_demonstrations
-from training.dataset import DatasetConfig, datasets_root, generate, generate_shard
+from training.dataset import DatasetConfig, datasets_root, default_work_dir, generate, generate_shard
 from training.episodes import STATUS, EpisodeDistribution, scenario_from_record
 
 from .conftest import TINY
@@ -183,3 +183,11 @@ def test_episode_draw_is_a_function_of_the_seed():
     assert (a.alpha, a.beta, a.human) == (b.alpha, b.beta, b.human)
     np.testing.assert_array_equal(a.scenario.obstacles, b.scenario.obstacles)
     assert TINY.draw(124).alpha != a.alpha
+
+
+def test_default_work_dir_is_a_cache_outside_the_working_tree(monkeypatch, tmp_path):
+    monkeypatch.delenv("HRC_WORK_DIR", raising=False)
+    default = default_work_dir("hrc/a/b-v0")
+    assert default.name == "hrc_a_b-v0" and default.parent == Path.home() / ".cache" / "hrc_game" / "datasets"
+    monkeypatch.setenv("HRC_WORK_DIR", str(tmp_path))
+    assert default_work_dir("hrc/a/b-v0") == tmp_path / "hrc_a_b-v0"
