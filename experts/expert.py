@@ -29,15 +29,20 @@ from hrc_env.observation import Situation, decode_observation, decode_state
 
 PLAYERS = {"human": (0,), "robot": (1,), "both": (0, 1)}
 
-EXPERT_OPTIONS = SolverOptions(max_iter=300)
-"""The expert's solver options: the defaults with 300 Newton iterations per solve instead of 1000.
+EXPERT_OPTIONS = SolverOptions(max_iter=300, warm_semismooth_iter=30)
+"""The expert's solver options: the defaults with a closed-loop budget.
 
-In closed loop a solve that has not converged in 300 iterations almost never converges later: on 20 scenario-3
-runs at α = 0.5 (the hardest condition), 99 % of the converged warm solves took ≤ 450 iterations and every
-converged cold one ≤ 107, while the failing solves (infeasible games, the human has pushed the payload into the
-obstacle) ran the whole budget and took 78 % of the CPU time. With 300 the expert's failures are handled by the
-cold retry and the previous-plan fallback 2.2× sooner (α = 0.5) and 1.4× sooner (α = 0.05), with the same
-collision counts on those runs (18 vs 17 of 20 at α = 0.5, 5 vs 5 at α = 0.05).
+* ``max_iter=300`` instead of 1000 Newton iterations per solve. On 20 scenario-3 runs at α = 0.5 (the
+  hardest condition) 99 % of the converged warm solves took ≤ 450 iterations and every converged cold one
+  ≤ 107, while the failing solves (infeasible games: the human has pushed the payload into the obstacle) ran
+  the whole budget and took 78 % of the CPU time. With 300 the expert reaches its cold retry and its
+  previous-plan fallback 2.2× sooner at α = 0.5 and 1.4× sooner at α = 0.05, with the same collision counts
+  on those runs (18 vs 17 of 20 at α = 0.5, 5 vs 5 at α = 0.05).
+* ``warm_semismooth_iter=30``: a warm semismooth run that has not converged in 30 iterations hands over to
+  the interior point instead of creeping on. On the 48 benchmark episodes of ``scripts/generate_dataset.py
+  --scaling`` it removed every cold restart (9 → 0) and 2 of the 6 fallbacks and raised the rate from 239 to
+  298 steps per CPU-second; on the scenario-3 runs above, 16 instead of 18 collisions at α = 0.5 and 5 at
+  α = 0.05, 86 instead of 73 steps per CPU-second at α = 0.5.
 """
 
 

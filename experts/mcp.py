@@ -62,6 +62,9 @@ class MCPSolver:
       the ``δ_w ∈ {1, 3}`` retries 0/1024 failures (median 19 ms, p95 84 ms);
     * warm, scenario 2 closed loop, 94 steps: semismooth first 2.2 ms median (7 iterations, 2 fall back to
       the interior point); min-map Newton first 4.9 ms; the interior point warm-starts poorly (it re-centres).
+    * warm, hard steps: a warm semismooth run that has not converged in a few dozen iterations rarely
+      converges soon after (it creeps along a non-monotone search); ``warm_semismooth_iter`` caps it and hands
+      over to the interior point. The expert uses 30 (:data:`experts.expert.EXPERT_OPTIONS`).
 
     Attributes:
         problem: The MCP.
@@ -126,10 +129,12 @@ class MCPSolver:
             phases = [("semismooth", 0.0)]
         elif opts.method == "interior":
             phases = interior
-        elif warm:
+        elif warm and opts.warm_semismooth_iter == 0:
             phases = [("semismooth", 0.0), *interior]
         else:
-            phases = [("semismooth", float(opts.cold_semismooth_iter)), *interior, ("semismooth", 0.0)]
+            first = opts.warm_semismooth_iter if warm else opts.cold_semismooth_iter
+            lead = [("semismooth", float(first))] if first else []  # 0: no capped semismooth attempt first
+            phases = [*lead, *interior, ("semismooth", 0.0)]
         status, iterations = MCPStatus.MAX_ITERATIONS, 0
         for phase, parameter in phases:
             remaining = opts.max_iter - iterations
@@ -137,7 +142,7 @@ class MCPSolver:
                 break
             self._z[:] = self._start
             self._trial[:] = self._z
-            if phase == "semismooth":
+            if phase == "semismooth":  # parameter: an iteration cap of the phase, 0 for the whole budget left
                 status, used = self._semismooth(counters, min(int(parameter) or remaining, remaining))
             else:
                 status, used = self._interior_point(counters, parameter, remaining)

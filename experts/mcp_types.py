@@ -132,6 +132,9 @@ class SolverOptions:
         cold_semismooth_iter: ``"auto"`` cold starts first try this many semismooth iterations (0: none): where
             they suffice they keep the semismooth method's equilibrium (the interior point, which has no
             second-order safeguard, can end at a KKT point that is not a player's local minimum).
+        warm_semismooth_iter: Iteration cap of the first, semismooth, phase of an ``"auto"`` warm start before
+            it hands over to the interior point (then semismooth Newton again with the rest of ``max_iter``);
+            ``0`` (default) lets it run until it converges, stalls or uses the whole budget.
     """
 
     tol: float = 1e-6
@@ -158,6 +161,7 @@ class SolverOptions:
     polish_steps: int = 5
     polish_from: float = 1e-3
     polish_shift: float = 1e-2
+    warm_semismooth_iter: int = 0
     cold_semismooth_iter: int = 25
 
     def __post_init__(self) -> None:
@@ -177,6 +181,7 @@ class SolverOptions:
         _check_open("polish_from", self.polish_from, 0.0, math.inf)
         _check_open("polish_shift", self.polish_shift, 0.0, math.inf)
         _check_int("cold_semismooth_iter", self.cold_semismooth_iter, 0, 100_000)
+        _check_int("warm_semismooth_iter", self.warm_semismooth_iter, 0, 100_000)
         _check_int("max_iter", self.max_iter, 1, 100_000)
         _check_open("penalty", self.penalty, 0.0, 1.0, closed_high=True)
         _check_open("armijo", self.armijo, 0.0, 0.5)

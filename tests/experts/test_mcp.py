@@ -274,7 +274,8 @@ def test_bad_arguments_raise_value_error_naming_them() -> None:
     [("tol", 0.0), ("tol", math.nan), ("max_iter", 0), ("max_iter", 2.5), ("penalty", 1.5), ("armijo", 0.7),
      ("backtrack", 1.0), ("memory", 0), ("regularization", -1.0), ("lm_max", 1e-12), ("linear_solver", "nope"),
      ("codegen", 1), ("method", "newton"), ("ip_max_iter", 0), ("ip_proximal", -0.1), ("ip_retry", [1.0]),
-     ("ip_mu0", 0.0), ("ip_switch", 1.0), ("polish_steps", -1), ("polish_from", 0.0), ("polish_shift", 0.0)],
+     ("ip_mu0", 0.0), ("ip_switch", 1.0), ("polish_steps", -1), ("polish_from", 0.0), ("polish_shift", 0.0),
+     ("warm_semismooth_iter", -1), ("cold_semismooth_iter", 1.5)],
 )  # fmt: skip
 def test_invalid_options(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=field):
@@ -396,6 +397,20 @@ def test_game_warm_start_is_cheaper_than_cold_and_agrees(game_solvers: dict[str,
     interior = game_solvers["interior"].solve(p, structure.initial_guess(p))  # type: ignore[attr-defined]
     assert_solution(interior)
     np.testing.assert_allclose(interior.primal, cold.primal, atol=1e-5)  # the same equilibrium (same path)
+
+
+def test_capped_warm_semismooth_hands_over_to_the_interior_point(game_solvers: dict[str, MCPSolver]) -> None:
+    """``warm_semismooth_iter``: a warm start that semismooth Newton cannot finish goes on by the interior point."""
+    structure, p = _cold_game(3)  # semismooth Newton fails from this guess (see above)
+    z0 = structure.initial_guess(p)  # type: ignore[attr-defined]
+    problem = structure.problem  # type: ignore[attr-defined]
+    capped = MCPSolver(problem, SolverOptions(codegen=False, warm_semismooth_iter=2)).solve(p, z0, warm=True)
+    assert_solution(capped)
+    interior = game_solvers["interior"].solve(p, z0)
+    assert_solution(interior)
+    # the interior phase starts from the same guess, so it follows the interior point's own path
+    np.testing.assert_allclose(capped.primal, interior.primal, atol=1e-6)
+    assert interior.iterations + 2 <= capped.iterations <= interior.iterations + 3  # (+1 if the polish ran)
 
 
 def test_game_cold_solve_is_deterministic(game_solvers: dict[str, MCPSolver]) -> None:
