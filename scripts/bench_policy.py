@@ -1,8 +1,9 @@
 """Inference speed of the learned policy against the expert's solve, measured in the same run.
 
 Single-observation latency (TorchScript on one thread, through the raw module and through the numpy
-``act(obs)``), batched throughput, and the expert's time per action (its receding-horizon solve, on the same
-machine, in this process) over closed-loop episodes; prints a Markdown table for the README.
+``act(obs)``; the torch-free numpy export), batched throughput, and the expert's time per action (its
+receding-horizon solve, on the same machine, in this process) over closed-loop episodes; prints a Markdown
+table for the README.
 
 Timings are the best of ``--repeats`` blocks (the machine may be shared: the minimum is the least disturbed
 estimate of the code's own cost); the expert's are medians over all its steps.
@@ -21,6 +22,7 @@ import numpy as np
 import torch
 
 from training.episodes import EpisodeDistribution, EpisodeRunner
+from training.numpy_policy import numpy_policy
 from training.policy import MLPPolicy, PolicyConfig, TorchPolicy, load_policy, script
 
 
@@ -74,10 +76,13 @@ def main() -> None:
         eager = per_call(lambda: policy(x), args.calls // 4, args.repeats)
         forward = per_call(lambda: scripted(x), args.calls, args.repeats)
     act = per_call(lambda: wrapper.act(obs), args.calls, args.repeats)
+    numpy_wrapper = numpy_policy(policy)
+    numpy_act = per_call(lambda: numpy_wrapper.act(obs), args.calls, args.repeats)
     rows += [
         ("eager torch forward, 1 obs, 1 thread", f"{1e6 * eager:.1f} µs"),
         ("TorchScript forward, 1 obs, 1 thread", f"{1e6 * forward:.1f} µs"),
         ("TorchScript `act(obs)` numpy → numpy, 1 thread", f"{1e6 * act:.1f} µs"),
+        ("numpy export `act(obs)` (`policy.npz`, float32, no torch)", f"{1e6 * numpy_act:.1f} µs"),
     ]
     for threads in sorted({1, torch.get_num_threads(), os.cpu_count() or 1}):
         torch.set_num_threads(threads)
@@ -99,7 +104,9 @@ def main() -> None:
     rows += [
         (f"expert solve per action, median ({times.size} steps, {episodes} episodes)", f"{1e6 * median:.0f} µs"),
         ("expert solve per action, mean", f"{1e6 * mean:.0f} µs"),
-        ("speed-up of `act(obs)` over the expert (median)", f"{median / act:.0f}×"),
+        ("speed-up of TorchScript `act(obs)` over the expert (median)", f"{median / act:.0f}×"),
+        ("speed-up of TorchScript `act(obs)` over the expert (mean)", f"{mean / act:.0f}×"),
+        ("speed-up of numpy `act(obs)` over the expert (median)", f"{median / numpy_act:.0f}×"),
         ("speed-up of TorchScript forward over the expert (median)", f"{median / forward:.0f}×"),
     ]
     _table(rows)

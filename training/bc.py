@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 
 from training.data import LABEL_FILTERS, Demonstrations, load_demonstrations
 from training.dataset import DEFAULT_DATASET_ID, code_version
-from training.policy import ACTIVATIONS, MLPPolicy, PolicyConfig, check_margin, export_torchscript, save_policy
+from training.policy import ACTIVATIONS, MLPPolicy, PolicyConfig, check_margin, save_deployment
 from training.symmetry import PlanarAugmentation
 
 
@@ -345,9 +345,7 @@ def _epoch(
 def _save_best(policy: MLPPolicy, state: dict[str, torch.Tensor], out: Path, margin: float) -> Path:
     best = MLPPolicy(policy.obs_dim, policy.config, policy.meta, obstacle_margin=margin)
     best.load_state_dict({k: v.detach().cpu() for k, v in state.items()})
-    path = save_policy(best, out / "policy.pt")
-    export_torchscript(best.eval(), out / "policy.ts")
-    return path
+    return save_deployment(best, out)
 
 
 # ---------------------------------------------------------------------------------------------- CLI

@@ -242,10 +242,9 @@ def _train(
         # the whole run deploys with the BC config's obstacle margin, the initial policy included
         policy = load_policy(init, obstacle_margin=bc_config.obstacle_margin)
         here.mkdir(parents=True, exist_ok=True)
-        from training.policy import export_torchscript, save_policy
+        from training.policy import save_deployment
 
-        save_policy(policy, here / "policy.pt")
-        export_torchscript(policy, here / "policy.ts")
+        save_deployment(policy, here)
     else:
         cfg = bc_config if iteration == 0 else replace(bc_config, epochs=config.retrain_epochs)
         meta = {

@@ -300,6 +300,21 @@ def export_torchscript(policy: MLPPolicy, path: str | Path) -> Path:
     return path
 
 
+def save_deployment(policy: MLPPolicy, directory: str | Path) -> Path:
+    """``policy.pt`` (checkpoint), ``policy.ts`` (TorchScript) and ``policy.npz`` (numpy) in ``directory``.
+
+    Returns:
+        The checkpoint's path.
+    """
+    from training.numpy_policy import export_numpy
+
+    directory = Path(directory)
+    path = save_policy(policy, directory / "policy.pt")
+    export_torchscript(policy.eval(), directory / "policy.ts")
+    export_numpy(policy, directory / "policy.npz")
+    return path
+
+
 def load_torchscript(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None) -> TorchPolicy:
     """A :class:`TorchPolicy` around an exported TorchScript policy (metadata checked as in :func:`load_policy`)."""
     path = Path(path)
@@ -315,18 +330,24 @@ def load_torchscript(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | N
 
 def load_controller(
     path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None, obstacle_margin: float | None = None
-) -> TorchPolicy:
-    """The deployable ``act(obs)`` of a checkpoint (``.pt``) or a TorchScript export (``.ts``/``.jit``).
+) -> Any:
+    """The deployable ``act(obs)`` of a checkpoint (``.pt``) or an export (TorchScript ``.ts``, numpy ``.npz``).
 
-    ``obstacle_margin`` overrides a checkpoint's margin; a TorchScript export has its margin folded in, so
-    asking for another one is an error.
+    ``obstacle_margin`` overrides a checkpoint's margin; an export has its margin folded in, so asking for
+    another one is an error.
     """
-    if Path(path).suffix in (".ts", ".jit"):
-        controller = load_torchscript(path, env_id=env_id, obs_dim=obs_dim)
+    suffix = Path(path).suffix
+    if suffix in (".ts", ".jit", ".npz"):
+        if suffix == ".npz":
+            from training.numpy_policy import load_numpy
+
+            controller: Any = load_numpy(path, env_id=env_id, obs_dim=obs_dim)
+        else:
+            controller = load_torchscript(path, env_id=env_id, obs_dim=obs_dim)
         stored = float(controller.meta.get("obstacle_margin", 0.0))
         if obstacle_margin is not None and check_margin(obstacle_margin) != stored:
             raise ValueError(
-                f"policy {path}: a TorchScript export has its obstacle margin ({stored}) built in; "
+                f"policy {path}: an export has its obstacle margin ({stored}) built in; "
                 "pass the .pt checkpoint to use another one"
             )
         return controller

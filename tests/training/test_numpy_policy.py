@@ -1,0 +1,74 @@
+"""The torch-free numpy export: parity with the eager model, margin folding, metadata checks, bad input."""
+
+import numpy as np
+import pytest
+import torch
+
+from training.numpy_policy import NumpyPolicy, export_numpy, load_numpy, numpy_policy
+from training.policy import MLPPolicy, PolicyConfig, load_controller, save_deployment
+
+from .test_policy import META
+
+
+def make_policy(activation: str, margin: float = 0.0) -> MLPPolicy:
+    torch.manual_seed(0)
+    policy = MLPPolicy(28, PolicyConfig(hidden=(32, 16), activation=activation), META, obstacle_margin=margin)
+    policy.set_normalization(np.random.default_rng(0).normal(5.0, 3.0, size=(200, 28)))
+    return policy.eval()
+
+
+@pytest.mark.parametrize("activation", ["tanh", "relu", "elu", "silu"])
+def test_numpy_export_matches_the_eager_model(tmp_path, activation):
+    policy = make_policy(activation, margin=0.05)
+    obs = np.random.default_rng(2).normal(3.0, 4.0, size=(64, 28)).astype(np.float32)
+    obs[:, [16, 20]] = 1.0  # obstacles present, so the folded margin matters
+    with torch.no_grad():
+        eager = policy(torch.from_numpy(obs)).numpy()
+    deployed = load_numpy(export_numpy(policy, tmp_path / "policy.npz"))
+    np.testing.assert_allclose(np.stack([deployed.act(o) for o in obs]), eager, atol=1e-5)
+    np.testing.assert_allclose(deployed.act_batch(obs), eager, atol=1e-5)
+    assert deployed.meta["train_seeds"] == [[0, 10]] and deployed.meta["obstacle_margin"] == 0.05
+    unmargined = make_policy(activation)
+    assert np.abs(numpy_policy(unmargined).act_batch(obs) - eager).max() > 1e-4  # the margin was folded in
+
+
+def test_save_deployment_writes_every_format_and_they_agree(tmp_path):
+    policy = make_policy("tanh")
+    save_deployment(policy, tmp_path)
+    obs = np.random.default_rng(3).normal(3.0, 4.0, size=28).astype(np.float32)
+    actions = [load_controller(tmp_path / name).act(obs) for name in ("policy.pt", "policy.ts", "policy.npz")]
+    np.testing.assert_allclose(actions[1], actions[0], atol=1e-5)
+    np.testing.assert_allclose(actions[2], actions[0], atol=1e-5)
+    assert np.linalg.norm(actions[2]) < 1.0
+    with pytest.raises(ValueError, match="built in"):
+        load_controller(tmp_path / "policy.npz", obstacle_margin=0.1)
+
+
+def test_numpy_export_checks_env_and_observation_size(tmp_path):
+    policy = make_policy("tanh")
+    policy.meta["env_id"] = "hrc_env/PayloadCarry-v1"
+    path = export_numpy(policy, tmp_path / "v1.npz")
+    with pytest.raises(ValueError, match="PayloadCarry-v1"):
+        load_numpy(path)
+    good = export_numpy(make_policy("tanh"), tmp_path / "v0.npz")
+    with pytest.raises(ValueError, match="24"):
+        load_numpy(good, obs_dim=24)
+    with pytest.raises(ValueError, match=r"shape \(28,\)"):
+        load_numpy(good).act(np.zeros(24))
+    with pytest.raises(ValueError, match="28"):
+        load_numpy(good).act_batch(np.zeros((3, 24)))
+
+
+def test_missing_foreign_and_malformed_exports(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no numpy export"):
+        load_numpy(tmp_path / "none.npz")
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not an archive")
+    with pytest.raises(ValueError, match="not a hrc-policy-npz-v1 export"):
+        load_numpy(junk)
+    with pytest.raises(ValueError, match="activation"):
+        NumpyPolicy([(np.zeros((2, 3)), np.zeros(2))], "gelu")
+    with pytest.raises(ValueError, match="layer 1"):
+        NumpyPolicy([(np.zeros((4, 3)), np.zeros(4)), (np.zeros((2, 5)), np.zeros(2))], "tanh")
+    with pytest.raises(ValueError, match="2 outputs"):
+        NumpyPolicy([(np.zeros((3, 3)), np.zeros(3))], "tanh")
