@@ -353,6 +353,9 @@ def add_training_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of :class:`PolicyConfig` and :class:`BCConfig` (shared with ``hrc dagger``)."""
     parser.add_argument("--hidden", type=int, nargs="+", default=[128, 128], help="hidden layer widths")
     parser.add_argument("--activation", choices=sorted(ACTIVATIONS), default="tanh")
+    parser.add_argument(
+        "--geometry", action="store_true", help="also feed the payload-obstacle geometry (policy.segment_features)"
+    )
     parser.add_argument("--epochs", type=int, default=300)
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--lr", type=float, default=1e-3)
@@ -385,7 +388,7 @@ def configs_from_args(args: argparse.Namespace) -> tuple[PolicyConfig, BCConfig]
     if args.threads < 1:
         raise ValueError(f"--threads must be in [1, inf), got {args.threads}")
     torch.set_num_threads(args.threads)
-    policy = PolicyConfig(hidden=tuple(args.hidden), activation=args.activation)
+    policy = PolicyConfig(hidden=tuple(args.hidden), activation=args.activation, geometry=args.geometry)
     bc = BCConfig(
         epochs=args.epochs,
         batch_size=args.batch_size,

@@ -43,6 +43,20 @@ ACTIVATIONS: dict[str, Callable[[np.ndarray], Any]] = {
 """In-place numpy versions of :data:`training.policy.ACTIVATIONS`."""
 
 
+def segment_features(obs: np.ndarray, n_obstacles: int) -> np.ndarray:
+    """Numpy twin of :func:`training.policy.segment_features` for ``(obs_dim,)`` or ``(B, obs_dim)``."""
+    p = obs[..., None, 4:6]
+    first = obs.shape[-1] - 4 * n_obstacles - 3
+    slots = obs[..., first : first + 4 * n_obstacles].reshape(*obs.shape[:-1], n_obstacles, 4)
+    centre, radius, present = slots[..., :2], slots[..., 2], slots[..., 3]
+    t = np.clip((centre * p).sum(-1) / ((p * p).sum(-1) + 1e-9), 0.0, 1.0)
+    offset = centre - t[..., None] * p
+    distance = np.sqrt((offset * offset).sum(-1) + 1e-9)
+    unit = offset / distance[..., None] * present[..., None]
+    flat = unit.reshape(*unit.shape[:-2], 2 * n_obstacles)
+    return np.concatenate([(distance - radius) * present, t * present, flat], axis=-1)
+
+
 class NumpyPolicy:
     """``act(obs)`` of a folded MLP in numpy (float32 by default), the same protocol as the expert.
 
@@ -51,6 +65,10 @@ class NumpyPolicy:
         activation: A name in :data:`ACTIVATIONS`, applied after every layer but the last.
         meta: The policy's metadata (``obs_dim`` included).
         dtype: Arithmetic type.
+        geometry: Obstacle slots K of a policy with geometry features (0: none); the first layer then takes
+            ``obs_dim + 4K`` inputs.
+        margin: Obstacle margin δ [m] applied to the radii before the geometry (geometry policies only; the
+            others have it folded into the first layer).
 
     Raises:
         ValueError: unknown activation, or layer shapes that do not chain into 2 outputs.
@@ -62,6 +80,8 @@ class NumpyPolicy:
         activation: str,
         meta: dict[str, Any] | None = None,
         dtype: type = np.float32,
+        geometry: int = 0,
+        margin: float = 0.0,
     ) -> None:
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
@@ -77,7 +97,11 @@ class NumpyPolicy:
         if not self.layers or self.layers[-1][0].shape[0] != 2:
             raise ValueError("layers: the last layer must have 2 outputs")
         self.activation = activation
-        self.obs_dim = int(self.layers[0][0].shape[1])
+        self.geometry, self.margin = int(geometry), float(margin)
+        self.obs_dim = int(self.layers[0][0].shape[1]) - 4 * self.geometry
+        first = self.obs_dim - 4 * self.geometry - 3
+        self._radii = [first + 4 * j + 2 for j in range(self.geometry)]
+        self._flags = [first + 4 * j + 3 for j in range(self.geometry)]
         self.meta = dict(meta or {}, obs_dim=self.obs_dim)
         self.dtype = dtype
         self._activate = ACTIVATIONS[activation]
@@ -91,6 +115,8 @@ class NumpyPolicy:
         x: np.ndarray = np.asarray(obs, dtype=self.dtype)
         if x.shape != (self.obs_dim,):
             raise ValueError(f"obs must have shape ({self.obs_dim},) for this policy, got {x.shape}")
+        if self.geometry:
+            x = self._with_geometry(x)
         last = len(self.layers) - 1
         for i, ((w, b), out) in enumerate(zip(self.layers, self._buffers, strict=True)):
             np.dot(w, x, out=out)
@@ -108,12 +134,19 @@ class NumpyPolicy:
         x: np.ndarray = np.asarray(obs, dtype=self.dtype)
         if x.ndim != 2 or x.shape[1] != self.obs_dim:
             raise ValueError(f"obs must have shape (B, {self.obs_dim}) for this policy, got {x.shape}")
+        if self.geometry:
+            x = self._with_geometry(x)
         for i, (w, b) in enumerate(self.layers):
             x = x @ w.T + b
             if i < len(self.layers) - 1:
                 self._activate(x)
         r = np.sqrt((x * x).sum(axis=1, keepdims=True) + 1e-12)
         return (x * (np.tanh(r) / r)).astype(np.float64)
+
+    def _with_geometry(self, obs: np.ndarray) -> np.ndarray:
+        x = obs.copy()
+        x[..., self._radii] += self.margin * x[..., self._flags]
+        return np.concatenate([x, segment_features(x, self.geometry)], axis=-1)
 
 
 def numpy_policy(policy: Any, dtype: type = np.float32) -> NumpyPolicy:
@@ -127,7 +160,8 @@ def numpy_policy(policy: Any, dtype: type = np.float32) -> NumpyPolicy:
         if isinstance(module, torch.nn.Linear)
     ]
     meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin)
-    return NumpyPolicy(layers, policy.config.activation, meta, dtype)
+    geometry = policy.n_obstacles if policy.config.geometry else 0
+    return NumpyPolicy(layers, policy.config.activation, meta, dtype, geometry, policy.obstacle_margin)
 
 
 def export_numpy(policy: Any, path: str | Path) -> Path:
@@ -136,7 +170,13 @@ def export_numpy(policy: Any, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     deployed = numpy_policy(policy)
     arrays = {f"{kind}{i}": array for i, (w, b) in enumerate(deployed.layers) for kind, array in (("W", w), ("b", b))}
-    header = {"format": FORMAT, "activation": deployed.activation, "meta": deployed.meta}
+    header = {
+        "format": FORMAT,
+        "activation": deployed.activation,
+        "meta": deployed.meta,
+        "geometry": deployed.geometry,
+        "margin": deployed.margin,
+    }
     with path.open("wb") as handle:
         arrays["header"] = np.array(json.dumps(header, default=str))
         np.savez(handle, **arrays)  # type: ignore[arg-type]
@@ -165,4 +205,6 @@ def load_numpy(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = 
     if header.get("format") != FORMAT:
         raise ValueError(f"policy: {path} is not a {FORMAT} export")
     check_meta(header["meta"], f"policy {path}", env_id, obs_dim)
-    return NumpyPolicy(layers, header["activation"], header["meta"])
+    return NumpyPolicy(
+        layers, header["activation"], header["meta"], geometry=int(header["geometry"]), margin=float(header["margin"])
+    )

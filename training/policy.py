@@ -59,11 +59,14 @@ class PolicyConfig:
         hidden: Hidden layer widths, each in ``[1, 4096]`` (at least one layer).
         activation: One of :data:`ACTIVATIONS`.
         exclude: Names in :data:`FEATURES` of observation entries the policy does not see.
+        geometry: Also feed the payload–obstacle geometry of :func:`segment_features` (4 entries per obstacle
+            slot), computed from the observation inside the network.
     """
 
     hidden: tuple[int, ...] = (128, 128)
     activation: str = "tanh"
     exclude: tuple[str, ...] = ("own_position", "time_left")
+    geometry: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
@@ -75,6 +78,8 @@ class PolicyConfig:
         for name in self.exclude:
             if name not in FEATURES:
                 raise ValueError(f"exclude entries must be in {sorted(FEATURES)}, got {name!r}")
+        if not isinstance(self.geometry, bool):
+            raise ValueError(f"geometry must be a bool, got {self.geometry!r}")
 
 
 def feature_index(obs_dim: int, exclude: tuple[str, ...]) -> list[int]:
@@ -103,6 +108,28 @@ def disc_squash(z: torch.Tensor) -> torch.Tensor:
     """Map ``R²`` onto the open unit disc radially: ``z·tanh(‖z‖)/‖z‖`` (smooth, identity-like near 0)."""
     r = torch.sqrt((z * z).sum(dim=-1, keepdim=True) + 1e-12)
     return z * (torch.tanh(r) / r)
+
+
+def segment_features(obs: torch.Tensor, n_obstacles: int) -> torch.Tensor:
+    """Payload–obstacle geometry ``(..., 4K)`` from robot observations ``(..., 16 + 4K)``.
+
+    The payload is the segment from the own position (the origin of the relative entries) to the partner's,
+    ``p``. For each obstacle slot with centre ``o`` and radius ``r``: the clearance ``‖o − t·p‖ − r`` of the
+    segment (``t = clip(o·p/‖p‖², 0, 1)`` the closest point), ``t`` itself, and the unit vector from the closest
+    point to the centre; zero for absent slots. The network would otherwise have to learn this
+    segment–disc distance, the quantity the obstacle constraint acts on. All entries are rotation-invariant
+    scalars or rotation-equivariant vectors, so the planar augmentation of :mod:`training.symmetry` stays exact.
+    """
+    p = obs[..., 4:6].unsqueeze(-2)
+    shape = list(obs.shape[:-1]) + [n_obstacles, 4]  # noqa: RUF005 (TorchScript has no starred lists)
+    first = obs.shape[-1] - 4 * n_obstacles - 3  # the obstacle block sits before α, β and the time left
+    slots = obs[..., first : first + 4 * n_obstacles].reshape(shape)
+    centre, radius, present = slots[..., :2], slots[..., 2], slots[..., 3]
+    t = ((centre * p).sum(-1) / ((p * p).sum(-1) + 1e-9)).clamp(0.0, 1.0)
+    offset = centre - t.unsqueeze(-1) * p
+    distance = torch.sqrt((offset * offset).sum(-1) + 1e-9)
+    unit = offset / distance.unsqueeze(-1) * present.unsqueeze(-1)
+    return torch.cat([(distance - radius) * present, t * present, unit.flatten(-2)], dim=-1)
 
 
 def _mlp(sizes: list[int], activation: str) -> nn.Sequential:
@@ -141,43 +168,63 @@ class MLPPolicy(nn.Module):
         self.meta: dict[str, Any] = dict(meta or {})
         self.obstacle_margin = check_margin(obstacle_margin)
         self._radii, self._flags = obstacle_slots(self.obs_dim)
+        self.n_obstacles = len(self._radii)
         index = feature_index(self.obs_dim, self.config.exclude)
+        n_in = len(index) + (4 * self.n_obstacles if self.config.geometry else 0)
         self.register_buffer("index", torch.tensor(index, dtype=torch.long))
-        self.register_buffer("mean", torch.zeros(len(index)))
-        self.register_buffer("std", torch.ones(len(index)))
-        self.net = _mlp([len(index), *self.config.hidden, 2], self.config.activation)
+        self.register_buffer("mean", torch.zeros(n_in))
+        self.register_buffer("std", torch.ones(n_in))
+        self.net = _mlp([n_in, *self.config.hidden, 2], self.config.activation)
+
+    def features(self, obs: torch.Tensor) -> torch.Tensor:
+        """The network's un-normalised input: the selected entries (and the geometry, if configured)."""
+        if self.obstacle_margin:
+            obs = obs.clone()
+            obs[..., self._radii] += self.obstacle_margin * obs[..., self._flags]
+        x = torch.index_select(obs, -1, self.index)
+        if self.config.geometry:
+            x = torch.cat([x, segment_features(obs, self.n_obstacles)], dim=-1)
+        return x
 
     def set_normalization(self, observations: np.ndarray) -> None:
         """Set the input statistics from training observations (constant entries keep unit scale)."""
-        x = torch.as_tensor(np.asarray(observations, dtype=np.float32))[:, self.index.cpu()]
+        with torch.no_grad():
+            x = self.features(torch.as_tensor(np.asarray(observations, dtype=np.float32)).to(self.mean.device))
         std = x.std(dim=0)
         self.mean.copy_(x.mean(dim=0))
         self.std.copy_(torch.where(std > 1e-6, std, torch.ones_like(std)))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """The normalized action(s) for ``obs``."""
-        if self.obstacle_margin:
-            obs = obs.clone()
-            obs[..., self._radii] += self.obstacle_margin * obs[..., self._flags]
-        x = (torch.index_select(obs, -1, self.index) - self.mean) / self.std
-        return disc_squash(self.net(x))
+        return disc_squash(self.net((self.features(obs) - self.mean) / self.std))
 
     def deployable(self) -> nn.Module:
-        """An equivalent module with selection and normalisation folded into the first layer (CPU, no grad)."""
+        """An equivalent module with selection and normalisation folded into the first layer (CPU, no grad).
+
+        Without geometry features the obstacle margin is folded too. With them the margin is applied to the
+        radii first (the geometry is not linear in them), then the geometry is appended to the observation.
+        """
         layers = [m for m in self.net if isinstance(m, nn.Linear)]
         first = layers[0]
-        weight = torch.zeros(first.out_features, self.obs_dim)
+        n_geometry = 4 * self.n_obstacles if self.config.geometry else 0
+        weight = torch.zeros(first.out_features, self.obs_dim + n_geometry)
+        margin = torch.zeros(self.obs_dim, self.obs_dim)
         with torch.no_grad():
             scaled = first.weight.detach().cpu() / self.std.cpu()
-            weight[:, self.index.cpu()] = scaled
-            # radius_j + δ·present_j enters linearly: fold δ into the presence flags' columns
-            weight[:, self._flags] += self.obstacle_margin * weight[:, self._radii]
+            n_index = len(self.index)
+            weight[:, self.index.cpu()] = scaled[:, :n_index]
+            weight[:, self.obs_dim :] = scaled[:, n_index:]
+            if n_geometry:  # obs ← obs + obs·M puts radius_j + δ·present_j in place
+                margin[self._flags, self._radii] = self.obstacle_margin
+            else:  # radius_j + δ·present_j enters linearly: fold δ into the presence flags' columns
+                weight[:, self._flags] += self.obstacle_margin * weight[:, self._radii]
             bias = first.bias.detach().cpu() - scaled @ self.mean.cpu()
-            folded = nn.Linear(self.obs_dim, first.out_features)
+            folded = nn.Linear(self.obs_dim + n_geometry, first.out_features)
             folded.weight.copy_(weight)
             folded.bias.copy_(bias)
         modules = [folded] + [_copy_cpu(m) for m in list(self.net)[1:]]
-        deployed = _Deployed(nn.Sequential(*modules)).eval()
+        n_slots = self.n_obstacles if n_geometry else 0
+        deployed = _Deployed(nn.Sequential(*modules), n_slots, margin).eval()
         for parameter in deployed.parameters():
             parameter.requires_grad_(False)
         return deployed
@@ -192,22 +239,27 @@ def _copy_cpu(module: nn.Module) -> nn.Module:
 
 
 class _Deployed(nn.Module):
-    """The folded MLP.
+    """The folded MLP (with the geometry step of :func:`segment_features` when ``n_geometry`` > 0).
 
     ``raw`` is the output before the squash: the numpy wrapper squashes two floats in Python, cheaper than five
     more tensor ops for one observation.
     """
 
-    def __init__(self, net: nn.Sequential) -> None:
+    def __init__(self, net: nn.Sequential, n_geometry: int = 0, margin: torch.Tensor | None = None) -> None:
         super().__init__()
         self.net = net
+        self.n_geometry = int(n_geometry)
+        self.register_buffer("margin", margin if margin is not None else torch.zeros(0, 0))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return disc_squash(self.net(obs))
+        return disc_squash(self.raw(obs))
 
     @torch.jit.export
     def raw(self, obs: torch.Tensor) -> torch.Tensor:
         """The network output before :func:`disc_squash`."""
+        if self.n_geometry > 0:
+            obs = obs + torch.matmul(obs, self.margin)  # type: ignore[arg-type]
+            obs = torch.cat([obs, segment_features(obs, self.n_geometry)], dim=-1)
         return self.net(obs)
 
 
@@ -281,7 +333,12 @@ def load_policy(
     meta.setdefault("obs_dim", payload["obs_dim"])
     check_meta(meta, f"policy {path}", env_id, obs_dim)
     raw = payload["config"]
-    config = PolicyConfig(hidden=tuple(raw["hidden"]), activation=str(raw["activation"]), exclude=tuple(raw["exclude"]))
+    config = PolicyConfig(
+        hidden=tuple(raw["hidden"]),
+        activation=str(raw["activation"]),
+        exclude=tuple(raw["exclude"]),
+        geometry=bool(raw.get("geometry", False)),
+    )
     margin = payload.get("obstacle_margin", 0.0) if obstacle_margin is None else obstacle_margin
     policy = MLPPolicy(payload["obs_dim"], config, meta, obstacle_margin=margin)
     policy.load_state_dict(payload["state_dict"])

@@ -10,16 +10,19 @@ from training.policy import MLPPolicy, PolicyConfig, load_controller, save_deplo
 from .test_policy import META
 
 
-def make_policy(activation: str, margin: float = 0.0) -> MLPPolicy:
+def make_policy(activation: str, margin: float = 0.0, geometry: bool = False) -> MLPPolicy:
     torch.manual_seed(0)
-    policy = MLPPolicy(28, PolicyConfig(hidden=(32, 16), activation=activation), META, obstacle_margin=margin)
+    config = PolicyConfig(hidden=(32, 16), activation=activation, geometry=geometry)
+    policy = MLPPolicy(28, config, META, obstacle_margin=margin)
     policy.set_normalization(np.random.default_rng(0).normal(5.0, 3.0, size=(200, 28)))
     return policy.eval()
 
 
-@pytest.mark.parametrize("activation", ["tanh", "relu", "elu", "silu"])
-def test_numpy_export_matches_the_eager_model(tmp_path, activation):
-    policy = make_policy(activation, margin=0.05)
+@pytest.mark.parametrize(
+    ("activation", "geometry"), [("tanh", False), ("relu", False), ("elu", False), ("silu", False), ("tanh", True)]
+)
+def test_numpy_export_matches_the_eager_model(tmp_path, activation, geometry):
+    policy = make_policy(activation, margin=0.05, geometry=geometry)
     obs = np.random.default_rng(2).normal(3.0, 4.0, size=(64, 28)).astype(np.float32)
     obs[:, [16, 20]] = 1.0  # obstacles present, so the folded margin matters
     with torch.no_grad():
@@ -28,7 +31,7 @@ def test_numpy_export_matches_the_eager_model(tmp_path, activation):
     np.testing.assert_allclose(np.stack([deployed.act(o) for o in obs]), eager, atol=1e-5)
     np.testing.assert_allclose(deployed.act_batch(obs), eager, atol=1e-5)
     assert deployed.meta["train_seeds"] == [[0, 10]] and deployed.meta["obstacle_margin"] == 0.05
-    unmargined = make_policy(activation)
+    unmargined = make_policy(activation, geometry=geometry)
     assert np.abs(numpy_policy(unmargined).act_batch(obs) - eager).max() > 1e-4  # the margin was folded in
 
 

@@ -55,6 +55,7 @@ def test_tiny_end_to_end(tmp_path):
                 "--hidden",
                 "16",
                 "16",
+                "--geometry",
                 "--val-fraction",
                 "0.25",
             ]
@@ -62,7 +63,8 @@ def test_tiny_end_to_end(tmp_path):
         == 0
     )
     bc = load_policy(out / "bc" / "policy.pt")
-    assert bc.meta["train_seeds"] == [[0, 4]] and bc.config.hidden == (16, 16)
+    assert bc.meta["train_seeds"] == [[0, 4]] and bc.config.hidden == (16, 16) and bc.config.geometry
+    assert (out / "bc" / "policy.npz").is_file() and (out / "bc" / "policy.ts").is_file()
     assert (
         main(
             [

@@ -16,6 +16,7 @@ from training.policy import (
     load_policy,
     load_torchscript,
     save_policy,
+    segment_features,
 )
 
 META = {"env_id": ENV_ID, "env_version": 0, "train_seeds": [[0, 10]], "alpha_range": [0.05, 0.5]}
@@ -149,3 +150,48 @@ def test_obstacle_margin_is_a_radius_inflation_folded_into_deployment(tmp_path):
         load_controller(tmp_path / "m.ts", obstacle_margin=0.0)
     with pytest.raises(ValueError, match="obstacle_margin"):
         MLPPolicy(28, obstacle_margin=-0.1)
+
+
+def test_segment_features_closed_form():
+    """Robot at the origin, partner at (2, 0): the payload is the segment [0, 2] of the x axis."""
+    obs = torch.zeros(28)
+    obs[4:6] = torch.tensor([2.0, 0.0])
+    obs[13:17] = torch.tensor([1.0, 1.5, 0.5, 1.0])  # above the middle: clearance 1.5 − 0.5, t = 0.5, unit (0, 1)
+    obs[17:21] = torch.tensor([-3.0, 0.0, 1.0, 1.0])  # behind the robot: closest point t = 0, clearance 3 − 1
+    obs[21:25] = torch.tensor([0.0, 0.0, 0.0, 0.0])  # absent: all zero
+    f = segment_features(obs, 3)
+    torch.testing.assert_close(f[:3], torch.tensor([1.0, 2.0, 0.0]), atol=1e-4, rtol=0)
+    torch.testing.assert_close(f[3:6], torch.tensor([0.5, 0.0, 0.0]))
+    torch.testing.assert_close(f[6:], torch.tensor([0.0, 1.0, -1.0, 0.0, 0.0, 0.0]), atol=1e-4, rtol=0)
+
+
+def test_geometry_policy_is_equivariant_in_its_features_and_deploys_with_its_margin(tmp_path):
+    from training.symmetry import PlanarAugmentation
+
+    torch.manual_seed(0)
+    policy = MLPPolicy(28, PolicyConfig(hidden=(32, 16), geometry=True), META)
+    rng = np.random.default_rng(0)
+    obs = torch.as_tensor(rng.normal(0.0, 2.0, size=(64, 28)), dtype=torch.float32)
+    obs[:, [16, 20, 24]] = torch.tensor([1.0, 1.0, 0.0])
+    obs[:, 15:27:4] = torch.tensor([0.5, 0.4, 0.0])
+    policy.set_normalization(obs.numpy())
+    # the geometry of a rotated and mirrored observation is the same scalars and the transformed vectors
+    turned, _ = PlanarAugmentation(28)(obs, torch.zeros(64, 2), torch.Generator().manual_seed(1))
+    f, g = segment_features(obs, 3), segment_features(turned, 3)
+    torch.testing.assert_close(f[:, :6], g[:, :6], atol=1e-4, rtol=1e-4)
+    norms = lambda x: x[:, 6:].reshape(64, 3, 2).norm(dim=-1)  # noqa: E731
+    torch.testing.assert_close(norms(f), norms(g), atol=1e-4, rtol=1e-4)
+    policy.obstacle_margin = 0.05
+    with torch.no_grad():
+        inflated = obs.clone()
+        inflated[:, [15, 19]] += 0.05
+        expected = MLPPolicy(28, policy.config, META)
+        expected.load_state_dict(policy.state_dict())
+        reference = expected.eval()(inflated)
+        torch.testing.assert_close(policy.eval()(obs), reference)
+        torch.testing.assert_close(policy.deployable()(obs), reference, atol=1e-5, rtol=1e-5)
+    path = save_policy(policy, tmp_path / "g.pt")
+    assert load_policy(path).config.geometry is True
+    ts = load_controller(export_torchscript(load_policy(path), tmp_path / "g.ts"))
+    np.testing.assert_allclose(ts.act_batch(obs.numpy()), reference.numpy(), atol=1e-5)
+    np.testing.assert_allclose(ts.act(obs[0].numpy()), reference[0].numpy(), atol=1e-5)
