@@ -51,6 +51,10 @@ class BCConfig:
         obstacle_margin: The obstacle margin δ [m] the saved policy (``policy.pt``, ``policy.ts``, the returned
             policy) runs with, in ``[0, 1]`` (:mod:`training.policy`); training itself always sees the true
             radii.
+        action_weight: κ ≥ 0 of the per-label loss weight ``w = 1 + κ‖a‖²`` (normalised to mean 1 over the
+            training split; validation uses the same weights). The expert's labels are small almost everywhere
+            (93 % have ‖a‖ < 0.2 on the 2000-episode data) and large exactly where it matters, near obstacles:
+            unweighted, the rare large corrections are learnt at 25–77 % of their size. ``0`` is plain MSE.
     """
 
     epochs: int = 300
@@ -67,9 +71,12 @@ class BCConfig:
     tensorboard: bool = False
     augment: bool = True
     obstacle_margin: float = 0.0
+    action_weight: float = 0.0
 
     def __post_init__(self) -> None:
         check_margin(self.obstacle_margin)
+        if not (math.isfinite(self.action_weight) and 0 <= self.action_weight <= 1e6):
+            raise ValueError(f"action_weight must be in [0, 1e6], got {self.action_weight!r}")
         _integer("epochs", self.epochs, 1, 10**5)
         _integer("batch_size", self.batch_size, 1, 10**6)
         _integer("patience", self.patience, 1, 10**9)
@@ -128,12 +135,20 @@ def policy_meta(demos: Demonstrations, extra: dict[str, Any] | None = None) -> d
     return meta
 
 
-def _loss(policy: MLPPolicy, obs: torch.Tensor, target: torch.Tensor, batch: int) -> float:
+def _loss(policy: MLPPolicy, obs: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch: int) -> float:
     with torch.no_grad():
         total = sum(
-            float(((policy(obs[i : i + batch]) - target[i : i + batch]) ** 2).sum()) for i in range(0, len(obs), batch)
+            float((weight[i : i + batch] * ((policy(obs[i : i + batch]) - target[i : i + batch]) ** 2).sum(-1)).sum())
+            for i in range(0, len(obs), batch)
         )
     return total / max(1, len(obs))
+
+
+def label_weights(actions: torch.Tensor, kappa: float, scale: float | None = None) -> tuple[torch.Tensor, float]:
+    """``w = (1 + κ‖a‖²) / scale`` per label and the scale (the training split's mean, if not given)."""
+    raw = 1.0 + kappa * (actions * actions).sum(dim=-1)
+    scale = float(raw.mean()) if scale is None else scale
+    return raw / scale, scale
 
 
 class _Logger:
@@ -230,14 +245,13 @@ def train_bc(
         best_state, start_epoch = state["best_state"], state["epoch"]
         result.history, result.best_epoch, result.best_loss = state["history"], state["best_epoch"], state["best_loss"]
     logger = _Logger(out, config.tensorboard, append=start_epoch > 0)
-    x, y = (torch.as_tensor(a, device=device) for a in (train.observations, train.actions))
-    xv, yv = (torch.as_tensor(a, device=device) for a in (val.observations, val.actions))
+    (x, y, w), (xv, yv, wv) = _tensors(train, val, config.action_weight, device)
     bar = tqdm(range(start_epoch, config.epochs), disable=not progress, desc="behaviour cloning", unit="epoch")
     try:
         for epoch in bar:
             tic = time.perf_counter()
-            train_loss = _epoch(policy, optimizer, x, y, config.batch_size, generator, augment)
-            val_loss = _loss(policy, xv, yv, 8192) if len(xv) else train_loss
+            train_loss = _epoch(policy, optimizer, x, y, w, config.batch_size, generator, augment)
+            val_loss = _loss(policy, xv, yv, wv, 8192) if len(xv) else train_loss
             if scheduler is not None:
                 scheduler.step(val_loss)
             if val_loss < result.best_loss - 1e-9:
@@ -279,6 +293,16 @@ def train_bc(
     if out is not None:
         result.checkpoint = _save_best(result.policy, result.policy.state_dict(), out, config.obstacle_margin)
     return result
+
+
+def _tensors(
+    train: Demonstrations, val: Demonstrations, kappa: float, device: torch.device
+) -> tuple[tuple[torch.Tensor, ...], tuple[torch.Tensor, ...]]:
+    """``(observations, actions, weights)`` of the training and validation splits on ``device``."""
+    x, y = (torch.as_tensor(a, device=device) for a in (train.observations, train.actions))
+    xv, yv = (torch.as_tensor(a, device=device) for a in (val.observations, val.actions))
+    w, scale = label_weights(y, kappa)  # rotation-invariant, so the planar augmentation keeps them
+    return (x, y, w), (xv, yv, label_weights(yv, kappa, scale)[0])
 
 
 def _copy(policy: MLPPolicy) -> dict[str, torch.Tensor]:
@@ -323,6 +347,7 @@ def _epoch(
     optimizer: torch.optim.Optimizer,
     x: torch.Tensor,
     y: torch.Tensor,
+    w: torch.Tensor,
     batch: int,
     generator: torch.Generator,
     augment: PlanarAugmentation | None,
@@ -333,7 +358,7 @@ def _epoch(
     for i in range(0, len(x), batch):
         index = order[i : i + batch]
         xb, yb = (x[index], y[index]) if augment is None else augment(x[index], y[index], generator)
-        loss = ((policy(xb) - yb) ** 2).sum(dim=-1).mean()
+        loss = (w[index] * ((policy(xb) - yb) ** 2).sum(dim=-1)).mean()
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -362,6 +387,9 @@ def add_training_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lr-patience", type=int, default=10, help="plateau epochs before the lr decays (0: never)")
     parser.add_argument("--lr-factor", type=float, default=0.5, help="lr decay factor on a plateau")
     parser.add_argument("--weight-decay", type=float, default=0.0)
+    parser.add_argument(
+        "--action-weight", type=float, default=0.0, metavar="KAPPA", help="loss weight 1 + KAPPA*|a|^2 per label"
+    )
     parser.add_argument("--val-fraction", type=float, default=0.1)
     parser.add_argument("--patience", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0)
@@ -404,6 +432,7 @@ def configs_from_args(args: argparse.Namespace) -> tuple[PolicyConfig, BCConfig]
         tensorboard=args.tensorboard,
         augment=not args.no_augment,
         obstacle_margin=args.obstacle_margin,
+        action_weight=args.action_weight,
     )
     return policy, bc
 

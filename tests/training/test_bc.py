@@ -7,9 +7,10 @@ import pytest
 import torch
 
 from hrc_env import ENV_ID
-from training.bc import BCConfig, train_bc
+from training.bc import BCConfig, label_weights, train_bc
 from training.data import Demonstrations
 from training.episodes import STATUS
+from training.policy import PolicyConfig
 
 
 def synthetic(n_episodes: int = 20, steps: int = 30, seed: int = 0) -> Demonstrations:
@@ -86,6 +87,7 @@ def test_split_is_by_episode_and_filters_apply():
         ({"val_fraction": 1.0}, "val_fraction"),
         ({"label_filter": "some"}, "label_filter"),
         ({"device": "tpu"}, "device"),
+        ({"action_weight": -1.0}, "action_weight"),
     ],
 )
 def test_bad_bc_config(kwargs, match):
@@ -140,3 +142,24 @@ def test_repeat_over_weights_a_source_and_keeps_episodes_whole():
         demos.repeat(0)
     with pytest.raises(ValueError, match="repeat"):
         DaggerConfig(repeat=0)
+
+
+def test_action_weight_fits_the_rare_large_labels_better():
+    """κ > 0 trades error on the many small labels for error on the few large ones (what the closed loop needs)."""
+    rng = np.random.default_rng(0)
+    obs = rng.normal(0.0, 1.0, size=(3000, 28)).astype(np.float32)
+    actions = np.stack([0.05 * np.tanh(obs[:, 8]), 0.05 * np.tanh(obs[:, 10])], axis=1).astype(np.float32)
+    large = obs[:, 9] > 2.0  # about 2 % of the labels
+    actions[large] = np.array([0.9, 0.0], dtype=np.float32)
+    demos = Demonstrations(obs, actions, np.arange(3000) // 30, np.zeros(3000, np.int8), synthetic().meta)
+    errors = {}
+    for kappa in (0.0, 50.0):
+        config = BCConfig(epochs=15, lr=3e-3, val_fraction=0.0, augment=False, action_weight=kappa)
+        policy = train_bc(demos, policy_config=PolicyConfig(hidden=(8,)), config=config, progress=False).policy
+        with torch.no_grad():
+            pred = policy(torch.as_tensor(obs)).numpy()
+        errors[kappa] = (((pred - actions) ** 2).sum(1)[large].mean(), ((pred - actions) ** 2).sum(1)[~large].mean())
+    assert errors[50.0][0] < 0.5 * errors[0.0][0]  # the large labels are fit much better ...
+    assert errors[50.0][1] > errors[0.0][1]  # ... at some cost on the small ones
+    w, scale = label_weights(torch.as_tensor(actions), 50.0)
+    assert abs(float(w.mean()) - 1.0) < 1e-5 and scale > 1.0
