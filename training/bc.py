@@ -48,7 +48,7 @@ class BCConfig:
         tensorboard: Also log to TensorBoard (needs the ``tensorboard`` package).
         augment: Train on randomly rotated and mirrored copies of each minibatch (the task's planar symmetry,
             :mod:`training.symmetry`); the input statistics are then those of the symmetrised data.
-        obstacle_margin: The obstacle margin δ [m] the saved policy (``policy.pt``, ``policy.ts``, the returned
+        obstacle_margin: The obstacle margin δ [m] the saved policy (``policy.pt``/``.ts``/``.npz``, the returned
             policy) runs with, in ``[0, 1]`` (:mod:`training.policy`); training itself always sees the true
             radii.
         action_weight: κ ≥ 0 of the per-label loss weight ``w = 1 + κ‖a‖²`` (normalised to mean 1 over the
@@ -75,6 +75,8 @@ class BCConfig:
 
     def __post_init__(self) -> None:
         check_margin(self.obstacle_margin)
+        if isinstance(self.action_weight, bool) or not isinstance(self.action_weight, (int, float)):
+            raise ValueError(f"action_weight must be a number in [0, 1e6], got {self.action_weight!r}")
         if not (math.isfinite(self.action_weight) and 0 <= self.action_weight <= 1e6):
             raise ValueError(f"action_weight must be in [0, 1e6], got {self.action_weight!r}")
         _integer("epochs", self.epochs, 1, 10**5)
@@ -198,7 +200,8 @@ def train_bc(
         demos: The demonstrations (filtered here by ``config.label_filter``).
         policy_config: The architecture of a new policy (ignored with ``init``).
         config: Hyper-parameters.
-        out_dir: Where ``policy.pt``, ``policy.ts``, ``last.pt`` and ``log.csv`` go (``None``: nothing written).
+        out_dir: Where ``policy.pt``, ``policy.ts``, ``policy.npz``, ``last.pt`` and ``log.csv`` go (``None``:
+            nothing written).
         init: Start from this policy (DAgger's warm start; its normalisation is kept).
         meta: Extra metadata for the checkpoint.
         resume: Continue from ``out_dir/last.pt`` if it exists.

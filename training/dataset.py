@@ -390,7 +390,7 @@ def default_work_dir(dataset_id: str) -> Path:
     result, so they stay out of the working tree.
     """
     root = os.environ.get("HRC_WORK_DIR") or Path.home() / ".cache" / "hrc_game" / "datasets"
-    return Path(root) / dataset_id.replace("/", "_")
+    return Path(root).expanduser() / dataset_id.replace("/", "_")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import hashlib
 import json
 import math
 from functools import lru_cache
@@ -27,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from hrc_env.config import check_range
 from hrc_env.runner import Job, ResultStore, run_jobs
 from training.dataset import add_backend_arguments, add_distribution_arguments, distribution_from_args, shared_runner
 from training.episodes import EpisodeDistribution
@@ -65,8 +67,8 @@ def _controller(path: str, margin: float | None = None) -> Any:
 
 
 def expert_controller(margin: float) -> str:
-    """The controller string of the expert with obstacle margin ``margin`` [m] (``"expert"`` for none)."""
-    return EXPERT if margin == 0 else f"{EXPERT}:{margin:g}"
+    """The controller string of the expert with obstacle margin ``margin`` [m], whatever the distribution's."""
+    return f"{EXPERT}:{float(margin)!r}"
 
 
 def _expert_margin(controller: str) -> float | None:
@@ -148,9 +150,13 @@ def run_controllers(
                 load_controller(path, obstacle_margin=margins.get(name)).meta, seeds, f"policy {name!r} ({path})"
             )
     blocks = [seeds[i : i + episodes_per_shard] for i in range(0, len(seeds), episodes_per_shard)]
+    keys = {
+        name: f"{tag}_{name}_{_fingerprint(path, distribution, margins.get(name))}"
+        for name, path in controllers.items()
+    }
     jobs = [
         Job(
-            f"{tag}_{name}_{b:05d}",
+            f"{keys[name]}_{b:05d}",
             {"controller": path, "distribution": distribution, "seeds": block, "margin": margins.get(name)},
         )
         for name, path in controllers.items()
@@ -165,7 +171,13 @@ def run_controllers(
         address=address,
         progress=f"closed-loop {tag}" if progress else False,
     )
-    return {name: [row for b in range(len(blocks)) for row in results[f"{tag}_{name}_{b:05d}"]] for name in controllers}
+    return {name: [row for b in range(len(blocks)) for row in results[f"{keys[name]}_{b:05d}"]] for name in controllers}
+
+
+def _fingerprint(controller: str, distribution: EpisodeDistribution, margin: float | None) -> str:
+    """8 hex digits of what a stored shard depends on, so a store is never reused for another setting."""
+    text = json.dumps([controller, distribution.to_dict(), margin], sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
 def summarize(rows: list[dict[str, Any]]) -> dict[str, float]:
@@ -232,16 +244,38 @@ def scenario3_table(summary: dict[tuple[str, float], dict[str, float]]) -> str:
 
 
 def run_scenario3(
-    controllers: dict[str, str], runs: int, seed: int, out: Path, *, beta: float | None, **backend: Any
+    controllers: dict[str, str],
+    runs: int,
+    seed: int,
+    out: Path,
+    *,
+    beta: float | None,
+    expert_margin: float = 0.0,
+    margins: dict[str, float] | None = None,
+    **backend: Any,
 ) -> dict[tuple[str, float], dict[str, float]]:
-    """Scenario 3 (paper obstacle, noisy virtual-target human) for every α of the paper; success = collision-free."""
+    """Scenario 3 (paper obstacle, noisy virtual-target human) for every α of the paper; success = collision-free.
+
+    ``expert_margin`` is the ``"expert"`` controller's obstacle margin, ``margins`` the policies' (as in
+    :func:`run_controllers`).
+    """
     summary = {}
     for alpha in SCENARIO3_ALPHAS:
         distribution = EpisodeDistribution(
-            paper_scenario=3, alpha_set=(alpha,), beta_set=(beta,) if beta else (), humans=(("virtual_target", 1.0),)
+            paper_scenario=3,
+            alpha_set=(alpha,),
+            beta_set=(beta,) if beta else (),
+            humans=(("virtual_target", 1.0),),
+            expert_margin=expert_margin,
         )
         rows = run_controllers(
-            controllers, distribution, range(seed, seed + runs), out / "jobs", tag=f"s3a{alpha:g}", **backend
+            controllers,
+            distribution,
+            range(seed, seed + runs),
+            out / "jobs",
+            tag=f"s3a{alpha:g}",
+            margins=margins,
+            **backend,
         )
         for name, r in rows.items():
             s = summarize(r)
@@ -294,13 +328,11 @@ def main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     controllers, margins = _with_margins(_parse_policies(args.policy), args.obstacle_margin)
-    if args.teacher_margin:
-        from training.policy import check_margin
-
-        for value in args.teacher_margin:
-            controllers[f"{EXPERT}_m{value:g}"] = expert_controller(check_margin(value))
-    backend = {"backend": args.backend, "workers": args.workers, "address": args.address}
     distribution = distribution_from_args(args)
+    for value in args.teacher_margin:
+        check_range("--teacher-margin", value, 0.0, distribution.config.workspace_bound, closed=True)
+        controllers[f"{EXPERT}_m{value!r}"] = expert_controller(value)
+    backend = {"backend": args.backend, "workers": args.workers, "address": args.address}
     seeds = range(args.seed, args.seed + args.episodes)
     rows = run_controllers(controllers, distribution, seeds, out / "jobs", margins=margins, **backend)
     _write_rows(out / "episodes.csv", rows)
@@ -324,7 +356,14 @@ def main(args: argparse.Namespace) -> int:
     }
     if args.scenario3:
         s3 = run_scenario3(
-            controllers, args.scenario3_runs, args.scenario3_seed, out, beta=args.scenario3_beta, **backend
+            controllers,
+            args.scenario3_runs,
+            args.scenario3_seed,
+            out,
+            beta=args.scenario3_beta,
+            expert_margin=distribution.expert_margin,
+            margins=margins,
+            **backend,
         )
         text += f"\n\nScenario 3 (seeds {args.scenario3_seed}..{args.scenario3_seed + args.scenario3_runs - 1}):\n\n"
         text += scenario3_table(s3) + "\n"

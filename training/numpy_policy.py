@@ -3,8 +3,9 @@
 For one observation, TorchScript spends most of its ≈ 19 µs per call in interpreter and dispatch overhead, not
 in arithmetic: a 128×128 MLP is about 20 000 multiply-adds. :class:`NumpyPolicy` evaluates the same folded
 network as the TorchScript export (feature selection, input normalisation and obstacle margin folded into the
-first layer by :meth:`training.policy.MLPPolicy.deployable`) with preallocated buffers and in-place numpy
-kernels, so a controller loop needs neither torch nor a GPU runtime. ``scripts/bench_policy.py`` measures it
+first layer by :meth:`training.policy.MLPPolicy.deployable`; optional geometry features appended by
+:func:`segment_features`) with preallocated buffers and in-place numpy kernels, so a controller loop needs
+neither torch nor a GPU runtime. ``scripts/bench_policy.py`` measures it
 against TorchScript and the expert in the same run; ``tests/training/test_numpy_policy.py`` checks parity.
 
 The export (:func:`export_numpy`) is a plain ``.npz`` (no pickles): the layers ``W0, b0, W1, b1, ...``, the
@@ -66,9 +67,7 @@ class NumpyPolicy:
         meta: The policy's metadata (``obs_dim`` included).
         dtype: Arithmetic type.
         geometry: Obstacle slots K of a policy with geometry features (0: none); the first layer then takes
-            ``obs_dim + 4K`` inputs.
-        margin: Obstacle margin δ [m] applied to the radii before the geometry (geometry policies only; the
-            others have it folded into the first layer).
+            ``obs_dim + 4K`` inputs (the observation, then :func:`segment_features`), ``obs_dim = 16 + 4K``.
 
     Raises:
         ValueError: unknown activation, or layer shapes that do not chain into 2 outputs.
@@ -81,7 +80,6 @@ class NumpyPolicy:
         meta: dict[str, Any] | None = None,
         dtype: type = np.float32,
         geometry: int = 0,
-        margin: float = 0.0,
     ) -> None:
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
@@ -97,11 +95,17 @@ class NumpyPolicy:
         if not self.layers or self.layers[-1][0].shape[0] != 2:
             raise ValueError("layers: the last layer must have 2 outputs")
         self.activation = activation
-        self.geometry, self.margin = int(geometry), float(margin)
-        self.obs_dim = int(self.layers[0][0].shape[1]) - 4 * self.geometry
-        first = self.obs_dim - 4 * self.geometry - 3
-        self._radii = [first + 4 * j + 2 for j in range(self.geometry)]
-        self._flags = [first + 4 * j + 3 for j in range(self.geometry)]
+        if isinstance(geometry, bool) or not isinstance(geometry, int) or geometry < 0:
+            raise ValueError(f"geometry must be an integer in [0, inf), got {geometry!r}")
+        self.geometry = geometry
+        self.obs_dim = int(self.layers[0][0].shape[1]) - 4 * geometry
+        if geometry and self.obs_dim != 16 + 4 * geometry:
+            raise ValueError(
+                f"geometry: a policy with {geometry} obstacle slots takes 16 + 4·{geometry} observation entries, "
+                f"its first layer implies {self.obs_dim}"
+            )
+        if meta is not None and "obs_dim" in meta and int(meta["obs_dim"]) != self.obs_dim:
+            raise ValueError(f"meta: obs_dim {meta['obs_dim']} does not match the layers ({self.obs_dim})")
         self.meta = dict(meta or {}, obs_dim=self.obs_dim)
         self.dtype = dtype
         self._activate = ACTIVATIONS[activation]
@@ -144,9 +148,7 @@ class NumpyPolicy:
         return (x * (np.tanh(r) / r)).astype(np.float64)
 
     def _with_geometry(self, obs: np.ndarray) -> np.ndarray:
-        x = obs.copy()
-        x[..., self._radii] += self.margin * x[..., self._flags]
-        return np.concatenate([x, segment_features(x, self.geometry)], axis=-1)
+        return np.concatenate([obs, segment_features(obs, self.geometry)], axis=-1)
 
 
 def numpy_policy(policy: Any, dtype: type = np.float32) -> NumpyPolicy:
@@ -161,7 +163,7 @@ def numpy_policy(policy: Any, dtype: type = np.float32) -> NumpyPolicy:
     ]
     meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin)
     geometry = policy.n_obstacles if policy.config.geometry else 0
-    return NumpyPolicy(layers, policy.config.activation, meta, dtype, geometry, policy.obstacle_margin)
+    return NumpyPolicy(layers, policy.config.activation, meta, dtype, geometry)
 
 
 def export_numpy(policy: Any, path: str | Path) -> Path:
@@ -175,7 +177,6 @@ def export_numpy(policy: Any, path: str | Path) -> Path:
         "activation": deployed.activation,
         "meta": deployed.meta,
         "geometry": deployed.geometry,
-        "margin": deployed.margin,
     }
     with path.open("wb") as handle:
         arrays["header"] = np.array(json.dumps(header, default=str))
@@ -200,11 +201,10 @@ def load_numpy(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = 
             header = json.loads(str(data["header"]))
             count = sum(1 for key in data.files if key.startswith("W"))
             layers = [(data[f"W{i}"], data[f"b{i}"]) for i in range(count)]
-    except (OSError, ValueError, KeyError) as error:
+            if header.get("format") != FORMAT:
+                raise ValueError("wrong format field")
+            activation, meta, geometry = header["activation"], header["meta"], int(header["geometry"])
+    except (OSError, ValueError, KeyError, TypeError) as error:
         raise ValueError(f"policy: {path} is not a {FORMAT} export ({error})") from error
-    if header.get("format") != FORMAT:
-        raise ValueError(f"policy: {path} is not a {FORMAT} export")
-    check_meta(header["meta"], f"policy {path}", env_id, obs_dim)
-    return NumpyPolicy(
-        layers, header["activation"], header["meta"], geometry=int(header["geometry"]), margin=float(header["margin"])
-    )
+    check_meta(meta, f"policy {path}", env_id, obs_dim)
+    return NumpyPolicy(layers, activation, meta, geometry=geometry)

@@ -13,7 +13,8 @@ of its obstacle constraints, where a small imitation error penetrates. :attr:`ML
 makes the policy act as if every present obstacle's radius were larger by δ (the radius entries are input
 features and training radii span a range, so this stays near what the network has seen). Training always
 uses δ = 0; δ is chosen afterwards in closed loop on validation seeds (``hrc evaluate --obstacle-margin``).
-It is linear in the input, so the deployable policy folds it into the first layer at no inference cost.
+It is linear in the input (also in the optional geometry features, for 0/1 presence flags), so the
+deployable policy folds it into the first layer at no inference cost.
 
 Deployment: :meth:`MLPPolicy.deployable` folds the feature selection and the normalisation into the first
 layer (one fewer op per layer on the critical path), :func:`export_torchscript` scripts and freezes it, and
@@ -187,9 +188,16 @@ class MLPPolicy(nn.Module):
         return x
 
     def set_normalization(self, observations: np.ndarray) -> None:
-        """Set the input statistics from training observations (constant entries keep unit scale)."""
-        with torch.no_grad():
-            x = self.features(torch.as_tensor(np.asarray(observations, dtype=np.float32)).to(self.mean.device))
+        """Set the input statistics from training observations (constant entries keep unit scale).
+
+        The statistics are those of the true radii (δ = 0) whatever the policy's margin, as in training.
+        """
+        margin, self.obstacle_margin = self.obstacle_margin, 0.0
+        try:
+            with torch.no_grad():
+                x = self.features(torch.as_tensor(np.asarray(observations, dtype=np.float32)).to(self.mean.device))
+        finally:
+            self.obstacle_margin = margin
         std = x.std(dim=0)
         self.mean.copy_(x.mean(dim=0))
         self.std.copy_(torch.where(std > 1e-6, std, torch.ones_like(std)))
@@ -199,32 +207,31 @@ class MLPPolicy(nn.Module):
         return disc_squash(self.net((self.features(obs) - self.mean) / self.std))
 
     def deployable(self) -> nn.Module:
-        """An equivalent module with selection and normalisation folded into the first layer (CPU, no grad).
+        """An equivalent module with selection, normalisation and margin folded into the first layer (CPU, no grad).
 
-        Without geometry features the obstacle margin is folded too. With them the margin is applied to the
-        radii first (the geometry is not linear in them), then the geometry is appended to the observation.
+        The margin enters linearly: the radius entry ``r_j`` becomes ``r_j + δ·p_j`` and, with geometry features,
+        the clearance ``(dist_j − r_j)·p_j`` becomes ``(dist_j − r_j)·p_j − δ·p_j`` (for presence flags
+        ``p_j ∈ {0, 1}``, which is what the environment emits), so δ moves into the flags' columns.
         """
         layers = [m for m in self.net if isinstance(m, nn.Linear)]
         first = layers[0]
         n_geometry = 4 * self.n_obstacles if self.config.geometry else 0
         weight = torch.zeros(first.out_features, self.obs_dim + n_geometry)
-        margin = torch.zeros(self.obs_dim, self.obs_dim)
         with torch.no_grad():
             scaled = first.weight.detach().cpu() / self.std.cpu()
             n_index = len(self.index)
             weight[:, self.index.cpu()] = scaled[:, :n_index]
             weight[:, self.obs_dim :] = scaled[:, n_index:]
-            if n_geometry:  # obs ← obs + obs·M puts radius_j + δ·present_j in place
-                margin[self._flags, self._radii] = self.obstacle_margin
-            else:  # radius_j + δ·present_j enters linearly: fold δ into the presence flags' columns
-                weight[:, self._flags] += self.obstacle_margin * weight[:, self._radii]
+            weight[:, self._flags] += self.obstacle_margin * weight[:, self._radii]
+            if n_geometry:  # the clearances are the first K geometry entries
+                clearance = weight[:, self.obs_dim : self.obs_dim + self.n_obstacles]
+                weight[:, self._flags] -= self.obstacle_margin * clearance
             bias = first.bias.detach().cpu() - scaled @ self.mean.cpu()
             folded = nn.Linear(self.obs_dim + n_geometry, first.out_features)
             folded.weight.copy_(weight)
             folded.bias.copy_(bias)
         modules = [folded] + [_copy_cpu(m) for m in list(self.net)[1:]]
-        n_slots = self.n_obstacles if n_geometry else 0
-        deployed = _Deployed(nn.Sequential(*modules), n_slots, margin).eval()
+        deployed = _Deployed(nn.Sequential(*modules), self.n_obstacles if n_geometry else 0).eval()
         for parameter in deployed.parameters():
             parameter.requires_grad_(False)
         return deployed
@@ -245,11 +252,10 @@ class _Deployed(nn.Module):
     more tensor ops for one observation.
     """
 
-    def __init__(self, net: nn.Sequential, n_geometry: int = 0, margin: torch.Tensor | None = None) -> None:
+    def __init__(self, net: nn.Sequential, n_geometry: int = 0) -> None:
         super().__init__()
         self.net = net
         self.n_geometry = int(n_geometry)
-        self.register_buffer("margin", margin if margin is not None else torch.zeros(0, 0))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return disc_squash(self.raw(obs))
@@ -258,7 +264,6 @@ class _Deployed(nn.Module):
     def raw(self, obs: torch.Tensor) -> torch.Tensor:
         """The network output before :func:`disc_squash`."""
         if self.n_geometry > 0:
-            obs = obs + torch.matmul(obs, self.margin)  # type: ignore[arg-type]
             obs = torch.cat([obs, segment_features(obs, self.n_geometry)], dim=-1)
         return self.net(obs)
 

@@ -413,6 +413,21 @@ def test_capped_warm_semismooth_hands_over_to_the_interior_point(game_solvers: d
     assert interior.iterations + 2 <= capped.iterations <= interior.iterations + 3  # (+1 if the polish ran)
 
 
+def test_cold_semismooth_iter_zero_starts_with_the_interior_point(game_solvers: dict[str, MCPSolver]) -> None:
+    """``cold_semismooth_iter=0``: no semismooth attempt first, so a cold ``auto`` solve is the interior point's."""
+    structure, p = _cold_game(1)
+    z0 = structure.initial_guess(p)  # type: ignore[attr-defined]
+    problem = structure.problem  # type: ignore[attr-defined]
+    direct = MCPSolver(problem, SolverOptions(codegen=False, cold_semismooth_iter=0)).solve(p, z0, warm=False)
+    interior = game_solvers["interior"].solve(p, z0)
+    assert_solution(direct)
+    assert direct.iterations == interior.iterations
+    np.testing.assert_array_equal(direct.z, interior.z)
+    leading = game_solvers["auto"].solve(p, z0, warm=False)  # the default tries 25 semismooth iterations first
+    assert_solution(leading)
+    assert leading.iterations != direct.iterations
+
+
 def test_game_cold_solve_is_deterministic(game_solvers: dict[str, MCPSolver]) -> None:
     structure, p = _cold_game(3)
     z0 = structure.initial_guess(p)  # type: ignore[attr-defined]

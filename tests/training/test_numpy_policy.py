@@ -24,14 +24,15 @@ def make_policy(activation: str, margin: float = 0.0, geometry: bool = False) ->
 def test_numpy_export_matches_the_eager_model(tmp_path, activation, geometry):
     policy = make_policy(activation, margin=0.05, geometry=geometry)
     obs = np.random.default_rng(2).normal(3.0, 4.0, size=(64, 28)).astype(np.float32)
-    obs[:, [16, 20]] = 1.0  # obstacles present, so the folded margin matters
+    obs[:, [16, 20, 24]] = np.array([1.0, 1.0, 0.0])  # 0/1 presence flags, as the env emits: the margin matters
     with torch.no_grad():
         eager = policy(torch.from_numpy(obs)).numpy()
     deployed = load_numpy(export_numpy(policy, tmp_path / "policy.npz"))
     np.testing.assert_allclose(np.stack([deployed.act(o) for o in obs]), eager, atol=1e-5)
     np.testing.assert_allclose(deployed.act_batch(obs), eager, atol=1e-5)
     assert deployed.meta["train_seeds"] == [[0, 10]] and deployed.meta["obstacle_margin"] == 0.05
-    unmargined = make_policy(activation, geometry=geometry)
+    unmargined = MLPPolicy(28, policy.config, META)
+    unmargined.load_state_dict(policy.state_dict())  # the same weights and statistics, δ = 0
     assert np.abs(numpy_policy(unmargined).act_batch(obs) - eager).max() > 1e-4  # the margin was folded in
 
 

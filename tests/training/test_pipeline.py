@@ -1,7 +1,6 @@
 """A tiny end-to-end run through the CLI: dataset → train → dagger → evaluate (and the scenario-3 table)."""
 
 import csv
-import dataclasses
 import json
 
 import numpy as np
@@ -151,14 +150,24 @@ def test_tiny_end_to_end(tmp_path):
         main([*sweep, str(out / "bc" / "policy.ts"), "--obstacle-margin", "0.05"])
 
 
-def test_teacher_margin_reaches_the_expert_that_drives_and_labels():
+def test_teacher_margin_reaches_the_expert_that_drives_and_labels(monkeypatch):
     """``expert:δ`` controllers and ``--expert-margin`` distributions run a GNEExpert with obstacle margin δ."""
-    distribution = EpisodeDistribution(obstacles=(1, 1), max_steps=2)
-    rows = {c: evaluate_shard(c, distribution, range(3, 4)) for c in ("expert", expert_controller(0.1))}
-    assert rows["expert"][0]["seed"] == rows["expert:0.1"][0]["seed"] == 3
-    assert shared_runner(distribution).expert.margin == 0.0
-    margined = dataclasses.replace(distribution, expert_margin=0.1)
-    assert shared_runner(margined).expert.margin == 0.1 and expert_controller(0.0) == "expert"
+    from training import evaluate
+
+    distribution = EpisodeDistribution(obstacles=(1, 1), max_steps=2, expert_margin=0.05)
+    used = []
+
+    def recording_runner(d):
+        runner = shared_runner(d)
+        used.append(runner.expert.margin)
+        return runner
+
+    monkeypatch.setattr(evaluate, "shared_runner", recording_runner)
+    for controller in ("expert", expert_controller(0.1), expert_controller(0.0)):
+        assert evaluate_shard(controller, distribution, range(3, 4))[0]["seed"] == 3
+    # "expert" is the distribution's expert; "expert:δ" overrides its margin, δ = 0 included
+    assert used == [0.05, 0.1, 0.0]
+    assert expert_controller(0.0) == "expert:0.0"
 
 
 def test_overlapping_evaluation_seeds_are_refused():

@@ -179,8 +179,14 @@ def test_geometry_policy_is_equivariant_in_its_features_and_deploys_with_its_mar
     turned, _ = PlanarAugmentation(28)(obs, torch.zeros(64, 2), torch.Generator().manual_seed(1))
     f, g = segment_features(obs, 3), segment_features(turned, 3)
     torch.testing.assert_close(f[:, :6], g[:, :6], atol=1e-4, rtol=1e-4)
-    norms = lambda x: x[:, 6:].reshape(64, 3, 2).norm(dim=-1)  # noqa: E731
-    torch.testing.assert_close(norms(f), norms(g), atol=1e-4, rtol=1e-4)
+    # each row's transform M (a rotation after an optional mirror) from two of its planar vectors
+    before = torch.stack([obs[:, 4:6], obs[:, 8:10]], dim=-1)
+    after = torch.stack([turned[:, 4:6], turned[:, 8:10]], dim=-1)
+    transform = after @ torch.linalg.inv(before)
+    units = f[:, 6:].reshape(64, 3, 2, 1)
+    expected_units = (transform.unsqueeze(1) @ units).reshape(64, 6)
+    torch.testing.assert_close(g[:, 6:], expected_units, atol=1e-3, rtol=1e-3)
+    assert float(f[:, 6:8].norm(dim=-1).min()) > 0.99  # present slots have unit directions
     policy.obstacle_margin = 0.05
     with torch.no_grad():
         inflated = obs.clone()
