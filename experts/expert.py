@@ -33,11 +33,11 @@ EXPERT_OPTIONS = SolverOptions(max_iter=300, warm_semismooth_iter=30)
 """The expert's solver options: the defaults with a closed-loop budget.
 
 * ``max_iter=300`` instead of 1000 Newton iterations per solve. On 20 scenario-3 runs at α = 0.5 (the
-  hardest condition) 99 % of the converged warm solves took ≤ 450 iterations and every converged cold one
-  ≤ 107, while the failing solves (infeasible games: the human has pushed the payload into the obstacle) ran
-  the whole budget and took 78 % of the CPU time. With 300 the expert reaches its cold retry and its
-  previous-plan fallback 2.2× sooner at α = 0.5 and 1.4× sooner at α = 0.05, with the same collision counts
-  on those runs (18 vs 17 of 20 at α = 0.5, 5 vs 5 at α = 0.05).
+  hardest condition) 15 of the 1199 converged warm solves took more than 400 iterations (99th percentile
+  450) and every converged cold one ≤ 107, while the failing solves (infeasible games: the human has pushed
+  the payload into the obstacle) ran the whole budget and took 78 % of the CPU time. With 300 the expert
+  reaches its cold retry and its previous-plan fallback 2.2× sooner at α = 0.5 and 1.4× sooner at α = 0.05,
+  with the same collision counts on those runs (18 vs 17 of 20 at α = 0.5, 5 vs 5 at α = 0.05).
 * ``warm_semismooth_iter=30``: a warm semismooth run that has not converged in 30 iterations hands over to
   the interior point instead of creeping on. On the 48 benchmark episodes of ``scripts/generate_dataset.py
   --scaling`` it removed every cold restart (9 → 0) and 2 of the 6 fallbacks and raised the rate from 239 to

@@ -53,8 +53,9 @@ class MCPSolver:
     polish (Levenberg–Marquardt damped, so dependent active constraints do not blow it up); if the polish fails
     the interior point resumes to ``0.1·tol``, then semismooth Newton starts from its best iterate; a failed
     attempt is retried with the larger proximal shifts ``ip_retry``. ``"auto"`` (the default) runs the interior
-    point first for cold starts and semismooth Newton first for warm starts (``solve(..., warm=True)``), each
-    falling back to the other. Measured on the payload game (n = 600, K = 3, 2-core CPU, compiled kernels):
+    point first for cold starts (after a short semismooth attempt, ``cold_semismooth_iter``) and semismooth
+    Newton first for warm starts (``solve(..., warm=True)``; capped by ``warm_semismooth_iter``), each falling
+    back to the other. Measured on the payload game (n = 600, K = 3, 2-core CPU, compiled kernels):
 
     * cold, 1024 random instances (``scripts/bench_expert.py``): semismooth 26 % failures on the first 200
       (local minima of the FB merit, residual 1e-2..30); interior point without the proximal shift 3–9 %,
@@ -134,6 +135,8 @@ class MCPSolver:
         else:
             first = opts.warm_semismooth_iter if warm else opts.cold_semismooth_iter
             lead = [("semismooth", float(first))] if first else []  # 0: no capped semismooth attempt first
+            # the last resort restarts semismooth Newton from z0 with the rest of the budget (it repeats the
+            # capped lead's first steps, but its non-monotone reference carries over through ``counters``)
             phases = [*lead, *interior, ("semismooth", 0.0)]
         status, iterations = MCPStatus.MAX_ITERATIONS, 0
         for phase, parameter in phases:
