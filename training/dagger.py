@@ -172,7 +172,16 @@ def run_dagger(
         workers: Processes.
         address: Ray address.
         progress: Progress bars.
+
+    Raises:
+        ValueError: the demonstrations' teacher margin differs from ``config.distribution.expert_margin``.
     """
+    teacher = float(demos.meta.get("expert_margin", 0.0))
+    if teacher != config.distribution.expert_margin:
+        raise ValueError(
+            f"expert_margin: the demonstrations' teacher had obstacle margin {teacher} m, the DAgger labels would "
+            f"use {config.distribution.expert_margin} m; pass --expert-margin {teacher:g} (or use other data)"
+        )
     out = Path(out_dir)
     bc_config = bc_config or BCConfig()
     jobs = {"backend": backend, "workers": workers, "address": address, "progress": progress}

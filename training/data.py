@@ -7,6 +7,7 @@ The label of ``observations[i]`` is always the *expert's* action at that state, 
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -177,7 +178,12 @@ def load_demonstrations(source: str | Path, *, root: str | Path | None = None, e
         labels.append(np.asarray(episode.infos["expert_action"][1:], dtype=np.float32))
         status.append(np.asarray(episode.infos["solver_status"][1:], dtype=np.int8))
         episodes.append(np.full(len(episode), seed, dtype=np.int64))
+    try:
+        generator = json.loads(meta.get("hrc_generator", "{}"))
+    except (TypeError, ValueError):
+        generator = {}
     info = {
+        "expert_margin": float(generator.get("distribution", {}).get("expert_margin", 0.0)),
         "env_id": found,
         "env_version": int(meta.get("hrc_env_version", 0)),
         "max_obstacles": K,

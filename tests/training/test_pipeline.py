@@ -204,3 +204,17 @@ def test_wilson_interval_and_summary():
     ]
     s = summarize(rows)
     assert s["success"] == 0.75 and s["drop"] == 0.25 and np.isclose(s["time_per_action"], 1e-4)
+
+
+def test_dagger_refuses_labels_from_another_teacher(tiny_dataset, minari_root, tmp_path):
+    """A δ-teacher dataset extended with δ'-labels would mix two experts: refused before any work."""
+    from training.dagger import DaggerConfig, run_dagger
+    from training.data import load_demonstrations
+
+    config, _ = tiny_dataset
+    demos = load_demonstrations(config.dataset_id, root=minari_root)
+    assert demos.meta["expert_margin"] == 0.0  # read from the dataset's generator config
+    dagger = DaggerConfig(distribution=EpisodeDistribution(expert_margin=0.1))
+    with pytest.raises(ValueError, match="expert_margin"):
+        run_dagger(demos, dagger, tmp_path / "dagger")
+    assert not (tmp_path / "dagger").exists()
