@@ -27,6 +27,7 @@ import numpy as np
 from hrc_env.config import TaskConfig, check_range
 from hrc_env.humans import GoalSeekingHuman, HumanModel, Policy, PolicyHuman, VirtualTargetHuman
 from hrc_env.registration import ENV_ID
+from hrc_env.safety import SafetyFilter
 from hrc_env.scenarios import Scenario, ScenarioSampler, paper_scenario, random_scenario
 
 HUMANS = ("expert", "virtual_target", "goal_seeking")
@@ -280,6 +281,7 @@ class EpisodeRunner:
         label: bool = True,
         beta_mix: float = 0.0,
         mix_rng: np.random.Generator | None = None,
+        safety: SafetyFilter | None = None,
     ) -> EpisodeRecord:
         """Roll ``spec`` out; the robot is the expert (``robot=None``) or ``robot``.
 
@@ -290,6 +292,8 @@ class EpisodeRunner:
             beta_mix: Probability per step of executing the expert's action instead of ``robot``'s (DAgger's
                 mixture); needs ``mix_rng``.
             mix_rng: The generator of the mixture draws.
+            safety: A :class:`~hrc_env.safety.SafetyFilter` (without a wrapped controller) applied to every
+                executed robot action, the expert's included; its time counts in ``act_time``.
         """
         if beta_mix > 0 and mix_rng is None:
             raise ValueError("beta_mix > 0 needs mix_rng")
@@ -300,6 +304,8 @@ class EpisodeRunner:
         reset = getattr(robot, "reset", None)
         if callable(reset):
             reset()
+        if safety is not None:
+            safety.reset()
         obs, _ = env.reset(seed=spec.seed, options=spec.options())
         need_expert = robot is None or label or beta_mix > 0 or spec.human == "expert"
         rows: list[tuple[Any, ...]] = []
@@ -319,6 +325,10 @@ class EpisodeRunner:
                 executed = beta_mix > 0 and mix_rng is not None and mix_rng.random() < beta_mix
                 if executed:
                     action = expert_action
+            if safety is not None:
+                start = time.perf_counter()
+                action = safety.filter(obs, action)
+                act_time += time.perf_counter() - start
             obs, reward, terminated, truncated, info = env.step(action)
             observations.append(obs)
             rows.append(

@@ -7,6 +7,10 @@ neither dropped nor driven into an obstacle) with its 95 % Wilson interval, the 
 goal-reached rates, the mean and max distance error, the robot effort and the time per action (the policy's
 forward pass through its numpy ``act``, or the expert's solve).
 
+``--safety-filter`` also runs every controller (the expert included) through
+:class:`hrc_env.safety.SafetyFilter`, under the name ``NAME+filter``: a different controller, reported next to the
+unfiltered one.
+
 ``--scenario3`` also runs the paper's scenario-3 Monte-Carlo table (SPEC §4: the noisy virtual-target human,
 one row per α) with each policy in place of the expert.
 
@@ -30,6 +34,7 @@ import numpy as np
 
 from hrc_env.config import check_range
 from hrc_env.runner import Job, ResultStore, run_jobs
+from hrc_env.safety import SafetyFilter, SafetyFilterConfig
 from training.dataset import add_backend_arguments, add_distribution_arguments, distribution_from_args, shared_runner
 from training.episodes import EpisodeDistribution
 
@@ -81,22 +86,28 @@ def _expert_margin(controller: str) -> float | None:
 
 
 def evaluate_shard(
-    controller: str, distribution: EpisodeDistribution, seeds: range, margin: float | None = None
+    controller: str,
+    distribution: EpisodeDistribution,
+    seeds: range,
+    margin: float | None = None,
+    safety: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     """Per-episode rows of one controller on ``seeds``.
 
     ``controller`` is ``"expert"`` (the distribution's expert), ``"expert:δ"`` (the expert with obstacle margin
-    δ, e.g. a margined teacher) or a policy path (run with obstacle margin ``margin``).
+    δ, e.g. a margined teacher) or a policy path (run with obstacle margin ``margin``); ``safety`` holds
+    :class:`~hrc_env.safety.SafetyFilterConfig` fields to filter its actions with.
     """
     teacher = _expert_margin(controller)
     if teacher is not None and controller != EXPERT:
         distribution = dataclasses.replace(distribution, expert_margin=teacher)
     runner = shared_runner(distribution)
     robot = None if teacher is not None else _controller(controller, margin)
+    shield = None if safety is None else SafetyFilter(None, distribution.config, SafetyFilterConfig(**safety))
     rows = []
     for seed in seeds:
         spec = distribution.draw(seed)
-        record = runner.run(spec, robot, label=False)
+        record = runner.run(spec, robot, label=False, safety=shield)
         rows.append(
             {
                 "seed": seed,
@@ -108,6 +119,8 @@ def evaluate_shard(
                 "act_time_sum": float(record.act_time.sum()),
                 "act_time_max": float(record.act_time.max()),
                 "fallback_steps": int((record.solver_status >= 2).sum()) if robot is None else 0,
+                "filter_projected": shield.stats.projected if shield else 0,
+                "filter_infeasible": shield.stats.infeasible if shield else 0,
             }
         )
     return rows
@@ -136,12 +149,14 @@ def run_controllers(
     progress: bool = True,
     tag: str = "eval",
     margins: dict[str, float] | None = None,
+    safety: dict[str, dict[str, Any]] | None = None,
 ) -> dict[str, list[dict[str, Any]]]:
     """Per-episode rows of every controller (name → ``"expert"`` or a policy path) on the same ``seeds``.
 
-    ``margins`` maps controller names to the obstacle margin their policy runs with (default: its own).
+    ``margins`` maps controller names to the obstacle margin their policy runs with (default: its own),
+    ``safety`` names to the safety-filter settings their actions are filtered with (default: none).
     """
-    margins = margins or {}
+    margins, safety = margins or {}, safety or {}
     for name, path in controllers.items():
         if _expert_margin(path) is None:
             from training.policy import load_controller
@@ -151,13 +166,19 @@ def run_controllers(
             )
     blocks = [seeds[i : i + episodes_per_shard] for i in range(0, len(seeds), episodes_per_shard)]
     keys = {
-        name: f"{tag}_{name}_{_fingerprint(path, distribution, margins.get(name))}"
+        name: f"{tag}_{_slug(name)}_{_fingerprint(path, distribution, margins.get(name), safety.get(name))}"
         for name, path in controllers.items()
     }
     jobs = [
         Job(
             f"{keys[name]}_{b:05d}",
-            {"controller": path, "distribution": distribution, "seeds": block, "margin": margins.get(name)},
+            {
+                "controller": path,
+                "distribution": distribution,
+                "seeds": block,
+                "margin": margins.get(name),
+                "safety": safety.get(name),
+            },
         )
         for name, path in controllers.items()
         for b, block in enumerate(blocks)
@@ -174,10 +195,20 @@ def run_controllers(
     return {name: [row for b in range(len(blocks)) for row in results[f"{keys[name]}_{b:05d}"]] for name in controllers}
 
 
-def _fingerprint(controller: str, distribution: EpisodeDistribution, margin: float | None) -> str:
+def _fingerprint(
+    controller: str, distribution: EpisodeDistribution, margin: float | None, safety: dict[str, Any] | None = None
+) -> str:
     """8 hex digits of what a stored shard depends on, so a store is never reused for another setting."""
-    text = json.dumps([controller, distribution.to_dict(), margin], sort_keys=True, default=str)
+    parts: list[Any] = [controller, distribution.to_dict(), margin]
+    if safety is not None:  # appended only when set, so stores of unfiltered runs keep their keys
+        parts.append(safety)
+    text = json.dumps(parts, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:8]
+
+
+def _slug(name: str) -> str:
+    """A controller name as it appears in a job key (``+`` is not safe in every file system tool)."""
+    return name.replace("+", "_plus_")
 
 
 def summarize(rows: list[dict[str, Any]]) -> dict[str, float]:
@@ -252,12 +283,13 @@ def run_scenario3(
     beta: float | None,
     expert_margin: float = 0.0,
     margins: dict[str, float] | None = None,
+    safety: dict[str, dict[str, Any]] | None = None,
     **backend: Any,
 ) -> dict[tuple[str, float], dict[str, float]]:
     """Scenario 3 (paper obstacle, noisy virtual-target human) for every α of the paper; success = collision-free.
 
-    ``expert_margin`` is the ``"expert"`` controller's obstacle margin, ``margins`` the policies' (as in
-    :func:`run_controllers`).
+    ``expert_margin`` is the ``"expert"`` controller's obstacle margin, ``margins`` the policies' and ``safety``
+    the filters (as in :func:`run_controllers`).
     """
     summary = {}
     for alpha in SCENARIO3_ALPHAS:
@@ -275,6 +307,7 @@ def run_scenario3(
             out / "jobs",
             tag=f"s3a{alpha:g}",
             margins=margins,
+            safety=safety,
             **backend,
         )
         for name, r in rows.items():
@@ -289,7 +322,9 @@ def run_scenario3(
 def _write_rows(path: Path, rows: dict[str, list[dict[str, Any]]]) -> None:
     flat = [{"controller": name, **row} for name, r in rows.items() for row in r]
     with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(flat[0]))
+        # the union of the columns: rows stored by an older version may lack the newer ones
+        fields = list(dict.fromkeys(key for row in flat for key in row))
+        writer = csv.DictWriter(handle, fieldnames=fields, restval="")
         writer.writeheader()
         writer.writerows(flat)
 
@@ -323,6 +358,18 @@ def _with_margins(controllers: dict[str, str], values: list[float]) -> tuple[dic
     return out, margins
 
 
+def _with_filter(controllers: dict[str, str], args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """Add ``NAME+filter`` for every controller when ``--safety-filter`` is set; its filter settings by name."""
+    if not args.safety_filter:
+        return {}
+    settings = SafetyFilterConfig(
+        margin=args.filter_margin, horizon=args.filter_horizon, band_fraction=args.filter_band
+    ).to_dict()
+    for name in list(controllers):
+        controllers[f"{name}+filter"] = controllers[name]
+    return {f"{name}+filter": settings for name in controllers if not name.endswith("+filter")}
+
+
 def main(args: argparse.Namespace) -> int:
     """Run ``hrc evaluate``."""
     out = Path(args.out)
@@ -332,9 +379,11 @@ def main(args: argparse.Namespace) -> int:
     for value in args.teacher_margin:
         check_range("--teacher-margin", value, 0.0, distribution.config.workspace_bound, closed=True)
         controllers[f"{EXPERT}_m{value!r}"] = expert_controller(value)
+    safety = _with_filter(controllers, args)
+    margins.update({name: margins[name[: -len("+filter")]] for name in safety if name[: -len("+filter")] in margins})
     backend = {"backend": args.backend, "workers": args.workers, "address": args.address}
     seeds = range(args.seed, args.seed + args.episodes)
-    rows = run_controllers(controllers, distribution, seeds, out / "jobs", margins=margins, **backend)
+    rows = run_controllers(controllers, distribution, seeds, out / "jobs", margins=margins, safety=safety, **backend)
     _write_rows(out / "episodes.csv", rows)
     summary = {name: summarize(r) for name, r in rows.items()}
     text = f"Held-out seeds {seeds.start}..{seeds.stop - 1} ({len(seeds)} episodes per controller).\n\n"
@@ -363,6 +412,7 @@ def main(args: argparse.Namespace) -> int:
             beta=args.scenario3_beta,
             expert_margin=distribution.expert_margin,
             margins=margins,
+            safety=safety,
             **backend,
         )
         text += f"\n\nScenario 3 (seeds {args.scenario3_seed}..{args.scenario3_seed + args.scenario3_runs - 1}):\n\n"
@@ -398,6 +448,20 @@ def register(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="DELTA",
         help="also run the expert with each of these obstacle margins [m] (e.g. a margined teacher) next to it",
+    )
+    parser.add_argument(
+        "--safety-filter",
+        action="store_true",
+        help="also run every controller through hrc_env.safety.SafetyFilter (reported as NAME+filter)",
+    )
+    defaults = SafetyFilterConfig()
+    parser.add_argument("--filter-margin", type=float, default=defaults.margin, help="filter clearance [m]")
+    parser.add_argument("--filter-horizon", type=int, default=defaults.horizon, help="filter look-ahead steps")
+    parser.add_argument(
+        "--filter-band",
+        type=float,
+        default=defaults.band_fraction,
+        help="filter payload-length bound as a fraction of the drop distance (0: no band row)",
     )
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="first held-out seed")

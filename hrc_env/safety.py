@@ -1,0 +1,282 @@
+"""A safety filter for any controller of the payload task: the nearest action whose predicted payload stays clear.
+
+A learned policy that imitates the GNE expert well on average still misses by a few centimetres where the
+expert rides the obstacle boundary (its hard constraint is active there). :class:`SafetyFilter` wraps any
+``act(obs)`` controller and replaces its action by the nearest one that keeps the predicted payload segment a
+margin away from every obstacle and the payload length inside a band, from the agent's own observation alone.
+
+**Maths.** Let ``u`` (``‖u‖ ≤ 1``) be the normalized action of the filtered agent, ``a = a_max·u``. Holding ``u``
+for ``s`` steps from its state ``(p, v)`` puts the agent at ``p_s(u) = p + s·dt·v + ½(s·dt)²·a_max·u`` (the
+double integrator of :func:`hrc_env.dynamics.step`; the speed clip is ignored), and the partner is predicted at
+constant velocity, ``q_s = q + s·dt·w``. With ``D(o; q, p)`` the distance of a point ``o`` to the segment
+``[q, p]`` (:func:`hrc_env.dynamics.segment_point_distance`), the filter solves ::
+
+    min ‖u − u_π‖²   s.t.   ‖u‖ ≤ 1,
+                            D(o_j; q_s, p_s(u)) ≥ r_j + δ          for every obstacle j and s = 1..H,
+                            | ‖q_1 − p_1(u)‖ − d | ≤ m_band,
+
+with every distance linearised at the proposed action ``u_π``. ``D`` is jointly convex in the segment's end
+points (a partial minimum over ``c ∈ [0, 1]`` of the norm of an affine map) and ``p_s`` is affine in ``u``, so
+the linearisation is a global lower bound and the linearised obstacle rows are an inner (conservative)
+approximation of the true ones. The linearised problem is a strictly convex QP in two variables with at most
+``2 + K·H`` linear rows and one disc; it is solved exactly by enumerating the active sets that can hold its
+optimum (none, one row or the disc, two of them): a constant number of candidates, no iterations.
+
+**Guarantee (H ≥ 1).** The partner's position after one step differs from its constant-velocity prediction by at
+most ``½·a_max,partner·dt²`` (0.025 m for the human of the default task), and ``D`` is 1-Lipschitz in each end
+point. So with ``δ`` at least that large, an action the filter accepts or projects with status
+:data:`PROJECTED` keeps the payload out of every obstacle at the next step *whatever the partner does*.
+Rows for ``s ≥ 2`` are a look-ahead (they let the filter brake early) without that guarantee. When no action
+satisfies every row (the partner's end is the one nearest the obstacle and this agent cannot move it away, or
+the payload is already inside) the filter returns the candidate with the largest smallest slack and reports
+:data:`INFEASIBLE`; it never raises on a valid observation.
+
+This is a different controller from the one it wraps: results of a filtered policy are reported under their
+own name (``NAME+filter`` in ``hrc evaluate``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hrc_env.config import TaskConfig, check_range
+from hrc_env.observation import N_FIXED, observation_size
+
+PASSED, PROJECTED, INFEASIBLE = 0, 1, 2
+"""Filter status of one action: unchanged, replaced by the QP's solution, or no action satisfies every row."""
+
+_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class SafetyFilterConfig:
+    """Settings of :class:`SafetyFilter`.
+
+    Attributes:
+        margin: Clearance δ [m] kept between the predicted payload segment and every obstacle, in ``[0, 1]``.
+            The default 0.03 m exceeds the human's largest one-step deviation from its constant-velocity
+            prediction, ``½·a_max,human·dt² = 0.025`` m, which is what the next-step guarantee needs.
+        horizon: Steps ``H`` the action is held in the prediction, in ``[1, 10]``; rows for every ``s ≤ H``.
+        band_fraction: The payload-length row bounds ``|‖q_1 − p_1‖ − d|`` by this fraction of the task's drop
+            distance, in ``[0, 1]``; 0 drops the row. The default 0.5 keeps the filter from trading a collision
+            for a drop.
+        agent: The filtered agent, 0 (human) or 1 (robot).
+    """
+
+    margin: float = 0.03
+    horizon: int = 2
+    band_fraction: float = 0.5
+    agent: int = 1
+
+    def __post_init__(self) -> None:
+        check_range("margin", self.margin, 0.0, 1.0, closed=True)
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or not 1 <= self.horizon <= 10:
+            raise ValueError(f"horizon must be an integer in [1, 10], got {self.horizon!r}")
+        check_range("band_fraction", self.band_fraction, 0.0, 1.0, closed=True)
+        if self.agent not in (0, 1):
+            raise ValueError(f"agent must be 0 (human) or 1 (robot), got {self.agent!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The settings as plain values (metadata, fingerprints)."""
+        return {
+            "margin": self.margin,
+            "horizon": self.horizon,
+            "band_fraction": self.band_fraction,
+            "agent": self.agent,
+        }
+
+
+@dataclass
+class FilterStats:
+    """Counts of filter outcomes since the last :meth:`SafetyFilter.reset` (or ever, for ``total``)."""
+
+    steps: int = 0
+    projected: int = 0
+    infeasible: int = 0
+    total: dict[str, int] = field(default_factory=lambda: {"steps": 0, "projected": 0, "infeasible": 0})
+
+    def count(self, status: int) -> None:
+        """Record one filtered step."""
+        self.steps += 1
+        self.total["steps"] += 1
+        if status == PROJECTED:
+            self.projected += 1
+            self.total["projected"] += 1
+        elif status == INFEASIBLE:
+            self.infeasible += 1
+            self.total["infeasible"] += 1
+
+
+def segment_distance_and_gradient(
+    qx: float, qy: float, px: float, py: float, ox: float, oy: float
+) -> tuple[float, float, float]:
+    """Distance of ``o`` to the segment ``[q, p]`` and its gradient with respect to the end ``p``.
+
+    The closest point is ``p + t·(q − p)`` with ``t`` clipped to ``[0, 1]`` (as in
+    :func:`hrc_env.dynamics.segment_point_distance`); the gradient is ``(1 − t)·n``, ``n`` the unit vector from
+    ``o`` to the closest point (a subgradient where the distance is 0).
+    """
+    ux, uy = qx - px, qy - py
+    wx, wy = ox - px, oy - py
+    length2 = ux * ux + uy * uy
+    t = min(max((wx * ux + wy * uy) / length2, 0.0), 1.0) if length2 > 1e-300 else 0.0
+    dx, dy = px + t * ux - ox, py + t * uy - oy
+    distance = math.hypot(dx, dy)
+    if distance < 1e-12:
+        return distance, 0.0, 0.0
+    scale = (1.0 - t) / distance
+    return distance, scale * dx, scale * dy
+
+
+def _feasible(x: float, y: float, rows: list[tuple[float, float, float]]) -> bool:
+    if x * x + y * y > 1.0 + _TOL:
+        return False
+    return all(gx * x + gy * y >= b - _TOL for gx, gy, b in rows)
+
+
+def _candidates(ux: float, uy: float, rows: list[tuple[float, float, float]]) -> list[tuple[float, float]]:
+    """Every point where the optimum of ``min ‖x − u‖² s.t. rows, ‖x‖ ≤ 1`` can lie (one per active set)."""
+    out = [(ux, uy)]
+    norm = math.hypot(ux, uy)
+    if norm > 1.0:
+        out.append((ux / norm, uy / norm))
+    for gx, gy, b in rows:
+        gg = gx * gx + gy * gy
+        if gg < 1e-18:
+            continue
+        step = (b - gx * ux - gy * uy) / gg
+        out.append((ux + step * gx, uy + step * gy))
+        # The row's line meets the unit circle (row and disc both active).
+        cx, cy = b * gx / gg, b * gy / gg
+        rest = 1.0 - cx * cx - cy * cy
+        if rest >= 0.0:
+            h = math.sqrt(rest / gg)
+            out += [(cx - h * gy, cy + h * gx), (cx + h * gy, cy - h * gx)]
+    for i, (g1x, g1y, b1) in enumerate(rows):
+        for g2x, g2y, b2 in rows[i + 1 :]:
+            det = g1x * g2y - g1y * g2x
+            if abs(det) > 1e-12:
+                out.append(((b1 * g2y - b2 * g1y) / det, (g1x * b2 - g2x * b1) / det))
+    return out
+
+
+def solve_qp2(ux: float, uy: float, rows: list[tuple[float, float, float]]) -> tuple[float, float, int]:
+    """The nearest point to ``u`` in the unit disc with ``g·x ≥ b`` for every row ``(gx, gy, b)``.
+
+    Exact: the optimum of this strictly convex problem lies where some set of at most two constraints is
+    active, and :func:`_candidates` lists the minimiser of every such set. Returns the point and
+    :data:`PASSED` (``u`` itself is feasible), :data:`PROJECTED`, or :data:`INFEASIBLE` (no point satisfies all
+    rows; the candidate with the largest smallest slack, inside the disc, is returned).
+    """
+    if _feasible(ux, uy, rows):
+        return ux, uy, PASSED
+    best, best_d2 = None, math.inf
+    candidates = _candidates(ux, uy, rows)
+    for x, y in candidates:
+        d2 = (x - ux) ** 2 + (y - uy) ** 2
+        if d2 < best_d2 and _feasible(x, y, rows):
+            best, best_d2 = (x, y), d2
+    if best is not None:
+        return best[0], best[1], PROJECTED
+    # No feasible point: the least-violating candidate, also trying each row's own best direction.
+    for gx, gy, _ in rows:
+        norm = math.hypot(gx, gy)
+        if norm > 1e-18:
+            candidates.append((gx / norm, gy / norm))
+    scored = []
+    for cx, cy in candidates:
+        scale = min(1.0, 1.0 / max(math.hypot(cx, cy), 1e-300))
+        x, y = scale * cx, scale * cy
+        scored.append((min(gx * x + gy * y - b for gx, gy, b in rows), x, y))
+    _, x, y = max(scored)
+    return x, y, INFEASIBLE
+
+
+class SafetyFilter:
+    """Wraps an ``act(obs)`` controller (a policy, the expert's robot side) with the module's filter.
+
+    Args:
+        controller: The wrapped controller; ``None`` to use :meth:`filter` on actions directly.
+        config: The task (dt, limits, payload length, drop distance, obstacle slots).
+        settings: The filter's :class:`SafetyFilterConfig`.
+
+    Attributes:
+        stats: Outcome counts (:class:`FilterStats`); ``last_status`` is the status of the latest action.
+    """
+
+    def __init__(
+        self, controller: Any = None, config: TaskConfig | None = None, settings: SafetyFilterConfig | None = None
+    ) -> None:
+        self.controller = controller
+        self.config = config or TaskConfig()
+        self.settings = settings or SafetyFilterConfig()
+        cfg, agent = self.config, self.settings.agent
+        self._obs_dim = observation_size(cfg.max_obstacles)
+        # (s·dt, ½(s·dt)²·a_max) for s = 1..H: how far the agent coasts, and how far u moves it, in s steps.
+        self._reach = [
+            (s * cfg.dt, 0.5 * (s * cfg.dt) ** 2 * cfg.a_max[agent]) for s in range(1, self.settings.horizon + 1)
+        ]
+        self._d = cfg.payload_length
+        self._band = self.settings.band_fraction * cfg.drop_distance
+        self.stats = FilterStats()
+        self.last_status = PASSED
+        self.meta = dict(getattr(controller, "meta", {}) or {}, safety_filter=self.settings.to_dict())
+
+    def reset(self) -> None:
+        """Reset the per-episode counts (and the wrapped controller, if it has a ``reset``)."""
+        self.stats.steps = self.stats.projected = self.stats.infeasible = 0
+        reset = getattr(self.controller, "reset", None)
+        if callable(reset):
+            reset()
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The wrapped controller's action at ``obs``, filtered."""
+        if self.controller is None:
+            raise ValueError("SafetyFilter.act needs a wrapped controller; use filter(obs, action)")
+        return self.filter(obs, self.controller.act(obs))
+
+    def filter(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The nearest safe action to ``action`` (normalized, in the unit disc) at the agent's observation ``obs``."""
+        o = np.asarray(obs, dtype=float).ravel()
+        if o.size != self._obs_dim:
+            raise ValueError(f"obs must have {self._obs_dim} entries (config.max_obstacles slots), got {o.size}")
+        ux, uy = (float(a) for a in np.asarray(action, dtype=float).ravel()[:2])
+        x, y, status = solve_qp2(ux, uy, self.rows(o.tolist(), ux, uy))
+        self.last_status = status
+        self.stats.count(status)
+        if status == PASSED:
+            return np.asarray(action, dtype=np.float64).reshape(2)
+        return np.array([x, y])
+
+    def rows(self, o: list[float], ux: float, uy: float) -> list[tuple[float, float, float]]:
+        """The linearised rows ``g·u ≥ b`` at the proposed action ``u`` (coordinates relative to the agent)."""
+        vx, vy = o[2], o[3]
+        qx, qy = o[4], o[5]  # partner relative to the agent
+        wx, wy = vx + o[6], vy + o[7]  # partner velocity
+        margin = self.settings.margin
+        rows = []
+        for j in range(self.config.max_obstacles):
+            k = N_FIXED + 4 * j
+            if o[k + 3] < 0.5:
+                continue
+            ox, oy, radius = o[k], o[k + 1], o[k + 2]
+            for t, gain in self._reach:
+                px, py = t * vx + gain * ux, t * vy + gain * uy
+                distance, gx, gy = segment_distance_and_gradient(qx + t * wx, qy + t * wy, px, py, ox, oy)
+                gx, gy = gain * gx, gain * gy
+                rows.append((gx, gy, radius + margin - distance + gx * ux + gy * uy))
+        if self._band > 0.0:
+            t, gain = self._reach[0]
+            dx, dy = qx + t * wx - (t * vx + gain * ux), qy + t * wy - (t * vy + gain * uy)
+            length = math.hypot(dx, dy)
+            if length > 1e-12:
+                # d‖q − p(u)‖/du = −gain·(q − p)/‖q − p‖
+                gx, gy = -gain * dx / length, -gain * dy / length
+                lin = length - gx * ux - gy * uy
+                rows.append((-gx, -gy, lin - self._d - self._band))  # ‖·‖ ≤ d + m
+                rows.append((gx, gy, self._d - self._band - lin))  # ‖·‖ ≥ d − m
+        return rows
