@@ -103,6 +103,8 @@ class FilterStats:
         """Record one filtered step."""
         self.steps += 1
         self.total["steps"] += 1
+        if status == PASSED:
+            return
         if status == PROJECTED:
             self.projected += 1
             self.total["projected"] += 1
@@ -220,6 +222,7 @@ class SafetyFilter:
         self._reach = [
             (s * cfg.dt, 0.5 * (s * cfg.dt) ** 2 * cfg.a_max[agent]) for s in range(1, self.settings.horizon + 1)
         ]
+        self._slots = [N_FIXED + 4 * j for j in range(cfg.max_obstacles)]
         self._d = cfg.payload_length
         self._band = self.settings.band_fraction * cfg.drop_distance
         self.stats = FilterStats()
@@ -240,35 +243,82 @@ class SafetyFilter:
         return self.filter(obs, self.controller.act(obs))
 
     def filter(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """The nearest safe action to ``action`` (normalized, in the unit disc) at the agent's observation ``obs``."""
-        o = np.asarray(obs, dtype=float).ravel()
-        if o.size != self._obs_dim:
-            raise ValueError(f"obs must have {self._obs_dim} entries (config.max_obstacles slots), got {o.size}")
-        ux, uy = (float(a) for a in np.asarray(action, dtype=float).ravel()[:2])
-        x, y, status = solve_qp2(ux, uy, self.rows(o.tolist(), ux, uy))
+        """The nearest safe action to ``action`` (normalized) at the agent's observation ``obs``.
+
+        An action that passes is returned as given (the same array); a changed one is a new float64 array.
+        """
+        o = np.asarray(obs).ravel().tolist()
+        if len(o) != self._obs_dim:
+            raise ValueError(f"obs must have {self._obs_dim} entries (config.max_obstacles slots), got {len(o)}")
+        ux, uy = float(action[0]), float(action[1])
+        status = PASSED
+        if ux * ux + uy * uy > 1.0 + _TOL or not self._clear(o, ux, uy):
+            rows, violated = self.rows(o, ux, uy)
+            if violated or ux * ux + uy * uy > 1.0 + _TOL:
+                x, y, status = solve_qp2(ux, uy, rows)
         self.last_status = status
         self.stats.count(status)
         if status == PASSED:
-            return np.asarray(action, dtype=np.float64).reshape(2)
+            return action if isinstance(action, np.ndarray) else np.asarray(action, dtype=np.float64)
         return np.array([x, y])
 
-    def rows(self, o: list[float], ux: float, uy: float) -> list[tuple[float, float, float]]:
-        """The linearised rows ``g·u ≥ b`` at the proposed action ``u`` (coordinates relative to the agent)."""
+    def _clear(self, o: list[float], ux: float, uy: float) -> bool:
+        """A cheap sufficient test that ``u`` satisfies every row (most steps: then no row is built).
+
+        Per obstacle one distance: ``D_s(u) ≥ D_0 − s·dt·‖w‖ − ‖s·dt·v + ½(s·dt)²·a_max·u‖`` (1-Lipschitz ends).
+        """
+        vx, vy = o[2], o[3]
+        qx, qy = o[4], o[5]
+        wx, wy = vx + o[6], vy + o[7]
+        partner = math.hypot(wx, wy)
+        worst = 0.0
+        for t, gain in self._reach:
+            worst = max(worst, t * partner + math.hypot(t * vx + gain * ux, t * vy + gain * uy))
+        worst += self.settings.margin
+        length2 = qx * qx + qy * qy
+        for k in self._slots:
+            if o[k + 3] < 0.5:
+                continue
+            # distance of the obstacle centre to the current segment [q, 0] (the agent at the origin)
+            ox, oy = o[k], o[k + 1]
+            c = min(max((ox * qx + oy * qy) / length2, 0.0), 1.0) if length2 > 1e-300 else 0.0
+            if math.hypot(c * qx - ox, c * qy - oy) - worst < o[k + 2]:
+                return False
+        if self._band > 0.0:
+            t, gain = self._reach[0]
+            length = math.hypot(qx + t * wx - (t * vx + gain * ux), qy + t * wy - (t * vy + gain * uy))
+            if abs(length - self._d) > self._band:
+                return False
+        return True
+
+    def rows(self, o: list[float], ux: float, uy: float) -> tuple[list[tuple[float, float, float]], bool]:
+        """The linearised rows ``g·u ≥ b`` at the proposed action ``u``, and whether ``u`` violates one.
+
+        Coordinates are relative to the agent. An obstacle whose rows hold for *every* action of the disc is
+        left out: ``D`` is 1-Lipschitz in each end, so ``D_s ≥ D_0 − s·dt·(‖w‖ + ‖v‖) − ½(s·dt)²·a_max`` bounds
+        every step's distance from the current one ``D_0`` (one distance per far obstacle instead of ``H``).
+        """
         vx, vy = o[2], o[3]
         qx, qy = o[4], o[5]  # partner relative to the agent
         wx, wy = vx + o[6], vy + o[7]  # partner velocity
         margin = self.settings.margin
+        t_last, gain_last = self._reach[-1]
+        reach = t_last * (math.hypot(wx, wy) + math.hypot(vx, vy)) + gain_last
         rows = []
+        violated = False
         for j in range(self.config.max_obstacles):
             k = N_FIXED + 4 * j
             if o[k + 3] < 0.5:
                 continue
             ox, oy, radius = o[k], o[k + 1], o[k + 2]
+            if segment_distance_and_gradient(qx, qy, 0.0, 0.0, ox, oy)[0] - reach >= radius + margin:
+                continue
             for t, gain in self._reach:
                 px, py = t * vx + gain * ux, t * vy + gain * uy
                 distance, gx, gy = segment_distance_and_gradient(qx + t * wx, qy + t * wy, px, py, ox, oy)
                 gx, gy = gain * gx, gain * gy
                 rows.append((gx, gy, radius + margin - distance + gx * ux + gy * uy))
+                violated = violated or distance < radius + margin
         if self._band > 0.0:
             t, gain = self._reach[0]
             dx, dy = qx + t * wx - (t * vx + gain * ux), qy + t * wy - (t * vy + gain * uy)
@@ -279,4 +329,5 @@ class SafetyFilter:
                 lin = length - gx * ux - gy * uy
                 rows.append((-gx, -gy, lin - self._d - self._band))  # ‖·‖ ≤ d + m
                 rows.append((gx, gy, self._d - self._band - lin))  # ‖·‖ ≥ d − m
-        return rows
+                violated = violated or abs(length - self._d) > self._band
+        return rows, violated

@@ -1,7 +1,8 @@
 """Inference speed of the learned policy against the expert's solve, measured in the same run.
 
 Single-observation latency (TorchScript on one thread, through the raw module and through the numpy
-``act(obs)``; the torch-free numpy export), batched throughput, and the expert's time per action (its
+``act(obs)``; the torch-free numpy export; each of them behind the safety filter of :mod:`hrc_env.safety`, timed
+on observations of closed-loop episodes), batched throughput, and the expert's time per action (its
 receding-horizon solve, on the same machine, in this process) over closed-loop episodes; prints a Markdown
 table for the README.
 
@@ -17,10 +18,12 @@ import argparse
 import os
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
 
+from hrc_env.safety import SafetyFilter
 from training.episodes import EpisodeDistribution, EpisodeRunner
 from training.numpy_policy import numpy_policy
 from training.policy import MLPPolicy, PolicyConfig, TorchPolicy, load_policy, script
@@ -47,6 +50,28 @@ def expert_times(episodes: int, seed: int) -> tuple[np.ndarray, int]:
     return np.concatenate(times), episodes
 
 
+def closed_loop_observations(controller: Any, episodes: int, seed: int) -> np.ndarray:
+    """Robot observations of ``controller``'s own episodes (the evaluation's scenarios, virtual-target human)."""
+    runner = EpisodeRunner(EpisodeDistribution(humans=(("virtual_target", 1.0),)))
+    spec = runner.distribution.draw
+    obs = [runner.run(spec(seed + k), controller, label=False).observations[:-1] for k in range(episodes)]
+    runner.close()
+    return np.concatenate(obs)
+
+
+def per_item(fn: Callable[..., object], items: list[tuple], repeats: int) -> float:
+    """Best-of-``repeats`` mean seconds per call of ``fn(*item)`` over ``items`` in order (one warm-up pass)."""
+    for item in items:
+        fn(*item)
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for item in items:
+            fn(*item)
+        best = min(best, (time.perf_counter() - start) / len(items))
+    return best
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policy", default=None, help="checkpoint (.pt); default: a fresh policy of --hidden")
@@ -56,6 +81,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--batches", type=int, nargs="+", default=[1024, 8192, 65536])
     parser.add_argument("--expert-episodes", type=int, default=5)
+    parser.add_argument("--filter-episodes", type=int, default=30, help="closed-loop episodes timing the filter")
     parser.add_argument("--seed", type=int, default=7_000_000)
     args = parser.parse_args()
 
@@ -84,6 +110,27 @@ def main() -> None:
         ("TorchScript `act(obs)` numpy → numpy, 1 thread", f"{1e6 * act:.1f} µs"),
         ("numpy export `act(obs)` (`policy.npz`, float32, no torch)", f"{1e6 * numpy_act:.1f} µs"),
     ]
+    # The safety filter's cost depends on how near the obstacles are: time it on the policy's own episodes.
+    observations = closed_loop_observations(numpy_wrapper, args.filter_episodes, args.seed + 100_000)
+    shield = SafetyFilter(numpy_wrapper)
+    actions = [numpy_wrapper.act(o) for o in observations]
+    pairs = list(zip(observations, actions, strict=True))
+    filter_only = per_item(shield.filter, pairs, args.repeats)
+    shield.stats.total.update(steps=0, projected=0, infeasible=0)
+    singles = [(o,) for o in observations]
+    numpy_filtered = per_item(shield.act, singles, args.repeats)
+    total = shield.stats.total
+    changed = 100 * (total["projected"] + total["infeasible"]) / max(total["steps"], 1)
+    torch_filtered = per_item(SafetyFilter(wrapper).act, singles, args.repeats)
+    rows += [
+        (
+            f"safety filter alone (H = {shield.settings.horizon}), {len(pairs)} closed-loop observations, "
+            f"{changed:.1f} % of the actions changed",
+            f"{1e6 * filter_only:.1f} µs",
+        ),
+        ("numpy export `act(obs)` behind the safety filter", f"{1e6 * numpy_filtered:.1f} µs"),
+        ("TorchScript `act(obs)` behind the safety filter", f"{1e6 * torch_filtered:.1f} µs"),
+    ]
     for threads in sorted({1, torch.get_num_threads(), os.cpu_count() or 1}):
         torch.set_num_threads(threads)
         for batch in args.batches:
@@ -107,6 +154,12 @@ def main() -> None:
         ("speed-up of TorchScript `act(obs)` over the expert (median)", f"{median / act:.0f}×"),
         ("speed-up of TorchScript `act(obs)` over the expert (mean)", f"{mean / act:.0f}×"),
         ("speed-up of numpy `act(obs)` over the expert (median)", f"{median / numpy_act:.0f}×"),
+        ("speed-up of numpy `act(obs)` + safety filter over the expert (median)", f"{median / numpy_filtered:.0f}×"),
+        ("speed-up of numpy `act(obs)` + safety filter over the expert (mean)", f"{mean / numpy_filtered:.0f}×"),
+        (
+            "speed-up of TorchScript `act(obs)` + safety filter over the expert (median)",
+            f"{median / torch_filtered:.0f}×",
+        ),
         ("speed-up of TorchScript forward over the expert (median)", f"{median / forward:.0f}×"),
     ]
     _table(rows)
