@@ -15,12 +15,14 @@ constant velocity, ``q_s = q + s·dt·w``. With ``D(o; q, p)`` the distance of a
                             D(o_j; q_s, p_s(u)) ≥ r_j + δ          for every obstacle j and s = 1..H,
                             | ‖q_1 − p_1(u)‖ − d | ≤ m_band,
 
-with every distance linearised at the proposed action ``u_π``. ``D`` is jointly convex in the segment's end
-points (a partial minimum over ``c ∈ [0, 1]`` of the norm of an affine map) and ``p_s`` is affine in ``u``, so
-the linearisation is a global lower bound and the linearised obstacle rows are an inner (conservative)
-approximation of the true ones. The linearised problem is a strictly convex QP in two variables with at most
-``2 + K·H`` linear rows and one disc; it is solved exactly by enumerating the active sets that can hold its
-optimum (none, one row or the disc, two of them): a constant number of candidates, no iterations.
+with every distance linearised at the proposed action ``u_π`` (or, where the predicted payload has passed the
+obstacle's centre, at the action retreating along the current segment's normal: the gradient at ``u_π`` would
+point on through). ``D`` is jointly convex in the segment's end points (a partial minimum over ``c ∈ [0, 1]``
+of the norm of an affine map) and ``p_s`` is affine in ``u``, so a linearisation at any point is a global
+lower bound and the linearised obstacle rows are an inner (conservative) approximation of the true ones. The
+linearised problem is a strictly convex QP in two variables with at most ``2 + K·H`` linear rows and one
+disc; it is solved exactly by enumerating the active sets that can hold its optimum (none, one row or the
+disc, two of them): a constant number of candidates, no iterations.
 
 **Guarantee (H ≥ 1).** The partner's position after one step differs from its constant-velocity prediction by at
 most ``½·a_max,partner·dt²`` (0.025 m for the human of the default task), and ``D`` is 1-Lipschitz in each end
@@ -32,15 +34,17 @@ the payload is already inside) the filter returns the candidate with the largest
 :data:`INFEASIBLE`; it never raises on a valid observation.
 
 This is a different controller from the one it wraps: results of a filtered policy are reported under their
-own name (``NAME+filter`` in ``hrc evaluate``).
+own name (``NAME+filter`` in ``hrc evaluate``). :class:`SafetyFilterWrapper` puts the filter around the robot
+of the Gymnasium env (RL behind a shield).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, SupportsFloat
 
+import gymnasium as gym
 import numpy as np
 
 from hrc_env.config import TaskConfig, check_range
@@ -122,6 +126,12 @@ def segment_distance_and_gradient(
     :func:`hrc_env.dynamics.segment_point_distance`); the gradient is ``(1 − t)·n``, ``n`` the unit vector from
     ``o`` to the closest point (a subgradient where the distance is 0).
     """
+    distance, t, nx, ny = _closest(qx, qy, px, py, ox, oy)
+    return distance, (1.0 - t) * nx, (1.0 - t) * ny
+
+
+def _closest(qx: float, qy: float, px: float, py: float, ox: float, oy: float) -> tuple[float, float, float, float]:
+    """Distance of ``o`` to ``[q, p]``, the closest point's ``t`` and the unit normal ``n`` from ``o`` to it."""
     ux, uy = qx - px, qy - py
     wx, wy = ox - px, oy - py
     length2 = ux * ux + uy * uy
@@ -129,9 +139,8 @@ def segment_distance_and_gradient(
     dx, dy = px + t * ux - ox, py + t * uy - oy
     distance = math.hypot(dx, dy)
     if distance < 1e-12:
-        return distance, 0.0, 0.0
-    scale = (1.0 - t) / distance
-    return distance, scale * dx, scale * dy
+        return distance, t, 0.0, 0.0
+    return distance, t, dx / distance, dy / distance
 
 
 def _feasible(x: float, y: float, rows: list[tuple[float, float, float]]) -> bool:
@@ -311,14 +320,22 @@ class SafetyFilter:
             if o[k + 3] < 0.5:
                 continue
             ox, oy, radius = o[k], o[k + 1], o[k + 2]
-            if segment_distance_and_gradient(qx, qy, 0.0, 0.0, ox, oy)[0] - reach >= radius + margin:
+            now, _, n0x, n0y = _closest(qx, qy, 0.0, 0.0, ox, oy)
+            if now - reach >= radius + margin:
                 continue
             for t, gain in self._reach:
-                px, py = t * vx + gain * ux, t * vy + gain * uy
-                distance, gx, gy = segment_distance_and_gradient(qx + t * wx, qy + t * wy, px, py, ox, oy)
-                gx, gy = gain * gx, gain * gy
-                rows.append((gx, gy, radius + margin - distance + gx * ux + gy * uy))
+                hx, hy = qx + t * wx, qy + t * wy
+                distance, c, nx, ny = _closest(hx, hy, t * vx + gain * ux, t * vy + gain * uy, ox, oy)
                 violated = violated or distance < radius + margin
+                lx, ly = ux, uy
+                if nx * n0x + ny * n0y < 0.0:
+                    # The predicted payload has passed the obstacle's centre (it tunnelled through in one step):
+                    # the gradient there would push the agent on through. Linearise at the action that retreats
+                    # along the current normal instead: still a lower bound (convexity), on the current side.
+                    lx, ly = n0x, n0y
+                    distance, c, nx, ny = _closest(hx, hy, t * vx + gain * lx, t * vy + gain * ly, ox, oy)
+                gx, gy = gain * (1.0 - c) * nx, gain * (1.0 - c) * ny
+                rows.append((gx, gy, radius + margin - distance + gx * lx + gy * ly))
         if self._band > 0.0:
             t, gain = self._reach[0]
             dx, dy = qx + t * wx - (t * vx + gain * ux), qy + t * wy - (t * vy + gain * uy)
@@ -331,3 +348,41 @@ class SafetyFilter:
                 rows.append((gx, gy, self._d - self._band - lin))  # ‖·‖ ≥ d − m
                 violated = violated or abs(length - self._d) > self._band
         return rows, violated
+
+
+class SafetyFilterWrapper(gym.Wrapper):
+    """The filter around the robot's action of ``hrc_env/PayloadCarry-v0`` (RL training behind a shield).
+
+    ``step(action)`` executes the filtered action; ``info["safety_filter"]`` is its status (:data:`PASSED`,
+    :data:`PROJECTED` or :data:`INFEASIBLE`) and ``info["filtered_action"]`` the executed action. The agent
+    learns on its own actions, so algorithms that need the executed one (off-policy replay) can read it there.
+
+    Args:
+        env: A ``PayloadCarry-v0`` env (its ``unwrapped.config`` is the task the filter predicts with).
+        settings: The filter's :class:`SafetyFilterConfig` (the robot is filtered).
+    """
+
+    def __init__(self, env: gym.Env, settings: SafetyFilterConfig | None = None) -> None:
+        super().__init__(env)
+        settings = settings or SafetyFilterConfig()
+        if settings.agent != 1:
+            raise ValueError(f"agent must be 1 (the gym env's agent is the robot), got {settings.agent!r}")
+        self.shield = SafetyFilter(None, env.unwrapped.config, settings)  # type: ignore[attr-defined]
+        self._obs: np.ndarray | None = None
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        """Reset the env and the filter's per-episode counts."""
+        obs, info = self.env.reset(**kwargs)
+        self.shield.reset()
+        self._obs = obs
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Step with the filtered action."""
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        executed = self.shield.filter(self._obs, np.asarray(action, dtype=np.float64))
+        obs, reward, terminated, truncated, info = self.env.step(executed.astype(np.float32))
+        self._obs = obs
+        info = dict(info, safety_filter=self.shield.last_status, filtered_action=executed)
+        return obs, reward, terminated, truncated, info

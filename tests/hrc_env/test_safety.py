@@ -209,3 +209,43 @@ def test_wrapper_counts_and_rejects_bad_input():
         shield.filter(np.zeros(5), np.zeros(2))
     with pytest.raises(ValueError, match="wrapped controller"):
         SafetyFilter(None, CONFIG).act(core.observations()[1])
+
+
+def _swing_into_obstacle(env):
+    """A reckless robot swings the payload around the human into an obstacle; collision flag and statuses."""
+    scenario = Scenario([0, 0, 0, 0], [CONFIG.payload_length, 0, 0, 0], [-1, 0], 0.0, [[1.6, 1.4, 0.3]])
+    obs, _ = env.reset(seed=0, options={"scenario": scenario})
+    statuses, collided, clearance = [], False, np.inf
+    for _ in range(100):
+        rel = -obs[4:6]  # the robot relative to the human
+        distance = np.linalg.norm(rel)
+        radial = rel / distance
+        tangent = np.array([-radial[1], radial[0]])
+        u = 0.6 * tangent + (-2.0 * (distance - CONFIG.payload_length) + 0.2 * (radial @ obs[6:8])) * radial
+        obs, _, terminated, truncated, info = env.step(u.astype(np.float32))
+        statuses.append(info.get("safety_filter"))
+        collided = collided or bool(info["collision"])
+        clearance = min(clearance, info["min_clearance"])
+        if terminated or truncated:
+            break
+    return collided, statuses, clearance
+
+
+def test_gym_wrapper_keeps_a_reckless_robot_out_of_the_obstacle():
+    import gymnasium as gym
+
+    from hrc_env import ENV_ID
+    from hrc_env.safety import SafetyFilterWrapper
+
+    collided, _, _ = _swing_into_obstacle(gym.make(ENV_ID, human="goal_seeking"))
+    assert collided  # the test can fail: unfiltered, this robot hits the obstacle within a few steps
+    env = SafetyFilterWrapper(gym.make(ENV_ID, human="goal_seeking"))
+    collided, statuses, clearance = _swing_into_obstacle(env)
+    # held off for the whole episode (the robot tunnels through in one step at full speed without the
+    # re-linearisation on the current side), at the filter's margin less the human's one-step deviation
+    assert not collided and len(statuses) == 100 and statuses.count(PROJECTED) > 20
+    assert clearance >= SafetyFilterConfig().margin - 0.5 * CONFIG.a_max[0] * CONFIG.dt**2
+    with pytest.raises(ValueError, match="agent"):
+        SafetyFilterWrapper(gym.make(ENV_ID), SafetyFilterConfig(agent=0))
+    with pytest.raises(RuntimeError, match="reset"):
+        SafetyFilterWrapper(gym.make(ENV_ID)).step(np.zeros(2, dtype=np.float32))
