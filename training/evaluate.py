@@ -198,12 +198,28 @@ def run_controllers(
 def _fingerprint(
     controller: str, distribution: EpisodeDistribution, margin: float | None, safety: dict[str, Any] | None = None
 ) -> str:
-    """8 hex digits of what a stored shard depends on, so a store is never reused for another setting."""
-    parts: list[Any] = [controller, distribution.to_dict(), margin]
-    if safety is not None:  # appended only when set, so stores of unfiltered runs keep their keys
-        parts.append(safety)
+    """8 hex digits of what a stored shard depends on, so a store is never reused for another setting.
+
+    That is the controller string *and the bytes of its checkpoint* (a policy retrained into the same path is
+    another controller), the episode distribution, the margin, the filter settings and the sources of the
+    packages (a store written by other code is not resumed).
+    """
+    path = Path(controller)
+    content = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+    parts: list[Any] = [controller, distribution.to_dict(), margin, safety, content, _source_digest()]
     text = json.dumps(parts, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:8]
+
+
+@lru_cache(maxsize=1)
+def _source_digest() -> str:
+    """SHA-256 of the ``.py`` sources of ``hrc_env``, ``experts`` and ``training`` (an episode depends on them)."""
+    root = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for package in ("hrc_env", "experts", "training"):
+        for source in sorted((root / package).glob("*.py")):
+            digest.update(source.read_bytes())
+    return digest.hexdigest()
 
 
 def _slug(name: str) -> str:

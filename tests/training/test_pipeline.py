@@ -178,6 +178,20 @@ def test_teacher_margin_reaches_the_expert_that_drives_and_labels(monkeypatch):
     assert expert_controller(0.0) == "expert:0.0"
 
 
+def test_evaluation_store_keys_follow_the_checkpoint_bytes(tmp_path):
+    """A policy retrained into the same path must not be served the old policy's stored episodes."""
+    from training.evaluate import _fingerprint
+
+    distribution = EpisodeDistribution()
+    checkpoint = tmp_path / "policy.pt"
+    checkpoint.write_bytes(b"first")
+    first = _fingerprint(str(checkpoint), distribution, None)
+    assert _fingerprint(str(checkpoint), distribution, None) == first  # stable: resumable
+    checkpoint.write_bytes(b"second")
+    assert _fingerprint(str(checkpoint), distribution, None) != first
+    assert _fingerprint("expert", distribution, None) != _fingerprint("expert", distribution, None, {"margin": 0.03})
+
+
 def test_overlapping_evaluation_seeds_are_refused():
     check_held_out({"train_seeds": [[0, 100]]}, range(100, 200), "p")
     with pytest.raises(ValueError, match="overlap"):
