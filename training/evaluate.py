@@ -11,6 +11,9 @@ forward pass through its numpy ``act``, or the expert's solve).
 :class:`hrc_env.safety.SafetyFilter`, under the name ``NAME+filter``: a different controller, reported next to the
 unfiltered one.
 
+``--baseline`` adds :class:`hrc_env.controllers.FormationRobot` (keeps the payload length, knows nothing about
+obstacles): the control that shows what the filter does on its own.
+
 ``--scenario3`` also runs the paper's scenario-3 Monte-Carlo table (SPEC §4: the noisy virtual-target human,
 one row per α) with each policy in place of the expert.
 
@@ -33,12 +36,15 @@ from typing import Any
 import numpy as np
 
 from hrc_env.config import check_range
+from hrc_env.controllers import FormationRobot
 from hrc_env.runner import Job, ResultStore, run_jobs
 from hrc_env.safety import SafetyFilter, SafetyFilterConfig
 from training.dataset import add_backend_arguments, add_distribution_arguments, distribution_from_args, shared_runner
 from training.episodes import EpisodeDistribution
 
 EXPERT = "expert"
+BASELINE = "formation"
+"""The controller string of :class:`hrc_env.controllers.FormationRobot`, the non-game baseline (``--baseline``)."""
 DEFAULT_EVAL_SEED = 1_000_000
 """First seed of the default held-out range (training data uses small seeds; DAgger uses 5·10⁶ and up)."""
 
@@ -95,14 +101,20 @@ def evaluate_shard(
     """Per-episode rows of one controller on ``seeds``.
 
     ``controller`` is ``"expert"`` (the distribution's expert), ``"expert:δ"`` (the expert with obstacle margin
-    δ, e.g. a margined teacher) or a policy path (run with obstacle margin ``margin``); ``safety`` holds
+    δ, e.g. a margined teacher), ``"formation"`` (the non-game baseline) or a policy path (run with obstacle
+    margin ``margin``); ``safety`` holds
     :class:`~hrc_env.safety.SafetyFilterConfig` fields to filter its actions with.
     """
     teacher = _expert_margin(controller)
     if teacher is not None and controller != EXPERT:
         distribution = dataclasses.replace(distribution, expert_margin=teacher)
     runner = shared_runner(distribution)
-    robot = None if teacher is not None else _controller(controller, margin)
+    if teacher is not None:
+        robot = None
+    elif controller == BASELINE:
+        robot = FormationRobot(distribution.config)
+    else:
+        robot = _controller(controller, margin)
     shield = None if safety is None else SafetyFilter(None, distribution.config, SafetyFilterConfig(**safety))
     rows = []
     for seed in seeds:
@@ -158,7 +170,7 @@ def run_controllers(
     """
     margins, safety = margins or {}, safety or {}
     for name, path in controllers.items():
-        if _expert_margin(path) is None:
+        if _expert_margin(path) is None and path != BASELINE:
             from training.policy import load_controller
 
             check_held_out(
@@ -395,6 +407,8 @@ def main(args: argparse.Namespace) -> int:
     for value in args.teacher_margin:
         check_range("--teacher-margin", value, 0.0, distribution.config.workspace_bound, closed=True)
         controllers[f"{EXPERT}_m{value!r}"] = expert_controller(value)
+    if args.baseline:
+        controllers[BASELINE] = BASELINE
     safety = _with_filter(controllers, args)
     margins.update({name: margins[name[: -len("+filter")]] for name in safety if name[: -len("+filter")] in margins})
     backend = {"backend": args.backend, "workers": args.workers, "address": args.address}
@@ -478,6 +492,11 @@ def register(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=defaults.band_fraction,
         help="filter payload-length bound as a fraction of the drop distance (0: no band row)",
+    )
+    parser.add_argument(
+        "--baseline",
+        action="store_true",
+        help="also run the non-game FormationRobot baseline (with --safety-filter: filtered too)",
     )
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="first held-out seed")

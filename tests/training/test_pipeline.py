@@ -150,12 +150,14 @@ def test_tiny_end_to_end(tmp_path):
         main([*sweep, str(out / "bc" / "policy.ts"), "--obstacle-margin", "0.05"])
     # the safety filter: every controller also runs filtered, under its own name; margins carry over
     filtered = ["evaluate", "--episodes", "1", "--out", str(out / "filtered"), *common, *backend, "--policy"]
-    assert main([*filtered, checkpoint, "--obstacle-margin", "0.05", "--safety-filter", "--filter-horizon", "1"]) == 0
+    options = ["--obstacle-margin", "0.05", "--safety-filter", "--filter-horizon", "1", "--baseline"]
+    assert main([*filtered, checkpoint, *options]) == 0
     summary = json.loads((out / "filtered" / "summary.json").read_text())
-    assert set(summary["summary"]) == {"expert", "d_m0.05", "expert+filter", "d_m0.05+filter"}
+    names = {"expert", "d_m0.05", "formation"}
+    assert set(summary["summary"]) == names | {f"{name}+filter" for name in names}
     rows = list(csv.DictReader((out / "filtered" / "episodes.csv").read_text().splitlines()))
     counts = {r["controller"]: int(r["filter_projected"]) + int(r["filter_infeasible"]) for r in rows}
-    assert counts["expert"] == 0 and counts["d_m0.05"] == 0  # unfiltered controllers are not touched
+    assert counts["expert"] == counts["d_m0.05"] == counts["formation"] == 0  # unfiltered ones are not touched
 
 
 def test_teacher_margin_reaches_the_expert_that_drives_and_labels(monkeypatch):
