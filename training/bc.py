@@ -15,6 +15,7 @@ import csv
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,9 @@ from training.data import LABEL_FILTERS, Demonstrations, load_demonstrations
 from training.dataset import DEFAULT_DATASET_ID, code_version
 from training.policy import ACTIVATIONS, MLPPolicy, PolicyConfig, check_margin, save_deployment
 from training.symmetry import PlanarAugmentation
+
+LOSS_SPACES = ("action", "symlog")
+"""Where behaviour cloning takes its squared error (:attr:`BCConfig.loss_space`)."""
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,14 @@ class BCConfig:
             training split; validation uses the same weights). The expert's labels are small almost everywhere
             (93 % have ‖a‖ < 0.2 on the 2000-episode data) and large exactly where it matters, near obstacles:
             unweighted, the rare large corrections are learnt at 25–77 % of their size. ``0`` is plain MSE.
+        loss_space: Where the squared error is taken, one of :data:`LOSS_SPACES`: ``"action"`` (plain MSE) or
+            ``"symlog"``, the radial log map :func:`symlog_actions` of prediction and label (DreamerV3's symlog
+            targets, made radial so the planar augmentation stays exact). Labels span 0.005 to 1: near the goal
+            the expert's actions are about 0.01 and plain MSE learns them as 0, so the robot stalls a few
+            centimetres short; in symlog space their relative error counts. Validation (early stopping, the best
+            checkpoint) uses the same space.
+        loss_scale: The symlog scale ``c`` in ``(0, 1]``: actions well below ``c`` are amplified by about
+            ``1 / (c·ln(1 + 1/c))``.
     """
 
     epochs: int = 300
@@ -72,8 +84,16 @@ class BCConfig:
     augment: bool = True
     obstacle_margin: float = 0.0
     action_weight: float = 0.0
+    loss_space: str = "action"
+    loss_scale: float = 0.05
 
     def __post_init__(self) -> None:
+        if self.loss_space not in LOSS_SPACES:
+            raise ValueError(f"loss_space must be one of {LOSS_SPACES}, got {self.loss_space!r}")
+        if not (isinstance(self.loss_scale, (int, float)) and math.isfinite(self.loss_scale)):
+            raise ValueError(f"loss_scale must be a number in (0, 1], got {self.loss_scale!r}")
+        if not 0 < self.loss_scale <= 1:
+            raise ValueError(f"loss_scale must be in (0, 1], got {self.loss_scale!r}")
         check_margin(self.obstacle_margin)
         if isinstance(self.action_weight, bool) or not isinstance(self.action_weight, (int, float)):
             raise ValueError(f"action_weight must be a number in [0, 1e6], got {self.action_weight!r}")
@@ -137,10 +157,40 @@ def policy_meta(demos: Demonstrations, extra: dict[str, Any] | None = None) -> d
     return meta
 
 
-def _loss(policy: MLPPolicy, obs: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch: int) -> float:
+def symlog_actions(actions: torch.Tensor, scale: float) -> torch.Tensor:
+    """The radial symlog ``T(a) = a/‖a‖ · ln(1 + ‖a‖/c) / ln(1 + 1/c)`` with ``c = scale``.
+
+    Monotone in ``‖a‖``, ``‖T(a)‖ = 1`` on the unit circle, about ``a / (c·ln(1 + 1/c))`` for ``‖a‖ ≪ c``, and
+    equivariant under rotations and mirrors.
+    """
+    norm = torch.sqrt((actions * actions).sum(dim=-1, keepdim=True) + 1e-12)
+    return actions * (torch.log1p(norm / scale) / (norm * math.log1p(1.0 / scale)))
+
+
+def _space(config: BCConfig) -> Callable[[torch.Tensor], torch.Tensor]:
+    """The map both prediction and label go through before the squared error."""
+    if config.loss_space == "symlog":
+        scale = config.loss_scale
+        return lambda a: symlog_actions(a, scale)
+    return lambda a: a
+
+
+def _loss(
+    policy: MLPPolicy,
+    obs: torch.Tensor,
+    target: torch.Tensor,
+    weight: torch.Tensor,
+    batch: int,
+    space: Callable[[torch.Tensor], torch.Tensor],
+) -> float:
     with torch.no_grad():
         total = sum(
-            float((weight[i : i + batch] * ((policy(obs[i : i + batch]) - target[i : i + batch]) ** 2).sum(-1)).sum())
+            float(
+                (
+                    weight[i : i + batch]
+                    * ((space(policy(obs[i : i + batch])) - space(target[i : i + batch])) ** 2).sum(-1)
+                ).sum()
+            )
             for i in range(0, len(obs), batch)
         )
     return total / max(1, len(obs))
@@ -249,12 +299,13 @@ def train_bc(
         result.history, result.best_epoch, result.best_loss = state["history"], state["best_epoch"], state["best_loss"]
     logger = _Logger(out, config.tensorboard, append=start_epoch > 0)
     (x, y, w), (xv, yv, wv) = _tensors(train, val, config.action_weight, device)
+    space = _space(config)
     bar = tqdm(range(start_epoch, config.epochs), disable=not progress, desc="behaviour cloning", unit="epoch")
     try:
         for epoch in bar:
             tic = time.perf_counter()
-            train_loss = _epoch(policy, optimizer, x, y, w, config.batch_size, generator, augment)
-            val_loss = _loss(policy, xv, yv, wv, 8192) if len(xv) else train_loss
+            train_loss = _epoch(policy, optimizer, x, y, w, config.batch_size, generator, augment, space)
+            val_loss = _loss(policy, xv, yv, wv, 8192, space) if len(xv) else train_loss
             if scheduler is not None:
                 scheduler.step(val_loss)
             if val_loss < result.best_loss - 1e-9:
@@ -354,6 +405,7 @@ def _epoch(
     batch: int,
     generator: torch.Generator,
     augment: PlanarAugmentation | None,
+    space: Callable[[torch.Tensor], torch.Tensor],
 ) -> float:
     policy.train()
     order = torch.randperm(len(x), generator=generator).to(x.device)
@@ -361,7 +413,7 @@ def _epoch(
     for i in range(0, len(x), batch):
         index = order[i : i + batch]
         xb, yb = (x[index], y[index]) if augment is None else augment(x[index], y[index], generator)
-        loss = (w[index] * ((policy(xb) - yb) ** 2).sum(dim=-1)).mean()
+        loss = (w[index] * ((space(policy(xb)) - space(yb)) ** 2).sum(dim=-1)).mean()
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -393,6 +445,10 @@ def add_training_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--action-weight", type=float, default=0.0, metavar="KAPPA", help="loss weight 1 + KAPPA*|a|^2 per label"
     )
+    parser.add_argument(
+        "--loss", choices=LOSS_SPACES, default="action", help="squared error on actions, or in radial symlog space"
+    )
+    parser.add_argument("--loss-scale", type=float, default=0.05, help="the symlog scale c of --loss symlog")
     parser.add_argument("--val-fraction", type=float, default=0.1)
     parser.add_argument("--patience", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0)
@@ -436,6 +492,8 @@ def configs_from_args(args: argparse.Namespace) -> tuple[PolicyConfig, BCConfig]
         augment=not args.no_augment,
         obstacle_margin=args.obstacle_margin,
         action_weight=args.action_weight,
+        loss_space=args.loss,
+        loss_scale=args.loss_scale,
     )
     return policy, bc
 

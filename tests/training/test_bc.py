@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from hrc_env import ENV_ID
-from training.bc import BCConfig, label_weights, train_bc
+from training.bc import BCConfig, label_weights, symlog_actions, train_bc
 from training.data import Demonstrations
 from training.episodes import STATUS
 from training.policy import PolicyConfig
@@ -88,6 +88,9 @@ def test_split_is_by_episode_and_filters_apply():
         ({"label_filter": "some"}, "label_filter"),
         ({"device": "tpu"}, "device"),
         ({"action_weight": -1.0}, "action_weight"),
+        ({"loss_space": "huber"}, "loss_space"),
+        ({"loss_scale": 0.0}, "loss_scale"),
+        ({"loss_scale": 2.0}, "loss_scale"),
     ],
 )
 def test_bad_bc_config(kwargs, match):
@@ -163,3 +166,42 @@ def test_action_weight_fits_the_rare_large_labels_better():
     assert errors[50.0][1] > errors[0.0][1]  # ... at some cost on the small ones
     w, scale = label_weights(torch.as_tensor(actions), 50.0)
     assert abs(float(w.mean()) - 1.0) < 1e-5 and scale > 1.0
+
+
+def test_symlog_map_is_radial_monotone_and_equivariant():
+    c = 0.05
+    a = torch.tensor([[0.6, 0.8], [1e-4, 0.0], [0.0, 0.02], [0.3, -0.1]])
+    t = symlog_actions(a, c)
+    assert torch.allclose(t[0].norm(), torch.tensor(1.0), atol=1e-6)  # the unit circle stays put
+    np.testing.assert_allclose(t[1, 0].item(), 1e-4 / (c * np.log1p(1 / c)), rtol=1e-3)  # linear near 0
+    assert torch.allclose(t / t.norm(dim=1, keepdim=True), a / a.norm(dim=1, keepdim=True), atol=1e-6)  # radial
+    radii = torch.linspace(0.0, 1.0, 50)[:, None] * torch.tensor([[1.0, 0.0]])
+    assert bool((symlog_actions(radii, c)[:, 0].diff() > 0).all())  # monotone
+    rotation = torch.tensor([[0.0, -1.0], [1.0, 0.0]])
+    assert torch.allclose(symlog_actions(a @ rotation.T, c), t @ rotation.T, atol=1e-6)
+
+
+def test_symlog_loss_fits_the_small_labels_better():
+    """Near the goal the labels are ~0.01: plain MSE learns them as zero, the symlog loss does not."""
+    rng = np.random.default_rng(1)
+    obs = rng.normal(0.0, 1.0, size=(3000, 28)).astype(np.float32)
+    actions = np.stack([0.01 * np.tanh(obs[:, 8]), 0.01 * np.tanh(obs[:, 10])], axis=1).astype(np.float32)
+    large = obs[:, 9] > 1.0  # about 16 % large labels set the scale of plain MSE
+    actions[large] = np.array([0.8, 0.0], dtype=np.float32)
+    demos = Demonstrations(obs, actions, np.arange(3000) // 30, np.zeros(3000, np.int8), synthetic().meta)
+    relative = {}
+    for space in ("action", "symlog"):
+        config = BCConfig(epochs=30, lr=3e-3, val_fraction=0.0, augment=False, loss_space=space)
+        policy = train_bc(demos, policy_config=PolicyConfig(hidden=(32,)), config=config, progress=False).policy
+        with torch.no_grad():
+            pred = policy(torch.as_tensor(obs)).numpy()
+        small = ~large
+        relative[space] = float(np.linalg.norm(pred[small] - actions[small]) / np.linalg.norm(actions[small]))
+    assert relative["symlog"] < 0.6 * relative["action"], relative
+    # the loss geometry behind it: the same 0.005 error costs far more on a 0.01 label than on a 0.8 one
+    error = torch.tensor([[0.005, 0.0]])
+    cost = {
+        size: float(((symlog_actions(label + error, 0.05) - symlog_actions(label, 0.05)) ** 2).sum())
+        for size, label in (("small", torch.tensor([[0.01, 0.0]])), ("large", torch.tensor([[0.8, 0.0]])))
+    }
+    assert cost["small"] > 100 * cost["large"]
