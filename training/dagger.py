@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from hrc_env.runner import Job, ResultStore, run_jobs
+from hrc_env.safety import SafetyFilter, SafetyFilterConfig
 from training.bc import BCConfig, add_training_arguments, configs_from_args, train_bc
 from training.data import Demonstrations, load_demonstrations
 from training.dataset import (
@@ -62,6 +63,9 @@ class DaggerConfig:
         repeat: How many times each labelled learner state is aggregated, in ``[1, 1000]`` (the learner's states
             are otherwise a few percent of a large demonstration set, and most of its loss).
         distribution: Where the rollouts and validation episodes come from.
+        safety_filter: Roll the learner out behind :class:`hrc_env.safety.SafetyFilter` with these settings, and
+            validate it so (``None``: bare). The expert labels the states of the deployed controller, which
+            reach the obstacle boundaries a bare learner collides at; the labels are the expert's, unfiltered.
     """
 
     iterations: int = 4
@@ -75,6 +79,7 @@ class DaggerConfig:
     retrain_epochs: int = 100
     repeat: int = 1
     distribution: EpisodeDistribution = field(default_factory=EpisodeDistribution)
+    safety_filter: SafetyFilterConfig | None = None
 
     def __post_init__(self) -> None:
         for name, low, high in (
@@ -119,10 +124,17 @@ def _learner(path: str) -> Any:
     return load_controller(path)
 
 
-def rollout_shard(policy: str, distribution: EpisodeDistribution, seeds: range, beta_mix: float) -> list[EpisodeRecord]:
-    """Learner rollouts with expert labels on ``seeds`` (the job of one shard)."""
+def rollout_shard(
+    policy: str,
+    distribution: EpisodeDistribution,
+    seeds: range,
+    beta_mix: float,
+    safety: dict[str, Any] | None = None,
+) -> list[EpisodeRecord]:
+    """Learner rollouts with expert labels on ``seeds`` (the job of one shard), behind a filter of ``safety``."""
     runner = shared_runner(distribution)
     learner = _learner(policy)
+    shield = None if safety is None else SafetyFilter(None, distribution.config, SafetyFilterConfig(**safety))
     return [
         # The mixture generator depends on the seed only: the same episodes whatever the worker.
         runner.run(
@@ -131,6 +143,7 @@ def rollout_shard(policy: str, distribution: EpisodeDistribution, seeds: range, 
             label=True,
             beta_mix=beta_mix,
             mix_rng=np.random.default_rng([seed, 0xDA66E5]),
+            safety=shield,
         )
         for seed in seeds
     ]
@@ -142,7 +155,8 @@ def _evaluate(path: str, config: DaggerConfig, expert_dir: Path, here: Path, job
     shared = {"distribution": config.distribution, "seeds": seeds, "tag": "val",
               "episodes_per_shard": config.episodes_per_shard, **jobs}  # fmt: skip
     expert = run_controllers({EXPERT: EXPERT}, store_dir=expert_dir, **shared)[EXPERT]
-    policy = run_controllers({"policy": path}, store_dir=here / "eval", **shared)["policy"]
+    safety = {"policy": config.safety_filter.to_dict()} if config.safety_filter else None
+    policy = run_controllers({"policy": path}, store_dir=here / "eval", safety=safety, **shared)["policy"]
     return {EXPERT: summarize(expert), "policy": summarize(policy)}
 
 
@@ -202,6 +216,7 @@ def run_dagger(
                         "distribution": config.distribution,
                         "seeds": block,
                         "beta_mix": config.mix(iteration),
+                        "safety": config.safety_filter.to_dict() if config.safety_filter else None,
                     },
                 )
                 for b, block in enumerate(blocks)
@@ -299,6 +314,7 @@ def main(args: argparse.Namespace) -> int:
         retrain_epochs=args.retrain_epochs,
         repeat=args.repeat,
         distribution=distribution_from_args(args),
+        safety_filter=SafetyFilterConfig() if args.safety_filter else None,
     )
     demos = load_demonstrations(args.dataset, root=args.root)
     rows = run_dagger(
@@ -343,6 +359,11 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes-per-shard", type=int, default=10)
     parser.add_argument("--retrain-epochs", type=int, default=100)
     parser.add_argument("--repeat", type=int, default=1, help="times each labelled learner state is aggregated")
+    parser.add_argument(
+        "--safety-filter",
+        action="store_true",
+        help="roll out and validate the learner behind hrc_env.safety.SafetyFilter (expert labels stay unfiltered)",
+    )
     add_training_arguments(parser)
     add_distribution_arguments(parser)
     add_backend_arguments(parser)
