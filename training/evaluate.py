@@ -223,14 +223,19 @@ def _fingerprint(
     return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
+ROLLOUT_SOURCES = ("episodes.py", "dataset.py", "policy.py", "numpy_policy.py", "evaluate.py", "__init__.py")
+"""The ``training`` modules an evaluated episode runs through; the training code (BC, DAgger, data loading)
+is left out, so editing it does not make every stored episode (the expert's included) be recomputed."""
+
+
 @lru_cache(maxsize=1)
 def _source_digest() -> str:
-    """SHA-256 of the ``.py`` sources of ``hrc_env``, ``experts`` and ``training`` (an episode depends on them)."""
+    """SHA-256 of the sources an episode depends on: ``hrc_env``, ``experts`` and :data:`ROLLOUT_SOURCES`."""
     root = Path(__file__).resolve().parent.parent
     digest = hashlib.sha256()
-    for package in ("hrc_env", "experts", "training"):
-        for source in sorted((root / package).glob("*.py")):
-            digest.update(source.read_bytes())
+    sources = [s for package in ("hrc_env", "experts") for s in sorted((root / package).glob("*.py"))]
+    for source in [*sources, *(root / "training" / name for name in ROLLOUT_SOURCES)]:
+        digest.update(source.read_bytes())
     return digest.hexdigest()
 
 

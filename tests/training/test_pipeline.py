@@ -194,6 +194,21 @@ def test_evaluation_store_keys_follow_the_checkpoint_bytes(tmp_path):
     assert _fingerprint("expert", distribution, None) != _fingerprint("expert", distribution, None, {"margin": 0.03})
 
 
+def test_evaluation_store_digest_covers_what_an_episode_runs_through():
+    """The digest's training modules are closed under their ``training`` imports, and leave BC/DAgger out."""
+    import re
+    from pathlib import Path
+
+    from training.evaluate import ROLLOUT_SOURCES
+
+    folder = Path(__file__).resolve().parents[2] / "training"
+    for name in ROLLOUT_SOURCES:
+        text = (folder / name).read_text()
+        for module in re.findall(r"from training\.(\w+) import", text):
+            assert f"{module}.py" in ROLLOUT_SOURCES, (name, module)
+    assert "bc.py" not in ROLLOUT_SOURCES and "dagger.py" not in ROLLOUT_SOURCES
+
+
 def test_overlapping_evaluation_seeds_are_refused():
     check_held_out({"train_seeds": [[0, 100]]}, range(100, 200), "p")
     with pytest.raises(ValueError, match="overlap"):
