@@ -28,7 +28,7 @@ from training.dataset import DEFAULT_DATASET_ID, code_version
 from training.policy import ACTIVATIONS, MLPPolicy, PolicyConfig, check_margin, save_deployment
 from training.symmetry import PlanarAugmentation
 
-LOSS_SPACES = ("action", "symlog")
+LOSS_SPACES = ("action", "symlog", "mixed")
 """Where behaviour cloning takes its squared error (:attr:`BCConfig.loss_space`)."""
 
 
@@ -64,7 +64,10 @@ class BCConfig:
             targets, made radial so the planar augmentation stays exact). Labels span 0.005 to 1: near the goal
             the expert's actions are about 0.01 and plain MSE learns them as 0, so the robot stalls a few
             centimetres short; in symlog space their relative error counts. Validation (early stopping, the best
-            checkpoint) uses the same space.
+            checkpoint) uses the same space. ``"mixed"`` is the sum of both squared errors: the symlog map
+            compresses the large labels (its slope at ‖a‖ = 0.5 is about half that at 1 for c = 0.02), so on its
+            own it learns the rare large corrections near obstacles at about half their size; the plain term
+            keeps them.
         loss_scale: The symlog scale ``c`` in ``(0, 1]``: actions well below ``c`` are amplified by about
             ``1 / (c·ln(1 + 1/c))``.
     """
@@ -169,9 +172,11 @@ def symlog_actions(actions: torch.Tensor, scale: float) -> torch.Tensor:
 
 def _space(config: BCConfig) -> Callable[[torch.Tensor], torch.Tensor]:
     """The map both prediction and label go through before the squared error."""
+    scale = config.loss_scale
     if config.loss_space == "symlog":
-        scale = config.loss_scale
         return lambda a: symlog_actions(a, scale)
+    if config.loss_space == "mixed":  # ‖Δ(a, T(a))‖² = ‖Δa‖² + ‖ΔT(a)‖²
+        return lambda a: torch.cat([a, symlog_actions(a, scale)], dim=-1)
     return lambda a: a
 
 
@@ -446,9 +451,12 @@ def add_training_arguments(parser: argparse.ArgumentParser) -> None:
         "--action-weight", type=float, default=0.0, metavar="KAPPA", help="loss weight 1 + KAPPA*|a|^2 per label"
     )
     parser.add_argument(
-        "--loss", choices=LOSS_SPACES, default="action", help="squared error on actions, or in radial symlog space"
+        "--loss",
+        choices=LOSS_SPACES,
+        default="action",
+        help="squared error on actions, in radial symlog space, or the sum of both (mixed)",
     )
-    parser.add_argument("--loss-scale", type=float, default=0.05, help="the symlog scale c of --loss symlog")
+    parser.add_argument("--loss-scale", type=float, default=0.05, help="the symlog scale c of --loss symlog or mixed")
     parser.add_argument("--val-fraction", type=float, default=0.1)
     parser.add_argument("--patience", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0)

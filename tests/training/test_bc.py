@@ -205,3 +205,34 @@ def test_symlog_loss_fits_the_small_labels_better():
         for size, label in (("small", torch.tensor([[0.01, 0.0]])), ("large", torch.tensor([[0.8, 0.0]])))
     }
     assert cost["small"] > 100 * cost["large"]
+
+
+def test_mixed_loss_is_the_sum_of_both_and_keeps_the_large_labels():
+    """``mixed`` = plain squared error + symlog squared error: small labels as symlog, large ones as MSE."""
+    from training.bc import _space
+
+    pred, label = torch.tensor([[0.3, -0.2], [0.01, 0.0]]), torch.tensor([[0.5, 0.1], [0.02, 0.01]])
+    mixed = _space(BCConfig(loss_space="mixed", loss_scale=0.02))
+    symlog = _space(BCConfig(loss_space="symlog", loss_scale=0.02))
+    total = ((mixed(pred) - mixed(label)) ** 2).sum(-1)
+    parts = ((pred - label) ** 2).sum(-1) + ((symlog(pred) - symlog(label)) ** 2).sum(-1)
+    assert torch.allclose(total, parts, atol=1e-7)
+
+    rng = np.random.default_rng(2)
+    obs = rng.normal(0.0, 1.0, size=(3000, 28)).astype(np.float32)
+    actions = np.stack([0.01 * np.tanh(obs[:, 8]), 0.01 * np.tanh(obs[:, 10])], axis=1).astype(np.float32)
+    large = obs[:, 9] > 1.0  # large labels that vary with the state, like the corrections near obstacles
+    actions[large, 0] = 0.5 + 0.3 * np.tanh(obs[large, 11])
+    actions[large, 1] = 0.0
+    demos = Demonstrations(obs, actions, np.arange(3000) // 30, np.zeros(3000, np.int8), synthetic().meta)
+    errors = {}
+    for space in ("action", "symlog", "mixed"):
+        config = BCConfig(epochs=30, lr=3e-3, val_fraction=0.0, augment=False, loss_space=space, loss_scale=0.02)
+        policy = train_bc(demos, policy_config=PolicyConfig(hidden=(32, 32)), config=config, progress=False).policy
+        with torch.no_grad():
+            pred = policy(torch.as_tensor(obs)).numpy()
+        errors[space] = [
+            float(np.linalg.norm(pred[m] - actions[m]) / np.linalg.norm(actions[m])) for m in (large, ~large)
+        ]
+    assert errors["mixed"][0] < 0.9 * errors["symlog"][0], errors  # the large labels: better than symlog alone
+    assert errors["mixed"][1] < 0.7 * errors["action"][1], errors  # the small ones: far better than MSE
