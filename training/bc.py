@@ -65,9 +65,9 @@ class BCConfig:
             the expert's actions are about 0.01 and plain MSE learns them as 0, so the robot stalls a few
             centimetres short; in symlog space their relative error counts. Validation (early stopping, the best
             checkpoint) uses the same space. ``"mixed"`` is the sum of both squared errors: the symlog map
-            compresses the large labels (its slope at ‖a‖ = 0.5 is about half that at 1 for c = 0.02), so on its
-            own it learns the rare large corrections near obstacles at about half their size; the plain term
-            keeps them.
+            compresses the large labels (for c = 0.02 its slope at ‖a‖ = 0.5 is 1/26 of its slope at 0), so on
+            its own it learns the rare large corrections near obstacles at about half their size; the plain term
+            keeps them (``results/imitation/evaluation.md``, session 4).
         loss_scale: The symlog scale ``c`` in ``(0, 1]``: actions well below ``c`` are amplified by about
             ``1 / (c·ln(1 + 1/c))``.
     """
