@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("training.bc", "behaviour cloning of a torch policy"),
     "dagger": ("training.dagger", "DAgger: aggregate expert labels on the learner's states and retrain"),
     "evaluate": ("training.evaluate", "closed-loop evaluation of a policy against the expert"),
+    "export": ("training.export", "write a policy checkpoint as ONNX, TorchScript or numpy"),
 }
 """Command name -> (module with ``register(parser)``, one-line help)."""
 

@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -110,6 +112,7 @@ def main() -> None:
         ("TorchScript `act(obs)` numpy → numpy, 1 thread", f"{1e6 * act:.1f} µs"),
         ("numpy export `act(obs)` (`policy.npz`, float32, no torch)", f"{1e6 * numpy_act:.1f} µs"),
     ]
+    rows += onnx_rows(policy, obs, args)
     # The safety filter's cost depends on how near the obstacles are: time it on the policy's own episodes.
     observations = closed_loop_observations(numpy_wrapper, args.filter_episodes, args.seed + 100_000)
     shield = SafetyFilter(numpy_wrapper)
@@ -163,6 +166,19 @@ def main() -> None:
         ("speed-up of TorchScript forward over the expert (median)", f"{median / forward:.0f}×"),
     ]
     _table(rows)
+
+
+def onnx_rows(policy: MLPPolicy, obs: np.ndarray, args: argparse.Namespace) -> list[tuple[str, str]]:
+    """ONNX Runtime latency of the ``.onnx`` export (1 intra-op thread), when the ``[onnx]`` extra is installed."""
+    try:
+        from training.export import export_onnx, load_onnx
+
+        with tempfile.TemporaryDirectory() as folder:
+            onnx_policy = load_onnx(export_onnx(policy, Path(folder) / "policy.onnx"))
+    except ImportError:
+        return [("ONNX Runtime `act(obs)`", "not installed (the [onnx] extra)")]
+    seconds = per_call(lambda: onnx_policy.act(obs), args.calls, args.repeats)
+    return [("ONNX Runtime `act(obs)` (`policy.onnx`), 1 thread", f"{1e6 * seconds:.1f} µs")]
 
 
 def _table(rows: list[tuple[str, str]]) -> None:

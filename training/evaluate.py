@@ -223,7 +223,15 @@ def _fingerprint(
     return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
-ROLLOUT_SOURCES = ("episodes.py", "dataset.py", "policy.py", "numpy_policy.py", "evaluate.py", "__init__.py")
+ROLLOUT_SOURCES = (
+    "episodes.py",
+    "dataset.py",
+    "policy.py",
+    "numpy_policy.py",
+    "export.py",
+    "evaluate.py",
+    "__init__.py",
+)
 """The ``training`` modules an evaluated episode runs through; the training code (BC, DAgger, data loading)
 is left out, so editing it does not make every stored episode (the expert's included) be recomputed."""
 

@@ -393,17 +393,21 @@ def load_torchscript(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | N
 def load_controller(
     path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None, obstacle_margin: float | None = None
 ) -> Any:
-    """The deployable ``act(obs)`` of a checkpoint (``.pt``) or an export (TorchScript ``.ts``, numpy ``.npz``).
+    """The ``act(obs)`` of a checkpoint (``.pt``) or an export (TorchScript ``.ts``, numpy ``.npz``, ONNX ``.onnx``).
 
     ``obstacle_margin`` overrides a checkpoint's margin; an export has its margin folded in, so asking for
     another one is an error.
     """
     suffix = Path(path).suffix
-    if suffix in (".ts", ".jit", ".npz"):
+    if suffix in (".ts", ".jit", ".npz", ".onnx"):
         if suffix == ".npz":
             from training.numpy_policy import load_numpy
 
             controller: Any = load_numpy(path, env_id=env_id, obs_dim=obs_dim)
+        elif suffix == ".onnx":
+            from training.export import load_onnx
+
+            controller = load_onnx(path, env_id=env_id, obs_dim=obs_dim)
         else:
             controller = load_torchscript(path, env_id=env_id, obs_dim=obs_dim)
         stored = float(controller.meta.get("obstacle_margin", 0.0))
