@@ -78,8 +78,9 @@ def test_missing_foreign_and_malformed_exports(tmp_path):
         NumpyPolicy([(np.zeros((3, 3)), np.zeros(3))], "tanh")
 
 
-def test_the_shipped_policy_loads_in_every_format_and_runs_behind_the_filter():
-    """``results/imitation/bc_symlog`` (the README's deployable example) stays loadable and consistent."""
+@pytest.mark.parametrize(("name", "loss", "formats"), [("bc_symlog", "symlog", 3), ("bc_mixed", "mixed", 4)])
+def test_the_shipped_policies_load_in_every_format_and_run_behind_the_filter(name, loss, formats):
+    """``results/imitation/{bc_mixed,bc_symlog}`` (the README's deployable examples) stay loadable and consistent."""
     from pathlib import Path
 
     import gymnasium as gym
@@ -87,16 +88,20 @@ def test_the_shipped_policy_loads_in_every_format_and_runs_behind_the_filter():
     from hrc_env import ENV_ID
     from hrc_env.safety import SafetyFilter
 
-    folder = Path(__file__).resolve().parents[2] / "results" / "imitation" / "bc_symlog"
-    controllers = [load_controller(folder / name) for name in ("policy.pt", "policy.ts", "policy.npz")]
-    assert controllers[0].meta["train_seeds"] == [[0, 6000]] and controllers[0].meta["bc"]["loss_space"] == "symlog"
+    folder = Path(__file__).resolve().parents[2] / "results" / "imitation" / name
+    names = ("policy.pt", "policy.ts", "policy.npz", "policy.onnx")[:formats]
+    if "policy.onnx" in names:
+        pytest.importorskip("onnxruntime", reason="the [onnx] extra (installed with [test]) is missing")
+    controllers = [load_controller(folder / n) for n in names]
+    assert controllers[0].meta["train_seeds"] == [[0, 6000]] and controllers[0].meta["bc"]["loss_space"] == loss
     env = gym.make(ENV_ID, scenario=2, human="goal_seeking")
     obs, _ = env.reset(seed=0)
     robot = SafetyFilter(controllers[2])
     for _ in range(20):
         actions = [c.act(obs) for c in controllers]
         np.testing.assert_allclose(actions[1], actions[0], atol=1e-6)
-        np.testing.assert_allclose(actions[2], actions[0], atol=1e-5)
+        for action in actions[2:]:
+            np.testing.assert_allclose(action, actions[0], atol=1e-5)
         obs, _, terminated, truncated, _ = env.step(robot.act(obs).astype(np.float32))
         if terminated or truncated:
             break
