@@ -30,8 +30,10 @@ point. So with ``δ`` at least that large, an action the filter accepts or proje
 :data:`PROJECTED` keeps the payload out of every obstacle at the next step *whatever the partner does*.
 Rows for ``s ≥ 2`` are a look-ahead (they let the filter brake early) without that guarantee. When no action
 satisfies every row (the partner's end is the one nearest the obstacle and this agent cannot move it away, or
-the payload is already inside) the filter returns the candidate with the largest smallest slack and reports
-:data:`INFEASIBLE`; it never raises on a valid observation.
+the payload is already inside) the filter reports :data:`INFEASIBLE` and returns the action nearest the proposal
+among those whose worst row is violated at most ``tolerance`` more than the least possible worst violation
+(:func:`solve_qp2`): it acts as hard as it can where acting gains clearance, and leaves the proposal alone
+where it has no authority over the row. It never raises on a valid observation.
 
 This is a different controller from the one it wraps: results of a filtered policy are reported under their
 own name (``NAME+filter`` in ``hrc evaluate``). :class:`SafetyFilterWrapper` puts the filter around the robot
@@ -69,18 +71,26 @@ class SafetyFilterConfig:
             distance, in ``[0, 1]``; 0 drops the row. The default 0.5 keeps the filter from trading a collision
             for a drop.
         agent: The filtered agent, 0 (human) or 1 (robot).
+        tolerance: Where no action satisfies every row, the action nearest the proposal whose worst row is
+            violated by at most this much [m] more than the least possible worst violation, in ``[0, 1]``
+            (:func:`solve_qp2`). 0 takes the least-violating action itself. The default 0.005 was chosen on
+            validation seeds: with 0, the filter answers an obstacle at the partner's end with full-magnitude
+            actions that gain nothing, and the payload starts to oscillate (``results/imitation/evaluation.md``,
+            session 5).
     """
 
     margin: float = 0.03
     horizon: int = 2
     band_fraction: float = 0.5
     agent: int = 1
+    tolerance: float = 0.005
 
     def __post_init__(self) -> None:
         check_range("margin", self.margin, 0.0, 1.0, closed=True)
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or not 1 <= self.horizon <= 10:
             raise ValueError(f"horizon must be an integer in [1, 10], got {self.horizon!r}")
         check_range("band_fraction", self.band_fraction, 0.0, 1.0, closed=True)
+        check_range("tolerance", self.tolerance, 0.0, 1.0, closed=True)
         if self.agent not in (0, 1):
             raise ValueError(f"agent must be 0 (human) or 1 (robot), got {self.agent!r}")
 
@@ -91,6 +101,7 @@ class SafetyFilterConfig:
             "horizon": self.horizon,
             "band_fraction": self.band_fraction,
             "agent": self.agent,
+            "tolerance": self.tolerance,
         }
 
 
@@ -175,13 +186,20 @@ def _candidates(ux: float, uy: float, rows: list[tuple[float, float, float]]) ->
     return out
 
 
-def solve_qp2(ux: float, uy: float, rows: list[tuple[float, float, float]]) -> tuple[float, float, int]:
+def solve_qp2(
+    ux: float, uy: float, rows: list[tuple[float, float, float]], tolerance: float = 0.0
+) -> tuple[float, float, int]:
     """The nearest point to ``u`` in the unit disc with ``g·x ≥ b`` for every row ``(gx, gy, b)``.
 
     Exact: the optimum of this strictly convex problem lies where some set of at most two constraints is
     active, and :func:`_candidates` lists the minimiser of every such set. Returns the point and
-    :data:`PASSED` (``u`` itself is feasible), :data:`PROJECTED`, or :data:`INFEASIBLE` (no point satisfies all
-    rows; the candidate with the largest smallest slack, inside the disc, is returned).
+    :data:`PASSED` (``u`` itself is feasible), :data:`PROJECTED`, or :data:`INFEASIBLE`: no point satisfies all
+    rows. Then ``v* = max_x min_i (g_i·x − b_i)``, the least worst violation, is taken over the candidates
+    (and each row's own best direction), and the point returned is the nearest to ``u`` among those whose
+    worst violation is within ``tolerance`` of it: the same QP with every ``b_i`` lowered to
+    ``b_i + v* − tolerance``, feasible by construction. ``tolerance = 0`` returns the least-violating candidate
+    itself, which can be a full-magnitude action that gains a fraction of a millimetre (a row of an obstacle
+    at the partner's end, over which the agent has almost no authority).
     """
     if _feasible(ux, uy, rows):
         return ux, uy, PASSED
@@ -203,7 +221,12 @@ def solve_qp2(ux: float, uy: float, rows: list[tuple[float, float, float]]) -> t
         scale = min(1.0, 1.0 / max(math.hypot(cx, cy), 1e-300))
         x, y = scale * cx, scale * cy
         scored.append((min(gx * x + gy * y - b for gx, gy, b in rows), x, y))
-    _, x, y = max(scored)
+    worst, x, y = max(scored)
+    if tolerance > 0.0:
+        relaxed = [(gx, gy, b + worst - tolerance) for gx, gy, b in rows]
+        rx, ry, status = solve_qp2(ux, uy, relaxed)
+        if status != INFEASIBLE:  # always, but for rounding: (x, y) satisfies every relaxed row
+            x, y = rx, ry
     return x, y, INFEASIBLE
 
 
@@ -264,7 +287,7 @@ class SafetyFilter:
         if ux * ux + uy * uy > 1.0 + _TOL or not self._clear(o, ux, uy):
             rows, violated = self.rows(o, ux, uy)
             if violated or ux * ux + uy * uy > 1.0 + _TOL:
-                x, y, status = solve_qp2(ux, uy, rows)
+                x, y, status = solve_qp2(ux, uy, rows, self.settings.tolerance)
         self.last_status = status
         self.stats.count(status)
         if status == PASSED:

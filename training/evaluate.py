@@ -404,7 +404,10 @@ def _with_filter(controllers: dict[str, str], args: argparse.Namespace) -> dict[
     if not args.safety_filter:
         return {}
     settings = SafetyFilterConfig(
-        margin=args.filter_margin, horizon=args.filter_horizon, band_fraction=args.filter_band
+        margin=args.filter_margin,
+        horizon=args.filter_horizon,
+        band_fraction=args.filter_band,
+        tolerance=args.filter_tolerance,
     ).to_dict()
     for name in list(controllers):
         controllers[f"{name}+filter"] = controllers[name]
@@ -505,6 +508,12 @@ def register(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=defaults.band_fraction,
         help="filter payload-length bound as a fraction of the drop distance (0: no band row)",
+    )
+    parser.add_argument(
+        "--filter-tolerance",
+        type=float,
+        default=defaults.tolerance,
+        help="where no action is safe, the nearest action within this much [m] of the least violation",
     )
     parser.add_argument(
         "--baseline",

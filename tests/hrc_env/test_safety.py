@@ -24,7 +24,16 @@ CONFIG = TaskConfig()
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("margin", -0.1), ("margin", 2.0), ("horizon", 0), ("horizon", 1.5), ("band_fraction", 1.5), ("agent", 2)],
+    [
+        ("margin", -0.1),
+        ("margin", 2.0),
+        ("horizon", 0),
+        ("horizon", 1.5),
+        ("band_fraction", 1.5),
+        ("agent", 2),
+        ("tolerance", -0.01),
+        ("tolerance", float("nan")),
+    ],
 )
 def test_config_rejects_bad_values_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
@@ -249,3 +258,32 @@ def test_gym_wrapper_keeps_a_reckless_robot_out_of_the_obstacle():
         SafetyFilterWrapper(gym.make(ENV_ID), SafetyFilterConfig(agent=0))
     with pytest.raises(RuntimeError, match="reset"):
         SafetyFilterWrapper(gym.make(ENV_ID)).step(np.zeros(2, dtype=np.float32))
+
+
+def test_qp2_infeasible_tolerance_keeps_the_proposal_where_acting_gains_nothing():
+    """A row the agent barely moves (an obstacle at the partner's end) must not make it slam."""
+    rows = [(1e-4, 0.0, 0.003)]  # violated at any action of the disc; a full action gains 0.1 mm
+    x, y, status = solve_qp2(0.1, 0.2, rows)
+    assert status == INFEASIBLE and (x, y) == pytest.approx((1.0, 0.0))  # tolerance 0: the least violation
+    x, y, status = solve_qp2(0.1, 0.2, rows, tolerance=0.005)
+    assert status == INFEASIBLE and (x, y) == pytest.approx((0.1, 0.2))  # the proposal itself
+    x, y, status = solve_qp2(0.0, 0.0, [(1.0, 0.0, 2.0)], tolerance=0.005)  # real authority: it still acts
+    assert status == INFEASIBLE and (x, y) == pytest.approx((0.995, 0.0))
+
+    rng = np.random.default_rng(4)
+    checked = 0
+    for _ in range(300):
+        u = rng.uniform(-1.0, 1.0, size=2)
+        rows = [(*rng.normal(size=2), rng.uniform(0.3, 1.5)) for _ in range(rng.integers(2, 5))]
+        x0, y0, status = solve_qp2(float(u[0]), float(u[1]), rows)
+        if status != INFEASIBLE:
+            continue
+        checked += 1
+        least = min(gx * x0 + gy * y0 - b for gx, gy, b in rows)
+        x, y, status = solve_qp2(float(u[0]), float(u[1]), rows, tolerance=0.05)
+        assert status == INFEASIBLE and x * x + y * y <= 1 + 1e-9
+        assert min(gx * x + gy * y - b for gx, gy, b in rows) >= least - 0.05 - 1e-9  # within the tolerance
+        assert math.hypot(x - u[0], y - u[1]) <= math.hypot(x0 - u[0], y0 - u[1]) + 1e-9  # and no farther
+    assert checked > 50
+    settings = SafetyFilterConfig(tolerance=0.01)  # evaluation stores rebuild the filter from to_dict()
+    assert SafetyFilterConfig(**settings.to_dict()) == settings
