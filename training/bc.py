@@ -28,7 +28,7 @@ from training.dataset import DEFAULT_DATASET_ID, code_version
 from training.policy import ACTIVATIONS, MLPPolicy, PolicyConfig, check_margin, save_deployment
 from training.symmetry import PlanarAugmentation
 
-LOSS_SPACES = ("action", "symlog", "mixed")
+LOSS_SPACES = ("action", "symlog", "mixed", "calibrated")
 """Where behaviour cloning takes its squared error (:attr:`BCConfig.loss_space`)."""
 
 
@@ -67,7 +67,12 @@ class BCConfig:
             checkpoint) uses the same space. ``"mixed"`` is the sum of both squared errors: the symlog map
             compresses the large labels (for c = 0.02 its slope at ‖a‖ = 0.5 is 1/26 of its slope at 0), so on
             its own it learns the rare large corrections near obstacles at about half their size; the plain term
-            keeps them (``results/imitation/evaluation.md``, session 4).
+            keeps them (``results/imitation/evaluation.md``, session 4). ``"calibrated"`` is ``mixed`` with the
+            symlog term linearised at the prediction and its slope held fixed (stop-gradient):
+            ``‖p − a‖²·(1 + 1/(ln(1 + 1/c)·(c + ‖p‖))²)``. Its weight depends on the input only, so its minimiser
+            is the conditional mean of the labels, which ``symlog`` and ``mixed`` are not: the symlog map is
+            concave in ``‖a‖``, so where a label's size is uncertain given the observation they predict less
+            than its mean (``mixed`` networks under-react by 10–30 % on the training data, session 5).
         loss_scale: The symlog scale ``c`` in ``(0, 1]``: actions well below ``c`` are amplified by about
             ``1 / (c·ln(1 + 1/c))``.
     """
@@ -170,14 +175,26 @@ def symlog_actions(actions: torch.Tensor, scale: float) -> torch.Tensor:
     return actions * (torch.log1p(norm / scale) / (norm * math.log1p(1.0 / scale)))
 
 
-def _space(config: BCConfig) -> Callable[[torch.Tensor], torch.Tensor]:
-    """The map both prediction and label go through before the squared error."""
+def _error(config: BCConfig) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """The per-sample loss ``(prediction, label) -> (n,)`` of :attr:`BCConfig.loss_space`."""
     scale = config.loss_scale
+    if config.loss_space == "calibrated":
+        # The symlog metric linearised at the prediction, held fixed (stop-gradient): ‖ΔT(a)‖ ≈ ‖Δa‖·T'(‖p‖).
+        # A weight that depends on the input only (through p) keeps the conditional mean as the minimiser.
+        slope = 1.0 / math.log1p(1.0 / scale)
+
+        def calibrated(prediction: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
+            norm = torch.sqrt((prediction.detach() ** 2).sum(dim=-1) + 1e-12)
+            return ((prediction - label) ** 2).sum(dim=-1) * (1.0 + (slope / (scale + norm)) ** 2)
+
+        return calibrated
     if config.loss_space == "symlog":
-        return lambda a: symlog_actions(a, scale)
-    if config.loss_space == "mixed":  # ‖Δ(a, T(a))‖² = ‖Δa‖² + ‖ΔT(a)‖²
-        return lambda a: torch.cat([a, symlog_actions(a, scale)], dim=-1)
-    return lambda a: a
+        space: Callable[[torch.Tensor], torch.Tensor] = lambda a: symlog_actions(a, scale)  # noqa: E731
+    elif config.loss_space == "mixed":  # ‖Δ(a, T(a))‖² = ‖Δa‖² + ‖ΔT(a)‖²
+        space = lambda a: torch.cat([a, symlog_actions(a, scale)], dim=-1)  # noqa: E731
+    else:
+        return lambda prediction, label: ((prediction - label) ** 2).sum(dim=-1)
+    return lambda prediction, label: ((space(prediction) - space(label)) ** 2).sum(dim=-1)
 
 
 def _loss(
@@ -186,16 +203,11 @@ def _loss(
     target: torch.Tensor,
     weight: torch.Tensor,
     batch: int,
-    space: Callable[[torch.Tensor], torch.Tensor],
+    error: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
 ) -> float:
     with torch.no_grad():
         total = sum(
-            float(
-                (
-                    weight[i : i + batch]
-                    * ((space(policy(obs[i : i + batch])) - space(target[i : i + batch])) ** 2).sum(-1)
-                ).sum()
-            )
+            float((weight[i : i + batch] * error(policy(obs[i : i + batch]), target[i : i + batch])).sum())
             for i in range(0, len(obs), batch)
         )
     return total / max(1, len(obs))
@@ -304,13 +316,13 @@ def train_bc(
         result.history, result.best_epoch, result.best_loss = state["history"], state["best_epoch"], state["best_loss"]
     logger = _Logger(out, config.tensorboard, append=start_epoch > 0)
     (x, y, w), (xv, yv, wv) = _tensors(train, val, config.action_weight, device)
-    space = _space(config)
+    error = _error(config)
     bar = tqdm(range(start_epoch, config.epochs), disable=not progress, desc="behaviour cloning", unit="epoch")
     try:
         for epoch in bar:
             tic = time.perf_counter()
-            train_loss = _epoch(policy, optimizer, x, y, w, config.batch_size, generator, augment, space)
-            val_loss = _loss(policy, xv, yv, wv, 8192, space) if len(xv) else train_loss
+            train_loss = _epoch(policy, optimizer, x, y, w, config.batch_size, generator, augment, error)
+            val_loss = _loss(policy, xv, yv, wv, 8192, error) if len(xv) else train_loss
             if scheduler is not None:
                 scheduler.step(val_loss)
             if val_loss < result.best_loss - 1e-9:
@@ -410,7 +422,7 @@ def _epoch(
     batch: int,
     generator: torch.Generator,
     augment: PlanarAugmentation | None,
-    space: Callable[[torch.Tensor], torch.Tensor],
+    error: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
 ) -> float:
     policy.train()
     order = torch.randperm(len(x), generator=generator).to(x.device)
@@ -418,7 +430,7 @@ def _epoch(
     for i in range(0, len(x), batch):
         index = order[i : i + batch]
         xb, yb = (x[index], y[index]) if augment is None else augment(x[index], y[index], generator)
-        loss = (w[index] * ((space(policy(xb)) - space(yb)) ** 2).sum(dim=-1)).mean()
+        loss = (w[index] * error(policy(xb), yb)).mean()
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -454,9 +466,10 @@ def add_training_arguments(parser: argparse.ArgumentParser) -> None:
         "--loss",
         choices=LOSS_SPACES,
         default="action",
-        help="squared error on actions, in radial symlog space, or the sum of both (mixed)",
+        help="squared error on actions, in radial symlog space, the sum of both (mixed), or mixed with the symlog "
+        "slope held at the prediction (calibrated: unbiased)",
     )
-    parser.add_argument("--loss-scale", type=float, default=0.05, help="the symlog scale c of --loss symlog or mixed")
+    parser.add_argument("--loss-scale", type=float, default=0.05, help="the symlog scale c of the symlog losses")
     parser.add_argument("--val-fraction", type=float, default=0.1)
     parser.add_argument("--patience", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0)

@@ -1,6 +1,7 @@
 """Behaviour cloning: it learns, it is seeded, it resumes exactly, and bad input fails clearly."""
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -209,14 +210,13 @@ def test_symlog_loss_fits_the_small_labels_better():
 
 def test_mixed_loss_is_the_sum_of_both_and_keeps_the_large_labels():
     """``mixed`` = plain squared error + symlog squared error: small labels as symlog, large ones as MSE."""
-    from training.bc import _space
+    from training.bc import _error
 
     pred, label = torch.tensor([[0.3, -0.2], [0.01, 0.0]]), torch.tensor([[0.5, 0.1], [0.02, 0.01]])
-    mixed = _space(BCConfig(loss_space="mixed", loss_scale=0.02))
-    symlog = _space(BCConfig(loss_space="symlog", loss_scale=0.02))
-    total = ((mixed(pred) - mixed(label)) ** 2).sum(-1)
-    parts = ((pred - label) ** 2).sum(-1) + ((symlog(pred) - symlog(label)) ** 2).sum(-1)
-    assert torch.allclose(total, parts, atol=1e-7)
+    total = _error(BCConfig(loss_space="mixed", loss_scale=0.02))(pred, label)
+    symlog = ((symlog_actions(pred, 0.02) - symlog_actions(label, 0.02)) ** 2).sum(-1)
+    assert torch.allclose(_error(BCConfig(loss_space="symlog", loss_scale=0.02))(pred, label), symlog, atol=1e-7)
+    assert torch.allclose(total, ((pred - label) ** 2).sum(-1) + symlog, atol=1e-7)
 
     rng = np.random.default_rng(2)
     obs = rng.normal(0.0, 1.0, size=(3000, 28)).astype(np.float32)
@@ -236,3 +236,39 @@ def test_mixed_loss_is_the_sum_of_both_and_keeps_the_large_labels():
         ]
     assert errors["mixed"][0] < 0.9 * errors["symlog"][0], errors  # the large labels: better than symlog alone
     assert errors["mixed"][1] < 0.7 * errors["action"][1], errors  # the small ones: far better than MSE
+
+
+def test_calibrated_loss_weights_by_the_prediction_and_learns_the_conditional_mean():
+    """``calibrated``: the symlog emphasis at the stop-gradient prediction, unbiased where labels are noisy.
+
+    Labels whose size is noisy given the state (the expert's depend on its warm start, which the observation
+    does not hold) pull the symlog and mixed losses below their conditional mean (Jensen: the map is concave
+    in ‖a‖), so the network under-reacts; a weight that depends on the input only keeps the mean.
+    """
+    from training.bc import _error
+
+    scale = 0.02
+    pred = torch.tensor([[0.3, -0.2], [0.01, 0.0]], requires_grad=True)
+    label = torch.tensor([[0.5, 0.1], [0.02, 0.01]])
+    loss = _error(BCConfig(loss_space="calibrated", loss_scale=scale))(pred, label)
+    norm = torch.linalg.vector_norm(pred.detach(), dim=-1)
+    weight = 1.0 + (1.0 / (math.log1p(1.0 / scale) * (scale + norm))) ** 2
+    assert torch.allclose(loss, weight * ((pred.detach() - label) ** 2).sum(-1), atol=1e-6)
+    loss.sum().backward()  # the weight is held fixed: the gradient is that of a weighted least squares
+    assert pred.grad is not None
+    assert torch.allclose(pred.grad, 2 * weight[:, None] * (pred.detach() - label), atol=1e-5)
+
+    rng = np.random.default_rng(3)
+    obs = rng.normal(0.0, 1.0, size=(4000, 28)).astype(np.float32)
+    mean = 0.3 + 0.2 * np.tanh(obs[:, 8])
+    noise = rng.choice([0.4, 1.6], size=4000)  # mean 1: the label's size is noisy around its conditional mean
+    actions = np.stack([mean * noise, np.zeros(4000)], axis=1).astype(np.float32)
+    demos = Demonstrations(obs, actions, np.arange(4000) // 40, np.zeros(4000, np.int8), synthetic().meta)
+    ratio = {}
+    for space in ("mixed", "calibrated"):
+        config = BCConfig(epochs=25, lr=3e-3, val_fraction=0.0, augment=False, loss_space=space, loss_scale=scale)
+        policy = train_bc(demos, policy_config=PolicyConfig(hidden=(32, 32)), config=config, progress=False).policy
+        with torch.no_grad():
+            ratio[space] = float(policy(torch.as_tensor(obs)).numpy()[:, 0].mean() / mean.mean())
+    assert abs(ratio["calibrated"] - 1.0) < 0.06, ratio
+    assert ratio["mixed"] < 0.95, ratio  # the bias the calibrated loss removes (0.91 here)
