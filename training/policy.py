@@ -436,20 +436,29 @@ class TorchPolicy:
         self.obs_dim = int(obs_dim)
         self.meta = dict(meta or {})
         self._raw = getattr(module, "raw", None)
+        # One input tensor whose memory a numpy view shares: an observation is copied in, not wrapped anew
+        # (so one TorchPolicy serves one control loop at a time). A frozen TorchScript module has no
+        # parameters, so nothing records a graph and the no_grad context (1-2 us per call) can be skipped.
+        self._input = torch.zeros(self.obs_dim)
+        self._input_np = self._input.numpy()
+        self._grad_free = not any(p.requires_grad for p in module.parameters())
 
     def reset(self) -> None:
         """Stateless: nothing to reset."""
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The normalized action ``(2,)`` (float64) for one observation."""
-        x = np.asarray(obs, dtype=np.float32)
+        x = np.asarray(obs)
         if x.shape != (self.obs_dim,):
             raise ValueError(f"obs must have shape ({self.obs_dim},) for this policy, got {x.shape}")
-        with torch.no_grad():
-            if self._raw is None:
-                return self.module(torch.from_numpy(x)).numpy().astype(np.float64)
-            z = self._raw(torch.from_numpy(x)).numpy()
-        zx, zy = float(z[0]), float(z[1])
+        self._input_np[:] = x
+        if self._raw is None or not self._grad_free:
+            with torch.no_grad():
+                if self._raw is None:
+                    return self.module(self._input).numpy().astype(np.float64)
+                zx, zy = self._raw(self._input).tolist()
+        else:
+            zx, zy = self._raw(self._input).tolist()
         r = math.sqrt(zx * zx + zy * zy + 1e-12)  # disc_squash on two floats
         k = math.tanh(r) / r
         return np.array((zx * k, zy * k))

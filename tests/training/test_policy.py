@@ -67,6 +67,22 @@ def test_torchscript_matches_the_eager_model(tmp_path):
     np.testing.assert_allclose(eager_wrapper.act(obs[0]), eager[0], atol=1e-6)
 
 
+def test_act_reuses_its_input_buffer_without_aliasing_results(tmp_path):
+    # act() copies each observation into one preallocated tensor: returned actions must not share it, float64
+    # input must be cast, and a wrong shape must still be refused.
+    policy = make_policy()
+    deployed = load_torchscript(export_torchscript(policy, tmp_path / "policy.ts"))
+    obs = np.random.default_rng(3).normal(3.0, 4.0, size=(2, 28))
+    first = deployed.act(obs[0])
+    second = deployed.act(obs[1])
+    with torch.no_grad():
+        eager = policy(torch.from_numpy(obs.astype(np.float32))).numpy()
+    np.testing.assert_allclose(np.stack([first, second]), eager, atol=1e-5)
+    assert first.dtype == np.float64 and not np.allclose(first, second)
+    with pytest.raises(ValueError, match=r"\(28,\)"):
+        deployed.act(obs[0][:27])
+
+
 def test_checkpoint_round_trip_keeps_weights_and_normalisation(tmp_path):
     policy = make_policy()
     path = save_policy(policy, tmp_path / "p.pt")
