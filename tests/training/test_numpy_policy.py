@@ -78,9 +78,11 @@ def test_missing_foreign_and_malformed_exports(tmp_path):
         NumpyPolicy([(np.zeros((3, 3)), np.zeros(3))], "tanh")
 
 
-@pytest.mark.parametrize(("name", "loss", "formats"), [("bc_symlog", "symlog", 3), ("bc_mixed", "mixed", 4)])
+@pytest.mark.parametrize(
+    ("name", "loss", "formats"), [("bc_symlog", "symlog", 3), ("bc_mixed", "mixed", 4), ("bc_deep", "mixed", 4)]
+)
 def test_the_shipped_policies_load_in_every_format_and_run_behind_the_filter(name, loss, formats):
-    """``results/imitation/{bc_mixed,bc_symlog}`` (the README's deployable examples) stay loadable and consistent."""
+    """``results/imitation/{bc_deep,bc_mixed,bc_symlog}`` (the README's deployable examples) load and agree."""
     from pathlib import Path
 
     import gymnasium as gym
