@@ -8,7 +8,8 @@ evaluation. Randomised procedures (the bootstrap) take an explicit seed and draw
   interval, and has close to nominal coverage already at a few dozen runs);
 * :func:`t_interval` for a mean, :func:`bootstrap_interval` for any statistic (e.g. a standard deviation);
 * :func:`cochran_armitage` for a trend of proportions across ordered groups (here: success rate against α);
-* :func:`pairwise_proportion_tests` (Fisher's exact test on every pair) with :func:`holm` adjustment.
+* :func:`pairwise_proportion_tests` (Fisher's exact test on every pair) with :func:`holm` adjustment;
+* :func:`mcnemar_exact` for two controllers run on the *same* episodes (paired outcomes).
 """
 
 from __future__ import annotations
@@ -199,6 +200,43 @@ class PairwiseTest:
     difference: float
     p_value: float
     p_adjusted: float
+
+
+@dataclass(frozen=True)
+class PairedTest:
+    """Two controllers' binary outcomes on the same episodes (:func:`mcnemar_exact`).
+
+    Attributes:
+        only_first: Episodes where only the first succeeds.
+        only_second: Episodes where only the second succeeds.
+        p_value: Two-sided exact McNemar p-value (1.0 without discordant episodes).
+    """
+
+    only_first: int
+    only_second: int
+    p_value: float
+
+
+def mcnemar_exact(first: Sequence[bool] | np.ndarray, second: Sequence[bool] | np.ndarray) -> PairedTest:
+    """Exact McNemar test of paired binary outcomes (McNemar 1947; the exact binomial form).
+
+    Under the null hypothesis that both controllers succeed equally often, each episode where exactly one
+    succeeds is equally likely to favour either, so the count ``b`` of episodes won by the first among the
+    ``b + c`` discordant ones is Binomial(b + c, 1/2); the p-value is the two-sided binomial tail. Episodes
+    where both succeed or both fail carry no information on the difference, which is why a paired test on
+    the same seeds is far more sensitive than comparing two success rates (Fisher's test).
+
+    Raises:
+        ValueError: the sequences differ in length or are not 1-D.
+    """
+    a = np.asarray(first, dtype=bool)
+    b = np.asarray(second, dtype=bool)
+    if a.ndim != 1 or a.shape != b.shape:
+        raise ValueError(f"first and second must be 1-D of the same length, got shapes {a.shape} and {b.shape}")
+    only_first, only_second = int(np.sum(a & ~b)), int(np.sum(~a & b))
+    n = only_first + only_second
+    p = 1.0 if n == 0 else float(_sp.binomtest(only_first, n, 0.5).pvalue)
+    return PairedTest(only_first, only_second, p)
 
 
 def pairwise_proportion_tests(successes: Sequence[int], totals: Sequence[int]) -> list[PairwiseTest]:

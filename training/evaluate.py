@@ -39,6 +39,7 @@ from hrc_env.config import check_range
 from hrc_env.controllers import FormationRobot
 from hrc_env.runner import Job, ResultStore, run_jobs
 from hrc_env.safety import SafetyFilter, SafetyFilterConfig
+from hrc_env.stats import mcnemar_exact, wilson_interval
 from training.dataset import add_backend_arguments, add_distribution_arguments, distribution_from_args, shared_runner
 from training.episodes import EpisodeDistribution
 
@@ -49,21 +50,6 @@ DEFAULT_EVAL_SEED = 1_000_000
 """First seed of the default held-out range (training data uses small seeds; DAgger uses 5·10⁶ and up)."""
 
 SCENARIO3_ALPHAS = (0.05, 0.1, 0.3, 0.5)
-
-
-try:  # the project's statistics module (shared with the paper reproduction)
-    from hrc_env.stats import wilson_interval
-except ImportError:  # pragma: no cover - only until hrc_env.stats is part of the installed tree
-
-    def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-        """The Wilson score interval of a binomial proportion (95 %: z = 1.96)."""
-        if n == 0:
-            return (math.nan, math.nan)
-        z = 1.959964 if confidence == 0.95 else float(__import__("scipy").stats.norm.ppf(0.5 + confidence / 2))
-        p = successes / n
-        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-        half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-        return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 @lru_cache(maxsize=16)
@@ -399,6 +385,29 @@ def _with_margins(controllers: dict[str, str], values: list[float]) -> tuple[dic
     return out, margins
 
 
+def paired_with_expert(
+    rows: list[dict[str, Any]], expert_rows: list[dict[str, Any]]
+) -> dict[str, dict[str, float | int]]:
+    """Exact McNemar tests of a controller against the expert on the seeds both ran (success, goal reached).
+
+    Returns:
+        ``{"success" | "reached_goal": {"only_it", "only_expert", "p_value", "episodes"}}``.
+    """
+    mine = {int(r["seed"]): r for r in rows}
+    theirs = {int(r["seed"]): r for r in expert_rows}
+    seeds = sorted(mine.keys() & theirs.keys())
+    out: dict[str, dict[str, float | int]] = {}
+    for key in ("success", "reached_goal"):
+        test = mcnemar_exact([bool(mine[s][key]) for s in seeds], [bool(theirs[s][key]) for s in seeds])
+        out[key] = {
+            "only_it": test.only_first,
+            "only_expert": test.only_second,
+            "p_value": test.p_value,
+            "episodes": len(seeds),
+        }
+    return out
+
+
 def _with_filter(controllers: dict[str, str], args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     """Add ``NAME+filter`` for every controller when ``--safety-filter`` is set; its filter settings by name."""
     if not args.safety_filter:
@@ -435,19 +444,26 @@ def main(args: argparse.Namespace) -> int:
     text = f"Held-out seeds {seeds.start}..{seeds.stop - 1} ({len(seeds)} episodes per controller).\n\n"
     text += markdown_table(summary) + "\n"
     expert = summary[EXPERT]
+    paired = {name: paired_with_expert(rows[name], rows[EXPERT]) for name in summary if name != EXPERT}
     for name, s in summary.items():
         if name != EXPERT:
             ratio = s["success"] / expert["success"] if expert["success"] > 0 else math.nan
+            goal = s["reached_goal"] / expert["reached_goal"] if expert["reached_goal"] > 0 else math.nan
             err = s["mean_distance_error"] / expert["mean_distance_error"]
             speed = expert["time_per_action"] / s["time_per_action"]
+            ps, pg = paired[name]["success"], paired[name]["reached_goal"]
             text += (
-                f"\n{name}: success {100 * ratio:.1f} % of the expert's; mean distance error {err:.2f}× the "
-                f"expert's; {speed:.0f}× faster per action."
+                f"\n{name}: success {100 * ratio:.1f} % of the expert's (only it / only the expert "
+                f"{ps['only_it']} / {ps['only_expert']}, p = {ps['p_value']:.3f}); goal reached {100 * goal:.1f} % "
+                f"({pg['only_it']} / {pg['only_expert']}, p = {pg['p_value']:.3f}); mean distance error "
+                f"{err:.2f}× the expert's; {speed:.0f}× faster per action."
             )
+    text += "\n(p: exact McNemar test on the same episodes.)"
     result: dict[str, Any] = {
         "seeds": [seeds.start, seeds.stop],
         "distribution": distribution.to_dict(),
         "summary": summary,
+        "paired_with_expert": paired,
     }
     if args.scenario3:
         s3 = run_scenario3(

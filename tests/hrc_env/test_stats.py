@@ -10,6 +10,7 @@ from hrc_env.stats import (
     bootstrap_interval,
     cochran_armitage,
     holm,
+    mcnemar_exact,
     pairwise_proportion_tests,
     sample_std,
     t_interval,
@@ -131,3 +132,18 @@ def test_pairwise_fisher_with_holm():
     np.testing.assert_allclose([t.p_value for t in tests], raw)
     np.testing.assert_allclose([t.p_adjusted for t in tests], holm(raw))
     assert tests[1].difference == pytest.approx(0.155) and tests[1].p_adjusted < 0.01 < tests[0].p_adjusted
+
+
+def test_mcnemar_exact_by_hand():
+    # 3 episodes only the first wins, 12 only the second, plus concordant ones that must not matter:
+    # p = 2 * P(Bin(15, 1/2) <= 3) = 2 * (1 + 15 + 105 + 455) / 2**15.
+    first = [1] * 3 + [0] * 12 + [1] * 40 + [0] * 45
+    second = [0] * 3 + [1] * 12 + [1] * 40 + [0] * 45
+    test = mcnemar_exact(first, second)
+    assert (test.only_first, test.only_second) == (3, 12)
+    assert test.p_value == pytest.approx(2 * 576 / 2**15, rel=1e-12)
+    swapped = mcnemar_exact(second, first)
+    assert (swapped.only_first, swapped.only_second, swapped.p_value) == (12, 3, test.p_value)
+    assert mcnemar_exact([1, 0, 1], [1, 0, 1]).p_value == 1.0
+    with pytest.raises(ValueError, match="same length"):
+        mcnemar_exact([1, 0], [1])

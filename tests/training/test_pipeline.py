@@ -140,6 +140,15 @@ def test_tiny_end_to_end(tmp_path):
     episodes = list(csv.DictReader((out / "eval" / "episodes.csv").read_text().splitlines()))
     by = {(r["controller"], r["seed"]): r for r in episodes}
     assert by[("expert", "1000000")]["alpha"] == by[("bc", "1000000")]["alpha"]  # same held-out episodes
+    # the paired McNemar counts are the discordant episodes of the per-episode rows
+    for key in ("success", "reached_goal"):
+        mine = [float(by[("bc", s)][key]) for s in ("1000000", "1000001")]
+        theirs = [float(by[("expert", s)][key]) for s in ("1000000", "1000001")]
+        paired = summary["paired_with_expert"]["bc"][key]
+        assert paired["episodes"] == 2 and paired["only_it"] == sum(m > t for m, t in zip(mine, theirs, strict=True))
+        assert paired["only_expert"] == sum(m < t for m, t in zip(mine, theirs, strict=True))
+        assert 0.0 < paired["p_value"] <= 1.0
+    assert "exact McNemar" in text and "goal reached" in text
     # a margin sweep: every checkpoint once per margin, on the same episodes
     sweep = ["evaluate", "--episodes", "1", "--out", str(out / "sweep"), *common, *backend, "--policy"]
     checkpoint = f"d={out / 'dagger' / 'iter1' / 'policy.pt'}"
