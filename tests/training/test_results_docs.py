@@ -45,3 +45,13 @@ def test_readme_imitation_table_matches_the_stored_evaluation():
         ], name
         assert float(cells[1]) == round(100 * s["reached_goal"], 1), name
         assert float(cells[2]) == round(s["mean_distance_error"], 4), name
+
+
+def test_readme_paired_counts_match_the_stored_evaluation():
+    stored = json.loads((ROOT / "results" / "imitation" / "evaluation_test600.json").read_text())
+    text = " ".join((ROOT / "README.md").read_text().split())
+    mixed = stored["paired_with_expert"]["bc_mixed+filter"]["reached_goal"]
+    deep = stored["paired_with_expert"]["bc_deep+filter"]["reached_goal"]
+    assert f"{mixed['only_it']} episodes only it finishes, {mixed['only_expert']} only the expert" in text
+    assert f"p = {mixed['p_value']:.2f}" in text
+    assert f"exactly the expert's goal rate ({deep['only_it']} / {deep['only_expert']})" in text
