@@ -184,6 +184,21 @@ class GNEExpert:
         solution = self._solve(situation, warm_start=None)
         return self._normalize(solution.accelerations[:, 0])
 
+    def plan(self) -> np.ndarray:
+        """The plan behind the last action: both players' normalized inputs ``(2, horizon, 2)`` from now on.
+
+        Row ``[:, 0]`` is what :meth:`act_situation` just returned (after a fallback: the previous plan's next
+        input, so the plan is that solution's remainder); the rows past the plan's end (after fallbacks) and the
+        whole plan after an unrecovered step are NaN. For supervising a policy with the expert's intent beyond
+        its first action (action chunking).
+        """
+        out = np.full((2, self.horizon, 2), np.nan)
+        if self.solution is not None:
+            rest = self.solution.accelerations[:, self._plan_offset :] / self._a_max[:, :, None]
+            # the same projection onto the unit disc as the actions (_normalize), step by step
+            out[:, : rest.shape[1]] = rest / np.maximum(np.sqrt((rest * rest).sum(axis=-1, keepdims=True)), 1.0)
+        return out
+
     def policies(self) -> dict[str, Any]:
         """One ``act(obs)`` view per PettingZoo agent, sharing this expert's solve of each step."""
         return {"human": _AgentView(self, 0), "robot": _AgentView(self, 1)}

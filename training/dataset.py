@@ -14,10 +14,13 @@ Layout of one Minari episode of ``T`` steps: ``observations`` ``(T+1, n_obs)`` r
 the step from ``observations[k]``): ``expert_action``, ``human_action``, ``alpha``, ``beta``,
 ``solver_status`` (:data:`training.episodes.STATUS`, -1 in row 0), ``solver_iterations``, ``solver_time``,
 ``solver_failed`` (the step's solve did not converge at the first try), ``fallback`` (the action is not a
-converged solve: the previous plan's next input, or an unrecovered iterate), ``expert_executed`` and
-``act_time``. Failed solves and fallbacks are flagged there, never dropped. Each episode's Minari ``seed`` is
-its episode seed and its ``options`` hold the scenario, α, β and the human model. The dataset metadata holds
-the generator's config (``hrc_generator``), the code version, the env id and version, and the seed range.
+converged solve: the previous plan's next input, or an unrecovered iterate), ``expert_executed``,
+``act_time`` and ``expert_plan`` ``(T+1, 2, N, 2)``: the expert's whole plan at the step (human and robot,
+their next ``N`` normalized inputs, the first being the label; NaN in row 0 and where there was none), for
+supervising more than the first action. Failed solves and fallbacks are flagged there, never dropped. Each
+episode's Minari ``seed`` is its episode seed and its ``options`` hold the scenario, α, β and the human model.
+The dataset metadata holds the generator's config (``hrc_generator``), the code version, the env id and
+version, and the seed range.
 """
 
 from __future__ import annotations
@@ -174,7 +177,8 @@ def _infos(record: EpisodeRecord) -> dict[str, np.ndarray]:
         return np.concatenate([head, values])
 
     status = record.solver_status
-    return {
+    plans = {} if record.expert_plans is None else {"expert_plan": rows(record.expert_plans, np.nan)}
+    return plans | {
         "expert_action": rows(record.expert_actions, np.nan),
         "human_action": rows(record.human_actions, 0.0),
         "alpha": np.full(T + 1, record.spec.alpha, dtype=np.float32),

@@ -209,6 +209,9 @@ class EpisodeRecord:
         expert_executed: ``(T,)`` whether the executed action was the expert's.
         act_time: ``(T,)`` wall time of the robot controller per action [s] (the solve for the expert).
         metrics: The run metrics (:func:`hrc_env.metrics.episode_metrics`) plus ``dropped`` and ``success``.
+        expert_plans: ``(T, 2, N, 2)`` the expert's plan at each state (:meth:`experts.expert.GNEExpert.plan`:
+            human and robot, the next ``N`` normalized inputs, the first being the label); NaN where the expert
+            did not solve or had no plan; ``None`` for an expert without ``plan()``.
     """
 
     spec: EpisodeSpec
@@ -225,6 +228,7 @@ class EpisodeRecord:
     expert_executed: np.ndarray
     act_time: np.ndarray
     metrics: dict[str, float]
+    expert_plans: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -309,6 +313,9 @@ class EpisodeRunner:
         obs, _ = env.reset(seed=spec.seed, options=spec.options())
         need_expert = robot is None or label or beta_mix > 0 or spec.human == "expert"
         rows: list[tuple[Any, ...]] = []
+        plan_of = getattr(self.expert, "plan", None)
+        no_plan = np.full((2, int(getattr(self.expert, "horizon", 0)), 2), np.nan)
+        plans: list[np.ndarray] = []
         observations = [obs]
         info: dict[str, Any] = {}
         done = False
@@ -316,6 +323,8 @@ class EpisodeRunner:
             expert_action, status, iterations, solve_time = np.full(2, np.nan), STATUS["none"], 0, 0.0
             if need_expert:
                 expert_action, status, iterations, solve_time = self._solve(core.situation())  # type: ignore[attr-defined]
+            if plan_of is not None:
+                plans.append(plan_of() if need_expert else no_plan)
             if robot is None:
                 action, act_time, executed = expert_action, solve_time, True
             else:
@@ -347,7 +356,10 @@ class EpisodeRunner:
                 )
             )
             done = terminated or truncated
-        return self._record(spec, observations, rows, info["episode"])
+        record = self._record(spec, observations, rows, info["episode"])
+        if plan_of is not None:
+            record.expert_plans = np.asarray(plans, dtype=np.float32)
+        return record
 
     def _record(
         self, spec: EpisodeSpec, observations: list[np.ndarray], rows: list[tuple[Any, ...]], metrics: dict

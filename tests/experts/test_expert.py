@@ -135,3 +135,32 @@ def test_failing_solver_falls_back_and_never_crashes():
     stats = starved.stats
     assert stats.failures > 0 and stats.cold_restarts > 0 and stats.fallbacks > 0
     assert stats.steps == 9 and stats.summary()["failures"] == stats.failures
+
+
+def test_plan_starts_with_the_action_and_shifts_on_fallback():
+    """plan()[:, 0] is the returned action; after k fallbacks the plan is the old solution's remainder."""
+    env = payload_carry_v0.parallel_env(scenario=paper_scenario(2), alpha=0.5, max_cycles=12)
+    good = GNEExpert("both")
+    assert np.isnan(good.plan()).all() and good.plan().shape == (2, good.horizon, 2)
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        actions = good.act(obs["robot"])
+        plan = good.plan()
+        assert np.isfinite(plan).all() and np.all(np.linalg.norm(plan, axis=-1) <= 1 + 1e-12)
+        np.testing.assert_allclose(plan[:, 0], actions, atol=1e-12)
+        obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+    starved = GNEExpert("both", options=SolverOptions(max_iter=1))
+    starved.solution = good.solution
+    offsets = []
+    while env.agents:
+        actions = starved.act(obs["robot"])
+        plan = starved.plan()
+        if starved.solution is None:
+            assert np.isnan(plan).all()
+        else:
+            offsets.append(starved._plan_offset)
+            kept = starved.horizon - starved._plan_offset
+            np.testing.assert_allclose(plan[:, 0], actions, atol=1e-12)
+            assert np.isfinite(plan[:, :kept]).all() and np.isnan(plan[:, kept:]).all()
+        obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+    assert max(offsets) >= 1  # at least one fallback shifted the plan

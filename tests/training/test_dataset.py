@@ -53,6 +53,15 @@ def test_minari_round_trip(tiny_dataset, minari_root):
         ):
             assert len(infos[key]) == T + 1, key
         assert infos["solver_status"][0] == STATUS["none"] and np.all(infos["solver_status"][1:] >= 0)
+        # the expert's whole plan per step: its first robot input is the label, its first human input what the
+        # game's human did; a step that lost the plan has none
+        plans = infos["expert_plan"]
+        assert plans.shape == (T + 1, 2, 10, 2) and np.isnan(plans[0]).all()
+        kept = infos["solver_status"][1:] < STATUS["unrecovered"]
+        np.testing.assert_allclose(plans[1:, 1, 0][kept], infos["expert_action"][1:][kept], atol=1e-6)
+        assert np.isnan(plans[1:][~kept]).all()
+        if spec.human == "expert":
+            np.testing.assert_allclose(plans[1:, 0, 0][kept], infos["human_action"][1:][kept], atol=1e-6)
         np.testing.assert_array_equal(episode.actions, infos["expert_action"][1:])  # the expert drove
         np.testing.assert_allclose(infos["alpha"][1:], spec.alpha, rtol=1e-6)
         np.testing.assert_allclose(episode.observations[:, -3], spec.alpha, rtol=1e-6)
