@@ -1,7 +1,7 @@
 """Experts of the payload task: the non-normalized GNE game, its MCP solver and the receding-horizon expert.
 
 ``solve_game`` solves the two-player non-normalized generalized Nash equilibrium of SPEC §2 from a
-measured state (:func:`experts.game.solve_game`); ``GNEExpert`` runs it in receding horizon
+measured state (:func:`experts.game.solve.solve_game`); ``GNEExpert`` runs it in receding horizon
 (:class:`experts.expert.GNEExpert`).
 """
 

@@ -1,7 +1,7 @@
 """The receding-horizon GNE expert (SPEC §3): solve the game from the measured state, apply the first input.
 
 Every step the expert rebuilds the physical situation from an observation (or the env state), solves the
-non-normalized GNE (:func:`experts.game.solve_game`) warm-started from the previous solution shifted by one
+non-normalized GNE (:func:`experts.game.solve.solve_game`) warm-started from the previous solution shifted by one
 step (primal and dual), and returns the first acceleration of the players it controls, normalized by
 ``a_max``. A failed solve is never a crash: the expert retries from a re-initialised guess, then falls back
 to the previous plan's next input, and counts all of it in :class:`ExpertStats`.

@@ -1,7 +1,7 @@
 """The one model of the task: dynamics, limits and shared constraints (SPEC §1).
 
 Every function here is written once and evaluates on numpy arrays *and* on CasADi symbols, so the
-environment and the game (``experts.game``) use exactly the same equations; ``tests/hrc_env`` checks
+environment and the game (``experts.game.structure``) use exactly the same equations; ``tests/hrc_env`` checks
 that they agree.
 
 Conventions:

@@ -9,20 +9,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from hrc_env.config import HUMAN, TaskConfig, check_finite, check_positive
-
-
-@runtime_checkable
-class Policy(Protocol):
-    """Anything that maps an observation to a normalized action: experts, learned policies, human models."""
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """The normalized action for ``obs``."""
-        ...
+from hrc_env.protocol import Policy
 
 
 class HumanModel:

@@ -7,7 +7,7 @@ import gymnasium as gym
 ENV_ID = "hrc_env/PayloadCarry-v0"
 """Gymnasium id of the robot environment; ``gym.make("hrc_env:" + ENV_ID)`` works without importing first."""
 
-ENTRY_POINT = "hrc_env.gym_env:PayloadCarryRobotEnv"
+ENTRY_POINT = "hrc_env.envs.robot:PayloadCarryRobotEnv"
 
 
 def register_envs() -> None:

@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
 if TYPE_CHECKING:
-    from hrc_env.core import PayloadCore
+    from hrc_env.envs.core import PayloadCore
 
 HUMAN_COLOR, ROBOT_COLOR, PAYLOAD_COLOR, OBSTACLE_COLOR = "tab:blue", "tab:red", "0.25", "0.55"
 

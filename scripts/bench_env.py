@@ -19,7 +19,7 @@ import warnings
 import numpy as np
 
 from hrc_env import TaskConfig, payload_carry_v0
-from hrc_env.gym_env import PayloadCarryRobotEnv
+from hrc_env.envs.robot import PayloadCarryRobotEnv
 from hrc_env.humans import GoalSeekingHuman
 
 

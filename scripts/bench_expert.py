@@ -8,7 +8,7 @@ its seed pair. Success = natural-residual ∞-norm ≤ 1e-6.
 (b) Speed: the receding-horizon expert (``GNEExpert("both")``) drives both players of scenario ``--scenario``
 at ``--alpha``. Every step's game (parameters, warm start) is recorded; after the run each recorded game is
 re-solved ``--repeats`` times with the MCP solver from the same warm start, and the weighted-sum NLP
-(``experts.oracles.weighted_nlp``, valid since β = α) is solved by IPOPT from the same state, warm-started
+(``experts.game.oracles.weighted_nlp``, valid since β = α) is solved by IPOPT from the same state, warm-started
 the same way: its own previous solution shifted by one step, primal and dual
 (``warm_start_init_point``). Times are wall-clock medians over the repeats.
 
@@ -33,9 +33,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import experts.expert as expert_module
 from experts.expert import GNEExpert
 from experts.game import build_game, game_solver, solve_game
-from experts.oracles import IPOPT_OPTIONS, MODEL_OUTPUTS, weighted_nlp
+from experts.game.oracles import IPOPT_OPTIONS, MODEL_OUTPUTS, weighted_nlp
 from hrc_env import payload_carry_v0
-from hrc_env.controllers import rollout_parallel
+from hrc_env.rollout import rollout_parallel
 from hrc_env.scenarios import random_scenario
 
 TOL = 1e-6
@@ -91,7 +91,7 @@ def record_closed_loop(scenario: int, alpha: float, seed: int = 0) -> tuple[list
 
 
 def _warm_ipopt(structure: Any) -> ca.Function:
-    """The weighted-sum NLP of ``experts.oracles`` with IPOPT's primal-dual warm start switched on."""
+    """The weighted-sum NLP of ``experts.game.oracles`` with IPOPT's primal-dual warm start switched on."""
     w, p, alpha = ca.SX.sym("w", structure.n_primal), ca.SX.sym("p", structure.p_layout.size), ca.SX.sym("alpha")
     m = dict(zip(MODEL_OUTPUTS, structure.model(w, p), strict=True))
     g = ca.vertcat(m["h1"], m["h2"], m["g1"], m["g2"], m["g"])

@@ -1,6 +1,6 @@
-"""Micro-benchmark of :class:`experts.mcp.MCPSolver` on a synthetic two-player receding-horizon game.
+"""Micro-benchmark of :class:`experts.mcp.solver.MCPSolver` on a synthetic two-player receding-horizon game.
 
-The problem mimics the project's game MCP (it does not import ``experts.game``): two players with planar
+The problem mimics the project's game MCP (it does not import ``experts.game.structure``): two players with planar
 double-integrator trajectories over ``N`` steps, speed and acceleration discs as squared-norm
 inequalities, a shared payload distance band relaxed by a robot slack ``s ≥ 0`` and obstacle clearance at
 sampled payload points; the KKT conditions of both players are stacked into one MCP (non-normalised:

@@ -1,7 +1,7 @@
 """Inference speed of the learned policy against the expert's solve, measured in the same run.
 
 Single-observation latency (TorchScript on one thread, through the raw module and through the numpy
-``act(obs)``; the torch-free numpy export; each of them behind the safety filter of :mod:`hrc_env.safety`, timed
+``act(obs)``; the torch-free numpy export; each of them behind the safety filter of :mod:`experts.safety`, timed
 on observations of closed-loop episodes), batched throughput, and the expert's time per action (its
 receding-horizon solve, on the same machine, in this process) over closed-loop episodes; prints a Markdown
 table for the README.
@@ -25,10 +25,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from hrc_env.safety import SafetyFilter
+from experts.safety import SafetyFilter
+from training.deploy.numpy import numpy_policy
+from training.deploy.torchscript import TorchPolicy, script
 from training.episodes import EpisodeDistribution, EpisodeRunner
-from training.numpy_policy import numpy_policy
-from training.policy import MLPPolicy, PolicyConfig, TorchPolicy, load_policy, script
+from training.policy import MLPPolicy, PolicyConfig, load_policy
 
 
 def per_call(fn: Callable[[], object], calls: int, repeats: int) -> float:
@@ -171,7 +172,7 @@ def main() -> None:
 def onnx_rows(policy: MLPPolicy, obs: np.ndarray, args: argparse.Namespace) -> list[tuple[str, str]]:
     """ONNX Runtime latency of the ``.onnx`` export (1 intra-op thread), when the ``[onnx]`` extra is installed."""
     try:
-        from training.export import export_onnx, load_onnx
+        from training.deploy.onnx import export_onnx, load_onnx
 
         with tempfile.TemporaryDirectory() as folder:
             onnx_policy = load_onnx(export_onnx(policy, Path(folder) / "policy.onnx"))

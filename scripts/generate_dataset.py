@@ -15,7 +15,7 @@ import sys
 import tempfile
 import time
 
-from hrc_env.cli import main
+from training.cli import main
 from training.dataset import DatasetConfig, generate
 from training.episodes import EpisodeDistribution
 

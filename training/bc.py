@@ -23,9 +23,11 @@ from typing import Any
 import torch
 from tqdm.auto import tqdm
 
+from experts.experiment.version import code_label
 from training.data import LABEL_FILTERS, Demonstrations, load_demonstrations
-from training.dataset import DEFAULT_DATASET_ID, code_version
-from training.policy import ACTIVATIONS, MLPPolicy, PolicyConfig, check_margin, save_deployment
+from training.dataset import DEFAULT_DATASET_ID
+from training.deploy import save_deployment
+from training.policy import ACTIVATIONS, MLPPolicy, PolicyConfig, check_margin
 from training.symmetry import PlanarAugmentation
 
 LOSS_SPACES = ("action", "symlog", "mixed", "calibrated")
@@ -159,7 +161,7 @@ def policy_meta(demos: Demonstrations, extra: dict[str, Any] | None = None) -> d
         "alpha_range": demos.meta.get("alpha_range"),
         "train_seeds": demos.meta.get("seeds", []),
         "sources": demos.meta.get("sources", []),
-        "code_version": code_version(),
+        "code_version": code_label(),
     }
     meta.update(extra or {})
     return meta

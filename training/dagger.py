@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from hrc_env.runner import Job, ResultStore, run_jobs
-from hrc_env.safety import SafetyFilter, SafetyFilterConfig
+from experts.experiment.runner import Job, ResultStore, run_jobs
+from experts.safety import SafetyFilter, SafetyFilterConfig
 from training.bc import BCConfig, add_training_arguments, configs_from_args, train_bc
 from training.data import Demonstrations, load_demonstrations
 from training.dataset import (
@@ -63,7 +63,7 @@ class DaggerConfig:
         repeat: How many times each labelled learner state is aggregated, in ``[1, 1000]`` (the learner's states
             are otherwise a few percent of a large demonstration set, and most of its loss).
         distribution: Where the rollouts and validation episodes come from.
-        safety_filter: Roll the learner out behind :class:`hrc_env.safety.SafetyFilter` with these settings, and
+        safety_filter: Roll the learner out behind :class:`experts.safety.SafetyFilter` with these settings, and
             validate it so (``None``: bare). The expert labels the states of the deployed controller, which
             reach the obstacle boundaries a bare learner collides at; the labels are the expert's, unfiltered.
     """
@@ -118,7 +118,7 @@ class DaggerConfig:
 def _learner(path: str) -> Any:
     import torch
 
-    from training.policy import load_controller
+    from training.deploy import load_controller
 
     torch.set_num_threads(1)
     return load_controller(path)
@@ -266,7 +266,7 @@ def _train(
         # the whole run deploys with the BC config's obstacle margin, the initial policy included
         policy = load_policy(init, obstacle_margin=bc_config.obstacle_margin)
         here.mkdir(parents=True, exist_ok=True)
-        from training.policy import save_deployment
+        from training.deploy import save_deployment
 
         save_deployment(policy, here)
     else:
@@ -362,7 +362,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--safety-filter",
         action="store_true",
-        help="roll out and validate the learner behind hrc_env.safety.SafetyFilter (expert labels stay unfiltered)",
+        help="roll out and validate the learner behind experts.safety.SafetyFilter (expert labels stay unfiltered)",
     )
     add_training_arguments(parser)
     add_distribution_arguments(parser)

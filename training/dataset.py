@@ -1,6 +1,6 @@
 """``hrc dataset``: expert demonstrations over randomised scenarios, as a Minari dataset.
 
-Generation is sharded: a shard is a fixed block of episode seeds and one job of :func:`hrc_env.runner.run_jobs`,
+Generation is sharded: a shard is a fixed block of episode seeds and one job of :func:`experts.experiment.runner.run_jobs`,
 which runs shards in a process pool (default), serially, or on Ray, and stores each finished shard at once in
 its own file of a work directory. A killed run therefore resumes where it stopped, with no episode lost or
 generated twice; the same seeds give the same data whatever the backend or the worker count (episodes depend
@@ -31,20 +31,19 @@ import hashlib
 import json
 import math
 import os
-import subprocess
 import time
 import warnings
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from experts.experiment.runner import BACKENDS, Job, ResultStore, run_jobs
+from experts.experiment.version import code_label
 from hrc_env.registration import ENV_ID
-from hrc_env.runner import BACKENDS, Job, ResultStore, run_jobs
 from training.episodes import HUMANS, STATUS, EpisodeDistribution, EpisodeRecord, EpisodeRunner
 
 DEFAULT_DATASET_ID = "hrc/payload-carry/expert-v0"
@@ -57,22 +56,6 @@ def env_version(env_id: str = ENV_ID) -> int:
         return int(env_id.rsplit("-v", 1)[1])
     except (IndexError, ValueError):
         raise ValueError(f"env id must end in -vN, got {env_id!r}") from None
-
-
-def code_version() -> str:
-    """The package version, plus the git commit when run from a checkout (``unknown`` parts otherwise)."""
-    try:
-        version = importlib_metadata.version("hrc-game")
-    except importlib_metadata.PackageNotFoundError:
-        version = "unknown"
-    try:
-        root = Path(__file__).resolve().parent.parent
-        commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        commit = "unknown"
-    return f"hrc-game {version} (git {commit})"
 
 
 @dataclass(frozen=True)
@@ -296,7 +279,7 @@ def generate(
     report = _report(records, results, wall)
     extra = {
         "hrc_generator": json.dumps(config.to_dict(), default=str),
-        "hrc_code_version": code_version(),
+        "hrc_code_version": code_label(),
         "hrc_env_id": ENV_ID,
         "hrc_env_version": env_version(),
         "hrc_max_obstacles": config.distribution.config.max_obstacles,

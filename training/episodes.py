@@ -24,10 +24,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from experts.safety import SafetyFilter
 from hrc_env.config import TaskConfig, check_range
-from hrc_env.humans import GoalSeekingHuman, HumanModel, Policy, PolicyHuman, VirtualTargetHuman
+from hrc_env.humans import GoalSeekingHuman, HumanModel, PolicyHuman, VirtualTargetHuman
+from hrc_env.protocol import Policy
 from hrc_env.registration import ENV_ID
-from hrc_env.safety import SafetyFilter
 from hrc_env.scenarios import Scenario, ScenarioSampler, paper_scenario, random_scenario
 
 HUMANS = ("expert", "virtual_target", "goal_seeking")
@@ -296,7 +297,7 @@ class EpisodeRunner:
             beta_mix: Probability per step of executing the expert's action instead of ``robot``'s (DAgger's
                 mixture); needs ``mix_rng``.
             mix_rng: The generator of the mixture draws.
-            safety: A :class:`~hrc_env.safety.SafetyFilter` (without a wrapped controller) applied to every
+            safety: A :class:`~experts.safety.SafetyFilter` (without a wrapped controller) applied to every
                 executed robot action, the expert's included; its time counts in ``act_time``.
         """
         if beta_mix > 0 and mix_rng is None:

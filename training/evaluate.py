@@ -8,16 +8,16 @@ goal-reached rates, the mean and max distance error, the robot effort and the ti
 forward pass through its numpy ``act``, or the expert's solve).
 
 ``--safety-filter`` also runs every controller (the expert included) through
-:class:`hrc_env.safety.SafetyFilter`, under the name ``NAME+filter``: a different controller, reported next to the
+:class:`experts.safety.SafetyFilter`, under the name ``NAME+filter``: a different controller, reported next to the
 unfiltered one.
 
-``--baseline`` adds :class:`hrc_env.controllers.FormationRobot` (keeps the payload length, knows nothing about
+``--baseline`` adds :class:`experts.baselines.FormationRobot` (keeps the payload length, knows nothing about
 obstacles): the control that shows what the filter does on its own.
 
 ``--scenario3`` also runs the paper's scenario-3 Monte-Carlo table (SPEC §4: the noisy virtual-target human,
 one row per α) with each policy in place of the expert.
 
-Episodes run through :func:`hrc_env.runner.run_jobs`: parallel, resumable (one file per shard in the output
+Episodes run through :func:`experts.experiment.runner.run_jobs`: parallel, resumable (one file per shard in the output
 directory), and the same whatever the worker count.
 """
 
@@ -35,17 +35,18 @@ from typing import Any
 
 import numpy as np
 
+from experts.baselines import FormationRobot
+from experts.experiment.runner import Job, ResultStore, run_jobs
+from experts.experiment.stats import mcnemar_exact, wilson_interval
+from experts.experiment.version import source_digest
+from experts.safety import SafetyFilter, SafetyFilterConfig
 from hrc_env.config import check_range
-from hrc_env.controllers import FormationRobot
-from hrc_env.runner import Job, ResultStore, run_jobs
-from hrc_env.safety import SafetyFilter, SafetyFilterConfig
-from hrc_env.stats import mcnemar_exact, wilson_interval
 from training.dataset import add_backend_arguments, add_distribution_arguments, distribution_from_args, shared_runner
 from training.episodes import EpisodeDistribution
 
 EXPERT = "expert"
 BASELINE = "formation"
-"""The controller string of :class:`hrc_env.controllers.FormationRobot`, the non-game baseline (``--baseline``)."""
+"""The controller string of :class:`experts.baselines.FormationRobot`, the non-game baseline (``--baseline``)."""
 DEFAULT_EVAL_SEED = 1_000_000
 """First seed of the default held-out range (training data uses small seeds; DAgger uses 5·10⁶ and up)."""
 
@@ -57,7 +58,7 @@ def _controller(path: str, margin: float | None = None) -> Any:
     """The deployed policy of ``path`` (with obstacle margin ``margin``), loaded once per process, one thread."""
     import torch
 
-    from training.policy import load_controller
+    from training.deploy import load_controller
 
     torch.set_num_threads(1)
     return load_controller(path, obstacle_margin=margin)
@@ -89,7 +90,7 @@ def evaluate_shard(
     ``controller`` is ``"expert"`` (the distribution's expert), ``"expert:δ"`` (the expert with obstacle margin
     δ, e.g. a margined teacher), ``"formation"`` (the non-game baseline) or a policy path (run with obstacle
     margin ``margin``); ``safety`` holds
-    :class:`~hrc_env.safety.SafetyFilterConfig` fields to filter its actions with.
+    :class:`~experts.safety.SafetyFilterConfig` fields to filter its actions with.
     """
     teacher = _expert_margin(controller)
     if teacher is not None and controller != EXPERT:
@@ -157,7 +158,7 @@ def run_controllers(
     margins, safety = margins or {}, safety or {}
     for name, path in controllers.items():
         if _expert_margin(path) is None and path != BASELINE:
-            from training.policy import load_controller
+            from training.deploy import load_controller
 
             check_held_out(
                 load_controller(path, obstacle_margin=margins.get(name)).meta, seeds, f"policy {name!r} ({path})"
@@ -204,33 +205,24 @@ def _fingerprint(
     """
     path = Path(controller)
     content = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
-    parts: list[Any] = [controller, distribution.to_dict(), margin, safety, content, _source_digest()]
+    parts: list[Any] = [controller, distribution.to_dict(), margin, safety, content, source_digest(ROLLOUT_SOURCES)]
     text = json.dumps(parts, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
 ROLLOUT_SOURCES = (
-    "episodes.py",
-    "dataset.py",
-    "policy.py",
-    "numpy_policy.py",
-    "export.py",
-    "evaluate.py",
-    "__init__.py",
+    "hrc_env",
+    "experts",
+    "training/__init__.py",
+    "training/episodes.py",
+    "training/dataset.py",
+    "training/policy.py",
+    "training/deploy",
+    "training/evaluate.py",
 )
-"""The ``training`` modules an evaluated episode runs through; the training code (BC, DAgger, data loading)
-is left out, so editing it does not make every stored episode (the expert's included) be recomputed."""
-
-
-@lru_cache(maxsize=1)
-def _source_digest() -> str:
-    """SHA-256 of the sources an episode depends on: ``hrc_env``, ``experts`` and :data:`ROLLOUT_SOURCES`."""
-    root = Path(__file__).resolve().parent.parent
-    digest = hashlib.sha256()
-    sources = [s for package in ("hrc_env", "experts") for s in sorted((root / package).glob("*.py"))]
-    for source in [*sources, *(root / "training" / name for name in ROLLOUT_SOURCES)]:
-        digest.update(source.read_bytes())
-    return digest.hexdigest()
+"""The sources an evaluated episode runs through (packages or files, for
+:func:`experts.experiment.version.source_digest`); the training code (BC, DAgger, data loading) is left
+out, so editing it does not make every stored episode (the expert's included) be recomputed."""
 
 
 def _slug(name: str) -> str:
@@ -514,7 +506,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--safety-filter",
         action="store_true",
-        help="also run every controller through hrc_env.safety.SafetyFilter (reported as NAME+filter)",
+        help="also run every controller through experts.safety.SafetyFilter (reported as NAME+filter)",
     )
     defaults = SafetyFilterConfig()
     parser.add_argument("--filter-margin", type=float, default=defaults.margin, help="filter clearance [m]")

@@ -1,4 +1,4 @@
-"""The fast controller: an α-conditioned MLP on the robot's observation, its checkpoints and its deployment.
+"""The fast controller: an α-conditioned MLP on the robot's observation and its checkpoints.
 
 :class:`MLPPolicy` maps the robot's observation (α and β included, so one network serves every α of its
 training range) to a normalized acceleration strictly inside the unit disc, through the radial squash
@@ -17,8 +17,8 @@ It is linear in the input (also in the optional geometry features, for 0/1 prese
 deployable policy folds it into the first layer at no inference cost.
 
 Deployment: :meth:`MLPPolicy.deployable` folds the feature selection and the normalisation into the first
-layer (one fewer op per layer on the critical path), :func:`export_torchscript` scripts and freezes it, and
-:class:`TorchPolicy` is the numpy ``act(obs)`` wrapper, the same protocol as the expert.
+layer (one fewer op per layer on the critical path); :mod:`training.deploy` exports that form to TorchScript,
+numpy and ONNX, each behind the same ``act(obs)`` as the expert.
 
 Checkpoints (:func:`save_policy`, :func:`load_policy`) are plain ``torch.save`` dicts of tensors and JSON-like
 metadata (``weights_only`` loading), carrying the env id and version, the observation size, the α range and
@@ -27,12 +27,9 @@ the seed ranges seen in training, so a policy for another env version or observa
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import json
 import math
-import warnings
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +40,7 @@ from torch import nn
 
 from hrc_env.observation import N_FIXED
 from hrc_env.registration import ENV_ID
+from training.deploy.base import check_meta
 
 FEATURES = {"own_position": (0, 1), "time_left": (-1,)}
 """Observation entries that :attr:`PolicyConfig.exclude` can leave out, by name."""
@@ -268,21 +266,6 @@ class _Deployed(nn.Module):
         return self.net(obs)
 
 
-@contextlib.contextmanager
-def _quiet_jit() -> Iterator[None]:
-    # torch >= 2.10 marks TorchScript deprecated; it is still the portable, Python-free deployment format the
-    # project promises (C++ ``torch::jit::load``), so the warnings are silenced here rather than in every caller.
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torch\.jit")
-        yield
-
-
-def script(policy: MLPPolicy) -> torch.jit.ScriptModule:
-    """The deployable policy, scripted, frozen and optimised for inference (``forward`` and ``raw``)."""
-    with _quiet_jit():
-        return torch.jit.optimize_for_inference(torch.jit.script(policy.deployable()), other_methods=["raw"])
-
-
 # ---------------------------------------------------------------------------------------------- checkpoints
 def save_policy(policy: MLPPolicy, path: str | Path) -> Path:
     """Write a checkpoint (weights, normalisation, architecture and metadata)."""
@@ -300,15 +283,6 @@ def save_policy(policy: MLPPolicy, path: str | Path) -> Path:
     torch.save(payload, tmp)
     tmp.replace(path)  # atomic: a killed run leaves the previous checkpoint intact
     return path
-
-
-def check_meta(meta: dict[str, Any], where: str, env_id: str, obs_dim: int | None) -> None:
-    """Raise ``ValueError`` if a policy's metadata does not fit ``env_id`` (and ``obs_dim``)."""
-    found = meta.get("env_id")
-    if found != env_id:
-        raise ValueError(f"{where}: the policy was trained for {found!r}, not {env_id!r} (another env or version)")
-    if obs_dim is not None and int(meta.get("obs_dim", -1)) != obs_dim:
-        raise ValueError(f"{where}: the policy takes {meta.get('obs_dim')} observation entries, this env has {obs_dim}")
 
 
 def load_policy(
@@ -348,125 +322,3 @@ def load_policy(
     policy = MLPPolicy(payload["obs_dim"], config, meta, obstacle_margin=margin)
     policy.load_state_dict(payload["state_dict"])
     return policy.to(device).eval()
-
-
-# ---------------------------------------------------------------------------------------------- deployment
-def export_torchscript(policy: MLPPolicy, path: str | Path) -> Path:
-    """Script, freeze and save the deployable policy; the metadata goes in the archive's ``meta.json``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    scripted = script(policy)
-    meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin)
-    with _quiet_jit():
-        torch.jit.save(scripted, str(path), _extra_files={"meta.json": json.dumps(meta, default=str)})
-    return path
-
-
-def save_deployment(policy: MLPPolicy, directory: str | Path) -> Path:
-    """``policy.pt`` (checkpoint), ``policy.ts`` (TorchScript) and ``policy.npz`` (numpy) in ``directory``.
-
-    Returns:
-        The checkpoint's path.
-    """
-    from training.numpy_policy import export_numpy
-
-    directory = Path(directory)
-    path = save_policy(policy, directory / "policy.pt")
-    export_torchscript(policy.eval(), directory / "policy.ts")
-    export_numpy(policy, directory / "policy.npz")
-    return path
-
-
-def load_torchscript(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None) -> TorchPolicy:
-    """A :class:`TorchPolicy` around an exported TorchScript policy (metadata checked as in :func:`load_policy`)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"policy: no TorchScript file at {path}")
-    extra = {"meta.json": ""}
-    with _quiet_jit():
-        module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
-    meta = json.loads(extra["meta.json"] or "{}")
-    check_meta(meta, f"policy {path}", env_id, obs_dim)
-    return TorchPolicy(module, int(meta["obs_dim"]), meta)
-
-
-def load_controller(
-    path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None, obstacle_margin: float | None = None
-) -> Any:
-    """The ``act(obs)`` of a checkpoint (``.pt``) or an export (TorchScript ``.ts``, numpy ``.npz``, ONNX ``.onnx``).
-
-    ``obstacle_margin`` overrides a checkpoint's margin; an export has its margin folded in, so asking for
-    another one is an error.
-    """
-    suffix = Path(path).suffix
-    if suffix in (".ts", ".jit", ".npz", ".onnx"):
-        if suffix == ".npz":
-            from training.numpy_policy import load_numpy
-
-            controller: Any = load_numpy(path, env_id=env_id, obs_dim=obs_dim)
-        elif suffix == ".onnx":
-            from training.export import load_onnx
-
-            controller = load_onnx(path, env_id=env_id, obs_dim=obs_dim)
-        else:
-            controller = load_torchscript(path, env_id=env_id, obs_dim=obs_dim)
-        stored = float(controller.meta.get("obstacle_margin", 0.0))
-        if obstacle_margin is not None and check_margin(obstacle_margin) != stored:
-            raise ValueError(
-                f"policy {path}: an export has its obstacle margin ({stored}) built in; "
-                "pass the .pt checkpoint to use another one"
-            )
-        return controller
-    policy = load_policy(path, env_id=env_id, obs_dim=obs_dim, obstacle_margin=obstacle_margin)
-    meta = dict(policy.meta, obstacle_margin=policy.obstacle_margin)
-    return TorchPolicy(script(policy), policy.obs_dim, meta)
-
-
-class TorchPolicy:
-    """Numpy ``act(obs)`` around a torch policy module (eager or TorchScript), like the expert's protocol.
-
-    Args:
-        module: Maps a float32 ``(obs_dim,)`` or ``(B, obs_dim)`` tensor to actions.
-        obs_dim: Observation length.
-        meta: The policy's metadata.
-    """
-
-    def __init__(self, module: Any, obs_dim: int, meta: dict[str, Any] | None = None) -> None:
-        self.module = module
-        self.obs_dim = int(obs_dim)
-        self.meta = dict(meta or {})
-        self._raw = getattr(module, "raw", None)
-        # One input tensor whose memory a numpy view shares: an observation is copied in, not wrapped anew
-        # (so one TorchPolicy serves one control loop at a time). A frozen TorchScript module has no
-        # parameters, so nothing records a graph and the no_grad context (1-2 us per call) can be skipped.
-        self._input = torch.zeros(self.obs_dim)
-        self._input_np = self._input.numpy()
-        self._grad_free = not any(p.requires_grad for p in module.parameters())
-
-    def reset(self) -> None:
-        """Stateless: nothing to reset."""
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """The normalized action ``(2,)`` (float64) for one observation."""
-        x = np.asarray(obs)
-        if x.shape != (self.obs_dim,):
-            raise ValueError(f"obs must have shape ({self.obs_dim},) for this policy, got {x.shape}")
-        self._input_np[:] = x
-        if self._raw is None or not self._grad_free:
-            with torch.no_grad():
-                if self._raw is None:
-                    return self.module(self._input).numpy().astype(np.float64)
-                zx, zy = self._raw(self._input).tolist()
-        else:
-            zx, zy = self._raw(self._input).tolist()
-        r = math.sqrt(zx * zx + zy * zy + 1e-12)  # disc_squash on two floats
-        k = math.tanh(r) / r
-        return np.array((zx * k, zy * k))
-
-    def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        """Actions ``(B, 2)`` for observations ``(B, obs_dim)``."""
-        x = np.ascontiguousarray(obs, dtype=np.float32)
-        if x.ndim != 2 or x.shape[1] != self.obs_dim:
-            raise ValueError(f"obs must have shape (B, {self.obs_dim}) for this policy, got {x.shape}")
-        with torch.no_grad():
-            return self.module(torch.from_numpy(x)).numpy()

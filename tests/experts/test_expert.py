@@ -6,9 +6,9 @@ import pytest
 from experts.expert import GNEExpert
 from experts.mcp import SolverOptions
 from hrc_env import TaskConfig, paper_scenario, payload_carry_v0
-from hrc_env.controllers import rollout_parallel
-from hrc_env.gym_env import PayloadCarryRobotEnv
+from hrc_env.envs.robot import PayloadCarryRobotEnv
 from hrc_env.humans import PolicyHuman, VirtualTargetHuman
+from hrc_env.rollout import rollout_parallel
 
 STRAIGHT = float(np.hypot(8.0 + 1.5, 2.0 - 6.5))  # the human's start-to-target distance in the paper scenarios
 

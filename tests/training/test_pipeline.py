@@ -6,13 +6,14 @@ import json
 import numpy as np
 import pytest
 
-from hrc_env.cli import main
-from hrc_env.runner import ResultStore
+from experts.experiment.runner import ResultStore
+from training.cli import main
 from training.data import Demonstrations
 from training.dataset import shared_runner
+from training.deploy import load_controller
 from training.episodes import EpisodeDistribution
 from training.evaluate import check_held_out, evaluate_shard, expert_controller, summarize, wilson_interval
-from training.policy import load_controller, load_policy
+from training.policy import load_policy
 
 
 def test_tiny_end_to_end(tmp_path):
@@ -204,18 +205,18 @@ def test_evaluation_store_keys_follow_the_checkpoint_bytes(tmp_path):
 
 
 def test_evaluation_store_digest_covers_what_an_episode_runs_through():
-    """The digest's training modules are closed under their ``training`` imports, and leave BC/DAgger out."""
+    """The digest's training sources are closed under their ``training`` imports, and leave BC/DAgger out."""
     import re
-    from pathlib import Path
 
+    from experts.experiment.version import ROOT, source_files
     from training.evaluate import ROLLOUT_SOURCES
 
-    folder = Path(__file__).resolve().parents[2] / "training"
-    for name in ROLLOUT_SOURCES:
-        text = (folder / name).read_text()
-        for module in re.findall(r"from training\.(\w+) import", text):
-            assert f"{module}.py" in ROLLOUT_SOURCES, (name, module)
-    assert "bc.py" not in ROLLOUT_SOURCES and "dagger.py" not in ROLLOUT_SOURCES
+    covered = {path.relative_to(ROOT).as_posix() for path in source_files(ROLLOUT_SOURCES)}
+    for path in source_files(ROLLOUT_SOURCES):
+        for module in re.findall(r"from (training(?:\.\w+)+) import", path.read_text()):
+            as_file, as_package = module.replace(".", "/") + ".py", module.replace(".", "/") + "/__init__.py"
+            assert as_file in covered or as_package in covered, (path, module)
+    assert "training/bc.py" not in covered and "training/dagger.py" not in covered
 
 
 def test_overlapping_evaluation_seeds_are_refused():
@@ -270,7 +271,7 @@ def test_dagger_refuses_labels_from_another_teacher(tiny_dataset, minari_root, t
 
 def test_dagger_rollouts_run_behind_the_filter_and_keep_the_experts_labels(monkeypatch):
     """``DaggerConfig.safety_filter`` reaches the rollouts; the labels stay the expert's, unfiltered."""
-    from hrc_env.safety import SafetyFilter, SafetyFilterConfig
+    from experts.safety import SafetyFilter, SafetyFilterConfig
     from training import dagger
 
     class Reckless:  # pushes at the nearest obstacle: the filter must act

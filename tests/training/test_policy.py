@@ -5,16 +5,14 @@ import pytest
 import torch
 
 from hrc_env import ENV_ID
+from training.deploy import load_controller
+from training.deploy.torchscript import TorchPolicy, export_torchscript, load_torchscript
 from training.policy import (
     MLPPolicy,
     PolicyConfig,
-    TorchPolicy,
     disc_squash,
-    export_torchscript,
     feature_index,
-    load_controller,
     load_policy,
-    load_torchscript,
     save_policy,
     segment_features,
 )

@@ -1,0 +1,14 @@
+"""The payload task's non-normalized generalized Nash equilibrium, written as a parametric MCP.
+
+* :mod:`experts.game.model`: the layouts of the MCP vector and its parameters, and the game's equations
+  (taken from :mod:`hrc_env.dynamics`);
+* :mod:`experts.game.structure`: the KKT system of both players as an :class:`~experts.mcp.MCPProblem`,
+  built once per ``(N, K, n_p)``;
+* :mod:`experts.game.solve`: :func:`solve_game`, one equilibrium from a measured state;
+* :mod:`experts.game.oracles`: the two IPOPT references that verify the solver.
+"""
+
+from experts.game.solve import GameSolution, game_solver, solve_game
+from experts.game.structure import GameStructure, build_game
+
+__all__ = ["GameSolution", "GameStructure", "build_game", "game_solver", "solve_game"]

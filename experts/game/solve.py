@@ -1,0 +1,166 @@
+"""Solving the payload game: one call from a measured state to an equilibrium (:func:`solve_game`).
+
+The structure of :mod:`experts.game.structure` and its :class:`~experts.mcp.MCPSolver` are built once per
+``(N, K, n_p)`` and cached; each call only packs the parameters, solves and unpacks the trajectories.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from experts.game.model import check_count, finite_array, obstacle_array
+from experts.game.structure import GameStructure, build_game
+from experts.mcp import MCPSolver, MCPStatus, SolverOptions
+
+
+@dataclass(frozen=True, eq=False)
+class GameSolution:
+    """An equilibrium (or the last iterate of a failed solve) of :func:`solve_game`.
+
+    Attributes:
+        positions: ``(2, N+1, 2)`` positions, ``k = 0`` (the measured state) included [m].
+        velocities: ``(2, N+1, 2)`` velocities, ``k = 0`` included [m/s].
+        accelerations: ``(2, N, 2)`` accelerations ``a(0..N−1)`` [m/s²].
+        slack: ``(N,)`` band slack ``s(1..N)`` [m²].
+        converged: Whether the natural residual reached the solver tolerance.
+        residual: Natural-residual ∞-norm.
+        iterations: Newton iterations.
+        solve_time: Wall time of the solve (excluding any build) [s].
+        status: The solver status.
+        z: The MCP vector (read-only).
+        multipliers: Multipliers by group (:meth:`GameStructure.multipliers`).
+        stationarity: ∞-norm of the stationarity rows.
+        feasibility: Constraint and sign violation (see :class:`experts.mcp.solver.MCPResult`).
+        complementarity: Complementarity violation (see :class:`experts.mcp.solver.MCPResult`).
+        parameters: The parameter vector ``p`` of the solve.
+        structure: The structure it was solved with.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    slack: np.ndarray
+    converged: bool
+    residual: float
+    iterations: int
+    solve_time: float
+    status: MCPStatus
+    z: np.ndarray
+    multipliers: dict[str, np.ndarray]
+    stationarity: float
+    feasibility: float
+    complementarity: float
+    parameters: np.ndarray
+    structure: GameStructure
+
+    def shifted(self) -> np.ndarray:
+        """The warm start of the next receding-horizon step (:meth:`GameStructure.shift`)."""
+        dt = float(self.parameters[self.structure.p_layout.slice("dt")][0])
+        return self.structure.shift(self.z, dt)
+
+
+@functools.lru_cache(maxsize=32)
+def game_solver(key: tuple[int, int, int], options: SolverOptions | None = None) -> MCPSolver:
+    """The :class:`MCPSolver` of ``build_game(*key)``, built once per structure and options (cached)."""
+    return MCPSolver(build_game(*key).problem, options)
+
+
+def _warm_start(warm_start: Any, structure: GameStructure) -> np.ndarray | None:
+    if warm_start is None:
+        return None
+    if isinstance(warm_start, GameSolution):
+        if warm_start.structure.key != structure.key:
+            raise ValueError(
+                f"warm_start must come from the same structure (N, K, n_p)={structure.key}, "
+                f"got {warm_start.structure.key}"
+            )
+        return warm_start.z
+    return finite_array("warm_start", np.asarray(warm_start, dtype=float).reshape(-1), (structure.n,))
+
+
+def solve_game(
+    x0: Any,
+    targets: Any,
+    obstacles: Any,
+    alpha: float,
+    beta: float | None = None,
+    *,
+    horizon: int = 10,
+    dt: float = 0.1,
+    payload_length: float = 3.0,
+    band_tolerance: float = 0.05,
+    lambda_a: float = 0.1,
+    lambda_s: float = 1e3,
+    segment_samples: int = 10,
+    v_max: float | tuple[float, float] = (1.5, 3.0),
+    a_max: float | tuple[float, float] = (5.0, 25.0),
+    warm_start: Any = None,
+    max_obstacles: int | None = None,
+    weights: tuple[Any, Any] | None = None,
+    options: SolverOptions | None = None,
+) -> GameSolution:
+    """Solve the non-normalized GNE of the payload game from a measured state.
+
+    The structure ``(horizon, max_obstacles, segment_samples)`` and its solver are built once and cached;
+    everything else is a runtime parameter. See :meth:`GameStructure.parameters` for the physical arguments
+    (units, ranges) and the module docstring for the maths.
+
+    Args:
+        x0: ``(2, 4)`` states, rows human, robot; ``px, py, vx, vy`` [m, m/s].
+        targets: ``(2, 2)`` target positions [m].
+        obstacles: ``(M, 3)`` discs ``cx, cy, r`` [m]; ``M`` may be 0.
+        alpha: Band responsibility weight of the human in (0, 1).
+        beta: Obstacle weight in (0, 1); ``None`` means α.
+        horizon: ``N ≥ 1``.
+        dt: Sampling period [s].
+        payload_length: ``d`` [m].
+        band_tolerance: ``ε`` [m].
+        lambda_a: Acceleration weight.
+        lambda_s: Slack weight.
+        segment_samples: ``n_p ≥ 1``.
+        v_max: Speed limits [m/s].
+        a_max: Acceleration limits [m/s²].
+        warm_start: A previous :class:`GameSolution` of the same structure, or a ``z`` (e.g.
+            :meth:`GameSolution.shifted`); ``None`` uses :meth:`GameStructure.initial_guess`.
+        max_obstacles: Obstacle slots ``K ≥ M`` (pad so that varying obstacle counts share one structure);
+            ``None`` means ``M``.
+        weights: Optional per-shared-row weights ``(w_1, w_2)`` overriding α, β.
+        options: Solver options (``None``: the defaults of :class:`experts.mcp.solver.SolverOptions`).
+
+    Returns:
+        The solution; check ``converged`` (a failed solve returns its last iterate, it does not raise).
+
+    Raises:
+        ValueError: an argument with a wrong shape, a non-finite value or out of its range (the message names
+            the argument and the allowed range).
+    """
+    obs = obstacle_array(obstacles, 64 if max_obstacles is None else check_count("max_obstacles", max_obstacles, 0))
+    slots = len(obs) if max_obstacles is None else int(max_obstacles)
+    structure = build_game(horizon, slots, segment_samples)
+    p = structure.parameters(
+        x0, targets, obs, alpha, beta, dt=dt, payload_length=payload_length, band_tolerance=band_tolerance,
+        lambda_a=lambda_a, lambda_s=lambda_s, v_max=v_max, a_max=a_max, weights=weights,
+    )  # fmt: skip
+    z0 = _warm_start(warm_start, structure)
+    solver = game_solver(structure.key, options)
+    result = solver.solve(p, structure.initial_guess(p) if z0 is None else z0, warm=z0 is not None)
+    z = result.z
+    return GameSolution(
+        **structure.trajectories(z, p),
+        converged=result.converged,
+        residual=result.residual,
+        iterations=result.iterations,
+        solve_time=result.solve_time,
+        status=result.status,
+        z=z,
+        multipliers=structure.multipliers(z),
+        stationarity=result.stationarity,
+        feasibility=result.feasibility,
+        complementarity=result.complementarity,
+        parameters=p,
+        structure=structure,
+    )

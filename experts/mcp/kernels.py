@@ -1,0 +1,79 @@
+"""Compiled CasADi kernels for :mod:`experts.mcp.solver`: zero-copy calls and an on-disk cache of gcc builds.
+
+A :class:`Kernel` binds a CasADi Function once to preallocated numpy arrays (``Function.buffer``), so a call
+from the solver's hot loop costs ~2 µs of Python instead of ~70 µs for ``fun(*args)`` with DM conversions.
+:func:`compile_kernels` generates C for several Functions into one shared library, keyed by the SHA-256 of
+the generated source, so a process reuses a library built by an earlier one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+_CFLAGS = ("-O1", "-fPIC", "-shared")
+
+
+class Kernel:
+    """A CasADi Function bound once to preallocated numpy arrays, so a call allocates nothing.
+
+    CasADi's ``Function.buffer`` keeps raw pointers to the arrays: they must be written in place, never
+    rebound.
+    """
+
+    def __init__(self, fun: ca.Function, args: list[np.ndarray]) -> None:
+        self.out = [np.zeros(fun.nnz_out(i)) for i in range(fun.n_out())]
+        self._buffer, self._eval = fun.buffer()
+        for i, array in enumerate(args):
+            self._buffer.set_arg(i, array.data)  # type: ignore[call-arg]  # the stub wants a size; the binding does not
+        for i, array in enumerate(self.out):
+            self._buffer.set_res(i, array.data)  # type: ignore[call-arg]
+
+    def __call__(self) -> bool:
+        """Evaluate; ``False`` if CasADi reports a failure (e.g. a singular factorisation)."""
+        try:
+            self._eval()
+        except RuntimeError:
+            return False
+        return True
+
+
+def _default_cache_dir() -> Path:
+    return Path(os.environ.get("HRC_MCP_CACHE") or Path.home() / ".cache" / "hrc_game" / "mcp")
+
+
+def compile_kernels(funs: dict[str, ca.Function], cache_dir: str | None) -> dict[str, ca.Function] | None:
+    """C code of all kernels in one shared library, cached by the hash of the source; ``None`` on failure."""
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        return None
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            generator = ca.CodeGenerator("mcp_kernels.c", {"with_header": False})
+            for fun in funs.values():
+                generator.add(fun)
+            generator.generate(tmp + os.sep)
+            source = Path(tmp, "mcp_kernels.c").read_text()
+        key = hashlib.sha256((source + " ".join(_CFLAGS) + getattr(ca, "__version__", "")).encode()).hexdigest()[:20]
+        directory = Path(cache_dir) if cache_dir else _default_cache_dir()
+        library = directory / f"mcp_{key}.so"
+        if not library.exists():
+            directory.mkdir(parents=True, exist_ok=True)
+            # Compile to a private name and rename: concurrent processes never load a half-written file.
+            partial = directory / f"mcp_{key}.{os.getpid()}.so"
+            with tempfile.TemporaryDirectory() as tmp:
+                c_file = Path(tmp, "mcp_kernels.c")
+                c_file.write_text(source)
+                command = [gcc, *_CFLAGS, str(c_file), "-o", str(partial), "-lm"]
+                subprocess.run(command, check=True, capture_output=True)
+            os.replace(partial, library)
+        return {name: ca.external(fun.name(), str(library)) for name, fun in funs.items()}
+    except (OSError, RuntimeError, subprocess.SubprocessError):
+        return None

@@ -1,0 +1,221 @@
+r"""The semismooth Newton method for a box MCP: penalised Fischer–Burmeister reformulation, kernels and loop.
+
+Used by :class:`experts.mcp.solver.MCPSolver` (``method="semismooth"``, the warm starts of ``method="auto"`` and the
+fallbacks of the interior point).
+
+**Reformulation.** The MCP is rewritten as the square semismooth system ``Φ(z) = 0`` with the penalised
+Fischer–Burmeister function of Chen, Chen & Kanzow (Math. Program. 88, 2000)
+
+    ``φ_λ(a, b) = λ(a + b − √(a² + b²)) + (1 − λ)a₊b₊,    φ_λ = 0 ⇔ a ≥ 0, b ≥ 0, ab = 0``,
+
+applied as ``φ(z − l, F)`` to rows bounded below, ``−φ(u − z, −F)`` above, ``φ(z − l, −φ(u − z, −F))`` to
+two-sided boxes (Billups) and ``Φ_i = F_i`` to free rows. Its merit ``ψ = ½‖Φ‖²`` is continuously
+differentiable with ``∇ψ = Hᵀ Φ`` for any ``H = D_a + D_b ∇F ∈ ∂Φ`` (De Luca, Facchinei & Kanzow,
+Math. Program. 75, 1996).
+
+**Iteration.** Each iteration solves ``(H + δ I_B) d = −Φ`` — one sparse QR of a fixed pattern;
+``δ = reg·min(1, ‖Φ‖)`` on the bounded rows ``B`` only regularises duplicated constraint rows of
+non-normalised GNE multipliers — and takes a non-monotone Armijo step
+``ψ(z + t d) ≤ max_{j<M} ψ_{k−j} + σ t ∇ψᵀd`` (Grippo, Lampariello & Lucidi, SIAM J. Numer. Anal. 1986).
+If the factorisation fails or ``d`` fails the descent test ``∇ψᵀd ≤ −ρ‖d‖^{2.1}``, a Levenberg–Marquardt
+step ``(HᵀH + μD) d = −∇ψ`` (``D = diag(HᵀH)``, ``μ = clip(‖Φ‖, μ_min, μ_max)``) is tried, then the steepest
+descent ``d = −∇ψ`` — the globalisation of the SEMISMOOTH code of Munson, Facchinei, Ferris, Fischer & Kanzow
+(INFORMS J. Computing 13, 2001). Near a BD-regular solution the unit Newton step is accepted and the
+convergence is quadratic; a warm start at a solution stops at iteration 0.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from experts.mcp.kernels import Kernel
+from experts.mcp.problem import Counters, MCPProblem, MCPStatus, SolverOptions
+
+
+# ============================================================================================ reformulation
+def _penalized_fb(a: Any, b: Any, lam: float) -> tuple[Any, Any, Any]:
+    """``φ(a, b) = λ(a + b − √(a²+b²)) + (1−λ)a₊b₊`` with an element of its generalised gradient.
+
+    ``φ = 0 ⇔ a ≥ 0, b ≥ 0, ab = 0``. At the kink ``a = b = 0`` the element ``(λ, λ)`` (the centre of
+    Clarke's disc) is taken; it keeps the Newton matrix regular under BD-regularity.
+    """
+    r = ca.sqrt(a * a + b * b)
+    r_safe = ca.fmax(r, 1e-300)
+    a_pos, b_pos = ca.fmax(a, 0), ca.fmax(b, 0)
+    phi = lam * (a + b - r) + (1 - lam) * a_pos * b_pos
+    da = lam * (1 - a / r_safe) + (1 - lam) * b_pos * (a > 0)
+    db = lam * (1 - b / r_safe) + (1 - lam) * a_pos * (b > 0)
+    return phi, da, db
+
+
+def _reformulate(problem: MCPProblem, lam: float) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """The equation reformulation ``Φ(z) = 0`` and diagonals ``Da, Db`` with ``H = Da + Db·∇F ∈ ∂Φ``.
+
+    Rows by bound type (Billups' composition for two-sided boxes):
+    free ``Φ = F``; lower ``φ(z−l, F)``; upper ``−φ(u−z, −F)``; box ``φ(z−l, −φ(u−z, −F))``;
+    fixed (``l = u``) ``Φ = z − l``.
+    """
+    z, F, lo, up = problem.z, problem.F, problem.lower, problem.upper
+    has_lo, has_up = np.isfinite(lo), np.isfinite(up)
+    n = problem.n
+    phi, da, db = ca.SX.zeros(n, 1), ca.SX.zeros(n, 1), ca.SX.zeros(n, 1)
+    free = np.flatnonzero(~has_lo & ~has_up).tolist()
+    if free:
+        phi[free], db[free] = F[free], 1.0
+    idx = np.flatnonzero(has_lo & ~has_up).tolist()
+    if idx:
+        phi[idx], da[idx], db[idx] = _penalized_fb(z[idx] - lo[idx], F[idx], lam)
+    idx = np.flatnonzero(~has_lo & has_up).tolist()
+    if idx:
+        value, da[idx], db[idx] = _penalized_fb(up[idx] - z[idx], -F[idx], lam)
+        phi[idx] = -value
+    idx = np.flatnonzero(has_lo & has_up & (lo < up)).tolist()
+    if idx:
+        inner, ia, ib = _penalized_fb(up[idx] - z[idx], -F[idx], lam)
+        phi[idx], oa, ob = _penalized_fb(z[idx] - lo[idx], -inner, lam)
+        da[idx], db[idx] = oa + ob * ia, ob * ib
+    idx = np.flatnonzero(has_lo & has_up & (lo == up)).tolist()
+    if idx:
+        phi[idx], da[idx] = z[idx] - lo[idx], 1.0
+    return phi, da, db
+
+
+def _natural_residual(problem: MCPProblem) -> ca.SX:
+    """``‖z − mid(l, u, z − F)‖∞`` (infinite bounds drop out of fmin/fmax)."""
+    z = problem.z
+    projected = ca.fmin(ca.fmax(z - problem.F, ca.DM(problem.lower)), ca.DM(problem.upper))
+    return ca.mmax(ca.fabs(z - projected))
+
+
+# ============================================================================================ kernels
+def build_semismooth_functions(problem: MCPProblem, options: SolverOptions) -> dict[str, ca.Function]:
+    """The four kernels: merit (with the natural residual), Newton step, Levenberg–Marquardt step, merit gradient.
+
+    Each direction kernel returns ``(d, ∇ψᵀd, ‖d‖)``; ``merit(z, p) → (ψ, natural residual)``.
+    """
+    z, p, n = problem.z, problem.p, problem.n
+    phi, da, db = _reformulate(problem, options.penalty)
+    # H = Da + Db·∇F; the dense diagonal keeps the pattern fixed whatever the active set.
+    H = ca.diag(da) + ca.mtimes(ca.diag(db), ca.jacobian(problem.F, z))
+    system = ca.Function("mcp_system", [z, p], [phi, H])
+    zm, pm, mu = ca.MX.sym("z", n), ca.MX.sym("p", problem.n_param), ca.MX.sym("mu")
+    phi_m, H_m = system(zm, pm)
+    grad = ca.mtimes(H_m.T, phi_m)
+    # Tikhonov-type shift δ on the bounded rows only (Da ≥ 0 there): it breaks the rank deficiency of
+    # duplicated constraint rows (non-normalised GNE multipliers) and vanishes as δ ~ ‖Φ‖ → 0.
+    bounded = ca.DM(np.isfinite(problem.lower) | np.isfinite(problem.upper)).T
+    d_newton = -ca.solve(H_m + ca.diag(mu * bounded), phi_m, options.linear_solver)
+    # min ‖Φ + H d‖² + μ‖d‖² through the quasi-definite augmented system [I H; Hᵀ −μI] [r; d] = [−Φ; 0]:
+    # LDLᵀ of a quasi-definite matrix is stable for any symmetric ordering (Vanderbei 1995).
+    column_scale = ca.fmax(ca.sum1(H_m * H_m).T, 1e-12)
+    augmented = ca.blockcat([[ca.MX.eye(n), H_m], [H_m.T, -mu * ca.diag(column_scale)]])
+    d_lm = ca.solve(augmented, ca.vertcat(-phi_m, ca.MX(n, 1)), "ldl")[n:]
+    return {
+        "merit": ca.Function("mcp_merit", [z, p], [0.5 * ca.sumsqr(phi), _natural_residual(problem)]),
+        "newton": ca.Function("mcp_newton", [zm, pm, mu], [d_newton, ca.dot(grad, d_newton), ca.norm_2(d_newton)]),
+        "lm": ca.Function("mcp_lm", [zm, pm, mu], [d_lm, ca.dot(grad, d_lm), ca.norm_2(d_lm)]),
+        "gradient": ca.Function("mcp_gradient", [zm, pm], [-grad, -ca.sumsqr(grad), ca.norm_2(grad)]),
+    }
+
+
+# ============================================================================================ the loop
+class SemismoothNewton:
+    """The globalised semismooth Newton loop over compiled kernels bound to preallocated buffers.
+
+    Args:
+        funs: The functions of :func:`build_semismooth_functions` (possibly compiled).
+        options: The solver options (line search, fallbacks, stopping tests).
+        z: The solver's iterate buffer (read and written in place).
+        p: The parameter buffer.
+        trial: The solver's trial buffer.
+        merit: The solver's merit kernel bound to ``trial`` (outputs ψ and the natural residual).
+    """
+
+    def __init__(
+        self,
+        funs: dict[str, ca.Function],
+        options: SolverOptions,
+        z: np.ndarray,
+        p: np.ndarray,
+        trial: np.ndarray,
+        merit: Kernel,
+    ) -> None:
+        self.options, self.z, self.trial, self._merit = options, z, trial, merit
+        self._mu, self._delta = np.zeros(1), np.zeros(1)
+        self._newton = Kernel(funs["newton"], [z, p, self._delta])
+        self._lm = Kernel(funs["lm"], [z, p, self._mu])
+        self._gradient = Kernel(funs["gradient"], [z, p])
+
+    def run(self, counters: Counters, max_iter: int) -> tuple[MCPStatus, int]:
+        """Iterate from ``z`` (``trial`` must hold the same point); leaves the last iterate in ``z``.
+
+        Args:
+            counters: The solve's counters (``history`` carries the non-monotone reference across calls).
+            max_iter: Maximum iterations of this run.
+
+        Returns:
+            ``(status, iterations)``.
+        """
+        opts = self.options
+        counters.fevals += 1
+        if not self._merit() or not np.isfinite(self._merit.out[0][0]):
+            return MCPStatus.NUMERICAL_ERROR, 0
+        psi, residual = float(self._merit.out[0][0]), float(self._merit.out[1][0])
+        history = counters.history
+        history.append(psi)
+        best, best_iteration = psi, 0
+        for iteration in range(max_iter + 1):
+            if residual <= opts.tol:
+                return MCPStatus.CONVERGED, iteration
+            if psi < 0.99 * best:
+                best, best_iteration = psi, iteration
+            if iteration == max_iter:
+                break
+            if iteration - best_iteration >= opts.stall_iter:
+                return MCPStatus.STALLED, iteration
+            if not self._step(max(history[-opts.memory :]), psi, counters):
+                return MCPStatus.LINE_SEARCH_FAILED, iteration + 1
+            self.z[:] = self.trial
+            psi, residual = float(self._merit.out[0][0]), float(self._merit.out[1][0])
+            history.append(psi)
+        return MCPStatus.MAX_ITERATIONS, max_iter
+
+    def _step(self, reference: float, psi: float, counters: Counters) -> bool:
+        """One globalised step into ``self.trial``: Newton, else Levenberg–Marquardt, else gradient."""
+        counters.newton += 1
+        norm_phi = math.sqrt(2.0 * psi)
+        self._delta[0] = self.options.regularization * min(1.0, norm_phi)
+        if self._try(self._newton, reference, counters):
+            return True
+        counters.fallback += 1
+        self._mu[0] = min(max(norm_phi, self.options.lm_min), self.options.lm_max)
+        return self._try(self._lm, reference, counters) or self._try(self._gradient, reference, counters)
+
+    def _try(self, kernel: Kernel, reference: float, counters: Counters) -> bool:
+        """Evaluate a direction kernel; if it is a descent direction, run the Armijo search along it."""
+        if not kernel():
+            return False
+        direction, slope, norm = kernel.out[0], float(kernel.out[1][0]), float(kernel.out[2][0])
+        if not (math.isfinite(slope) and math.isfinite(norm)) or norm == 0.0:
+            return False
+        if slope > -self.options.descent_rho * norm**2.1:
+            return False
+        return self._line_search(direction, slope, reference, counters)
+
+    def _line_search(self, direction: np.ndarray, slope: float, reference: float, counters: Counters) -> bool:
+        """Non-monotone Armijo backtracking from ``z`` along ``direction``; the accepted point is left in ``trial``."""
+        opts, trial, psi_out = self.options, self.trial, self._merit.out[0]
+        step = 1.0
+        for _ in range(opts.max_backtracks):
+            np.multiply(direction, step, out=trial)
+            trial += self.z
+            counters.fevals += 1
+            # NaN merit compares False and is backtracked like an insufficient decrease.
+            if self._merit() and psi_out[0] <= reference + opts.armijo * step * slope:
+                return True
+            step *= opts.backtrack
+        return False

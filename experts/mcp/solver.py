@@ -1,0 +1,272 @@
+"""Mixed complementarity problems and their solver.
+
+``MCPProblem`` is what a model (``experts.game.structure``) hands over; ``MCPSolver`` is built once per problem and
+solved many times: semismooth Newton (warm starts), a primal-dual interior point (:mod:`experts.mcp.interior`,
+cold starts) or the measured combination ``method="auto"`` (see :class:`MCPSolver`).
+
+A box-constrained MCP with parameters ``p``: find ``z ∈ [l, u]`` such that for every ``i``
+
+    z_i = l_i  ⇒  F_i(z; p) ≥ 0,     l_i < z_i < u_i  ⇒  F_i(z; p) = 0,     z_i = u_i  ⇒  F_i(z; p) ≤ 0.
+
+Free variables have ``l_i = −∞, u_i = +∞`` (so ``F_i = 0``); a multiplier ``λ ≥ 0`` of a constraint
+``g(z) ≥ 0`` has ``l_i = 0, u_i = +∞`` and ``F_i = g``. The natural (min-map) residual is
+``z − mid(l, u, z − F(z))`` and convergence means its ∞-norm is ≤ ``tol`` (1e-6 by default).
+
+The data types (problem, options, status, result) are defined in :mod:`experts.mcp.problem` and re-exported
+here; the semismooth Newton method is :mod:`experts.mcp.semismooth`, the interior point :mod:`experts.mcp.interior`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from experts.mcp.interior import InteriorPoint, InteriorSets, InteriorSettings, Polisher, build_interior_functions
+from experts.mcp.kernels import Kernel, compile_kernels
+from experts.mcp.problem import METHODS, Counters, MCPProblem, MCPResult, MCPStatus, RowKind, SolverOptions
+from experts.mcp.semismooth import SemismoothNewton, build_semismooth_functions
+
+__all__ = ["METHODS", "MCPProblem", "MCPResult", "MCPSolver", "MCPStatus", "RowKind", "SolverOptions"]
+
+
+class MCPSolver:
+    r"""Solver of a box MCP, built once and solved many times: semismooth Newton, interior point, or both.
+
+    ``"semismooth"`` is the penalised Fischer–Burmeister semismooth Newton method of :mod:`experts.mcp.semismooth`
+    (Chen, Chen & Kanzow, Math. Program. 88, 2000), globalised like the SEMISMOOTH code of Munson, Facchinei,
+    Ferris, Fischer & Kanzow (INFORMS J. Computing 13, 2001): Newton steps on ``Φ(z) = 0`` with a non-monotone
+    Armijo search on ``ψ = ½‖Φ‖²``, Levenberg–Marquardt and gradient fallbacks; quadratic near a BD-regular
+    solution, and a warm start at a solution stops at iteration 0.
+
+    Every kernel (merit, Newton step with its factorisation, fallbacks) is one CasADi Function, optionally
+    compiled to C, called through preallocated buffers: the Python loop only compares floats.
+
+    **Methods** (``SolverOptions.method``). ``"interior"`` is the primal-dual interior-point method of
+    :mod:`experts.mcp.interior` (Nocedal & Wright ch. 19; Facchinei & Pang ch. 11; MixedComplementarityProblems.jl):
+    regularised Newton steps on ``[F − w; y∘w − μ] = 0`` with fraction-to-the-boundary, one compiled kernel and
+    one sparse QR of a fixed pattern per iteration, handed at natural residual ``ip_switch`` to a min-map Newton
+    polish (Levenberg–Marquardt damped, so dependent active constraints do not blow it up); if the polish fails
+    the interior point resumes to ``0.1·tol``, then semismooth Newton starts from its best iterate; a failed
+    attempt is retried with the larger proximal shifts ``ip_retry``. ``"auto"`` (the default) runs the interior
+    point first for cold starts (after a short semismooth attempt, ``cold_semismooth_iter``) and semismooth
+    Newton first for warm starts (``solve(..., warm=True)``; capped by ``warm_semismooth_iter``), each falling
+    back to the other. Measured on the payload game (n = 600, K = 3, 2-core CPU, compiled kernels):
+
+    * cold, 1024 random instances (``scripts/bench_expert.py``): semismooth 26 % failures on the first 200
+      (local minima of the FB merit, residual 1e-2..30); interior point without the proximal shift 3–9 %,
+      with ``δ_w = 0.1`` 0.7 % (divergences and polish stalls at 2e-6 where LICQ fails), with the resume and
+      the ``δ_w ∈ {1, 3}`` retries 0/1024 failures (median 19 ms, p95 84 ms);
+    * warm, scenario 2 closed loop, 94 steps: semismooth first 2.2 ms median (7 iterations, 2 fall back to
+      the interior point); min-map Newton first 4.9 ms; the interior point warm-starts poorly (it re-centres).
+    * warm, hard steps: a warm semismooth run that has not converged in a few dozen iterations rarely
+      converges soon after (it creeps along a non-monotone search); ``warm_semismooth_iter`` caps it and hands
+      over to the interior point. The expert uses 30 (:data:`experts.expert.EXPERT_OPTIONS`).
+
+    Attributes:
+        problem: The MCP.
+        options: The solver options.
+        build_time: Seconds spent in the constructor (symbolics, code generation, compilation).
+        compiled: Whether the kernels run as gcc-compiled code (else CasADi's virtual machine).
+    """
+
+    def __init__(self, problem: MCPProblem, options: SolverOptions | None = None) -> None:
+        start = time.perf_counter()
+        self.problem = problem
+        self.options = options if options is not None else SolverOptions()
+        n = problem.n
+        self._z, self._trial = np.zeros(n), np.zeros(n)
+        self._p = np.zeros(problem.n_param)
+        funs = build_semismooth_functions(problem, self.options)
+        funs["report"] = ca.Function("mcp_report", [problem.z, problem.p], [problem.F])
+        sets = InteriorSets.of(problem.lower, problem.upper, problem.n_primal)
+        funs.update(
+            build_interior_functions(problem, problem.row_kind == RowKind.STATIONARITY, self.options.linear_solver)
+        )
+        compiled = compile_kernels(funs, self.options.cache_dir) if self.options.codegen else None
+        self.compiled = compiled is not None
+        funs = compiled or funs
+        self._merit = Kernel(funs["merit"], [self._trial, self._p])
+        self._report = Kernel(funs["report"], [self._z, self._p])
+        self._semismooth_newton = SemismoothNewton(funs, self.options, self._z, self._p, self._trial, self._merit)
+        self._interior = InteriorPoint(funs, sets, problem.lower, problem.upper, self._z, self._p, self._report)
+        self._polisher = Polisher(funs, self._z, self._p, self._trial, self._merit, self.options.polish_shift)
+        self._settings = InteriorSettings(
+            max_iter=self.options.ip_max_iter, switch=self.options.ip_switch, mu0=self.options.ip_mu0,
+            proximal=self.options.ip_proximal,
+        )  # fmt: skip
+        self._default_z0 = np.clip(0.0, problem.lower, problem.upper)
+        self._start = np.zeros(n)
+        self.build_time = time.perf_counter() - start
+
+    # ------------------------------------------------------------------------------------------ public
+    def solve(self, p: Any, z0: Any = None, *, warm: bool | None = None) -> MCPResult:
+        """Solve the MCP at parameters ``p`` from ``z0``; never raises on failure (see ``status``).
+
+        Args:
+            p: Parameters, ``(n_param,)`` or ``(n_param, 1)``, finite.
+            z0: Initial guess ``(n,)`` (e.g. the previous solution shifted); ``None`` uses ``clip(0, l, u)``.
+            warm: Whether ``z0`` is a warm start (a nearby solution, primal and dual); it selects the first
+                method of ``method="auto"``. ``None`` means ``z0 is not None``.
+
+        Returns:
+            The result; ``result.converged`` tells whether the natural residual is ≤ ``tol``.
+
+        Raises:
+            ValueError: ``p`` or ``z0`` has the wrong size or is not finite.
+        """
+        start = time.perf_counter()
+        self._p[:] = _as_vector("p", p, self.problem.n_param)
+        self._start[:] = self._default_z0 if z0 is None else _as_vector("z0", z0, self.problem.n)
+        warm = z0 is not None if warm is None else bool(warm)
+        counters = Counters()
+        opts = self.options
+        interior = [("interior", proximal) for proximal in (opts.ip_proximal, *opts.ip_retry)]
+        if opts.method == "semismooth":
+            phases = [("semismooth", 0.0)]
+        elif opts.method == "interior":
+            phases = interior
+        elif warm and opts.warm_semismooth_iter == 0:
+            phases = [("semismooth", 0.0), *interior]
+        else:
+            first = opts.warm_semismooth_iter if warm else opts.cold_semismooth_iter
+            lead = [("semismooth", float(first))] if first else []  # 0: no capped semismooth attempt first
+            # the last resort restarts semismooth Newton from z0 with the rest of the budget (it repeats the
+            # capped lead's first steps, but its non-monotone reference carries over through ``counters``)
+            phases = [*lead, *interior, ("semismooth", 0.0)]
+        status, iterations = MCPStatus.MAX_ITERATIONS, 0
+        for phase, parameter in phases:
+            remaining = opts.max_iter - iterations
+            if remaining <= 0:
+                break
+            self._z[:] = self._start
+            self._trial[:] = self._z
+            if phase == "semismooth":  # parameter: an iteration cap of the phase, 0 for the whole budget left
+                status, used = self._semismooth(counters, min(int(parameter) or remaining, remaining))
+            else:
+                status, used = self._interior_point(counters, parameter, remaining)
+            iterations += used
+            if status is MCPStatus.CONVERGED:
+                break
+        return self._finish(status, iterations, counters, start)
+
+    # ------------------------------------------------------------------------------------------ internals
+    def _semismooth(self, counters: Counters, max_iter: int) -> tuple[MCPStatus, int]:
+        """The semismooth Newton method from ``z``, then the polish if it ends near a solution."""
+        status, iterations = self._semismooth_newton.run(counters, max_iter)
+        if status is MCPStatus.CONVERGED or status is MCPStatus.NUMERICAL_ERROR:
+            return status, iterations
+        return self._polish(status, iterations, counters)
+
+    def _interior_point(self, counters: Counters, proximal: float, budget: int) -> tuple[MCPStatus, int]:
+        """The interior-point method from ``z``, then the polish.
+
+        If the polish fails the interior point resumes to the tolerance, then semismooth Newton starts from its
+        best iterate.
+        """
+        opts = self.options
+        settings = dataclasses.replace(self._settings, proximal=proximal, max_iter=min(self._settings.max_iter, budget))
+        reached, iterations, best = self._interior.run(settings, counters)
+        if not math.isfinite(best):
+            return MCPStatus.NUMERICAL_ERROR, iterations
+        if best <= opts.tol:
+            return MCPStatus.CONVERGED, iterations
+        status = MCPStatus.MAX_ITERATIONS
+        if reached or best <= opts.polish_from:
+            status, iterations = self._polish(status, iterations, counters)
+            if status is MCPStatus.CONVERGED:
+                return status, iterations
+        if reached and iterations < budget:
+            settings = dataclasses.replace(
+                settings, switch=0.1 * opts.tol, max_iter=min(settings.max_iter, budget - iterations)
+            )
+            _, used, best = self._interior.run(settings, counters, resume=True)
+            iterations += used
+            if best <= opts.tol:
+                return MCPStatus.CONVERGED, iterations
+        if iterations >= budget:
+            return status, iterations
+        self._trial[:] = self._z
+        status, used = self._semismooth(counters, budget - iterations)
+        return status, iterations + used
+
+    def _polish(self, status: MCPStatus, iterations: int, counters: Counters) -> tuple[MCPStatus, int]:
+        """Min-map Newton steps from ``z`` when its natural residual is ≤ ``polish_from``."""
+        opts = self.options
+        self._trial[:] = self._z
+        counters.fevals += 1
+        if opts.polish_steps == 0 or not self._merit() or not self._merit.out[1][0] <= opts.polish_from:
+            return status, iterations
+        before = self._z.copy()
+        natural = self._polisher.run(1e-2 * opts.tol, opts.polish_steps, counters)
+        if natural <= opts.tol:
+            return MCPStatus.CONVERGED, iterations + 1
+        self._z[:] = before
+        return status, iterations + 1
+
+    def _finish(self, status: MCPStatus, iterations: int, counters: Counters, start: float) -> MCPResult:
+        problem, z = self.problem, self._z
+        if status is MCPStatus.CONVERGED:
+            # The FB iterate may sit 1e-12 outside the box; keep the projection if it is still converged.
+            self._trial[:] = np.clip(z, problem.lower, problem.upper)
+            if self._merit() and self._merit.out[1][0] <= self.options.tol:
+                z[:] = self._trial
+        self._trial[:] = z
+        self._merit()
+        self._report()
+        stationarity, feasibility, complementarity = _residuals(problem, z, self._report.out[0])
+        z_out = z.copy()
+        z_out.setflags(write=False)
+        return MCPResult(
+            status=status,
+            z=z_out,
+            n_primal=problem.n_primal,
+            residual=float(self._merit.out[1][0]),
+            stationarity=stationarity,
+            feasibility=feasibility,
+            complementarity=complementarity,
+            merit=float(self._merit.out[0][0]),
+            iterations=iterations,
+            n_fevals=counters.fevals,
+            n_newton=counters.newton,
+            n_fallback=counters.fallback,
+            solve_time=time.perf_counter() - start,
+        )
+
+
+def _residuals(problem: MCPProblem, z: np.ndarray, F: np.ndarray) -> tuple[float, float, float]:
+    """Stationarity, feasibility and complementarity ∞-norms (see :class:`MCPResult`); NaN propagates."""
+    lo, up, kinds = problem.lower, problem.upper, problem.row_kind
+    comp, has_lo, has_up = kinds == RowKind.COMPLEMENTARITY, np.isfinite(lo), np.isfinite(up)
+    with np.errstate(invalid="ignore"):
+        feasibility = [np.abs(F[kinds == RowKind.EQUALITY]), lo - z, z - up]
+        feasibility += [-F[comp & has_lo & ~has_up], F[comp & has_up & ~has_lo]]
+        overlap_lo = np.minimum(np.maximum(z - lo, 0.0), np.maximum(F, 0.0))[comp & has_lo]
+        overlap_up = np.minimum(np.maximum(up - z, 0.0), np.maximum(-F, 0.0))[comp & has_up]
+    return (
+        _max0(np.abs(F[kinds == RowKind.STATIONARITY])),
+        _max0(np.concatenate(feasibility)),
+        _max0(np.concatenate([overlap_lo, overlap_up])),
+    )
+
+
+def _max0(values: np.ndarray) -> float:
+    """``max(0, max(values))``; 0 for an empty array, NaN if any entry is NaN."""
+    return float(np.max(values, initial=0.0))
+
+
+def _as_vector(name: str, value: Any, size: int) -> np.ndarray:
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be a numeric array of {size} entries: {error}") from error
+    if array.size != size or array.ndim > 2 or (array.ndim == 2 and 1 not in array.shape):
+        raise ValueError(f"{name} must have shape ({size},), got {array.shape}")
+    array = array.reshape(-1)
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be finite, got NaN or inf at index {int(np.argmin(np.isfinite(array)))}")
+    return array

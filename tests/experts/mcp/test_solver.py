@@ -1,0 +1,467 @@
+"""Tests of the MCP solver (``experts.mcp.solver``): semismooth Newton, interior point, the ``auto`` combination."""
+
+from __future__ import annotations
+
+import math
+import shutil
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+
+from experts.mcp import MCPProblem, MCPResult, MCPSolver, MCPStatus, RowKind, SolverOptions
+
+TOL = 1e-6
+FAST = SolverOptions(codegen=False)  # interpreted kernels: build in milliseconds, same arithmetic
+METHODS = ("semismooth", "interior", "auto")
+
+
+# ----------------------------------------------------------------------------------------- helpers
+def lcp(M: np.ndarray) -> MCPProblem:
+    """``0 ≤ z ⊥ M z + q ≥ 0`` with ``q`` as the parameter."""
+    n = M.shape[0]
+    z, q = ca.SX.sym("z", n), ca.SX.sym("q", n)
+    return MCPProblem(
+        z=z,
+        p=q,
+        F=ca.mtimes(ca.DM(M), z) + q,
+        lower=np.zeros(n),
+        upper=np.full(n, np.inf),
+        row_kind=np.full(n, RowKind.COMPLEMENTARITY),
+        n_primal=n,
+    )
+
+
+def constructed_lcp(rng: np.random.Generator, M: np.ndarray, n_degenerate: int) -> tuple[np.ndarray, np.ndarray]:
+    """``q`` such that a chosen ``z*`` solves the LCP: positive ``z*`` with ``F = 0``, zero ``z*`` with ``F > 0``,
+    and ``n_degenerate`` rows with ``z* = F = 0``."""
+    n = M.shape[0]
+    order = rng.permutation(n)
+    degenerate, active = order[:n_degenerate], order[n_degenerate : n_degenerate + (n - n_degenerate) // 2]
+    z_star = rng.uniform(0.5, 2.0, n)
+    w_star = rng.uniform(0.5, 2.0, n)
+    z_star[active] = 0.0
+    w_star[np.setdiff1d(np.arange(n), active)] = 0.0
+    z_star[degenerate] = 0.0
+    return w_star - M @ z_star, z_star
+
+
+def assert_solution(result: MCPResult, tol: float = TOL) -> None:
+    """Every residual separately (a wrong one cannot hide behind ``converged``)."""
+    assert result.status is MCPStatus.CONVERGED, result.status
+    assert result.residual <= tol
+    assert result.stationarity <= 10 * tol
+    assert result.feasibility <= 10 * tol
+    assert result.complementarity <= 10 * tol
+
+
+def kojima_shindo(x: ca.SX) -> ca.SX:
+    """MCPLIB ``kojshin``: NCP with the solutions (1, 0, 3, 0) and (√6/2, 0, 0, 1/2)."""
+    x1, x2, x3, x4 = x[0], x[1], x[2], x[3]
+    return ca.vertcat(
+        3 * x1**2 + 2 * x1 * x2 + 2 * x2**2 + x3 + 3 * x4 - 6,
+        2 * x1**2 + x1 + x2**2 + 3 * x3 + 2 * x4 - 2,
+        3 * x1**2 + x1 * x2 + 2 * x2**2 + 2 * x3 + 3 * x4 - 1,
+        x1**2 + 3 * x2**2 + 2 * x3 + 3 * x4 - 3,
+    )
+
+
+def josephy(x: ca.SX) -> ca.SX:
+    """MCPLIB ``josephy``: NCP with the solution (√6/2, 0, 0, 1/2)."""
+    x1, x2, x3, x4 = x[0], x[1], x[2], x[3]
+    return ca.vertcat(
+        3 * x1**2 + 2 * x1 * x2 + 2 * x2**2 + x3 + 3 * x4 - 6,
+        2 * x1**2 + x1 + x2**2 + 10 * x3 + 2 * x4 - 2,
+        3 * x1**2 + x1 * x2 + 2 * x2**2 + 2 * x3 + 9 * x4 - 9,
+        x1**2 + 3 * x2**2 + 2 * x3 + 3 * x4 - 3,
+    )
+
+
+def ncp(function, n: int = 4) -> MCPProblem:  # type: ignore[no-untyped-def]
+    z, p = ca.SX.sym("z", n), ca.SX.sym("p", 1)
+    return MCPProblem(
+        z=z,
+        p=p,
+        F=function(z) + 0 * p,
+        lower=np.zeros(n),
+        upper=np.full(n, np.inf),
+        row_kind=np.full(n, RowKind.COMPLEMENTARITY),
+        n_primal=n,
+    )
+
+
+def box_qp(A: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> MCPProblem:
+    """``min ½‖A x − y‖²`` over a box as an MCP with ``F = Aᵀ(A x − y)`` and ``y`` as the parameter."""
+    m, n = A.shape
+    x, y = ca.SX.sym("x", n), ca.SX.sym("y", m)
+    return MCPProblem(
+        z=x,
+        p=y,
+        F=ca.mtimes(ca.DM(A.T), ca.mtimes(ca.DM(A), x) - y),
+        lower=lower,
+        upper=upper,
+        row_kind=np.full(n, RowKind.COMPLEMENTARITY),
+        n_primal=n,
+    )
+
+
+# ----------------------------------------------------------------------------------------- LCPs
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("n_degenerate", [0, 3])
+@pytest.mark.parametrize("kind", ["monotone", "p_matrix"])
+def test_constructed_lcp_recovers_known_solution(kind: str, n_degenerate: int, method: str) -> None:
+    rng = np.random.default_rng(1 + n_degenerate)
+    n = 12
+    if kind == "monotone":  # positive definite symmetric part plus a skew part
+        A = rng.normal(size=(n, n))
+        S = rng.normal(size=(n, n))
+        M = A @ A.T / n + 0.1 * np.eye(n) + (S - S.T)
+    else:  # strictly row-diagonally dominant with positive diagonal: a (non-symmetric) P-matrix
+        M = rng.uniform(-1.0, 1.0, (n, n))
+        np.fill_diagonal(M, np.abs(M).sum(axis=1) + 0.5)
+    q, z_star = constructed_lcp(rng, M, n_degenerate)
+    result = MCPSolver(lcp(M), SolverOptions(codegen=False, method=method)).solve(q)
+    assert_solution(result)
+    np.testing.assert_allclose(result.z, z_star, atol=1e-5)
+    assert np.all(result.z >= 0.0)  # projected into the box on exit
+
+
+def test_fully_degenerate_lcp() -> None:
+    """``q = 0``: ``z = 0`` with ``F = 0`` everywhere — every row sits on the FB kink."""
+    M = np.array([[2.0, 1.0], [1.0, 2.0]])
+    result = MCPSolver(lcp(M), FAST).solve(np.zeros(2), z0=np.array([1.0, 0.5]))
+    assert_solution(result)
+    np.testing.assert_allclose(result.z, 0.0, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------------------- nonlinear
+@pytest.mark.parametrize("method", METHODS)
+def test_kojima_shindo_reaches_one_of_its_two_solutions(method: str) -> None:
+    solver = MCPSolver(ncp(kojima_shindo), SolverOptions(codegen=False, method=method))
+    solutions = [np.array([1.0, 0.0, 3.0, 0.0]), np.array([math.sqrt(6) / 2, 0.0, 0.0, 0.5])]
+    for z0 in (np.zeros(4), np.ones(4), np.array([1.0, 0.0, 3.0, 0.0]) + 0.1):
+        result = solver.solve([0.0], z0=z0)
+        assert_solution(result)
+        assert min(np.max(np.abs(result.z - s)) for s in solutions) < 1e-5
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_josephy_known_solution(method: str) -> None:
+    result = MCPSolver(ncp(josephy), SolverOptions(codegen=False, method=method)).solve([0.0], z0=np.ones(4))
+    assert_solution(result)
+    # (1, 0, 3, 0) also solves it (F = (0, 31, 0, 4)); the interior point's central path reaches that one.
+    expected = [1.0, 0.0, 3.0, 0.0] if method == "interior" else [math.sqrt(6) / 2, 0.0, 0.0, 0.5]
+    np.testing.assert_allclose(result.z, expected, atol=1e-6)
+
+
+def test_equality_qp_kkt_matches_linear_algebra() -> None:
+    """``min ½xᵀQx + cᵀx s.t. A x = b`` as free primal + free multipliers; ``p = (c, b)``."""
+    rng = np.random.default_rng(3)
+    n, m = 8, 3
+    B = rng.normal(size=(n, n))
+    Q, A = B @ B.T + np.eye(n), rng.normal(size=(m, n))
+    x, nu, p = ca.SX.sym("x", n), ca.SX.sym("nu", m), ca.SX.sym("p", n + m)
+    c, b = p[:n], p[n:]
+    F = ca.vertcat(ca.mtimes(ca.DM(Q), x) + c - ca.mtimes(ca.DM(A.T), nu), ca.mtimes(ca.DM(A), x) - b)
+    kinds = np.r_[np.full(n, RowKind.STATIONARITY), np.full(m, RowKind.EQUALITY)]
+    problem = MCPProblem(z=ca.vertcat(x, nu), p=p, F=F, lower=np.full(n + m, -np.inf),
+                         upper=np.full(n + m, np.inf), row_kind=kinds, n_primal=n)  # fmt: skip
+    cv, bv = rng.normal(size=n), rng.normal(size=m)
+    result = MCPSolver(problem, SolverOptions(codegen=False, method="semismooth")).solve(np.r_[cv, bv])
+    kkt = np.block([[Q, -A.T], [A, np.zeros((m, m))]])
+    expected = np.linalg.solve(kkt, np.r_[-cv, bv])
+    assert_solution(result)
+    assert result.iterations == 1  # linear and free: one Newton step is exact
+    np.testing.assert_allclose(result.primal, expected[:n], atol=1e-9)
+    np.testing.assert_allclose(result.dual, expected[n:], atol=1e-9)
+
+
+# ----------------------------------------------------------------------------------------- bounds
+@pytest.mark.parametrize("method", METHODS)
+def test_two_sided_and_one_sided_boxes_match_bounded_least_squares(method: str) -> None:
+    rng = np.random.default_rng(4)
+    m, n = 14, 8
+    A = rng.normal(size=(m, n))
+    lower = np.array([-0.2, -np.inf, 0.0, -0.1, -np.inf, -0.3, 0.0, -np.inf])
+    upper = np.array([0.2, 0.1, np.inf, 0.1, np.inf, 0.3, 0.05, -0.05])  # two-sided, upper-only, lower-only
+    solver = MCPSolver(box_qp(A, lower, upper), SolverOptions(codegen=False, method=method))
+    for _ in range(3):
+        y = 3.0 * rng.normal(size=m)
+        result = solver.solve(y)
+        reference = lsq_linear(A, y, bounds=(lower, upper), tol=1e-13, method="bvls").x
+        assert_solution(result)
+        np.testing.assert_allclose(result.z, reference, atol=1e-6)
+        assert np.all(result.z >= lower) and np.all(result.z <= upper)
+        assert np.any(np.isclose(result.z, upper)) and np.any(np.isclose(result.z, lower))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_fixed_variable(method: str) -> None:
+    A = np.eye(2)
+    options = SolverOptions(codegen=False, method=method)
+    result = MCPSolver(box_qp(A, np.array([0.5, -1.0]), np.array([0.5, 1.0])), options).solve([3.0, 0.2])
+    assert_solution(result)
+    np.testing.assert_allclose(result.z, [0.5, 0.2], atol=1e-9 if method == "semismooth" else 1e-6)
+
+
+# ----------------------------------------------------------------------------------------- warm start
+def test_warm_start_from_solution_and_determinism() -> None:
+    solver = MCPSolver(ncp(josephy), FAST)
+    cold = solver.solve([0.0], z0=np.ones(4))
+    again = solver.solve([0.0], z0=np.ones(4))
+    assert np.array_equal(cold.z, again.z) and cold.iterations == again.iterations
+    assert cold.residual == again.residual
+    warm = solver.solve([0.0], z0=cold.z)
+    assert_solution(warm)
+    assert warm.iterations == 0
+    nudged = solver.solve([0.0], z0=cold.z + 1e-7)
+    assert_solution(nudged)
+    assert nudged.iterations <= 1
+
+
+def test_parametric_resolve_reuses_the_build() -> None:
+    rng = np.random.default_rng(5)
+    M = rng.uniform(-1.0, 1.0, (6, 6))
+    np.fill_diagonal(M, np.abs(M).sum(axis=1) + 0.5)
+    solver = MCPSolver(lcp(M), FAST)
+    assert solver.build_time > 0.0
+    previous = None
+    for _ in range(5):
+        q, z_star = constructed_lcp(rng, M, 1)
+        result = solver.solve(q, z0=previous)
+        assert_solution(result)
+        np.testing.assert_allclose(result.z, z_star, atol=1e-5)
+        previous = result.z
+
+
+# ----------------------------------------------------------------------------------------- failures
+def test_infeasible_lcp_returns_a_status() -> None:
+    """``z ≥ 0, −z − 1 ≥ 0`` has no solution."""
+    result = MCPSolver(lcp(-np.eye(2)), SolverOptions(codegen=False, max_iter=50)).solve([-1.0, -1.0])
+    assert not result.converged
+    assert result.status in (MCPStatus.LINE_SEARCH_FAILED, MCPStatus.STALLED, MCPStatus.MAX_ITERATIONS)
+    assert result.residual > 1e-3 and result.feasibility > 1e-3
+
+
+def test_nan_function_returns_numerical_error() -> None:
+    z, p = ca.SX.sym("z", 2), ca.SX.sym("p", 1)
+    problem = MCPProblem(z=z, p=p, F=ca.log(z) - p, lower=np.full(2, -np.inf), upper=np.full(2, np.inf),
+                         row_kind=np.zeros(2, dtype=int), n_primal=2)  # fmt: skip
+    solver = MCPSolver(problem, FAST)
+    result = solver.solve([0.0])  # log(0) at the default start
+    assert result.status is MCPStatus.NUMERICAL_ERROR and not result.converged
+    recovered = solver.solve([0.0], z0=np.array([3.0, 0.2]))  # NaN trial points are backtracked
+    assert_solution(recovered)
+    np.testing.assert_allclose(recovered.z, 1.0, atol=1e-5)
+
+
+# ----------------------------------------------------------------------------------------- validation
+def test_bad_arguments_raise_value_error_naming_them() -> None:
+    solver = MCPSolver(ncp(josephy), FAST)
+    with pytest.raises(ValueError, match="p must have shape"):
+        solver.solve([0.0, 1.0])
+    with pytest.raises(ValueError, match="p must be finite"):
+        solver.solve([math.nan])
+    with pytest.raises(ValueError, match="z0 must have shape"):
+        solver.solve([0.0], z0=np.zeros(3))
+    with pytest.raises(ValueError, match="z0 must be finite"):
+        solver.solve([0.0], z0=np.array([0.0, math.nan, 0.0, 0.0]))
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("tol", 0.0), ("tol", math.nan), ("max_iter", 0), ("max_iter", 2.5), ("penalty", 1.5), ("armijo", 0.7),
+     ("backtrack", 1.0), ("memory", 0), ("regularization", -1.0), ("lm_max", 1e-12), ("linear_solver", "nope"),
+     ("codegen", 1), ("method", "newton"), ("ip_max_iter", 0), ("ip_proximal", -0.1), ("ip_retry", [1.0]),
+     ("ip_mu0", 0.0), ("ip_switch", 1.0), ("polish_steps", -1), ("polish_from", 0.0), ("polish_shift", 0.0),
+     ("warm_semismooth_iter", -1), ("cold_semismooth_iter", 1.5)],
+)  # fmt: skip
+def test_invalid_options(field: str, value: object) -> None:
+    with pytest.raises(ValueError, match=field):
+        SolverOptions(**{field: value})  # type: ignore[arg-type]
+
+
+def test_problem_validation() -> None:
+    z, p = ca.SX.sym("z", 2), ca.SX.sym("p", 1)
+    good = dict(z=z, p=p, F=z * p, lower=np.zeros(2), upper=np.ones(2), row_kind=np.full(2, 2), n_primal=2)
+    MCPProblem(**good)  # type: ignore[arg-type]
+    for change, message in [
+        ({"lower": np.array([2.0, 0.0])}, "lower <= upper"),
+        ({"upper": np.ones(3)}, "upper must have shape"),
+        ({"F": ca.vertcat(z, z)}, "F must have shape"),
+        ({"row_kind": np.array([0, 7])}, "row_kind"),
+        ({"n_primal": 3}, "n_primal"),
+        ({"F": z * ca.SX.sym("q")}, "F must depend on z and p only"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            MCPProblem(**{**good, **change})  # type: ignore[arg-type]
+
+
+# ----------------------------------------------------------------------------------------- codegen
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
+def test_compiled_kernels_are_cached_and_agree(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    options = SolverOptions(codegen=True, cache_dir=str(tmp_path))
+    compiled = MCPSolver(ncp(josephy), options)
+    assert compiled.compiled
+    libraries = sorted(tmp_path.glob("*.so"))
+    assert len(libraries) == 1
+    again = MCPSolver(ncp(josephy), options)  # same source hash: loads, does not recompile
+    assert sorted(tmp_path.glob("*.so")) == libraries and again.compiled
+    a = compiled.solve([0.0], z0=np.ones(4))
+    b = MCPSolver(ncp(josephy), FAST).solve([0.0], z0=np.ones(4))
+    assert_solution(a)
+    np.testing.assert_allclose(a.z, b.z, atol=1e-10)
+
+
+# ----------------------------------------------------------------------------------------- interior point
+def test_interior_point_on_equality_qp_needs_no_bounds() -> None:
+    """Free rows only: the interior point is plain Newton; one step is exact."""
+    rng = np.random.default_rng(3)
+    n = 6
+    B = rng.normal(size=(n, n))
+    Q = B @ B.T + np.eye(n)
+    x, c = ca.SX.sym("x", n), ca.SX.sym("c", n)
+    problem = MCPProblem(z=x, p=c, F=ca.mtimes(ca.DM(Q), x) + c, lower=np.full(n, -np.inf),
+                         upper=np.full(n, np.inf), row_kind=np.zeros(n, dtype=int), n_primal=n)  # fmt: skip
+    cv = rng.normal(size=n)
+    result = MCPSolver(problem, SolverOptions(codegen=False, method="interior", ip_proximal=0.0)).solve(cv)
+    assert_solution(result)
+    np.testing.assert_allclose(result.z, np.linalg.solve(Q, -cv), atol=1e-9)
+
+
+def test_interior_point_is_deterministic_and_ignores_the_warm_flag() -> None:
+    solver = MCPSolver(ncp(kojima_shindo), SolverOptions(codegen=False, method="interior"))
+    a = solver.solve([0.0], z0=np.ones(4), warm=True)
+    b = solver.solve([0.0], z0=np.ones(4), warm=False)
+    assert_solution(a)
+    assert np.array_equal(a.z, b.z) and a.iterations == b.iterations and a.residual == b.residual
+
+
+def test_auto_infeasible_problem_returns_a_status_within_the_iteration_budget() -> None:
+    options = SolverOptions(codegen=False, max_iter=60, ip_max_iter=20, stall_iter=5)
+    result = MCPSolver(lcp(-np.eye(2)), options).solve([-1.0, -1.0])
+    assert not result.converged and result.residual > 1e-3
+    assert 20 < result.iterations <= 61  # several phases ran, within the total budget (+1 for a polish)
+
+
+# ----------------------------------------------------------------------------------------- the game
+GAME_OPTIONS = SolverOptions(codegen=False)
+
+
+def _cold_game(index: int) -> tuple[object, np.ndarray]:
+    from experts.game.structure import build_game
+    from hrc_env.scenarios import random_scenario
+
+    structure = build_game(10, 3, 10)
+    rng = np.random.default_rng([0, index])  # the seeds of scripts/bench_expert.py
+    scenario = random_scenario(rng)
+    alpha, beta = rng.uniform(0.05, 0.95, 2)
+    p = structure.parameters(scenario.initial_state(), scenario.targets(3.0), scenario.obstacles, alpha, beta)
+    return structure, p
+
+
+@pytest.fixture(scope="module")
+def game_solvers() -> dict[str, MCPSolver]:
+    from experts.game.structure import build_game
+
+    problem = build_game(10, 3, 10).problem
+    return {method: MCPSolver(problem, SolverOptions(codegen=False, method=method)) for method in METHODS}
+
+
+@pytest.mark.parametrize(
+    "index",
+    [3, 13, 87, 130, 233],  # cold failures of the semismooth method; 130: LICQ fails (a speed disc implied by
+)  # three saturated acceleration discs); 233 needs the proximal retry
+def test_cold_game_instances_that_semismooth_newton_fails(index: int, game_solvers: dict[str, MCPSolver]) -> None:
+    structure, p = _cold_game(index)
+    z0 = structure.initial_guess(p)  # type: ignore[attr-defined]
+    assert not game_solvers["semismooth"].solve(p, z0, warm=False).converged
+    result = game_solvers["auto"].solve(p, z0, warm=False)
+    assert_solution(result)
+    assert np.all(result.dual >= 0.0) or np.all(result.z[structure.problem.lower == 0] >= 0.0)  # type: ignore[attr-defined]
+
+
+def test_game_warm_start_is_cheaper_than_cold_and_agrees(game_solvers: dict[str, MCPSolver]) -> None:
+    structure, p = _cold_game(1)
+    solver = game_solvers["auto"]
+    cold = solver.solve(p, structure.initial_guess(p), warm=False)  # type: ignore[attr-defined]
+    assert_solution(cold)
+    again = solver.solve(p, cold.z, warm=True)
+    assert_solution(again)
+    assert again.iterations == 0
+    nudged = solver.solve(p, cold.z + 1e-6, warm=True)
+    assert_solution(nudged)
+    assert nudged.iterations <= 5 < cold.iterations
+    np.testing.assert_allclose(nudged.primal, cold.primal, atol=1e-5)
+    interior = game_solvers["interior"].solve(p, structure.initial_guess(p))  # type: ignore[attr-defined]
+    assert_solution(interior)
+    np.testing.assert_allclose(interior.primal, cold.primal, atol=1e-5)  # the same equilibrium (same path)
+
+
+def test_capped_warm_semismooth_hands_over_to_the_interior_point(game_solvers: dict[str, MCPSolver]) -> None:
+    """``warm_semismooth_iter``: a warm start that semismooth Newton cannot finish goes on by the interior point."""
+    structure, p = _cold_game(3)  # semismooth Newton fails from this guess (see above)
+    z0 = structure.initial_guess(p)  # type: ignore[attr-defined]
+    problem = structure.problem  # type: ignore[attr-defined]
+    capped = MCPSolver(problem, SolverOptions(codegen=False, warm_semismooth_iter=2)).solve(p, z0, warm=True)
+    assert_solution(capped)
+    interior = game_solvers["interior"].solve(p, z0)
+    assert_solution(interior)
+    # the interior phase starts from the same guess, so it follows the interior point's own path
+    np.testing.assert_allclose(capped.primal, interior.primal, atol=1e-6)
+    assert interior.iterations + 2 <= capped.iterations <= interior.iterations + 3  # (+1 if the polish ran)
+
+
+def test_cold_semismooth_iter_zero_starts_with_the_interior_point(game_solvers: dict[str, MCPSolver]) -> None:
+    """``cold_semismooth_iter=0``: no semismooth attempt first, so a cold ``auto`` solve is the interior point's."""
+    structure, p = _cold_game(1)
+    z0 = structure.initial_guess(p)  # type: ignore[attr-defined]
+    problem = structure.problem  # type: ignore[attr-defined]
+    direct = MCPSolver(problem, SolverOptions(codegen=False, cold_semismooth_iter=0)).solve(p, z0, warm=False)
+    interior = game_solvers["interior"].solve(p, z0)
+    assert_solution(direct)
+    assert direct.iterations == interior.iterations
+    np.testing.assert_array_equal(direct.z, interior.z)
+    leading = game_solvers["auto"].solve(p, z0, warm=False)  # the default tries 25 semismooth iterations first
+    assert_solution(leading)
+    assert leading.iterations != direct.iterations
+
+
+def test_game_cold_solve_is_deterministic(game_solvers: dict[str, MCPSolver]) -> None:
+    structure, p = _cold_game(3)
+    z0 = structure.initial_guess(p)  # type: ignore[attr-defined]
+    a, b = game_solvers["auto"].solve(p, z0, warm=False), game_solvers["auto"].solve(p, z0, warm=False)
+    assert np.array_equal(a.z, b.z) and a.iterations == b.iterations and a.status is b.status
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
+def test_production_game_solver_is_compiled_and_converges_cold_and_warm() -> None:
+    """The default options (compiled kernels, on-disk cache): the path the expert runs, cold then warm."""
+    from experts.game import game_solver, solve_game
+    from hrc_env.scenarios import random_scenario
+
+    rng = np.random.default_rng([0, 3])
+    scenario = random_scenario(rng)
+    alpha, beta = rng.uniform(0.05, 0.95, 2)
+    targets = scenario.targets(3.0)
+    cold = solve_game(scenario.initial_state(), targets, scenario.obstacles, alpha, beta, max_obstacles=3)
+    assert game_solver(cold.structure.key).compiled
+    for solution in (cold, solve_game(
+        np.concatenate([cold.positions[:, 1], cold.velocities[:, 1]], axis=1), targets, scenario.obstacles, alpha,
+        beta, max_obstacles=3, warm_start=cold.shifted(),
+    )):  # fmt: skip
+        assert solution.converged and solution.residual <= TOL
+        assert solution.stationarity <= 10 * TOL and solution.feasibility <= 10 * TOL
+        assert solution.complementarity <= 10 * TOL
+
+
+@pytest.mark.slow
+def test_cold_robustness_on_200_random_games(game_solvers: dict[str, MCPSolver]) -> None:
+    failures = []
+    for index in range(200):
+        structure, p = _cold_game(index)
+        result = game_solvers["auto"].solve(p, structure.initial_guess(p), warm=False)  # type: ignore[attr-defined]
+        if not result.converged:
+            failures.append(index)
+    assert len(failures) <= 1, failures

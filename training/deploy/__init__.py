@@ -1,0 +1,115 @@
+"""Deployed policies: one ``act(obs)`` runtime per export format, and the exports themselves.
+
+Three formats share the deployable (folded) network of :meth:`training.policy.MLPPolicy.deployable` and the
+policy's metadata, which every loader checks (env id and version, observation size):
+
+* TorchScript ``.ts`` (:mod:`training.deploy.torchscript`): C++ ``torch::jit::load``, or Python;
+* numpy ``.npz`` (:mod:`training.deploy.numpy`): no torch at all, the fastest for one observation;
+* ONNX ``.onnx`` (:mod:`training.deploy.onnx`, optional): any ONNX runtime.
+
+:func:`load_controller` reads any of them (or a ``.pt`` checkpoint) into an ``act(obs)`` controller;
+:func:`export` writes them from a checkpoint (``hrc export``); :func:`save_deployment` writes the checkpoint
+with its TorchScript and numpy exports, as training does. The runtimes share :mod:`training.deploy.base`.
+Importing this package imports no runtime: the numpy one works without torch.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from hrc_env.registration import ENV_ID
+
+FORMATS = ("onnx", "ts", "npz")
+"""Export formats of :func:`export` (their file suffixes)."""
+
+
+def load_controller(
+    path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None, obstacle_margin: float | None = None
+) -> Any:
+    """The ``act(obs)`` of a checkpoint (``.pt``) or an export (TorchScript ``.ts``, numpy ``.npz``, ONNX ``.onnx``).
+
+    ``obstacle_margin`` overrides a checkpoint's margin; an export has its margin folded in, so asking for
+    another one is an error.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not a policy of this project, or one for another env id/version or observation size.
+    """
+    suffix = Path(path).suffix
+    if suffix == ".npz":
+        from training.deploy.numpy import load_numpy
+
+        controller: Any = load_numpy(path, env_id=env_id, obs_dim=obs_dim)
+    elif suffix == ".onnx":
+        from training.deploy.onnx import load_onnx
+
+        controller = load_onnx(path, env_id=env_id, obs_dim=obs_dim)
+    elif suffix in (".ts", ".jit"):
+        from training.deploy.torchscript import load_torchscript
+
+        controller = load_torchscript(path, env_id=env_id, obs_dim=obs_dim)
+    else:
+        from training.deploy.torchscript import TorchPolicy, script
+        from training.policy import load_policy
+
+        policy = load_policy(path, env_id=env_id, obs_dim=obs_dim, obstacle_margin=obstacle_margin)
+        meta = dict(policy.meta, obstacle_margin=policy.obstacle_margin)
+        return TorchPolicy(script(policy), policy.obs_dim, meta)
+    from training.policy import check_margin
+
+    stored = float(controller.meta.get("obstacle_margin", 0.0))
+    if obstacle_margin is not None and check_margin(obstacle_margin) != stored:
+        raise ValueError(
+            f"policy {path}: an export has its obstacle margin ({stored}) built in; "
+            "pass the .pt checkpoint to use another one"
+        )
+    return controller
+
+
+def save_deployment(policy: Any, directory: str | Path) -> Path:
+    """``policy.pt`` (checkpoint), ``policy.ts`` (TorchScript) and ``policy.npz`` (numpy) in ``directory``.
+
+    Returns:
+        The checkpoint's path.
+    """
+    from training.deploy.numpy import export_numpy
+    from training.deploy.torchscript import export_torchscript
+    from training.policy import save_policy
+
+    directory = Path(directory)
+    path = save_policy(policy, directory / "policy.pt")
+    export_torchscript(policy.eval(), directory / "policy.ts")
+    export_numpy(policy, directory / "policy.npz")
+    return path
+
+
+def export(policy_path: str | Path, out: str | Path, formats: tuple[str, ...] = FORMATS) -> dict[str, Path]:
+    """Write the exports ``formats`` (names in :data:`FORMATS`) of checkpoint ``policy_path`` into ``out``."""
+    from training.deploy.numpy import export_numpy
+    from training.deploy.onnx import export_onnx
+    from training.deploy.torchscript import export_torchscript
+    from training.policy import load_policy
+
+    unknown = [f for f in formats if f not in FORMATS]
+    if unknown or not formats:
+        raise ValueError(f"formats must be one or more of {FORMATS}, got {list(formats)}")
+    policy = load_policy(policy_path)
+    out = Path(out)
+    writers = {"onnx": export_onnx, "ts": export_torchscript, "npz": export_numpy}
+    return {f: writers[f](policy, out / f"policy.{f}") for f in formats}
+
+
+def main(args: Any) -> int:
+    """``hrc export``."""
+    for name, path in export(args.policy, args.out, tuple(args.formats)).items():
+        print(f"{name}: {path}")
+    return 0
+
+
+def register(parser: Any) -> None:
+    """Arguments of ``hrc export``."""
+    parser.add_argument("policy", help="policy checkpoint (.pt)")
+    parser.add_argument("--out", required=True, help="directory for policy.onnx / policy.ts / policy.npz")
+    parser.add_argument("--formats", nargs="+", choices=FORMATS, default=list(FORMATS))
+    parser.set_defaults(func=main)

@@ -1,0 +1,196 @@
+"""Torch-free deployment: the trained policy as a few numpy arrays behind the same ``act(obs)``.
+
+For one observation, TorchScript spends most of its ≈ 19 µs per call in interpreter and dispatch overhead, not
+in arithmetic: a 128×128 MLP is about 20 000 multiply-adds. :class:`NumpyPolicy` evaluates the same folded
+network as the TorchScript export (feature selection, input normalisation and obstacle margin folded into the
+first layer by :meth:`training.policy.MLPPolicy.deployable`; optional geometry features appended by
+:func:`segment_features`) with preallocated buffers and in-place numpy kernels, so a controller loop needs
+neither torch nor a GPU runtime. ``scripts/bench_policy.py`` measures it
+against TorchScript and the expert in the same run; ``tests/training/test_numpy_policy.py`` checks parity.
+
+The export (:func:`export_numpy`) is a plain ``.npz`` (no pickles): the layers ``W0, b0, W1, b1, ...``, the
+activation name and the policy's metadata as JSON, checked on loading like the other formats.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hrc_env.registration import ENV_ID
+from training.deploy.base import DeployedPolicy, check_meta, squash
+
+FORMAT = "hrc-policy-npz-v1"
+
+
+def _elu(h: np.ndarray) -> None:
+    np.copyto(h, np.expm1(h), where=h < 0)
+
+
+def _silu(h: np.ndarray) -> None:
+    h /= 1.0 + np.exp(-h)
+
+
+ACTIVATIONS: dict[str, Callable[[np.ndarray], Any]] = {
+    "tanh": lambda h: np.tanh(h, out=h),
+    "relu": lambda h: np.maximum(h, 0.0, out=h),
+    "elu": _elu,
+    "silu": _silu,
+}
+"""In-place numpy versions of :data:`training.policy.ACTIVATIONS`."""
+
+
+def segment_features(obs: np.ndarray, n_obstacles: int) -> np.ndarray:
+    """Numpy twin of :func:`training.policy.segment_features` for ``(obs_dim,)`` or ``(B, obs_dim)``."""
+    p = obs[..., None, 4:6]
+    first = obs.shape[-1] - 4 * n_obstacles - 3
+    slots = obs[..., first : first + 4 * n_obstacles].reshape(*obs.shape[:-1], n_obstacles, 4)
+    centre, radius, present = slots[..., :2], slots[..., 2], slots[..., 3]
+    t = np.clip((centre * p).sum(-1) / ((p * p).sum(-1) + 1e-9), 0.0, 1.0)
+    offset = centre - t[..., None] * p
+    distance = np.sqrt((offset * offset).sum(-1) + 1e-9)
+    unit = offset / distance[..., None] * present[..., None]
+    flat = unit.reshape(*unit.shape[:-2], 2 * n_obstacles)
+    return np.concatenate([(distance - radius) * present, t * present, flat], axis=-1)
+
+
+class NumpyPolicy(DeployedPolicy):
+    """``act(obs)`` of a folded MLP in numpy (float32 by default), the same protocol as the expert.
+
+    Args:
+        layers: ``(W, b)`` per linear layer, ``W`` of shape ``(out, in)``; the first takes the raw observation.
+        activation: A name in :data:`ACTIVATIONS`, applied after every layer but the last.
+        meta: The policy's metadata (``obs_dim`` included).
+        dtype: Arithmetic type.
+        geometry: Obstacle slots K of a policy with geometry features (0: none); the first layer then takes
+            ``obs_dim + 4K`` inputs (the observation, then :func:`segment_features`), ``obs_dim = 16 + 4K``.
+
+    Raises:
+        ValueError: unknown activation, or layer shapes that do not chain into 2 outputs.
+    """
+
+    def __init__(
+        self,
+        layers: list[tuple[np.ndarray, np.ndarray]],
+        activation: str,
+        meta: dict[str, Any] | None = None,
+        dtype: type = np.float32,
+        geometry: int = 0,
+    ) -> None:
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
+        self.layers: list[tuple[np.ndarray, np.ndarray]] = [
+            (np.ascontiguousarray(w, dtype=dtype), np.ascontiguousarray(b, dtype=dtype)) for w, b in layers
+        ]
+        for i, (w, b) in enumerate(self.layers):
+            previous = self.layers[i - 1][0].shape[0] if i else w.shape[1]
+            if w.ndim != 2 or b.shape != (w.shape[0],) or w.shape[1] != previous:
+                raise ValueError(
+                    f"layers: layer {i} has shapes {w.shape}, {b.shape}; expected (out, {previous}), (out,)"
+                )
+        if not self.layers or self.layers[-1][0].shape[0] != 2:
+            raise ValueError("layers: the last layer must have 2 outputs")
+        self.activation = activation
+        if isinstance(geometry, bool) or not isinstance(geometry, int) or geometry < 0:
+            raise ValueError(f"geometry must be an integer in [0, inf), got {geometry!r}")
+        self.geometry = geometry
+        self.obs_dim = int(self.layers[0][0].shape[1]) - 4 * geometry
+        if geometry and self.obs_dim != 16 + 4 * geometry:
+            raise ValueError(
+                f"geometry: a policy with {geometry} obstacle slots takes 16 + 4·{geometry} observation entries, "
+                f"its first layer implies {self.obs_dim}"
+            )
+        if meta is not None and "obs_dim" in meta and int(meta["obs_dim"]) != self.obs_dim:
+            raise ValueError(f"meta: obs_dim {meta['obs_dim']} does not match the layers ({self.obs_dim})")
+        super().__init__(self.obs_dim, meta)
+        self.dtype = dtype
+        self._activate = ACTIVATIONS[activation]
+        self._buffers: list[np.ndarray] = [np.empty(w.shape[0], dtype=dtype) for w, _ in self.layers]
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The normalized action ``(2,)`` (float64) for one observation, inside the unit disc."""
+        x = self.check_obs(obs, self.dtype)
+        if self.geometry:
+            x = self._with_geometry(x)
+        last = len(self.layers) - 1
+        for i, ((w, b), out) in enumerate(zip(self.layers, self._buffers, strict=True)):
+            np.dot(w, x, out=out)
+            np.add(out, b, out=out)
+            if i < last:
+                self._activate(out)
+            x = out
+        return squash(float(x[0]), float(x[1]))
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Actions ``(B, 2)`` for observations ``(B, obs_dim)``."""
+        x = self.check_batch(obs, self.dtype)
+        if self.geometry:
+            x = self._with_geometry(x)
+        for i, (w, b) in enumerate(self.layers):
+            x = x @ w.T + b
+            if i < len(self.layers) - 1:
+                self._activate(x)
+        r = np.sqrt((x * x).sum(axis=1, keepdims=True) + 1e-12)
+        return (x * (np.tanh(r) / r)).astype(np.float64)
+
+    def _with_geometry(self, obs: np.ndarray) -> np.ndarray:
+        return np.concatenate([obs, segment_features(obs, self.geometry)], axis=-1)
+
+
+def numpy_policy(policy: Any, dtype: type = np.float32) -> NumpyPolicy:
+    """The :class:`NumpyPolicy` of an :class:`training.policy.MLPPolicy` (its deployable, folded form)."""
+    deployed = policy.deployable()
+    layers = [
+        (module.weight.detach().numpy(), module.bias.detach().numpy())
+        for module in deployed.net
+        if hasattr(module, "weight")  # the linear layers; activations have no parameters
+    ]
+    meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin)
+    geometry = policy.n_obstacles if policy.config.geometry else 0
+    return NumpyPolicy(layers, policy.config.activation, meta, dtype, geometry)
+
+
+def export_numpy(policy: Any, path: str | Path) -> Path:
+    """Write the folded policy as a pickle-free ``.npz`` (see the module)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    deployed = numpy_policy(policy)
+    arrays = {f"{kind}{i}": array for i, (w, b) in enumerate(deployed.layers) for kind, array in (("W", w), ("b", b))}
+    header = {
+        "format": FORMAT,
+        "activation": deployed.activation,
+        "meta": deployed.meta,
+        "geometry": deployed.geometry,
+    }
+    with path.open("wb") as handle:
+        arrays["header"] = np.array(json.dumps(header, default=str))
+        np.savez(handle, **arrays)  # type: ignore[arg-type]
+    return path
+
+
+def load_numpy(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None) -> NumpyPolicy:
+    """A :class:`NumpyPolicy` from :func:`export_numpy` (metadata checked as for the other formats).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not an export of this format, or one for another env id/version or observation size.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"policy: no numpy export at {path}")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            header = json.loads(str(data["header"]))
+            count = sum(1 for key in data.files if key.startswith("W"))
+            layers = [(data[f"W{i}"], data[f"b{i}"]) for i in range(count)]
+            if header.get("format") != FORMAT:
+                raise ValueError("wrong format field")
+            activation, meta, geometry = header["activation"], header["meta"], int(header["geometry"])
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"policy: {path} is not a {FORMAT} export ({error})") from error
+    check_meta(meta, f"policy {path}", env_id, obs_dim)
+    return NumpyPolicy(layers, activation, meta, geometry=geometry)
