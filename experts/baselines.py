@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hrc_env.config import ROBOT, TaskConfig, check_positive
+from hrc_env.observation import OWN_POSITION, OWN_TARGET, PARTNER_POSITION, PARTNER_TARGET, PARTNER_VELOCITY
 
 
 @dataclass
@@ -41,16 +42,20 @@ class FormationRobot:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Normalized robot acceleration for the robot observation ``obs``."""
-        o = [float(v) for v in obs[:12]]
-        hx, hy = o[0] + o[4], o[1] + o[5]
-        heading = math.atan2(-o[5], -o[4])
-        goal = math.atan2(o[9] - o[11], o[8] - o[10])
+        px, py = (float(v) for v in obs[OWN_POSITION])
+        rx, ry = (float(v) for v in obs[PARTNER_POSITION])  # the human, relative
+        wx, wy = (float(v) for v in obs[PARTNER_VELOCITY])
+        tx, ty = (float(v) for v in obs[OWN_TARGET])
+        sx, sy = (float(v) for v in obs[PARTNER_TARGET])
+        hx, hy = px + rx, py + ry
+        heading = math.atan2(-ry, -rx)
+        goal = math.atan2(ty - sy, tx - sx)
         error = math.atan2(math.sin(goal - heading), math.cos(goal - heading))
         target = heading + self.turn_gain * error
         d = self.config.payload_length
-        ex, ey = hx + d * math.cos(target) - o[0], hy + d * math.sin(target) - o[1]
+        ex, ey = hx + d * math.cos(target) - px, hy + d * math.sin(target) - py
         w2, damping = self.omega**2, 2 * self.zeta * self.omega
-        ax, ay = w2 * ex + damping * o[6], w2 * ey + damping * o[7]
+        ax, ay = w2 * ex + damping * wx, w2 * ey + damping * wy
         a_max = self.config.a_max[ROBOT]
         norm = math.hypot(ax, ay)
         scale = min(1.0, a_max / norm) if norm > 0 else 0.0

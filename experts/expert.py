@@ -23,13 +23,13 @@ from typing import Any
 import numpy as np
 
 from experts.game import GameSolution, build_game, solve_game
-from experts.mcp import SolverOptions
+from experts.mcp import SolverConfig
 from hrc_env.config import TaskConfig, check_range
 from hrc_env.observation import Situation, decode_observation, decode_state
 
 PLAYERS = {"human": (0,), "robot": (1,), "both": (0, 1)}
 
-EXPERT_OPTIONS = SolverOptions(max_iter=300, warm_semismooth_iter=30)
+EXPERT_SOLVER = SolverConfig(max_iter=300, warm_semismooth_iter=30)
 """The expert's solver options: the defaults with a closed-loop budget.
 
 * ``max_iter=300`` instead of 1000 Newton iterations per solve. On 20 scenario-3 runs at α = 0.5 (the
@@ -112,7 +112,7 @@ class GNEExpert:
         segment_samples: ``n_p`` of the sampled obstacle constraints.
         alpha: Override of the band weight; ``None`` uses the α in the observation.
         beta: Override of the obstacle weight; ``None`` uses the β in the observation.
-        options: MCP solver options; ``None`` is :data:`EXPERT_OPTIONS` (the solver defaults with a closed-loop
+        solver: MCP solver configuration; ``None`` is :data:`EXPERT_SOLVER` (the solver defaults with a closed-loop
             iteration budget).
         inflate: Inflate each obstacle radius to ``√(r² + (h/2)²)`` with ``h = (d + ε)/n_p`` the spacing of the
             sampled payload points. If every sample clears the inflated disc, the whole segment clears the
@@ -133,7 +133,7 @@ class GNEExpert:
         segment_samples: int = 10,
         alpha: float | None = None,
         beta: float | None = None,
-        options: SolverOptions | None = None,
+        solver: SolverConfig | None = None,
         inflate: bool = True,
         margin: float = 0.0,
     ) -> None:
@@ -148,7 +148,7 @@ class GNEExpert:
         self.margin = float(margin)
         self.horizon, self.segment_samples = horizon, segment_samples
         self.alpha, self.beta = alpha, beta
-        self.options = options if options is not None else EXPERT_OPTIONS
+        self.solver = solver if solver is not None else EXPERT_SOLVER
         spacing = (self.config.payload_length + self.config.band_tolerance) / segment_samples
         self._half_spacing2 = (0.5 * spacing) ** 2 if inflate else 0.0
         # One structure per present-obstacle count M ≤ K: absent slots would only add dead rows to every Newton
@@ -242,7 +242,7 @@ class GNEExpert:
             horizon=self.horizon, dt=cfg.dt, payload_length=cfg.payload_length, band_tolerance=cfg.band_tolerance,
             lambda_a=cfg.cost.lambda_a, lambda_s=cfg.cost.lambda_s, segment_samples=self.segment_samples,
             v_max=cfg.v_max, a_max=cfg.a_max, warm_start=warm_start, max_obstacles=len(obstacles),
-            options=self.options,
+            solver=self.solver,
         )  # fmt: skip
         self.stats.record(solution, warm_start is not None)
         return solution

@@ -50,12 +50,21 @@ import gymnasium as gym
 import numpy as np
 
 from hrc_env.config import TaskConfig, check_range
-from hrc_env.observation import N_FIXED, observation_size
+from hrc_env.observation import (
+    N_FIXED,
+    OBSTACLE_FIELDS,
+    OWN_VELOCITY,
+    PARTNER_POSITION,
+    PARTNER_VELOCITY,
+    observation_size,
+)
 
 PASSED, PROJECTED, INFEASIBLE = 0, 1, 2
 """Filter status of one action: unchanged, replaced by the QP's solution, or no action satisfies every row."""
 
 _TOL = 1e-9
+# Offsets into the observation read as a list of floats (the filter's hot path works on plain floats).
+_V, _Q, _W = OWN_VELOCITY.start, PARTNER_POSITION.start, PARTNER_VELOCITY.start
 
 
 @dataclass(frozen=True)
@@ -235,31 +244,31 @@ class SafetyFilter:
 
     Args:
         controller: The wrapped controller; ``None`` to use :meth:`filter` on actions directly.
-        config: The task (dt, limits, payload length, drop distance, obstacle slots).
-        settings: The filter's :class:`SafetyFilterConfig`.
+        config: The filter's :class:`SafetyFilterConfig` (``None``: the defaults).
+        task: The task (dt, limits, payload length, drop distance, obstacle slots; ``None``: the defaults).
 
     Attributes:
         stats: Outcome counts (:class:`FilterStats`); ``last_status`` is the status of the latest action.
     """
 
     def __init__(
-        self, controller: Any = None, config: TaskConfig | None = None, settings: SafetyFilterConfig | None = None
+        self, controller: Any = None, config: SafetyFilterConfig | None = None, task: TaskConfig | None = None
     ) -> None:
         self.controller = controller
-        self.config = config or TaskConfig()
-        self.settings = settings or SafetyFilterConfig()
-        cfg, agent = self.config, self.settings.agent
+        self.config = config or SafetyFilterConfig()
+        self.task = task or TaskConfig()
+        cfg, agent = self.task, self.config.agent
         self._obs_dim = observation_size(cfg.max_obstacles)
         # (s·dt, ½(s·dt)²·a_max) for s = 1..H: how far the agent coasts, and how far u moves it, in s steps.
         self._reach = [
-            (s * cfg.dt, 0.5 * (s * cfg.dt) ** 2 * cfg.a_max[agent]) for s in range(1, self.settings.horizon + 1)
+            (s * cfg.dt, 0.5 * (s * cfg.dt) ** 2 * cfg.a_max[agent]) for s in range(1, self.config.horizon + 1)
         ]
-        self._slots = [N_FIXED + 4 * j for j in range(cfg.max_obstacles)]
+        self._slots = [N_FIXED + OBSTACLE_FIELDS * j for j in range(cfg.max_obstacles)]
         self._d = cfg.payload_length
-        self._band = self.settings.band_fraction * cfg.drop_distance
+        self._band = self.config.band_fraction * cfg.drop_distance
         self.stats = FilterStats()
         self.last_status = PASSED
-        self.meta = dict(getattr(controller, "meta", {}) or {}, safety_filter=self.settings.to_dict())
+        self.meta = dict(getattr(controller, "meta", {}) or {}, safety_filter=self.config.to_dict())
 
     def reset(self) -> None:
         """Reset the per-episode counts (and the wrapped controller, if it has a ``reset``)."""
@@ -287,7 +296,7 @@ class SafetyFilter:
         if ux * ux + uy * uy > 1.0 + _TOL or not self._clear(o, ux, uy):
             rows, violated = self.rows(o, ux, uy)
             if violated or ux * ux + uy * uy > 1.0 + _TOL:
-                x, y, status = solve_qp2(ux, uy, rows, self.settings.tolerance)
+                x, y, status = solve_qp2(ux, uy, rows, self.config.tolerance)
         self.last_status = status
         self.stats.count(status)
         if status == PASSED:
@@ -299,14 +308,14 @@ class SafetyFilter:
 
         Per obstacle one distance: ``D_s(u) ≥ D_0 − s·dt·‖w‖ − ‖s·dt·v + ½(s·dt)²·a_max·u‖`` (1-Lipschitz ends).
         """
-        vx, vy = o[2], o[3]
-        qx, qy = o[4], o[5]
-        wx, wy = vx + o[6], vy + o[7]
+        vx, vy = o[_V], o[_V + 1]
+        qx, qy = o[_Q], o[_Q + 1]
+        wx, wy = vx + o[_W], vy + o[_W + 1]
         partner = math.hypot(wx, wy)
         worst = 0.0
         for t, gain in self._reach:
             worst = max(worst, t * partner + math.hypot(t * vx + gain * ux, t * vy + gain * uy))
-        worst += self.settings.margin
+        worst += self.config.margin
         length2 = qx * qx + qy * qy
         for k in self._slots:
             if o[k + 3] < 0.5:
@@ -330,16 +339,16 @@ class SafetyFilter:
         left out: ``D`` is 1-Lipschitz in each end, so ``D_s ≥ D_0 − s·dt·(‖w‖ + ‖v‖) − ½(s·dt)²·a_max`` bounds
         every step's distance from the current one ``D_0`` (one distance per far obstacle instead of ``H``).
         """
-        vx, vy = o[2], o[3]
-        qx, qy = o[4], o[5]  # partner relative to the agent
-        wx, wy = vx + o[6], vy + o[7]  # partner velocity
-        margin = self.settings.margin
+        vx, vy = o[_V], o[_V + 1]
+        qx, qy = o[_Q], o[_Q + 1]  # partner relative to the agent
+        wx, wy = vx + o[_W], vy + o[_W + 1]  # partner velocity
+        margin = self.config.margin
         t_last, gain_last = self._reach[-1]
         reach = t_last * (math.hypot(wx, wy) + math.hypot(vx, vy)) + gain_last
         rows = []
         violated = False
-        for j in range(self.config.max_obstacles):
-            k = N_FIXED + 4 * j
+        for j in range(self.task.max_obstacles):
+            k = N_FIXED + OBSTACLE_FIELDS * j
             if o[k + 3] < 0.5:
                 continue
             ox, oy, radius = o[k], o[k + 1], o[k + 2]
@@ -385,12 +394,12 @@ class SafetyFilterWrapper(gym.Wrapper):
         settings: The filter's :class:`SafetyFilterConfig` (the robot is filtered).
     """
 
-    def __init__(self, env: gym.Env, settings: SafetyFilterConfig | None = None) -> None:
+    def __init__(self, env: gym.Env, config: SafetyFilterConfig | None = None) -> None:
         super().__init__(env)
-        settings = settings or SafetyFilterConfig()
-        if settings.agent != 1:
-            raise ValueError(f"agent must be 1 (the gym env's agent is the robot), got {settings.agent!r}")
-        self.shield = SafetyFilter(None, env.unwrapped.config, settings)  # type: ignore[attr-defined]
+        config = config or SafetyFilterConfig()
+        if config.agent != 1:
+            raise ValueError(f"agent must be 1 (the gym env's agent is the robot), got {config.agent!r}")
+        self.shield = SafetyFilter(None, config, env.unwrapped.config)  # type: ignore[attr-defined]
         self._obs: np.ndarray | None = None
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:

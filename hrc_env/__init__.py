@@ -1,6 +1,6 @@
 """Payload-carrying human-robot task: model, scenarios, PettingZoo and Gymnasium environments."""
 
-from hrc_env.config import AGENTS, HUMAN, ROBOT, CostWeights, RewardConfig, TaskConfig
+from hrc_env.config import AGENTS, HUMAN, ROBOT, CostConfig, RewardConfig, TaskConfig
 from hrc_env.registration import ENV_ID, register_envs
 from hrc_env.scenarios import Scenario, ScenarioSampler, paper_scenario, random_scenario
 
@@ -11,7 +11,7 @@ __all__ = [
     "ENV_ID",
     "HUMAN",
     "ROBOT",
-    "CostWeights",
+    "CostConfig",
     "RewardConfig",
     "Scenario",
     "ScenarioSampler",

@@ -54,7 +54,7 @@ def as_pair(name: str, value: float | tuple[float, float]) -> tuple[float, float
 
 
 @dataclass(frozen=True)
-class CostWeights:
+class CostConfig:
     """Weights of the players' objectives (SPEC §1).
 
     ``J_i = Σ_k ‖x_i(k) − x_i,f‖² + λ_a Σ_k ‖a_i(k)‖²`` and the robot adds ``λ_s Σ_k s(k)²``.
@@ -114,7 +114,7 @@ class TaskConfig:
     workspace_bound: float = 100.0
     """Scenario starts, targets, obstacle centres and radii must lie in [−bound, bound] [m]; finite
     observation bounds follow from it."""
-    cost: CostWeights = field(default_factory=CostWeights)
+    cost: CostConfig = field(default_factory=CostConfig)
     """Objective weights shared by the rewards and the game."""
     reward: RewardConfig = field(default_factory=RewardConfig)
     """Penalties of the reward."""
@@ -149,8 +149,8 @@ class TaskConfig:
         if not 0 <= self.max_obstacles <= 64:
             raise ValueError(f"max_obstacles must be in [0, 64], got {self.max_obstacles!r}")
         check_positive("workspace_bound", self.workspace_bound)
-        if not isinstance(self.cost, CostWeights):
-            raise ValueError(f"cost must be a CostWeights, got {type(self.cost).__name__}")
+        if not isinstance(self.cost, CostConfig):
+            raise ValueError(f"cost must be a CostConfig, got {type(self.cost).__name__}")
         if not isinstance(self.reward, RewardConfig):
             raise ValueError(f"reward must be a RewardConfig, got {type(self.reward).__name__}")
 

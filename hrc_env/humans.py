@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hrc_env.config import HUMAN, TaskConfig, check_finite, check_positive
+from hrc_env.observation import OWN_POSITION, OWN_TARGET, OWN_VELOCITY, TIME_LEFT
 from hrc_env.protocol import Policy
 
 
@@ -45,7 +46,8 @@ def track(
     ``v_des`` points at ``goal`` with speed ``min(speed_cap, distance / tau)``, so the player slows down on
     arrival. Returns the acceleration [m/s²] clipped to the disc of radius ``a_max``.
     """
-    px, py, vx, vy = (float(v) for v in obs[0:4])
+    px, py = (float(v) for v in obs[OWN_POSITION])
+    vx, vy = (float(v) for v in obs[OWN_VELOCITY])
     ex, ey = goal[0] - px, goal[1] - py
     distance = math.hypot(ex, ey)
     speed = min(speed_cap, distance / tau)
@@ -76,7 +78,8 @@ class GoalSeekingHuman(HumanModel):
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Track the own target at ``speed_fraction · v_max``."""
         cfg = self.config
-        goal = (float(obs[0] + obs[8]), float(obs[1] + obs[9]))
+        gx, gy = (float(v) for v in obs[OWN_POSITION] + obs[OWN_TARGET])
+        goal = (gx, gy)
         ax, ay = track(obs, goal, self.speed_fraction * cfg.v_max[HUMAN], self.tau, cfg.a_max[HUMAN])
         return np.array([ax, ay]) / cfg.a_max[HUMAN]
 
@@ -128,15 +131,16 @@ class VirtualTargetHuman(HumanModel):
 
     def virtual_target(self, obs: np.ndarray) -> tuple[float, float]:
         """The virtual target for the human observation ``obs`` [m]."""
-        tx, ty = float(obs[0] + obs[8]), float(obs[1] + obs[9])
-        offset = self.offset_fraction * math.hypot(float(obs[8]), float(obs[9]))
+        tx, ty = (float(v) for v in obs[OWN_POSITION] + obs[OWN_TARGET])  # summed in the observation's float32
+        rx, ry = (float(v) for v in obs[OWN_TARGET])
+        offset = self.offset_fraction * math.hypot(rx, ry)
         heading = math.radians(self.heading_deg)
         return tx + offset * math.cos(heading), ty + offset * math.sin(heading)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Track the virtual target and add the acceleration noise."""
         cfg = self.config
-        elapsed = (1.0 - float(obs[-1])) * cfg.episode_length
+        elapsed = (1.0 - float(obs[TIME_LEFT])) * cfg.episode_length
         fraction = self.slow_speed_fraction if elapsed < self.slow_duration - 1e-9 else 1.0
         ax, ay = track(obs, self.virtual_target(obs), fraction * cfg.v_max[HUMAN], self.tau, cfg.a_max[HUMAN])
         sigma = self.sigma

@@ -40,8 +40,44 @@ from gymnasium import spaces
 
 from hrc_env.config import TaskConfig
 
+# Named slices of the per-agent observation (the table above); every module that reads an observation uses them.
+OWN_POSITION = slice(0, 2)
+"""Own position x, y [m]."""
+OWN_VELOCITY = slice(2, 4)
+"""Own velocity x, y [m/s]."""
+PARTNER_POSITION = slice(4, 6)
+"""Partner position − own position [m]."""
+PARTNER_VELOCITY = slice(6, 8)
+"""Partner velocity − own velocity [m/s]."""
+OWN_TARGET = slice(8, 10)
+"""Own target − own position [m]."""
+PARTNER_TARGET = slice(10, 12)
+"""Partner target − own position [m]."""
+DISTANCE_ERROR = 12
+"""Payload distance error ``‖x_1 − x_2‖ − d`` [m]."""
 N_FIXED = 13
-"""Entries before the obstacle block in the observation."""
+"""Entries before the obstacle block; the block starts here."""
+OBSTACLE_FIELDS = 4
+"""Entries per obstacle slot: relative centre x, y [m], radius [m], presence flag."""
+ALPHA, BETA, TIME_LEFT = -3, -2, -1
+"""Indices (from the end) of α, β and the fraction of the episode left."""
+
+
+def obstacle_block(max_obstacles: int) -> slice:
+    """The slice of all ``K`` obstacle slots (``4K`` entries, nearest first)."""
+    return slice(N_FIXED, N_FIXED + OBSTACLE_FIELDS * max_obstacles)
+
+
+def obstacle_count(obs_dim: int) -> int:
+    """The number of obstacle slots K of an observation of length ``obs_dim = 16 + 4K``.
+
+    Raises:
+        ValueError: ``obs_dim`` is not of that form.
+    """
+    K, rest = divmod(int(obs_dim) - N_FIXED - 3, OBSTACLE_FIELDS)
+    if rest or K < 0:
+        raise ValueError(f"obs_dim must be 16 + 4K for an integer K >= 0, got {obs_dim!r}")
+    return K
 
 
 def observation_size(max_obstacles: int) -> int:
@@ -192,10 +228,10 @@ def _check(name: str, vector: np.ndarray, size: int) -> np.ndarray:
 def decode_observation(obs: np.ndarray, agent: int, max_obstacles: int) -> Situation:
     """Rebuild the physical situation from one agent's observation (``agent`` 0 human, 1 robot)."""
     o = _check("obs", obs, observation_size(max_obstacles))
-    own_p, own_v = o[0:2], o[2:4]
-    partner_p, partner_v = own_p + o[4:6], own_v + o[6:8]
-    own_t, partner_t = own_p + o[8:10], own_p + o[10:12]
-    block = o[N_FIXED : N_FIXED + 4 * max_obstacles].reshape(max_obstacles, 4)
+    own_p, own_v = o[OWN_POSITION], o[OWN_VELOCITY]
+    partner_p, partner_v = own_p + o[PARTNER_POSITION], own_v + o[PARTNER_VELOCITY]
+    own_t, partner_t = own_p + o[OWN_TARGET], own_p + o[PARTNER_TARGET]
+    block = o[obstacle_block(max_obstacles)].reshape(max_obstacles, OBSTACLE_FIELDS)
     present = block[:, 3] > 0.5
     obstacles = np.column_stack([block[present, 0:2] + own_p, block[present, 2]])
     states = [np.r_[own_p, own_v], np.r_[partner_p, partner_v]]
@@ -203,7 +239,9 @@ def decode_observation(obs: np.ndarray, agent: int, max_obstacles: int) -> Situa
     if agent == 1:
         states.reverse()
         targets.reverse()
-    return Situation(np.stack(states), np.stack(targets), obstacles, float(o[-3]), float(o[-2]), float(o[-1]))
+    return Situation(
+        np.stack(states), np.stack(targets), obstacles, float(o[ALPHA]), float(o[BETA]), float(o[TIME_LEFT])
+    )
 
 
 def decode_state(state: np.ndarray, max_obstacles: int) -> Situation:

@@ -27,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from experts.mcp import MCPProblem, MCPResult, MCPSolver, RowKind, SolverOptions
+from experts.mcp import MCPProblem, MCPResult, MCPSolver, RowKind, SolverConfig
 
 
 @dataclass(frozen=True)
@@ -235,7 +235,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     layout = build_game()
     start = time.perf_counter()
-    solver = MCPSolver(layout.problem, SolverOptions(codegen=not args.no_codegen))
+    solver = MCPSolver(layout.problem, SolverConfig(codegen=not args.no_codegen))
     build = time.perf_counter() - start
     nnz = int(ca.jacobian(layout.problem.F, layout.problem.z).nnz())
     print(

@@ -128,7 +128,7 @@ def main() -> None:
     torch_filtered = per_item(SafetyFilter(wrapper).act, singles, args.repeats)
     rows += [
         (
-            f"safety filter alone (H = {shield.settings.horizon}), {len(pairs)} closed-loop observations, "
+            f"safety filter alone (H = {shield.config.horizon}), {len(pairs)} closed-loop observations, "
             f"{changed:.1f} % of the actions changed",
             f"{1e6 * filter_only:.1f} µs",
         ),

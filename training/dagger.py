@@ -134,7 +134,7 @@ def rollout_shard(
     """Learner rollouts with expert labels on ``seeds`` (the job of one shard), behind a filter of ``safety``."""
     runner = shared_runner(distribution)
     learner = _learner(policy)
-    shield = None if safety is None else SafetyFilter(None, distribution.config, SafetyFilterConfig(**safety))
+    shield = None if safety is None else SafetyFilter(None, SafetyFilterConfig(**safety), distribution.config)
     return [
         # The mixture generator depends on the seed only: the same episodes whatever the worker.
         runner.run(

@@ -118,7 +118,7 @@ class EpisodeDistribution:
         values = self.alpha_set or self.alpha
         return float(min(values)), float(max(values))
 
-    def draw(self, seed: int) -> EpisodeSpec:
+    def draw(self, seed: int) -> Episode:
         """The episode of ``seed`` (the same seed always gives the same episode)."""
         rng = np.random.default_rng(seed)
         names = [name for name, _ in self.humans]
@@ -134,7 +134,7 @@ class EpisodeDistribution:
             beta = float(rng.choice(self.beta_set))
         else:
             beta = alpha if self.beta is None else float(rng.uniform(*self.beta))
-        return EpisodeSpec(int(seed), scenario, alpha, beta, human)
+        return Episode(int(seed), scenario, alpha, beta, human)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready description (for dataset and checkpoint metadata)."""
@@ -144,7 +144,7 @@ class EpisodeDistribution:
 
 
 @dataclass(frozen=True)
-class EpisodeSpec:
+class Episode:
     """One episode: its seed, scenario, weights and human model."""
 
     seed: int
@@ -179,7 +179,7 @@ class EpisodeSpec:
 
 
 def scenario_from_record(record: Mapping[str, Any]) -> Scenario:
-    """Rebuild a :class:`Scenario` from the ``scenario`` entry of :meth:`EpisodeSpec.record`."""
+    """Rebuild a :class:`Scenario` from the ``scenario`` entry of :meth:`Episode.record`."""
     obstacles = np.asarray(record["obstacles"], dtype=float).reshape(-1, 4)
     return Scenario(
         human_start=np.asarray(record["human_start"]),
@@ -215,7 +215,7 @@ class EpisodeRecord:
             did not solve or had no plan; ``None`` for an expert without ``plan()``.
     """
 
-    spec: EpisodeSpec
+    spec: Episode
     observations: np.ndarray
     actions: np.ndarray
     expert_actions: np.ndarray
@@ -280,7 +280,7 @@ class EpisodeRunner:
 
     def run(
         self,
-        spec: EpisodeSpec,
+        spec: Episode,
         robot: Policy | None = None,
         *,
         label: bool = True,
@@ -363,7 +363,7 @@ class EpisodeRunner:
         return record
 
     def _record(
-        self, spec: EpisodeSpec, observations: list[np.ndarray], rows: list[tuple[Any, ...]], metrics: dict
+        self, spec: Episode, observations: list[np.ndarray], rows: list[tuple[Any, ...]], metrics: dict
     ) -> EpisodeRecord:
         cols = list(zip(*rows, strict=True))
         metrics = dict(metrics)

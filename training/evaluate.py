@@ -102,7 +102,7 @@ def evaluate_shard(
         robot = FormationRobot(distribution.config)
     else:
         robot = _controller(controller, margin)
-    shield = None if safety is None else SafetyFilter(None, distribution.config, SafetyFilterConfig(**safety))
+    shield = None if safety is None else SafetyFilter(None, SafetyFilterConfig(**safety), distribution.config)
     rows = []
     for seed in seeds:
         spec = distribution.draw(seed)

@@ -38,11 +38,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from hrc_env.observation import N_FIXED
+from hrc_env.observation import N_FIXED, OBSTACLE_FIELDS, OWN_POSITION, TIME_LEFT, obstacle_count
 from hrc_env.registration import ENV_ID
 from training.deploy.base import check_meta
 
-FEATURES = {"own_position": (0, 1), "time_left": (-1,)}
+FEATURES = {"own_position": tuple(range(OWN_POSITION.start, OWN_POSITION.stop)), "time_left": (TIME_LEFT,)}
 """Observation entries that :attr:`PolicyConfig.exclude` can leave out, by name."""
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
@@ -89,10 +89,8 @@ def feature_index(obs_dim: int, exclude: tuple[str, ...]) -> list[int]:
 
 def obstacle_slots(obs_dim: int) -> tuple[list[int], list[int]]:
     """Indices of the obstacle radius entries and of their presence flags, ``(radii, flags)``."""
-    K, rest = divmod(obs_dim - N_FIXED - 3, 4)
-    if rest or K < 0:
-        raise ValueError(f"obs_dim must be 16 + 4K, got {obs_dim}")
-    return [N_FIXED + 4 * j + 2 for j in range(K)], [N_FIXED + 4 * j + 3 for j in range(K)]
+    slots = [N_FIXED + OBSTACLE_FIELDS * j for j in range(obstacle_count(obs_dim))]
+    return [k + 2 for k in slots], [k + 3 for k in slots]
 
 
 def check_margin(margin: float) -> float:
@@ -119,7 +117,7 @@ def segment_features(obs: torch.Tensor, n_obstacles: int) -> torch.Tensor:
     segment–disc distance, the quantity the obstacle constraint acts on. All entries are rotation-invariant
     scalars or rotation-equivariant vectors, so the planar augmentation of :mod:`training.symmetry` stays exact.
     """
-    p = obs[..., 4:6].unsqueeze(-2)
+    p = obs[..., 4:6].unsqueeze(-2)  # PARTNER_POSITION; TorchScript compiles only a literal slice here
     shape = list(obs.shape[:-1]) + [n_obstacles, 4]  # noqa: RUF005 (TorchScript has no starred lists)
     first = obs.shape[-1] - 4 * n_obstacles - 3  # the obstacle block sits before α, β and the time left
     slots = obs[..., first : first + 4 * n_obstacles].reshape(shape)

@@ -16,16 +16,25 @@ import math
 
 import torch
 
-from hrc_env.observation import N_FIXED
+from hrc_env.observation import (
+    N_FIXED,
+    OBSTACLE_FIELDS,
+    OWN_POSITION,
+    OWN_TARGET,
+    OWN_VELOCITY,
+    PARTNER_POSITION,
+    PARTNER_TARGET,
+    PARTNER_VELOCITY,
+    obstacle_count,
+)
 
 
 def planar_pairs(obs_dim: int) -> list[tuple[int, int]]:
     """``(x, y)`` index pairs of the planar vectors of an observation of length ``16 + 4K``."""
-    K, rest = divmod(obs_dim - N_FIXED - 3, 4)
-    if rest or K < 0:
-        raise ValueError(f"obs_dim must be 16 + 4K, got {obs_dim}")
-    fixed = [(0, 1), (2, 3), (4, 5), (6, 7), (8, 9), (10, 11)]
-    return fixed + [(N_FIXED + 4 * j, N_FIXED + 4 * j + 1) for j in range(K)]
+    K = obstacle_count(obs_dim)
+    vectors = (OWN_POSITION, OWN_VELOCITY, PARTNER_POSITION, PARTNER_VELOCITY, OWN_TARGET, PARTNER_TARGET)
+    fixed = [(v.start, v.start + 1) for v in vectors]
+    return fixed + [(N_FIXED + OBSTACLE_FIELDS * j, N_FIXED + OBSTACLE_FIELDS * j + 1) for j in range(K)]
 
 
 class PlanarAugmentation:

@@ -24,7 +24,8 @@ PACKAGES = ("hrc_env", "experts", "training")
 
 def source_files(parts: Iterable[str]) -> list[Path]:
     """The ``.py`` files of ``parts``: package folders (searched recursively) or single files, relative to
-    :data:`ROOT`, sorted within each part."""
+    :data:`ROOT`, sorted within each part.
+    """
     files: list[Path] = []
     for part in parts:
         path = ROOT / part

@@ -14,7 +14,7 @@ import numpy as np
 
 from experts.game.model import check_count, finite_array, obstacle_array
 from experts.game.structure import GameStructure, build_game
-from experts.mcp import MCPSolver, MCPStatus, SolverOptions
+from experts.mcp import MCPSolver, MCPStatus, SolverConfig
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,9 +64,9 @@ class GameSolution:
 
 
 @functools.lru_cache(maxsize=32)
-def game_solver(key: tuple[int, int, int], options: SolverOptions | None = None) -> MCPSolver:
-    """The :class:`MCPSolver` of ``build_game(*key)``, built once per structure and options (cached)."""
-    return MCPSolver(build_game(*key).problem, options)
+def game_solver(key: tuple[int, int, int], solver: SolverConfig | None = None) -> MCPSolver:
+    """The :class:`MCPSolver` of ``build_game(*key)``, built once per structure and solver configuration (cached)."""
+    return MCPSolver(build_game(*key).problem, solver)
 
 
 def _warm_start(warm_start: Any, structure: GameStructure) -> np.ndarray | None:
@@ -101,7 +101,7 @@ def solve_game(
     warm_start: Any = None,
     max_obstacles: int | None = None,
     weights: tuple[Any, Any] | None = None,
-    options: SolverOptions | None = None,
+    solver: SolverConfig | None = None,
 ) -> GameSolution:
     """Solve the non-normalized GNE of the payload game from a measured state.
 
@@ -129,7 +129,7 @@ def solve_game(
         max_obstacles: Obstacle slots ``K ≥ M`` (pad so that varying obstacle counts share one structure);
             ``None`` means ``M``.
         weights: Optional per-shared-row weights ``(w_1, w_2)`` overriding α, β.
-        options: Solver options (``None``: the defaults of :class:`experts.mcp.solver.SolverOptions`).
+        solver: Solver configuration (``None``: the defaults of :class:`experts.mcp.SolverConfig`).
 
     Returns:
         The solution; check ``converged`` (a failed solve returns its last iterate, it does not raise).
@@ -146,8 +146,7 @@ def solve_game(
         lambda_a=lambda_a, lambda_s=lambda_s, v_max=v_max, a_max=a_max, weights=weights,
     )  # fmt: skip
     z0 = _warm_start(warm_start, structure)
-    solver = game_solver(structure.key, options)
-    result = solver.solve(p, structure.initial_guess(p) if z0 is None else z0, warm=z0 is not None)
+    result = game_solver(structure.key, solver).solve(p, structure.initial_guess(p) if z0 is None else z0, warm=z0 is not None)
     z = result.z
     return GameSolution(
         **structure.trajectories(z, p),

@@ -11,7 +11,7 @@ parameters, and every solve returns an :class:`MCPResult` with a status, never a
 * :mod:`experts.mcp.kernels`: compiled CasADi kernels with zero-copy calls and an on-disk cache.
 """
 
-from experts.mcp.problem import METHODS, MCPProblem, MCPResult, MCPStatus, RowKind, SolverOptions
+from experts.mcp.problem import METHODS, MCPProblem, MCPResult, MCPStatus, RowKind, SolverConfig
 from experts.mcp.solver import MCPSolver
 
-__all__ = ["METHODS", "MCPProblem", "MCPResult", "MCPSolver", "MCPStatus", "RowKind", "SolverOptions"]
+__all__ = ["METHODS", "MCPProblem", "MCPResult", "MCPSolver", "MCPStatus", "RowKind", "SolverConfig"]

@@ -143,8 +143,8 @@ def _natural(z: ca.MX, F: ca.MX, lo: np.ndarray, up: np.ndarray) -> ca.MX:
 
 # ============================================================================================ the loops
 @dataclass(frozen=True)
-class InteriorSettings:
-    """Parameters of :func:`run_interior` (see :class:`experts.mcp.solver.SolverOptions` for their meaning)."""
+class InteriorConfig:
+    """Parameters of :func:`run_interior` (see :class:`experts.mcp.solver.SolverConfig` for their meaning)."""
 
     max_iter: int = 150
     switch: float = 1e-5
@@ -205,7 +205,7 @@ class InteriorPoint:
         z[only_lo] = self._lo[only_lo] + np.maximum(mu0 / self._wl[only_lo], 1e-8)
         z[only_up] = self._up[only_up] - np.maximum(mu0 / self._wu[only_up], 1e-8)
 
-    def run(self, settings: InteriorSettings, counters: object, *, resume: bool = False) -> tuple[bool, int, float]:
+    def run(self, settings: InteriorConfig, counters: object, *, resume: bool = False) -> tuple[bool, int, float]:
         """Iterate from ``z`` (already in ``self.z``); leaves the best iterate in ``z``.
 
         Args:

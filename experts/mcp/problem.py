@@ -1,4 +1,4 @@
-"""The data types of :mod:`experts.mcp.solver`: problem, options, status, result and the per-solve counters.
+"""The data types of :mod:`experts.mcp.solver`: problem, configuration, status, result and the per-solve counters.
 
 They live apart from the solver so that the method modules (:mod:`experts.mcp.semismooth`) can import them
 without an import cycle; import them from :mod:`experts.mcp.solver`, which re-exports them (the problem definition
@@ -87,13 +87,13 @@ class MCPProblem:
         return int(self.p.shape[0])
 
 
-# ============================================================================================ options & result
+# ============================================================================================ configuration & result
 _LINEAR_SOLVERS = ("qr", "csparse", "lapacklu", "lapackqr", "mumps")
 METHODS = ("auto", "semismooth", "interior")
 
 
 @dataclass(frozen=True)
-class SolverOptions:
+class SolverConfig:
     """Options of :class:`experts.mcp.solver.MCPSolver`; validated on construction.
 
     Attributes:

@@ -33,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 from experts.mcp.kernels import Kernel
-from experts.mcp.problem import Counters, MCPProblem, MCPStatus, SolverOptions
+from experts.mcp.problem import Counters, MCPProblem, MCPStatus, SolverConfig
 
 
 # ============================================================================================ reformulation
@@ -92,13 +92,13 @@ def _natural_residual(problem: MCPProblem) -> ca.SX:
 
 
 # ============================================================================================ kernels
-def build_semismooth_functions(problem: MCPProblem, options: SolverOptions) -> dict[str, ca.Function]:
+def build_semismooth_functions(problem: MCPProblem, config: SolverConfig) -> dict[str, ca.Function]:
     """The four kernels: merit (with the natural residual), Newton step, Levenberg–Marquardt step, merit gradient.
 
     Each direction kernel returns ``(d, ∇ψᵀd, ‖d‖)``; ``merit(z, p) → (ψ, natural residual)``.
     """
     z, p, n = problem.z, problem.p, problem.n
-    phi, da, db = _reformulate(problem, options.penalty)
+    phi, da, db = _reformulate(problem, config.penalty)
     # H = Da + Db·∇F; the dense diagonal keeps the pattern fixed whatever the active set.
     H = ca.diag(da) + ca.mtimes(ca.diag(db), ca.jacobian(problem.F, z))
     system = ca.Function("mcp_system", [z, p], [phi, H])
@@ -108,7 +108,7 @@ def build_semismooth_functions(problem: MCPProblem, options: SolverOptions) -> d
     # Tikhonov-type shift δ on the bounded rows only (Da ≥ 0 there): it breaks the rank deficiency of
     # duplicated constraint rows (non-normalised GNE multipliers) and vanishes as δ ~ ‖Φ‖ → 0.
     bounded = ca.DM(np.isfinite(problem.lower) | np.isfinite(problem.upper)).T
-    d_newton = -ca.solve(H_m + ca.diag(mu * bounded), phi_m, options.linear_solver)
+    d_newton = -ca.solve(H_m + ca.diag(mu * bounded), phi_m, config.linear_solver)
     # min ‖Φ + H d‖² + μ‖d‖² through the quasi-definite augmented system [I H; Hᵀ −μI] [r; d] = [−Φ; 0]:
     # LDLᵀ of a quasi-definite matrix is stable for any symmetric ordering (Vanderbei 1995).
     column_scale = ca.fmax(ca.sum1(H_m * H_m).T, 1e-12)
@@ -128,7 +128,7 @@ class SemismoothNewton:
 
     Args:
         funs: The functions of :func:`build_semismooth_functions` (possibly compiled).
-        options: The solver options (line search, fallbacks, stopping tests).
+        config: The solver configuration (line search, fallbacks, stopping tests).
         z: The solver's iterate buffer (read and written in place).
         p: The parameter buffer.
         trial: The solver's trial buffer.
@@ -138,13 +138,13 @@ class SemismoothNewton:
     def __init__(
         self,
         funs: dict[str, ca.Function],
-        options: SolverOptions,
+        config: SolverConfig,
         z: np.ndarray,
         p: np.ndarray,
         trial: np.ndarray,
         merit: Kernel,
     ) -> None:
-        self.options, self.z, self.trial, self._merit = options, z, trial, merit
+        self.config, self.z, self.trial, self._merit = config, z, trial, merit
         self._mu, self._delta = np.zeros(1), np.zeros(1)
         self._newton = Kernel(funs["newton"], [z, p, self._delta])
         self._lm = Kernel(funs["lm"], [z, p, self._mu])
@@ -160,7 +160,7 @@ class SemismoothNewton:
         Returns:
             ``(status, iterations)``.
         """
-        opts = self.options
+        opts = self.config
         counters.fevals += 1
         if not self._merit() or not np.isfinite(self._merit.out[0][0]):
             return MCPStatus.NUMERICAL_ERROR, 0
@@ -188,11 +188,11 @@ class SemismoothNewton:
         """One globalised step into ``self.trial``: Newton, else Levenberg–Marquardt, else gradient."""
         counters.newton += 1
         norm_phi = math.sqrt(2.0 * psi)
-        self._delta[0] = self.options.regularization * min(1.0, norm_phi)
+        self._delta[0] = self.config.regularization * min(1.0, norm_phi)
         if self._try(self._newton, reference, counters):
             return True
         counters.fallback += 1
-        self._mu[0] = min(max(norm_phi, self.options.lm_min), self.options.lm_max)
+        self._mu[0] = min(max(norm_phi, self.config.lm_min), self.config.lm_max)
         return self._try(self._lm, reference, counters) or self._try(self._gradient, reference, counters)
 
     def _try(self, kernel: Kernel, reference: float, counters: Counters) -> bool:
@@ -202,13 +202,13 @@ class SemismoothNewton:
         direction, slope, norm = kernel.out[0], float(kernel.out[1][0]), float(kernel.out[2][0])
         if not (math.isfinite(slope) and math.isfinite(norm)) or norm == 0.0:
             return False
-        if slope > -self.options.descent_rho * norm**2.1:
+        if slope > -self.config.descent_rho * norm**2.1:
             return False
         return self._line_search(direction, slope, reference, counters)
 
     def _line_search(self, direction: np.ndarray, slope: float, reference: float, counters: Counters) -> bool:
         """Non-monotone Armijo backtracking from ``z`` along ``direction``; the accepted point is left in ``trial``."""
-        opts, trial, psi_out = self.options, self.trial, self._merit.out[0]
+        opts, trial, psi_out = self.config, self.trial, self._merit.out[0]
         step = 1.0
         for _ in range(opts.max_backtracks):
             np.multiply(direction, step, out=trial)

@@ -12,7 +12,7 @@ Free variables have ``l_i = −∞, u_i = +∞`` (so ``F_i = 0``); a multiplier 
 ``g(z) ≥ 0`` has ``l_i = 0, u_i = +∞`` and ``F_i = g``. The natural (min-map) residual is
 ``z − mid(l, u, z − F(z))`` and convergence means its ∞-norm is ≤ ``tol`` (1e-6 by default).
 
-The data types (problem, options, status, result) are defined in :mod:`experts.mcp.problem` and re-exported
+The data types (problem, configuration, status, result) are defined in :mod:`experts.mcp.problem` and re-exported
 here; the semismooth Newton method is :mod:`experts.mcp.semismooth`, the interior point :mod:`experts.mcp.interior`.
 """
 
@@ -26,12 +26,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from experts.mcp.interior import InteriorPoint, InteriorSets, InteriorSettings, Polisher, build_interior_functions
+from experts.mcp.interior import InteriorConfig, InteriorPoint, InteriorSets, Polisher, build_interior_functions
 from experts.mcp.kernels import Kernel, compile_kernels
-from experts.mcp.problem import METHODS, Counters, MCPProblem, MCPResult, MCPStatus, RowKind, SolverOptions
+from experts.mcp.problem import METHODS, Counters, MCPProblem, MCPResult, MCPStatus, RowKind, SolverConfig
 from experts.mcp.semismooth import SemismoothNewton, build_semismooth_functions
 
-__all__ = ["METHODS", "MCPProblem", "MCPResult", "MCPSolver", "MCPStatus", "RowKind", "SolverOptions"]
+__all__ = ["METHODS", "MCPProblem", "MCPResult", "MCPSolver", "MCPStatus", "RowKind", "SolverConfig"]
 
 
 class MCPSolver:
@@ -46,7 +46,7 @@ class MCPSolver:
     Every kernel (merit, Newton step with its factorisation, fallbacks) is one CasADi Function, optionally
     compiled to C, called through preallocated buffers: the Python loop only compares floats.
 
-    **Methods** (``SolverOptions.method``). ``"interior"`` is the primal-dual interior-point method of
+    **Methods** (``SolverConfig.method``). ``"interior"`` is the primal-dual interior-point method of
     :mod:`experts.mcp.interior` (Nocedal & Wright ch. 19; Facchinei & Pang ch. 11; MixedComplementarityProblems.jl):
     regularised Newton steps on ``[F − w; y∘w − μ] = 0`` with fraction-to-the-boundary, one compiled kernel and
     one sparse QR of a fixed pattern per iteration, handed at natural residual ``ip_switch`` to a min-map Newton
@@ -65,39 +65,39 @@ class MCPSolver:
       the interior point); min-map Newton first 4.9 ms; the interior point warm-starts poorly (it re-centres).
     * warm, hard steps: a warm semismooth run that has not converged in a few dozen iterations rarely
       converges soon after (it creeps along a non-monotone search); ``warm_semismooth_iter`` caps it and hands
-      over to the interior point. The expert uses 30 (:data:`experts.expert.EXPERT_OPTIONS`).
+      over to the interior point. The expert uses 30 (:data:`experts.expert.EXPERT_SOLVER`).
 
     Attributes:
         problem: The MCP.
-        options: The solver options.
+        config: The solver configuration.
         build_time: Seconds spent in the constructor (symbolics, code generation, compilation).
         compiled: Whether the kernels run as gcc-compiled code (else CasADi's virtual machine).
     """
 
-    def __init__(self, problem: MCPProblem, options: SolverOptions | None = None) -> None:
+    def __init__(self, problem: MCPProblem, config: SolverConfig | None = None) -> None:
         start = time.perf_counter()
         self.problem = problem
-        self.options = options if options is not None else SolverOptions()
+        self.config = config if config is not None else SolverConfig()
         n = problem.n
         self._z, self._trial = np.zeros(n), np.zeros(n)
         self._p = np.zeros(problem.n_param)
-        funs = build_semismooth_functions(problem, self.options)
+        funs = build_semismooth_functions(problem, self.config)
         funs["report"] = ca.Function("mcp_report", [problem.z, problem.p], [problem.F])
         sets = InteriorSets.of(problem.lower, problem.upper, problem.n_primal)
         funs.update(
-            build_interior_functions(problem, problem.row_kind == RowKind.STATIONARITY, self.options.linear_solver)
+            build_interior_functions(problem, problem.row_kind == RowKind.STATIONARITY, self.config.linear_solver)
         )
-        compiled = compile_kernels(funs, self.options.cache_dir) if self.options.codegen else None
+        compiled = compile_kernels(funs, self.config.cache_dir) if self.config.codegen else None
         self.compiled = compiled is not None
         funs = compiled or funs
         self._merit = Kernel(funs["merit"], [self._trial, self._p])
         self._report = Kernel(funs["report"], [self._z, self._p])
-        self._semismooth_newton = SemismoothNewton(funs, self.options, self._z, self._p, self._trial, self._merit)
+        self._semismooth_newton = SemismoothNewton(funs, self.config, self._z, self._p, self._trial, self._merit)
         self._interior = InteriorPoint(funs, sets, problem.lower, problem.upper, self._z, self._p, self._report)
-        self._polisher = Polisher(funs, self._z, self._p, self._trial, self._merit, self.options.polish_shift)
-        self._settings = InteriorSettings(
-            max_iter=self.options.ip_max_iter, switch=self.options.ip_switch, mu0=self.options.ip_mu0,
-            proximal=self.options.ip_proximal,
+        self._polisher = Polisher(funs, self._z, self._p, self._trial, self._merit, self.config.polish_shift)
+        self._settings = InteriorConfig(
+            max_iter=self.config.ip_max_iter, switch=self.config.ip_switch, mu0=self.config.ip_mu0,
+            proximal=self.config.ip_proximal,
         )  # fmt: skip
         self._default_z0 = np.clip(0.0, problem.lower, problem.upper)
         self._start = np.zeros(n)
@@ -124,7 +124,7 @@ class MCPSolver:
         self._start[:] = self._default_z0 if z0 is None else _as_vector("z0", z0, self.problem.n)
         warm = z0 is not None if warm is None else bool(warm)
         counters = Counters()
-        opts = self.options
+        opts = self.config
         interior = [("interior", proximal) for proximal in (opts.ip_proximal, *opts.ip_retry)]
         if opts.method == "semismooth":
             phases = [("semismooth", 0.0)]
@@ -168,7 +168,7 @@ class MCPSolver:
         If the polish fails the interior point resumes to the tolerance, then semismooth Newton starts from its
         best iterate.
         """
-        opts = self.options
+        opts = self.config
         settings = dataclasses.replace(self._settings, proximal=proximal, max_iter=min(self._settings.max_iter, budget))
         reached, iterations, best = self._interior.run(settings, counters)
         if not math.isfinite(best):
@@ -196,7 +196,7 @@ class MCPSolver:
 
     def _polish(self, status: MCPStatus, iterations: int, counters: Counters) -> tuple[MCPStatus, int]:
         """Min-map Newton steps from ``z`` when its natural residual is ≤ ``polish_from``."""
-        opts = self.options
+        opts = self.config
         self._trial[:] = self._z
         counters.fevals += 1
         if opts.polish_steps == 0 or not self._merit() or not self._merit.out[1][0] <= opts.polish_from:
@@ -213,7 +213,7 @@ class MCPSolver:
         if status is MCPStatus.CONVERGED:
             # The FB iterate may sit 1e-12 outside the box; keep the projection if it is still converged.
             self._trial[:] = np.clip(z, problem.lower, problem.upper)
-            if self._merit() and self._merit.out[1][0] <= self.options.tol:
+            if self._merit() and self._merit.out[1][0] <= self.config.tol:
                 z[:] = self._trial
         self._trial[:] = z
         self._merit()

@@ -13,7 +13,7 @@ import numpy as np
 
 from hrc_env import dynamics
 from hrc_env.config import AGENTS, TaskConfig, check_range
-from hrc_env.envs.episode import EpisodeParameters, ScenarioSource, WeightSpec
+from hrc_env.envs.episode import EpisodeSampler, ScenarioSource, WeightOrRange
 from hrc_env.metrics import Trajectory, episode_metrics
 from hrc_env.observation import Situation, encode_observations, encode_state
 from hrc_env.rendering import Renderer
@@ -238,8 +238,8 @@ class CoreEnvMixin:
         self,
         scenario: ScenarioSource,
         config: TaskConfig | None,
-        alpha: WeightSpec,
-        beta: WeightSpec | None,
+        alpha: WeightOrRange,
+        beta: WeightOrRange | None,
         render_mode: str | None,
         max_cycles: int | None,
         render_modes: list[str],
@@ -251,7 +251,7 @@ class CoreEnvMixin:
         if render_mode is not None and render_mode not in render_modes:
             raise ValueError(f"render_mode must be one of {render_modes} or None, got {render_mode!r}")
         self.core = PayloadCore(self.config, max_cycles)
-        self.episode = EpisodeParameters(self.config, scenario, alpha, beta)
+        self.episode = EpisodeSampler(self.config, scenario, alpha, beta)
         self.render_mode = render_mode
         self._renderer = None
 

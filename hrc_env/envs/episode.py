@@ -13,11 +13,11 @@ from hrc_env.scenarios import Scenario, ScenarioSampler, paper_scenario
 ScenarioSource = Scenario | int | Callable[[np.random.Generator], Scenario] | None
 """A fixed :class:`Scenario`, a paper scenario number, a sampler ``rng -> Scenario``, or ``None`` (random)."""
 
-WeightSpec = float | tuple[float, float]
+WeightOrRange = float | tuple[float, float]
 """A fixed weight in (0, 1), or a ``(low, high)`` range sampled uniformly per episode."""
 
 
-def check_weight_spec(name: str, spec: WeightSpec | None) -> WeightSpec | None:
+def check_weight_spec(name: str, spec: WeightOrRange | None) -> WeightOrRange | None:
     """Validate a weight or a weight range (``None`` is allowed, meaning "same as α" for β)."""
     if spec is None:
         return None
@@ -32,25 +32,25 @@ def check_weight_spec(name: str, spec: WeightSpec | None) -> WeightSpec | None:
     return (low, high)
 
 
-def draw_weight(spec: WeightSpec, rng: np.random.Generator) -> float:
+def draw_weight(spec: WeightOrRange, rng: np.random.Generator) -> float:
     """A fixed weight, or one drawn uniformly from its range."""
     if isinstance(spec, tuple):
         return float(rng.uniform(*spec))
     return float(spec)
 
 
-class EpisodeParameters:
+class EpisodeSampler:
     """Chooses each episode's scenario and weights from the constructor arguments and ``reset`` options.
 
     Args:
         config: The task configuration (the default random sampler uses it).
         scenario: See :data:`ScenarioSource`.
-        alpha: Band weight α; see :data:`WeightSpec`.
+        alpha: Band weight α; see :data:`WeightOrRange`.
         beta: Obstacle weight β; ``None`` means β = α.
     """
 
     def __init__(
-        self, config: TaskConfig, scenario: ScenarioSource, alpha: WeightSpec, beta: WeightSpec | None
+        self, config: TaskConfig, scenario: ScenarioSource, alpha: WeightOrRange, beta: WeightOrRange | None
     ) -> None:
         self.config = config
         self.scenario = self._source(scenario)

@@ -15,7 +15,7 @@ from pettingzoo import ParallelEnv
 
 from hrc_env.config import AGENTS, TaskConfig
 from hrc_env.envs.core import CoreEnvMixin, PayloadCore
-from hrc_env.envs.episode import ScenarioSource, WeightSpec
+from hrc_env.envs.episode import ScenarioSource, WeightOrRange
 from hrc_env.observation import observation_space, state_space
 
 _ZERO = (0.0, 0.0)
@@ -40,8 +40,8 @@ class PayloadCarryParallelEnv(CoreEnvMixin, ParallelEnv):
         self,
         scenario: ScenarioSource = None,
         config: TaskConfig | None = None,
-        alpha: WeightSpec = 0.05,
-        beta: WeightSpec | None = None,
+        alpha: WeightOrRange = 0.05,
+        beta: WeightOrRange | None = None,
         render_mode: str | None = None,
         max_cycles: int | None = None,
     ) -> None:

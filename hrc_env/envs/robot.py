@@ -26,7 +26,7 @@ import numpy as np
 
 from hrc_env.config import TaskConfig
 from hrc_env.envs.core import CoreEnvMixin
-from hrc_env.envs.episode import ScenarioSource, WeightSpec
+from hrc_env.envs.episode import ScenarioSource, WeightOrRange
 from hrc_env.envs.parallel import action_space
 from hrc_env.humans import HumanModel, make_human
 from hrc_env.observation import observation_space, state_space
@@ -43,8 +43,8 @@ class PayloadCarryRobotEnv(CoreEnvMixin, gym.Env):
         scenario: ScenarioSource = None,
         config: TaskConfig | None = None,
         human: HumanModel | str | Policy | None = None,
-        alpha: WeightSpec = 0.05,
-        beta: WeightSpec | None = None,
+        alpha: WeightOrRange = 0.05,
+        beta: WeightOrRange | None = None,
         render_mode: str | None = None,
         max_cycles: int | None = None,
     ) -> None:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from experts.expert import GNEExpert
-from experts.mcp import SolverOptions
+from experts.mcp import SolverConfig
 from hrc_env import TaskConfig, paper_scenario, payload_carry_v0
 from hrc_env.envs.robot import PayloadCarryRobotEnv
 from hrc_env.humans import PolicyHuman, VirtualTargetHuman
@@ -126,7 +126,7 @@ def test_failing_solver_falls_back_and_never_crashes():
     obs, _ = env.reset(seed=0)
     for _ in range(3):  # a few converged steps give the starved expert a plan to fall back on
         obs, *_ = env.step({a: good.policies()[a].act(obs[a]) for a in env.agents})
-    starved = GNEExpert("both", options=SolverOptions(max_iter=1))
+    starved = GNEExpert("both", solver=SolverConfig(max_iter=1))
     starved.solution = good.solution
     while env.agents:
         actions = starved.act(obs["robot"])
@@ -149,7 +149,7 @@ def test_plan_starts_with_the_action_and_shifts_on_fallback():
         assert np.isfinite(plan).all() and np.all(np.linalg.norm(plan, axis=-1) <= 1 + 1e-12)
         np.testing.assert_allclose(plan[:, 0], actions, atol=1e-12)
         obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
-    starved = GNEExpert("both", options=SolverOptions(max_iter=1))
+    starved = GNEExpert("both", solver=SolverConfig(max_iter=1))
     starved.solution = good.solution
     offsets = []
     while env.agents:

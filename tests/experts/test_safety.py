@@ -138,7 +138,7 @@ def test_filtered_step_never_collides_whatever_the_human_does(horizon):
     """The module's guarantee, checked in the env's own core with worst-case-ish human actions."""
     rng = np.random.default_rng(2 + horizon)
     core = PayloadCore(CONFIG)
-    shield = SafetyFilter(None, CONFIG, SafetyFilterConfig(horizon=horizon, band_fraction=0.0))
+    shield = SafetyFilter(None, SafetyFilterConfig(horizon=horizon, band_fraction=0.0), CONFIG)
     human_actions = [np.array([math.cos(t), math.sin(t)]) for t in np.linspace(0, 2 * np.pi, 16, endpoint=False)]
     human_actions.append(np.zeros(2))
     unfiltered_collisions = projected = guaranteed = 0
@@ -160,7 +160,7 @@ def test_filtered_step_never_collides_whatever_the_human_does(horizon):
             core.reset(scenario, 0.05, 0.05)
             core.step(human, action)
             assert not core.collision, (scenario, action, human)
-            assert core.min_clearance >= shield.settings.margin - 0.5 * CONFIG.a_max[0] * CONFIG.dt**2 - 1e-6
+            assert core.min_clearance >= shield.config.margin - 0.5 * CONFIG.a_max[0] * CONFIG.dt**2 - 1e-6
             guaranteed += 1
     assert unfiltered_collisions > 100  # the proposals do collide: the test can fail
     assert projected > 25 and guaranteed > 1000
@@ -176,7 +176,7 @@ def test_band_row_keeps_the_payload_length():
     )
     core.reset(scenario, 0.05, 0.05)
     obs = core.observations()[1]
-    shield = SafetyFilter(None, CONFIG, SafetyFilterConfig(band_fraction=0.1))
+    shield = SafetyFilter(None, SafetyFilterConfig(band_fraction=0.1), CONFIG)
     bound = 0.1 * CONFIG.drop_distance
     # Full acceleration away from the human would stretch the payload by 0.125 m > bound in one step.
     assert 0.5 * CONFIG.a_max[1] * CONFIG.dt**2 > bound
@@ -203,7 +203,7 @@ def test_wrapper_counts_and_rejects_bad_input():
             self.resets += 1
 
     inner = Constant()
-    shield = SafetyFilter(inner, CONFIG)
+    shield = SafetyFilter(inner, task=CONFIG)
     assert shield.meta["name"] == "constant" and shield.meta["safety_filter"]["margin"] == 0.03
     core = PayloadCore(CONFIG)
     core.reset(
@@ -217,7 +217,7 @@ def test_wrapper_counts_and_rejects_bad_input():
     with pytest.raises(ValueError, match="obs must have"):
         shield.filter(np.zeros(5), np.zeros(2))
     with pytest.raises(ValueError, match="wrapped controller"):
-        SafetyFilter(None, CONFIG).act(core.observations()[1])
+        SafetyFilter(None, task=CONFIG).act(core.observations()[1])
 
 
 def _swing_into_obstacle(env):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hrc_env import (
-    CostWeights,
+    CostConfig,
     RewardConfig,
     Scenario,
     ScenarioSampler,
@@ -57,8 +57,8 @@ def test_bad_config_names_the_field(kwargs, field):
 @pytest.mark.parametrize(
     ("cls", "kwargs", "field"),
     [
-        (CostWeights, {"lambda_a": 0.0}, "lambda_a"),
-        (CostWeights, {"lambda_s": float("nan")}, "lambda_s"),
+        (CostConfig, {"lambda_a": 0.0}, "lambda_a"),
+        (CostConfig, {"lambda_s": float("nan")}, "lambda_s"),
         (RewardConfig, {"band_penalty": -1.0}, "band_penalty"),
         (RewardConfig, {"collision_penalty": float("nan")}, "collision_penalty"),
     ],

@@ -215,3 +215,10 @@ def test_geometry_policy_is_equivariant_in_its_features_and_deploys_with_its_mar
     ts = load_controller(export_torchscript(load_policy(path), tmp_path / "g.ts"))
     np.testing.assert_allclose(ts.act_batch(obs.numpy()), reference.numpy(), atol=1e-5)
     np.testing.assert_allclose(ts.act(obs[0].numpy()), reference[0].numpy(), atol=1e-5)
+
+
+def test_the_torchscript_literal_slice_is_the_partner_position():
+    # segment_features indexes obs[..., 4:6] literally (TorchScript compiles no slice constants)
+    from hrc_env.observation import PARTNER_POSITION
+
+    assert slice(4, 6) == PARTNER_POSITION

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from hrc_env.observation import PARTNER_POSITION
 from hrc_env.registration import ENV_ID
 from training.deploy.base import DeployedPolicy, check_meta, squash
 
@@ -46,7 +47,7 @@ ACTIVATIONS: dict[str, Callable[[np.ndarray], Any]] = {
 
 def segment_features(obs: np.ndarray, n_obstacles: int) -> np.ndarray:
     """Numpy twin of :func:`training.policy.segment_features` for ``(obs_dim,)`` or ``(B, obs_dim)``."""
-    p = obs[..., None, 4:6]
+    p = obs[..., None, PARTNER_POSITION]
     first = obs.shape[-1] - 4 * n_obstacles - 3
     slots = obs[..., first : first + 4 * n_obstacles].reshape(*obs.shape[:-1], n_obstacles, 4)
     centre, radius, present = slots[..., :2], slots[..., 2], slots[..., 3]

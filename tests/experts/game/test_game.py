@@ -17,11 +17,11 @@ from scipy.optimize import brentq
 from experts import GameSolution, build_game, solve_game
 from experts.game import game_solver
 from experts.game.oracles import unilateral_deviation, weighted_nlp
-from experts.mcp import MCPStatus, RowKind, SolverOptions
+from experts.mcp import MCPStatus, RowKind, SolverConfig
 from hrc_env import dynamics
 from hrc_env.scenarios import paper_scenario, random_scenario
 
-OPTIONS = SolverOptions(codegen=False, tol=1e-9)
+OPTIONS = SolverConfig(codegen=False, tol=1e-9)
 """Interpreted kernels (no gcc compilation in the default test run) and a tolerance tightened from the 1e-6
 default: the KKT system is ill-conditioned (slack weight λ_s = 1e3), so a 1e-6 natural residual leaves the
 plan ~3e-5 m from the exact equilibrium, more than the oracles' 1e-5 m."""
@@ -47,7 +47,7 @@ def _instance(seed: int, n_obstacles: int | None = None) -> dict:
 
 
 def _solve(inst: dict, *, beta: float | None = None, **kwargs: object) -> GameSolution:
-    kwargs = {"max_obstacles": SLOTS, "options": OPTIONS, **kwargs}
+    kwargs = {"max_obstacles": SLOTS, "solver": OPTIONS, **kwargs}
     return solve_game(inst["x0"], inst["targets"], inst["obstacles"], inst["alpha"], beta, **kwargs)
 
 
@@ -216,7 +216,7 @@ def test_oracle_unilateral_deviation_with_beta_different_from_alpha(seed: int) -
 
 def test_oracle_unilateral_deviation_on_the_paper_obstacle_scenario() -> None:
     scenario = paper_scenario(2)
-    sol = solve_game(scenario.initial_state(), scenario.targets(3.0), scenario.obstacles, 0.1, 0.05, options=OPTIONS)
+    sol = solve_game(scenario.initial_state(), scenario.targets(3.0), scenario.obstacles, 0.1, 0.05, solver=OPTIONS)
     _assert_kkt(sol)
     for player in (1, 2):
         dev = unilateral_deviation(sol.structure, sol.z, sol.parameters, player)
@@ -263,7 +263,7 @@ def test_analytic_one_step_game_with_the_band_active(alpha: float) -> None:
     x0 = np.array([[0.0, 0.0, 0.0, 0.0], [*(d * u), 0.0, 0.0]])
     targets = np.stack([-T * u, (d + T) * u])
     sol = solve_game(
-        x0, targets, np.zeros((0, 3)), alpha, horizon=1, dt=dt, lambda_a=lam_a, lambda_s=lam_s, options=OPTIONS
+        x0, targets, np.zeros((0, 3)), alpha, horizon=1, dt=dt, lambda_a=lam_a, lambda_s=lam_s, solver=OPTIONS
     )
     _assert_kkt(sol)
     ref = _one_step_band_game(alpha, T, c, lam_a, lam_s, d, eps)
@@ -299,7 +299,7 @@ def test_analytic_one_step_game_unconstrained_translation() -> None:
     x0 = np.array([[1.0, 2.0, 0.3, -0.2], [4.0, 2.0, 0.3, -0.2]])
     shift = np.array([2.0, -1.0])
     targets = x0[:, :2] + shift
-    sol = solve_game(x0, targets, np.zeros((0, 3)), 0.3, horizon=1, dt=dt, lambda_a=lam_a, options=OPTIONS)
+    sol = solve_game(x0, targets, np.zeros((0, 3)), 0.3, horizon=1, dt=dt, lambda_a=lam_a, solver=OPTIONS)
     _assert_kkt(sol)
     e = x0[:, :2] + dt * x0[:, 2:] - targets
     np.testing.assert_allclose(sol.accelerations[:, 0], -c * e / (c * c + lam_a), atol=1e-9)
@@ -325,9 +325,9 @@ def test_warm_start_from_a_solution_and_shift() -> None:
     F = s.residual_vector(shifted, p_next)
     np.testing.assert_allclose(F[s.problem.row_kind == RowKind.EQUALITY], 0.0, atol=1e-10)  # dynamics-consistent
     np.testing.assert_array_equal(s.trajectories(shifted, p_next)["positions"][:, 1:-1], cold.positions[:, 2:])
-    warm = solve_game(x1, inst["targets"], inst["obstacles"], inst["alpha"], max_obstacles=SLOTS, options=OPTIONS,
+    warm = solve_game(x1, inst["targets"], inst["obstacles"], inst["alpha"], max_obstacles=SLOTS, solver=OPTIONS,
                       warm_start=shifted)  # fmt: skip
-    fresh = solve_game(x1, inst["targets"], inst["obstacles"], inst["alpha"], max_obstacles=SLOTS, options=OPTIONS)
+    fresh = solve_game(x1, inst["targets"], inst["obstacles"], inst["alpha"], max_obstacles=SLOTS, solver=OPTIONS)
     _assert_kkt(warm)
     assert warm.iterations < fresh.iterations
     np.testing.assert_allclose(warm.positions, fresh.positions, atol=1e-5)
@@ -350,7 +350,7 @@ def test_same_structure_reuses_the_compiled_problem_and_solver() -> None:
 def test_padding_obstacle_slots_does_not_change_the_equilibrium() -> None:
     inst = _instance(8, n_obstacles=1)
     padded = _solve(inst)
-    exact = solve_game(inst["x0"], inst["targets"], inst["obstacles"], inst["alpha"], options=OPTIONS)
+    exact = solve_game(inst["x0"], inst["targets"], inst["obstacles"], inst["alpha"], solver=OPTIONS)
     _assert_kkt(padded)
     _assert_kkt(exact)
     assert exact.structure.n_obstacles == 1 and padded.structure.n_obstacles == SLOTS
@@ -416,6 +416,6 @@ def test_default_options_compile_the_solver_and_solve_the_paper_scenarios() -> N
 
 
 def test_warm_start_from_another_structure_is_rejected() -> None:
-    sol = solve_game(GOOD["x0"], GOOD["targets"], GOOD["obstacles"], 0.3, horizon=2, options=OPTIONS)
+    sol = solve_game(GOOD["x0"], GOOD["targets"], GOOD["obstacles"], 0.3, horizon=2, solver=OPTIONS)
     with pytest.raises(ValueError, match="warm_start"):
-        solve_game(GOOD["x0"], GOOD["targets"], GOOD["obstacles"], 0.3, horizon=3, warm_start=sol, options=OPTIONS)
+        solve_game(GOOD["x0"], GOOD["targets"], GOOD["obstacles"], 0.3, horizon=3, warm_start=sol, solver=OPTIONS)

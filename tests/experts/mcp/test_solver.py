@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
 
-from experts.mcp import MCPProblem, MCPResult, MCPSolver, MCPStatus, RowKind, SolverOptions
+from experts.mcp import MCPProblem, MCPResult, MCPSolver, MCPStatus, RowKind, SolverConfig
 
 TOL = 1e-6
-FAST = SolverOptions(codegen=False)  # interpreted kernels: build in milliseconds, same arithmetic
+FAST = SolverConfig(codegen=False)  # interpreted kernels: build in milliseconds, same arithmetic
 METHODS = ("semismooth", "interior", "auto")
 
 
@@ -121,7 +121,7 @@ def test_constructed_lcp_recovers_known_solution(kind: str, n_degenerate: int, m
         M = rng.uniform(-1.0, 1.0, (n, n))
         np.fill_diagonal(M, np.abs(M).sum(axis=1) + 0.5)
     q, z_star = constructed_lcp(rng, M, n_degenerate)
-    result = MCPSolver(lcp(M), SolverOptions(codegen=False, method=method)).solve(q)
+    result = MCPSolver(lcp(M), SolverConfig(codegen=False, method=method)).solve(q)
     assert_solution(result)
     np.testing.assert_allclose(result.z, z_star, atol=1e-5)
     assert np.all(result.z >= 0.0)  # projected into the box on exit
@@ -138,7 +138,7 @@ def test_fully_degenerate_lcp() -> None:
 # ----------------------------------------------------------------------------------------- nonlinear
 @pytest.mark.parametrize("method", METHODS)
 def test_kojima_shindo_reaches_one_of_its_two_solutions(method: str) -> None:
-    solver = MCPSolver(ncp(kojima_shindo), SolverOptions(codegen=False, method=method))
+    solver = MCPSolver(ncp(kojima_shindo), SolverConfig(codegen=False, method=method))
     solutions = [np.array([1.0, 0.0, 3.0, 0.0]), np.array([math.sqrt(6) / 2, 0.0, 0.0, 0.5])]
     for z0 in (np.zeros(4), np.ones(4), np.array([1.0, 0.0, 3.0, 0.0]) + 0.1):
         result = solver.solve([0.0], z0=z0)
@@ -148,7 +148,7 @@ def test_kojima_shindo_reaches_one_of_its_two_solutions(method: str) -> None:
 
 @pytest.mark.parametrize("method", METHODS)
 def test_josephy_known_solution(method: str) -> None:
-    result = MCPSolver(ncp(josephy), SolverOptions(codegen=False, method=method)).solve([0.0], z0=np.ones(4))
+    result = MCPSolver(ncp(josephy), SolverConfig(codegen=False, method=method)).solve([0.0], z0=np.ones(4))
     assert_solution(result)
     # (1, 0, 3, 0) also solves it (F = (0, 31, 0, 4)); the interior point's central path reaches that one.
     expected = [1.0, 0.0, 3.0, 0.0] if method == "interior" else [math.sqrt(6) / 2, 0.0, 0.0, 0.5]
@@ -168,7 +168,7 @@ def test_equality_qp_kkt_matches_linear_algebra() -> None:
     problem = MCPProblem(z=ca.vertcat(x, nu), p=p, F=F, lower=np.full(n + m, -np.inf),
                          upper=np.full(n + m, np.inf), row_kind=kinds, n_primal=n)  # fmt: skip
     cv, bv = rng.normal(size=n), rng.normal(size=m)
-    result = MCPSolver(problem, SolverOptions(codegen=False, method="semismooth")).solve(np.r_[cv, bv])
+    result = MCPSolver(problem, SolverConfig(codegen=False, method="semismooth")).solve(np.r_[cv, bv])
     kkt = np.block([[Q, -A.T], [A, np.zeros((m, m))]])
     expected = np.linalg.solve(kkt, np.r_[-cv, bv])
     assert_solution(result)
@@ -185,7 +185,7 @@ def test_two_sided_and_one_sided_boxes_match_bounded_least_squares(method: str) 
     A = rng.normal(size=(m, n))
     lower = np.array([-0.2, -np.inf, 0.0, -0.1, -np.inf, -0.3, 0.0, -np.inf])
     upper = np.array([0.2, 0.1, np.inf, 0.1, np.inf, 0.3, 0.05, -0.05])  # two-sided, upper-only, lower-only
-    solver = MCPSolver(box_qp(A, lower, upper), SolverOptions(codegen=False, method=method))
+    solver = MCPSolver(box_qp(A, lower, upper), SolverConfig(codegen=False, method=method))
     for _ in range(3):
         y = 3.0 * rng.normal(size=m)
         result = solver.solve(y)
@@ -199,7 +199,7 @@ def test_two_sided_and_one_sided_boxes_match_bounded_least_squares(method: str) 
 @pytest.mark.parametrize("method", METHODS)
 def test_fixed_variable(method: str) -> None:
     A = np.eye(2)
-    options = SolverOptions(codegen=False, method=method)
+    options = SolverConfig(codegen=False, method=method)
     result = MCPSolver(box_qp(A, np.array([0.5, -1.0]), np.array([0.5, 1.0])), options).solve([3.0, 0.2])
     assert_solution(result)
     np.testing.assert_allclose(result.z, [0.5, 0.2], atol=1e-9 if method == "semismooth" else 1e-6)
@@ -238,7 +238,7 @@ def test_parametric_resolve_reuses_the_build() -> None:
 # ----------------------------------------------------------------------------------------- failures
 def test_infeasible_lcp_returns_a_status() -> None:
     """``z ≥ 0, −z − 1 ≥ 0`` has no solution."""
-    result = MCPSolver(lcp(-np.eye(2)), SolverOptions(codegen=False, max_iter=50)).solve([-1.0, -1.0])
+    result = MCPSolver(lcp(-np.eye(2)), SolverConfig(codegen=False, max_iter=50)).solve([-1.0, -1.0])
     assert not result.converged
     assert result.status in (MCPStatus.LINE_SEARCH_FAILED, MCPStatus.STALLED, MCPStatus.MAX_ITERATIONS)
     assert result.residual > 1e-3 and result.feasibility > 1e-3
@@ -279,7 +279,7 @@ def test_bad_arguments_raise_value_error_naming_them() -> None:
 )  # fmt: skip
 def test_invalid_options(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=field):
-        SolverOptions(**{field: value})  # type: ignore[arg-type]
+        SolverConfig(**{field: value})  # type: ignore[arg-type]
 
 
 def test_problem_validation() -> None:
@@ -301,7 +301,7 @@ def test_problem_validation() -> None:
 # ----------------------------------------------------------------------------------------- codegen
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
 def test_compiled_kernels_are_cached_and_agree(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    options = SolverOptions(codegen=True, cache_dir=str(tmp_path))
+    options = SolverConfig(codegen=True, cache_dir=str(tmp_path))
     compiled = MCPSolver(ncp(josephy), options)
     assert compiled.compiled
     libraries = sorted(tmp_path.glob("*.so"))
@@ -325,13 +325,13 @@ def test_interior_point_on_equality_qp_needs_no_bounds() -> None:
     problem = MCPProblem(z=x, p=c, F=ca.mtimes(ca.DM(Q), x) + c, lower=np.full(n, -np.inf),
                          upper=np.full(n, np.inf), row_kind=np.zeros(n, dtype=int), n_primal=n)  # fmt: skip
     cv = rng.normal(size=n)
-    result = MCPSolver(problem, SolverOptions(codegen=False, method="interior", ip_proximal=0.0)).solve(cv)
+    result = MCPSolver(problem, SolverConfig(codegen=False, method="interior", ip_proximal=0.0)).solve(cv)
     assert_solution(result)
     np.testing.assert_allclose(result.z, np.linalg.solve(Q, -cv), atol=1e-9)
 
 
 def test_interior_point_is_deterministic_and_ignores_the_warm_flag() -> None:
-    solver = MCPSolver(ncp(kojima_shindo), SolverOptions(codegen=False, method="interior"))
+    solver = MCPSolver(ncp(kojima_shindo), SolverConfig(codegen=False, method="interior"))
     a = solver.solve([0.0], z0=np.ones(4), warm=True)
     b = solver.solve([0.0], z0=np.ones(4), warm=False)
     assert_solution(a)
@@ -339,14 +339,14 @@ def test_interior_point_is_deterministic_and_ignores_the_warm_flag() -> None:
 
 
 def test_auto_infeasible_problem_returns_a_status_within_the_iteration_budget() -> None:
-    options = SolverOptions(codegen=False, max_iter=60, ip_max_iter=20, stall_iter=5)
+    options = SolverConfig(codegen=False, max_iter=60, ip_max_iter=20, stall_iter=5)
     result = MCPSolver(lcp(-np.eye(2)), options).solve([-1.0, -1.0])
     assert not result.converged and result.residual > 1e-3
     assert 20 < result.iterations <= 61  # several phases ran, within the total budget (+1 for a polish)
 
 
 # ----------------------------------------------------------------------------------------- the game
-GAME_OPTIONS = SolverOptions(codegen=False)
+GAME_OPTIONS = SolverConfig(codegen=False)
 
 
 def _cold_game(index: int) -> tuple[object, np.ndarray]:
@@ -366,7 +366,7 @@ def game_solvers() -> dict[str, MCPSolver]:
     from experts.game.structure import build_game
 
     problem = build_game(10, 3, 10).problem
-    return {method: MCPSolver(problem, SolverOptions(codegen=False, method=method)) for method in METHODS}
+    return {method: MCPSolver(problem, SolverConfig(codegen=False, method=method)) for method in METHODS}
 
 
 @pytest.mark.parametrize(
@@ -404,7 +404,7 @@ def test_capped_warm_semismooth_hands_over_to_the_interior_point(game_solvers: d
     structure, p = _cold_game(3)  # semismooth Newton fails from this guess (see above)
     z0 = structure.initial_guess(p)  # type: ignore[attr-defined]
     problem = structure.problem  # type: ignore[attr-defined]
-    capped = MCPSolver(problem, SolverOptions(codegen=False, warm_semismooth_iter=2)).solve(p, z0, warm=True)
+    capped = MCPSolver(problem, SolverConfig(codegen=False, warm_semismooth_iter=2)).solve(p, z0, warm=True)
     assert_solution(capped)
     interior = game_solvers["interior"].solve(p, z0)
     assert_solution(interior)
@@ -418,7 +418,7 @@ def test_cold_semismooth_iter_zero_starts_with_the_interior_point(game_solvers: 
     structure, p = _cold_game(1)
     z0 = structure.initial_guess(p)  # type: ignore[attr-defined]
     problem = structure.problem  # type: ignore[attr-defined]
-    direct = MCPSolver(problem, SolverOptions(codegen=False, cold_semismooth_iter=0)).solve(p, z0, warm=False)
+    direct = MCPSolver(problem, SolverConfig(codegen=False, cold_semismooth_iter=0)).solve(p, z0, warm=False)
     interior = game_solvers["interior"].solve(p, z0)
     assert_solution(direct)
     assert direct.iterations == interior.iterations
