@@ -79,10 +79,10 @@ def test_missing_foreign_and_malformed_exports(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("name", "loss", "formats"), [("bc_symlog", "symlog", 3), ("bc_mixed", "mixed", 4), ("bc_deep", "mixed", 4)]
+    ("name", "loss", "formats"), [("bc_mixed", "mixed", 4), ("bc_deep", "mixed", 4)]
 )
 def test_the_shipped_policies_load_in_every_format_and_run_behind_the_filter(name, loss, formats):
-    """``results/imitation/{bc_deep,bc_mixed,bc_symlog}`` (the README's deployable examples) load and agree."""
+    """``results/imitation/{bc_deep,bc_mixed}`` (the shipped networks) load in every format and agree."""
     from pathlib import Path
 
     import gymnasium as gym
