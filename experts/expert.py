@@ -1,4 +1,4 @@
-"""The receding-horizon GNE expert (SPEC §3): solve the game from the measured state, apply the first input.
+"""The receding-horizon GNE expert (``docs/formulation.md`` §3): solve from the measured state, apply the first input.
 
 Every step the expert rebuilds the physical situation from an observation (or the env state), solves the
 non-normalized GNE (:func:`experts.game.solve.solve_game`) warm-started from the previous solution shifted by one

@@ -55,15 +55,15 @@ def as_pair(name: str, value: float | tuple[float, float]) -> tuple[float, float
 
 @dataclass(frozen=True)
 class CostConfig:
-    """Weights of the players' objectives (SPEC §1).
+    """Weights of the players' objectives (docs/formulation.md §1).
 
     ``J_i = Σ_k ‖x_i(k) − x_i,f‖² + λ_a Σ_k ‖a_i(k)‖²`` and the robot adds ``λ_s Σ_k s(k)²``.
     """
 
     lambda_a: float = 0.1
-    """Acceleration weight λ_a [1/(m/s²)² relative to 1/m²]; the project default 0.1 (SPEC §1)."""
+    """Acceleration weight λ_a [1/(m/s²)² relative to 1/m²]; the project default 0.1 (docs/formulation.md §1)."""
     lambda_s: float = 1e3
-    """Slack weight λ_s of the robot [1/m⁴]; the project default 1e3 (SPEC §1)."""
+    """Slack weight λ_s of the robot [1/m⁴]; the project default 1e3 (docs/formulation.md §1)."""
 
     def __post_init__(self) -> None:
         check_positive("lambda_a", self.lambda_a)
@@ -91,7 +91,7 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class TaskConfig:
-    """Physical and episode parameters of the payload task (SPEC §1 and §4, paper Table I)."""
+    """Physical and episode parameters of the payload task (docs/formulation.md §1 and §4, paper Table I)."""
 
     dt: float = 0.1
     """Sampling period [s]."""

@@ -1,4 +1,4 @@
-"""The one model of the task: dynamics, limits and shared constraints (SPEC §1).
+"""The one model of the task: dynamics, limits and shared constraints (docs/formulation.md §1).
 
 Every function here is written once and evaluates on numpy arrays *and* on CasADi symbols, so the
 environment and the game (``experts.game.structure``) use exactly the same equations; ``tests/hrc_env`` checks

@@ -86,7 +86,7 @@ class GoalSeekingHuman(HumanModel):
 
 @dataclass
 class VirtualTargetHuman(HumanModel):
-    """The paper's scenario-3 human (SPEC §4): follows a virtual target, with acceleration noise.
+    """The paper's scenario-3 human (docs/formulation.md §4): follows a virtual target, with acceleration noise.
 
     The virtual target sits at ``x_f + offset_fraction·‖x_f − x‖·(cos θ, sin θ)`` and so converges to the
     target ``x_f`` as the human arrives; the human tracks it with :func:`track` (pursuit guidance plus speed

@@ -1,4 +1,4 @@
-"""Episode trajectories and the paper's run metrics (SPEC §4), computed from the trajectory alone.
+"""Episode trajectories and the paper's run metrics (docs/formulation.md §4), computed from the trajectory alone.
 
 The environment fills a :class:`Trajectory` while it runs and reports :func:`episode_metrics` at the end of
 an episode; the reproduction recomputes the same numbers from stored trajectories with the same function.
@@ -92,7 +92,7 @@ class Trajectory:
 def episode_metrics(
     trajectory: Trajectory, goal_tolerance: float = 0.05, drop_distance: float | None = None
 ) -> dict[str, float]:
-    """The run metrics of SPEC §4 and a few more, from a trajectory.
+    """The run metrics of docs/formulation.md §4 and a few more, from a trajectory.
 
     Time averages run over the ``T`` states after each step (``k = 1..T``), so the measured initial state
     does not dilute them; accelerations are averaged over the ``T`` applied inputs.

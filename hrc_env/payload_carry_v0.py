@@ -3,13 +3,13 @@
 Use ``parallel_env(**kwargs)`` (native parallel API), ``env(**kwargs)`` (AEC, through PettingZoo's
 conversion, with the order-enforcing wrapper) or ``raw_env(**kwargs)`` (the AEC env without wrappers).
 
-Each agent is a planar double integrator (SPEC §1). Agents: ``"human"`` and ``"robot"``.
+Each agent is a planar double integrator (docs/formulation.md §1). Agents: ``"human"`` and ``"robot"``.
 
 ## Action Space
 ``Box(-1, 1, (2,), float32)`` per agent: a normalized acceleration ``u``; the applied acceleration is
-``a = a_max · u``. A ``u`` outside the unit disc is projected radially onto it (so ``‖a‖ ≤ a_max``, the disc of
-SPEC §1). NaN or infinite actions raise ``ValueError``. Speeds above ``v_max`` after a step are scaled back to
-``v_max``.
+``a = a_max · u``. A ``u`` outside the unit disc is projected radially onto it (so ``‖a‖ ≤ a_max``, the disc
+of ``docs/formulation.md`` §1). NaN or infinite actions raise ``ValueError``. Speeds above ``v_max`` after a
+step are scaled back to ``v_max``.
 
 ## Observation Space
 ``Box(float32, (16 + 4K,))`` per agent; K = ``config.max_obstacles`` (default 3, so 28 entries). The table
@@ -20,10 +20,10 @@ left. ``state()`` / ``state_space`` give the global state (absolute positions, v
 slots, α, β, time left), and ``unwrapped.situation()`` the exact float64 situation an expert solves from.
 
 ## Rewards
-Per player, the negative stage cost of its SPEC §1 objective at the step, ``−‖x_i(k+1) − x_i,f‖² −
-λ_a‖a_i(k)‖²``; the robot also pays ``λ_s s²`` with ``s`` the least slack that puts the payload on the band.
-Both players then lose ``band_penalty`` (default 1.0) on every step with ``|‖x_1 − x_2‖ − d| > ε``,
-``collision_penalty`` (default 100) on a step the payload penetrates an obstacle and ``drop_penalty``
+Per player, the negative stage cost of its objective (``docs/formulation.md`` §1) at the step,
+``−‖x_i(k+1) − x_i,f‖² − λ_a‖a_i(k)‖²``; the robot also pays ``λ_s s²`` with ``s`` the least slack that puts
+the payload on the band. Both players then lose ``band_penalty`` (default 1.0) on every step with
+``|‖x_1 − x_2‖ − d| > ε``, ``collision_penalty`` (default 100) on a step the payload penetrates an obstacle and ``drop_penalty``
 (default 100) on a step it is dropped. Weights and penalties come from ``TaskConfig.cost`` and
 ``TaskConfig.reward`` (defaults λ_a = 0.1, λ_s = 1e3).
 
@@ -35,8 +35,8 @@ Both players then lose ``band_penalty`` (default 1.0) on every step with ``|‖x
 * Truncated: after ``min(T_f / dt, max_cycles)`` steps (default 100).
 
 ``infos[agent]`` carry ``distance_error`` [m], ``min_clearance`` [m] (exact, ``inf`` without obstacles),
-``collision``, ``dropped``, ``success`` and the step ``t``; at the end of an episode also ``episode``, the SPEC
-§4 metrics of the run (:func:`hrc_env.metrics.episode_metrics`).
+``collision``, ``dropped``, ``success`` and the step ``t``; at the end of an episode also ``episode``, the
+metrics of the run (``docs/formulation.md`` §4, :func:`hrc_env.metrics.episode_metrics`).
 
 ## Arguments
 * ``scenario``: a :class:`~hrc_env.scenarios.Scenario`, a paper scenario number (1, 2, 3), a sampler

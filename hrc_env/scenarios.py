@@ -1,4 +1,4 @@
-"""Scenarios: initial states, targets and obstacles of one episode (SPEC §4).
+"""Scenarios: initial states, targets and obstacles of one episode (docs/formulation.md §4).
 
 A :class:`Scenario` is a frozen value. It knows the human target and the final payload heading; the robot
 target follows from them and the payload length. :func:`paper_scenario` gives the paper's three scenarios
@@ -131,7 +131,7 @@ class Scenario:
 
 
 def paper_scenario(number: int, *, payload_length: float = 3.0) -> Scenario:
-    """The paper's scenarios (SPEC §4, Table II): 1 without, 2 and 3 with the obstacle.
+    """The paper's scenarios (docs/formulation.md §4, Table II): 1 without, 2 and 3 with the obstacle.
 
     The robot starts at the human's start ``+ d·(cos 225°, sin 225°)``, the payload ends heading 90°, and both
     players start at rest. Scenarios 2 and 3 share the same geometry; they differ in the human's strategy,

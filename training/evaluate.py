@@ -14,8 +14,8 @@ unfiltered one.
 ``--baseline`` adds :class:`experts.baselines.FormationRobot` (keeps the payload length, knows nothing about
 obstacles): the control that shows what the filter does on its own.
 
-``--scenario3`` also runs the paper's scenario-3 Monte-Carlo table (SPEC §4: the noisy virtual-target human,
-one row per α) with each policy in place of the expert.
+``--scenario3`` also runs the paper's scenario-3 Monte-Carlo table (``docs/formulation.md`` §4: the noisy
+virtual-target human, one row per α) with each policy in place of the expert.
 
 Episodes run through :func:`experts.experiment.runner.run_jobs`: parallel, resumable (one file per shard in the output
 directory), and the same whatever the worker count.

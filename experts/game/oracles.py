@@ -1,4 +1,4 @@
-r"""IPOPT references for the game of :mod:`experts.game.structure` (SPEC §2, the two oracles).
+r"""IPOPT references for the game of :mod:`experts.game.structure` (docs/formulation.md §2, the two oracles).
 
 **Weighted-sum NLP** (valid when one weight α applies to every shared row, β = α). The costs are separable
 (``J_i`` depends on ``z_i`` only), so dividing player i's stationarity by its weight ``c_1 = α``,

@@ -146,7 +146,8 @@ def solve_game(
         lambda_a=lambda_a, lambda_s=lambda_s, v_max=v_max, a_max=a_max, weights=weights,
     )  # fmt: skip
     z0 = _warm_start(warm_start, structure)
-    result = game_solver(structure.key, solver).solve(p, structure.initial_guess(p) if z0 is None else z0, warm=z0 is not None)
+    start = structure.initial_guess(p) if z0 is None else z0
+    result = game_solver(structure.key, solver).solve(p, start, warm=z0 is not None)
     z = result.z
     return GameSolution(
         **structure.trajectories(z, p),

@@ -1,4 +1,4 @@
-r"""The two-player non-normalized GNE of the payload task as a parametric MCP (SPEC §1–2).
+r"""The two-player non-normalized GNE of the payload task as a parametric MCP (docs/formulation.md §1–2).
 
 Players ``i = 1`` (human) and ``i = 2`` (robot) plan over ``N`` steps from the measured state at ``k = 0``
 (a parameter, not a decision). Player ``i`` decides ``z_i = {x_i(k), v_i(k)}_{k=1..N} ∪ {a_i(k)}_{k=0..N−1}``;
@@ -33,7 +33,7 @@ is local, checked by the unilateral-deviation oracle in :mod:`experts.game.oracl
 Scaling (it changes only the multipliers, never the equilibrium): the dynamics rows are divided by ``dt``
 (units m/s and m/s²); the band rows by ``2d`` and an obstacle's rows by ``2r`` (so ``(‖Δ‖² − ρ²)/(2ρ) ≈
 ‖Δ‖ − ρ`` near the boundary, in metres); the speed and acceleration discs by ``2·v_max,i`` and
-``2·a_max,i``. The slack stays in m² as in SPEC §1. Absent obstacle slots (mask 0) become the constant
+``2·a_max,i``. The slack stays in m² as in docs/formulation.md §1. Absent obstacle slots (mask 0) become the constant
 row ``1 ≥ 0``, so their multipliers are 0.
 
 The structure depends only on ``(N, K, n_p)`` and is built once (:func:`build_game`, cached); the state,

@@ -11,8 +11,8 @@ Parts (``--parts``, default ``1 2 3``; ``all`` adds the studies beyond the paper
 * ``responsibility``: β fixed while α varies, and α fixed while β varies (``--fixed``).
 * ``sensitivity``: the human noise std scaled by ``--noise-scales``.
 
-Every episode is a job of :func:`experts.experiment.runner.run_jobs` stored in ``<out>/store`` as soon as it finishes, so
-an interrupted reproduction resumes where it stopped; ``manifest.json`` records the code version, the
+Every episode is a job of :func:`experts.experiment.runner.run_jobs` stored in ``<out>/store`` as soon as it
+finishes, so an interrupted reproduction resumes where it stopped; ``manifest.json`` records the code version, the
 settings and the wall time of each part.
 """
 
@@ -53,10 +53,10 @@ PAPER_TABLE = {
     "robot_effort": (3.761, 3.766, 3.977, 4.072),
     "robot_effort_std": (3.72, 3.711, 3.86, 3.91),
 }
-"""The paper's Monte-Carlo table (scenario 3, 200 runs per α in ``PAPER_ALPHAS``), SPEC §4."""
+"""The paper's Monte-Carlo table (scenario 3, 200 runs per α in ``PAPER_ALPHAS``), docs/formulation.md §4."""
 AUTHORS_CODE = {"kept": (83.0, 83.0, 82.5, 80.0), "collision_free": (46.0, 44.0, 37.0, 29.5),
                 "robot_effort": (3.73, 3.64, 3.39, 3.29)}  # fmt: skip
-"""The authors' published per-run results (β = 0.05, 200 runs per α), SPEC §4."""
+"""The authors' published per-run results (β = 0.05, 200 runs per α), docs/formulation.md §4."""
 
 
 @dataclass(frozen=True)
