@@ -20,12 +20,12 @@ left. ``state()`` / ``state_space`` give the global state (absolute positions, v
 slots, α, β, time left), and ``unwrapped.situation()`` the exact float64 situation an expert solves from.
 
 ## Rewards
-Per player, the negative stage cost of its objective (``docs/formulation.md`` §1) at the step,
-``−‖x_i(k+1) − x_i,f‖² − λ_a‖a_i(k)‖²``; the robot also pays ``λ_s s²`` with ``s`` the least slack that puts
-the payload on the band. Both players then lose ``band_penalty`` (default 1.0) on every step with
-``|‖x_1 − x_2‖ − d| > ε``, ``collision_penalty`` (default 100) on a step the payload penetrates an obstacle and ``drop_penalty``
-(default 100) on a step it is dropped. Weights and penalties come from ``TaskConfig.cost`` and
-``TaskConfig.reward`` (defaults λ_a = 0.1, λ_s = 1e3).
+Per player, the negative stage cost of its objective (``docs/formulation.md`` §1) at the step, ``−‖x_i(k+1) −
+x_i,f‖² − λ_a‖a_i(k)‖²``; the robot also pays ``λ_s s²`` with ``s`` the least slack that puts the payload on the
+band. Both players then lose ``band_penalty`` (default 1.0) on every step with ``|‖x_1 − x_2‖ − d| > ε``,
+``collision_penalty`` (default 100) on a step the payload penetrates an obstacle and ``drop_penalty`` (default
+100) on a step it is dropped. Weights and penalties come from ``TaskConfig.cost`` and ``TaskConfig.reward``
+(defaults λ_a = 0.1, λ_s = 1e3).
 
 ## Episode End
 * Terminated, success: both players are within ``goal_tolerance`` (0.05 m) of their targets.

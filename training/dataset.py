@@ -1,12 +1,12 @@
 """``hrc dataset``: expert demonstrations over randomised scenarios, as a Minari dataset.
 
 Generation is sharded: a shard is a fixed block of episode seeds and one job of
-:func:`experts.experiment.runner.run_jobs`, which runs shards in a process pool (default), serially, or on Ray, and stores each finished shard at once in
-its own file of a work directory. A killed run therefore resumes where it stopped, with no episode lost or
-generated twice; the same seeds give the same data whatever the backend or the worker count (episodes depend
-only on their seed, see :mod:`training.episodes`). When every shard is done the episodes are assembled, in
-seed order, into a Minari dataset (HDF5 storage) that ``minari.load_dataset(dataset_id)`` reads offline from
-``$MINARI_DATASETS_PATH`` (or ``~/.minari/datasets``).
+:func:`experts.experiment.runner.run_jobs`, which runs shards in a process pool (default), serially, or on Ray,
+and stores each finished shard at once in its own file of a work directory. A killed run therefore resumes where
+it stopped, with no episode lost or generated twice; the same seeds give the same data whatever the backend or the
+worker count (episodes depend only on their seed, see :mod:`training.episodes`). When every shard is done the
+episodes are assembled, in seed order, into a Minari dataset (HDF5 storage) that
+``minari.load_dataset(dataset_id)`` reads offline from ``$MINARI_DATASETS_PATH`` (or ``~/.minari/datasets``).
 
 Layout of one Minari episode of ``T`` steps: ``observations`` ``(T+1, n_obs)`` robot observations;
 ``actions`` ``(T, 2)`` the executed robot actions (the expert's); ``rewards``, ``terminations``,

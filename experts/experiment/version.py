@@ -23,8 +23,9 @@ PACKAGES = ("hrc_env", "experts", "training")
 
 
 def source_files(parts: Iterable[str]) -> list[Path]:
-    """The ``.py`` files of ``parts``: package folders (searched recursively) or single files, relative to
-    :data:`ROOT`, sorted within each part.
+    """The ``.py`` files of ``parts``, sorted within each part.
+
+    Each part is a package folder (searched recursively) or a single file, relative to :data:`ROOT`.
     """
     files: list[Path] = []
     for part in parts:
