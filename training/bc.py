@@ -10,33 +10,33 @@ an uninterrupted one would. All randomness (initial weights, split, batch order)
 
 from __future__ import annotations
 
-import argparse
 import csv
-import json
 import math
 import time
+import typing
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from tqdm.auto import tqdm
 
 from experts.experiment.version import code_label
-from training.data import LABEL_FILTERS, Demonstrations, load_demonstrations
+from training.data import LABEL_FILTERS, Demonstrations, LabelFilter
 from training.dataset import DEFAULT_DATASET_ID
 from training.deploy import save_deployment
-from training.policy import ACTIVATIONS, MLPPolicy, PolicyConfig, check_margin
+from training.policy import MLPPolicy, PolicyConfig, check_margin
 from training.symmetry import PlanarAugmentation
 
-LOSS_SPACES = ("action", "symlog", "mixed", "calibrated")
+LossSpace = Literal["action", "symlog", "mixed", "calibrated"]
+LOSS_SPACES: tuple[str, ...] = typing.get_args(LossSpace)
 """Where behaviour cloning takes its squared error (:attr:`BCConfig.loss_space`)."""
 
 
 @dataclass(frozen=True)
 class BCConfig:
-    """Behaviour-cloning hyper-parameters.
+    """Behaviour-cloning hyper-parameters; the defaults are the recipe of the shipped ``bc_mixed`` network.
 
     Attributes:
         epochs: Maximum epochs, in ``[1, 10⁵]``.
@@ -61,41 +61,41 @@ class BCConfig:
             training split; validation uses the same weights). The expert's labels are small almost everywhere
             (93 % have ‖a‖ < 0.2 on the 2000-episode data) and large exactly where it matters, near obstacles:
             unweighted, the rare large corrections are learnt at 25–77 % of their size. ``0`` is plain MSE.
-        loss_space: Where the squared error is taken, one of :data:`LOSS_SPACES`: ``"action"`` (plain MSE) or
-            ``"symlog"``, the radial log map :func:`symlog_actions` of prediction and label (DreamerV3's symlog
-            targets, made radial so the planar augmentation stays exact). Labels span 0.005 to 1: near the goal
-            the expert's actions are about 0.01 and plain MSE learns them as 0, so the robot stalls a few
-            centimetres short; in symlog space their relative error counts. Validation (early stopping, the best
-            checkpoint) uses the same space. ``"mixed"`` is the sum of both squared errors: the symlog map
+        loss_space: Where the squared error is taken, one of :data:`LOSS_SPACES`. ``"action"`` is plain MSE.
+            ``"symlog"`` takes it after the radial log map :func:`symlog_actions` of prediction and label
+            (DreamerV3's symlog targets, made radial so the planar augmentation stays exact): labels span 0.005
+            to 1, and near the goal the expert's actions are about 0.01, which plain MSE learns as 0, so the
+            robot stalls a few centimetres short. ``"mixed"`` (the default) is the sum of both: the symlog map
             compresses the large labels (for c = 0.02 its slope at ‖a‖ = 0.5 is 1/26 of its slope at 0), so on
-            its own it learns the rare large corrections near obstacles at about half their size; the plain term
-            keeps them (``results/imitation/evaluation.md``, session 4). ``"calibrated"`` is ``mixed`` with the
-            symlog term linearised at the prediction and its slope held fixed (stop-gradient):
-            ``‖p − a‖²·(1 + 1/(ln(1 + 1/c)·(c + ‖p‖))²)``. Its weight depends on the input only, so its minimiser
-            is the conditional mean of the labels, which ``symlog`` and ``mixed`` are not: the symlog map is
-            concave in ``‖a‖``, so where a label's size is uncertain given the observation they predict less
-            than its mean (``mixed`` networks under-react by 10–30 % on the training data, session 5).
+            its own it learns the rare large corrections near obstacles at about half their size, and the
+            plain term keeps them. ``"calibrated"`` is ``mixed`` with the symlog term linearised at the
+            prediction and its slope held fixed (stop-gradient),
+            ``‖p − a‖²·(1 + 1/(ln(1 + 1/c)·(c + ‖p‖))²)``: its weight depends on the input only, so its
+            minimiser is the conditional mean of the labels, which ``symlog`` and ``mixed`` are not (the
+            symlog map is concave in ``‖a‖``, so where a label's size is uncertain they predict less than its
+            mean). Validation (early stopping, the best checkpoint) uses the same space; the comparison of the
+            four is in ``results/imitation/evaluation.md``.
         loss_scale: The symlog scale ``c`` in ``(0, 1]``: actions well below ``c`` are amplified by about
             ``1 / (c·ln(1 + 1/c))``.
     """
 
-    epochs: int = 300
-    batch_size: int = 256
+    epochs: int = 600
+    batch_size: int = 512
     lr: float = 1e-3
     lr_patience: int = 10
     lr_factor: float = 0.5
     weight_decay: float = 0.0
     val_fraction: float = 0.1
-    patience: int = 30
+    patience: int = 60
     seed: int = 0
     device: str = "cpu"
-    label_filter: str = "no_unrecovered"
+    label_filter: LabelFilter = "no_unrecovered"
     tensorboard: bool = False
     augment: bool = True
     obstacle_margin: float = 0.0
     action_weight: float = 0.0
-    loss_space: str = "action"
-    loss_scale: float = 0.05
+    loss_space: LossSpace = "mixed"
+    loss_scale: float = 0.02
 
     def __post_init__(self) -> None:
         if self.loss_space not in LOSS_SPACES:
@@ -448,107 +448,36 @@ def _save_best(policy: MLPPolicy, state: dict[str, torch.Tensor], out: Path, mar
 
 
 # ---------------------------------------------------------------------------------------------- CLI
-def add_training_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of :class:`PolicyConfig` and :class:`BCConfig` (shared with ``hrc dagger``)."""
-    parser.add_argument("--hidden", type=int, nargs="+", default=[128, 128], help="hidden layer widths")
-    parser.add_argument("--activation", choices=sorted(ACTIVATIONS), default="tanh")
-    parser.add_argument(
-        "--geometry", action="store_true", help="also feed the payload-obstacle geometry (policy.segment_features)"
-    )
-    parser.add_argument("--epochs", type=int, default=300)
-    parser.add_argument("--batch-size", type=int, default=256)
-    parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--lr-patience", type=int, default=10, help="plateau epochs before the lr decays (0: never)")
-    parser.add_argument("--lr-factor", type=float, default=0.5, help="lr decay factor on a plateau")
-    parser.add_argument("--weight-decay", type=float, default=0.0)
-    parser.add_argument(
-        "--action-weight", type=float, default=0.0, metavar="KAPPA", help="loss weight 1 + KAPPA*|a|^2 per label"
-    )
-    parser.add_argument(
-        "--loss",
-        choices=LOSS_SPACES,
-        default="action",
-        help="squared error on actions, in radial symlog space, the sum of both (mixed), or mixed with the symlog "
-        "slope held at the prediction (calibrated: unbiased)",
-    )
-    parser.add_argument("--loss-scale", type=float, default=0.05, help="the symlog scale c of the symlog losses")
-    parser.add_argument("--val-fraction", type=float, default=0.1)
-    parser.add_argument("--patience", type=int, default=30)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-    parser.add_argument("--label-filter", choices=LABEL_FILTERS, default="no_unrecovered")
-    parser.add_argument("--tensorboard", action="store_true", help="also log to TensorBoard (needs tensorboard)")
-    parser.add_argument("--no-augment", action="store_true", help="no random rotations/reflections of minibatches")
-    parser.add_argument(
-        "--obstacle-margin",
-        type=float,
-        default=0.0,
-        help="obstacle margin [m] the saved policy runs with (radii it sees are inflated by it; training: none)",
-    )
-    parser.add_argument(
-        "--threads",
-        type=int,
-        default=1,
-        help="torch CPU threads (default 1: faster for a small MLP than contended intra-op threads)",
-    )
 
 
-def configs_from_args(args: argparse.Namespace) -> tuple[PolicyConfig, BCConfig]:
-    """The configs of parsed :func:`add_training_arguments`."""
-    if args.threads < 1:
-        raise ValueError(f"--threads must be in [1, inf), got {args.threads}")
-    torch.set_num_threads(args.threads)
-    policy = PolicyConfig(hidden=tuple(args.hidden), activation=args.activation, geometry=args.geometry)
-    bc = BCConfig(
-        epochs=args.epochs,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        lr_patience=args.lr_patience,
-        lr_factor=args.lr_factor,
-        weight_decay=args.weight_decay,
-        val_fraction=args.val_fraction,
-        patience=args.patience,
-        seed=args.seed,
-        device=args.device,
-        label_filter=args.label_filter,
-        tensorboard=args.tensorboard,
-        augment=not args.no_augment,
-        obstacle_margin=args.obstacle_margin,
-        action_weight=args.action_weight,
-        loss_space=args.loss,
-        loss_scale=args.loss_scale,
-    )
-    return policy, bc
+@dataclass(frozen=True)
+class TrainConfig:
+    """What ``hrc train`` learns from and where it writes (the network and the hyper-parameters are separate)."""
+
+    dataset: str = DEFAULT_DATASET_ID
+    """Minari dataset id or directory of the demonstrations."""
+    root: str | None = None
+    """Minari datasets directory; ``None`` is ``$MINARI_DATASETS_PATH``."""
+    out: str = "results/bc"
+    """Output folder: ``policy.pt`` (best checkpoint), ``policy.ts``, ``policy.npz``, ``log.csv``, ``last.pt``."""
+    resume: bool = False
+    """Continue an interrupted run from ``out/last.pt`` (it ends exactly as an uninterrupted one would)."""
+    threads: int = 1
+    """torch CPU threads, in [1, 256]; 1 is faster for a small MLP than contended intra-op threads."""
+
+    def __post_init__(self) -> None:
+        _integer("threads", self.threads, 1, 256)
 
 
-def main(args: argparse.Namespace) -> int:
-    """Run ``hrc train``."""
-    policy_config, config = configs_from_args(args)
-    demos = load_demonstrations(args.dataset, root=args.root)
-    result = train_bc(
-        demos,
-        policy_config=policy_config,
-        config=config,
-        out_dir=args.out,
-        resume=args.resume,
-        meta={"trained_by": "bc", "bc": asdict(config)},
-    )
-    summary = {
-        "samples": len(demos),
-        "best_epoch": result.best_epoch,
-        "best_val_loss": result.best_loss,
-        "epochs_run": len(result.history),
-        "checkpoint": str(result.checkpoint),
-    }
-    print(json.dumps(summary, indent=2))
-    return 0
-
-
-def register(parser: argparse.ArgumentParser) -> None:
-    """Add the ``hrc train`` arguments to ``parser``."""
-    parser.add_argument("--dataset", default=DEFAULT_DATASET_ID, help="Minari dataset id or directory")
-    parser.add_argument("--root", default=None, help="Minari datasets directory (default $MINARI_DATASETS_PATH)")
-    parser.add_argument("--out", default="results/bc", help="checkpoint, TorchScript and log directory")
-    parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
-    add_training_arguments(parser)
-    parser.set_defaults(func=main)
+PRESETS: dict[str, dict[str, Any]] = {
+    "bc_mixed": {
+        "hidden": (128, 128), "activation": "tanh", "epochs": 600, "batch_size": 512, "patience": 60,
+        "lr_patience": 10, "loss_space": "mixed", "loss_scale": 0.02,
+    },
+    "bc_deep": {
+        "hidden": (256, 256, 256), "activation": "relu", "epochs": 300, "batch_size": 512, "patience": 30,
+        "lr_patience": 5, "loss_space": "mixed", "loss_scale": 0.02,
+    },
+}  # fmt: skip
+"""The recipes of the shipped networks (``results/imitation/``), as :class:`PolicyConfig` and
+:class:`BCConfig` field values: ``hrc train --preset bc_deep``. ``bc_mixed`` is the defaults."""

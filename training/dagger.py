@@ -19,7 +19,6 @@ and test ranges.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -32,18 +31,31 @@ import numpy as np
 
 from experts.experiment.runner import Job, ResultStore, run_jobs
 from experts.safety import SafetyFilter, SafetyFilterConfig
-from training.bc import BCConfig, add_training_arguments, configs_from_args, train_bc
-from training.data import Demonstrations, load_demonstrations
+from training.bc import BCConfig, train_bc
+from training.data import Demonstrations
 from training.dataset import (
     DEFAULT_DATASET_ID,
-    add_backend_arguments,
-    add_distribution_arguments,
-    distribution_from_args,
     shared_runner,
 )
 from training.episodes import EpisodeDistribution, EpisodeRecord
 from training.evaluate import EXPERT, run_controllers, summarize
 from training.policy import MLPPolicy, PolicyConfig, load_policy
+
+
+@dataclass(frozen=True)
+class DaggerRunConfig:
+    """What ``hrc dagger`` starts from and where it writes (the schedule is :class:`DaggerConfig`)."""
+
+    dataset: str = DEFAULT_DATASET_ID
+    """Minari dataset id or directory of the initial demonstrations."""
+    root: str | None = None
+    """Minari datasets directory; ``None`` is ``$MINARI_DATASETS_PATH``."""
+    init: str | None = None
+    """Start from this checkpoint (``.pt``) instead of training behaviour cloning first."""
+    out: str = "results/dagger"
+    """Output folder: one ``iterN/`` per iteration and ``dagger.csv``."""
+    safety_filter: bool = False
+    """Roll out and validate the learner behind the safety filter (the expert's labels stay unfiltered)."""
 
 
 @dataclass(frozen=True)
@@ -55,7 +67,7 @@ class DaggerConfig:
         episodes: Learner rollouts per iteration, in ``[1, 10⁶]``.
         beta_mix: Probability of executing the expert's action at iteration 1, in ``[0, 1]``.
         decay: Factor of ``beta_mix`` per further iteration, in ``[0, 1]``.
-        seed: First rollout seed (iteration ``i`` uses ``seed + (i−1)·episodes ..``).
+        rollout_seed: First rollout seed (iteration ``i`` uses ``rollout_seed + (i−1)·episodes ..``).
         eval_episodes: Closed-loop validation episodes per iteration, in ``[0, 10⁶]`` (0: none).
         eval_seed: First validation seed.
         episodes_per_shard: Episodes per parallel job.
@@ -72,7 +84,7 @@ class DaggerConfig:
     episodes: int = 50
     beta_mix: float = 0.5
     decay: float = 0.5
-    seed: int = 5_000_000
+    rollout_seed: int = 5_000_000
     eval_episodes: int = 50
     eval_seed: int = 6_000_000
     episodes_per_shard: int = 10
@@ -89,7 +101,7 @@ class DaggerConfig:
             ("episodes_per_shard", 1, 10**6),
             ("retrain_epochs", 1, 10**5),
             ("repeat", 1, 1000),
-            ("seed", 0, 2**62),
+            ("rollout_seed", 0, 2**62),
             ("eval_seed", 0, 2**62),
         ):
             value = getattr(self, name)
@@ -99,7 +111,7 @@ class DaggerConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 <= value <= 1):
                 raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-        rollouts = range(self.seed, self.seed + self.iterations * self.episodes)
+        rollouts = range(self.rollout_seed, self.rollout_seed + self.iterations * self.episodes)
         evaluation = range(self.eval_seed, self.eval_seed + self.eval_episodes)
         if rollouts.start < evaluation.stop and evaluation.start < rollouts.stop:
             raise ValueError(f"eval_seed: validation seeds {evaluation} overlap the rollout seeds {rollouts}")
@@ -110,7 +122,7 @@ class DaggerConfig:
 
     def seeds(self, iteration: int) -> range:
         """Rollout seeds of iteration ``iteration ≥ 1``."""
-        start = self.seed + (iteration - 1) * self.episodes
+        start = self.rollout_seed + (iteration - 1) * self.episodes
         return range(start, start + self.episodes)
 
 
@@ -297,74 +309,3 @@ def _write(path: Path, rows: list[dict[str, Any]]) -> None:
         writer = csv.DictWriter(handle, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
-
-
-def main(args: argparse.Namespace) -> int:
-    """Run ``hrc dagger``."""
-    policy_config, bc_config = configs_from_args(args)
-    config = DaggerConfig(
-        iterations=args.iterations,
-        episodes=args.episodes,
-        beta_mix=args.beta_mix,
-        decay=args.decay,
-        seed=args.rollout_seed,
-        eval_episodes=args.eval_episodes,
-        eval_seed=args.eval_seed,
-        episodes_per_shard=args.episodes_per_shard,
-        retrain_epochs=args.retrain_epochs,
-        repeat=args.repeat,
-        distribution=distribution_from_args(args),
-        safety_filter=SafetyFilterConfig() if args.safety_filter else None,
-    )
-    demos = load_demonstrations(args.dataset, root=args.root)
-    rows = run_dagger(
-        demos,
-        config,
-        args.out,
-        policy_config=policy_config,
-        bc_config=bc_config,
-        init=args.init,
-        backend=args.backend,
-        workers=args.workers,
-        address=args.address,
-    )
-    keys = (
-        "iteration",
-        "beta_mix",
-        "samples",
-        "policy_success",
-        "policy_mean_distance_error",
-        "expert_success",
-        "expert_mean_distance_error",
-    )
-    for row in rows:
-        print(", ".join(f"{k}={row[k]:.4g}" if isinstance(row.get(k), float) else f"{k}={row.get(k)}" for k in keys))
-    print(f"final policy: {Path(args.out) / f'iter{config.iterations}' / 'policy.pt'}")
-    return 0
-
-
-def register(parser: argparse.ArgumentParser) -> None:
-    """Add the ``hrc dagger`` arguments to ``parser``."""
-    parser.add_argument("--dataset", default=DEFAULT_DATASET_ID, help="Minari dataset id or directory")
-    parser.add_argument("--root", default=None, help="Minari datasets directory (default $MINARI_DATASETS_PATH)")
-    parser.add_argument("--init", default=None, help="start from this checkpoint instead of training BC")
-    parser.add_argument("--out", default="results/dagger")
-    parser.add_argument("--iterations", type=int, default=4)
-    parser.add_argument("--episodes", type=int, default=50, help="learner rollouts per iteration")
-    parser.add_argument("--beta-mix", type=float, default=0.5, help="expert-action probability at iteration 1")
-    parser.add_argument("--decay", type=float, default=0.5, help="factor of beta-mix per iteration")
-    parser.add_argument("--rollout-seed", type=int, default=5_000_000)
-    parser.add_argument("--eval-episodes", type=int, default=50)
-    parser.add_argument("--eval-seed", type=int, default=6_000_000)
-    parser.add_argument("--episodes-per-shard", type=int, default=10)
-    parser.add_argument("--retrain-epochs", type=int, default=100)
-    parser.add_argument("--repeat", type=int, default=1, help="times each labelled learner state is aggregated")
-    parser.add_argument(
-        "--safety-filter",
-        action="store_true",
-        help="roll out and validate the learner behind experts.safety.SafetyFilter (expert labels stay unfiltered)",
-    )
-    add_training_arguments(parser)
-    add_distribution_arguments(parser)
-    add_backend_arguments(parser)
-    parser.set_defaults(func=main)

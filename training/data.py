@@ -8,9 +8,10 @@ The label of ``observations[i]`` is always the *expert's* action at that state, 
 from __future__ import annotations
 
 import json
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -18,7 +19,8 @@ from hrc_env.observation import observation_size
 from hrc_env.registration import ENV_ID
 from training.episodes import STATUS, EpisodeRecord
 
-LABEL_FILTERS = ("all", "no_unrecovered", "converged")
+LabelFilter = Literal["all", "no_unrecovered", "converged"]
+LABEL_FILTERS: tuple[str, ...] = typing.get_args(LabelFilter)
 """Which labels to train on: every one; all but the unrecovered iterates (the default: a fallback action is
 still what the expert did); or only converged solves (warm or after a cold restart)."""
 

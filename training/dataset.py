@@ -25,7 +25,6 @@ version, and the seed range.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import hashlib
 import json
@@ -41,10 +40,10 @@ from typing import Any
 
 import numpy as np
 
-from experts.experiment.runner import BACKENDS, Job, ResultStore, run_jobs
+from experts.experiment.runner import Job, ResultStore, run_jobs
 from experts.experiment.version import code_label
 from hrc_env.registration import ENV_ID
-from training.episodes import HUMANS, STATUS, EpisodeDistribution, EpisodeRecord, EpisodeRunner
+from training.episodes import STATUS, EpisodeDistribution, EpisodeRecord, EpisodeRunner
 
 DEFAULT_DATASET_ID = "hrc/payload-carry/expert-v0"
 """Minari id of the default demonstrations (``namespace/env/name-vN``)."""
@@ -56,6 +55,19 @@ def env_version(env_id: str = ENV_ID) -> int:
         return int(env_id.rsplit("-v", 1)[1])
     except (IndexError, ValueError):
         raise ValueError(f"env id must end in -vN, got {env_id!r}") from None
+
+
+@dataclass(frozen=True)
+class StorageConfig:
+    """Where ``hrc dataset`` keeps its shards and writes the dataset (the data do not depend on it)."""
+
+    work_dir: str | None = None
+    """Shard store, for resuming; ``None`` is ``$HRC_WORK_DIR/<dataset id>`` (``HRC_WORK_DIR`` defaults to
+    ``~/.cache/hrc_game/datasets``)."""
+    root: str | None = None
+    """Minari datasets directory; ``None`` is ``$MINARI_DATASETS_PATH`` (or ``~/.minari/datasets``)."""
+    force: bool = False
+    """Replace an existing dataset with the same id."""
 
 
 @dataclass(frozen=True)
@@ -317,59 +329,6 @@ def _report(records: list[EpisodeRecord], results: dict[str, Any], wall: float) 
 
 
 # ---------------------------------------------------------------------------------------------- CLI
-def add_distribution_arguments(parser: argparse.ArgumentParser) -> None:
-    """The arguments of an :class:`EpisodeDistribution` (shared by ``dataset``, ``dagger`` and ``evaluate``)."""
-    parser.add_argument("--obstacles", type=int, nargs=2, default=(0, 2), metavar=("MIN", "MAX"))
-    parser.add_argument("--alpha", type=float, nargs=2, default=(0.05, 0.5), metavar=("LOW", "HIGH"))
-    parser.add_argument("--alpha-set", type=float, nargs="+", default=(), help="draw α from these values instead")
-    parser.add_argument("--beta", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"), help="default: β = α")
-    parser.add_argument("--beta-set", type=float, nargs="+", default=())
-    parser.add_argument(
-        "--humans",
-        nargs="+",
-        default=["expert=0.5", "virtual_target=0.5"],
-        metavar="NAME=WEIGHT",
-        help=f"mix of human models, NAME in {HUMANS}",
-    )
-    parser.add_argument("--noise-std", type=float, default=None, help="virtual-target noise [m/s²] (default a_max/5)")
-    parser.add_argument("--max-steps", type=int, default=None, help="step budget per episode (default T_f/dt)")
-    parser.add_argument(
-        "--expert-margin", type=float, default=0.0, metavar="DELTA",
-        help="obstacle margin [m] of the expert that drives and labels the episodes (default 0: the paper's expert)",
-    )  # fmt: skip
-
-
-def distribution_from_args(args: argparse.Namespace, **overrides: Any) -> EpisodeDistribution:
-    """The :class:`EpisodeDistribution` of parsed :func:`add_distribution_arguments`."""
-    humans = []
-    for item in args.humans:
-        name, _, weight = item.partition("=")
-        try:
-            humans.append((name, float(weight or 1.0)))
-        except ValueError:
-            raise ValueError(f"--humans: expected NAME=WEIGHT, got {item!r}") from None
-    kwargs: dict[str, Any] = {
-        "obstacles": tuple(args.obstacles),
-        "alpha": tuple(args.alpha),
-        "alpha_set": tuple(args.alpha_set),
-        "beta": tuple(args.beta) if args.beta is not None else None,
-        "beta_set": tuple(args.beta_set),
-        "humans": tuple(humans),
-        "noise_std": args.noise_std,
-        "max_steps": args.max_steps,
-        "expert_margin": args.expert_margin,
-    }
-    kwargs.update(overrides)
-    return EpisodeDistribution(**kwargs)
-
-
-def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--backend``, ``--workers`` and ``--address``."""
-    parser.add_argument("--backend", choices=BACKENDS, default="process")
-    parser.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
-    parser.add_argument("--address", default=None, help="Ray cluster address (default: a local ray.init())")
-
-
 def default_work_dir(dataset_id: str) -> Path:
     """The shard store of ``dataset_id`` when ``--work-dir`` is not given: ``$HRC_WORK_DIR/<id>``.
 
@@ -378,38 +337,3 @@ def default_work_dir(dataset_id: str) -> Path:
     """
     root = os.environ.get("HRC_WORK_DIR") or Path.home() / ".cache" / "hrc_game" / "datasets"
     return Path(root).expanduser() / dataset_id.replace("/", "_")
-
-
-def main(args: argparse.Namespace) -> int:
-    """Run ``hrc dataset``."""
-    config = DatasetConfig(
-        dataset_id=args.dataset_id,
-        episodes=args.episodes,
-        seed=args.seed,
-        episodes_per_shard=args.episodes_per_shard,
-        distribution=distribution_from_args(args),
-    )
-    work = args.work_dir or default_work_dir(config.dataset_id)
-    report = generate(
-        config, work, backend=args.backend, workers=args.workers, address=args.address, force=args.force, root=args.root
-    )
-    print(json.dumps(report, indent=2))
-    return 0
-
-
-def register(parser: argparse.ArgumentParser) -> None:
-    """Add the ``hrc dataset`` arguments to ``parser``."""
-    parser.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
-    parser.add_argument("--episodes", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=0, help="first episode seed (episodes use seed..seed+N-1)")
-    parser.add_argument("--episodes-per-shard", type=int, default=10)
-    parser.add_argument(
-        "--work-dir",
-        default=None,
-        help="shard store, for resuming (default $HRC_WORK_DIR/ID, HRC_WORK_DIR=~/.cache/hrc_game/datasets)",
-    )
-    parser.add_argument("--root", default=None, help="Minari datasets directory (default $MINARI_DATASETS_PATH)")
-    parser.add_argument("--force", action="store_true", help="overwrite an existing dataset with the same id")
-    add_distribution_arguments(parser)
-    add_backend_arguments(parser)
-    parser.set_defaults(func=main)

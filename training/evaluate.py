@@ -23,12 +23,12 @@ directory), and the same whatever the worker count.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import hashlib
 import json
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -36,12 +36,12 @@ from typing import Any
 import numpy as np
 
 from experts.baselines import FormationRobot
-from experts.experiment.runner import Job, ResultStore, run_jobs
+from experts.experiment.runner import Job, ResultStore, RunnerConfig, run_jobs
 from experts.experiment.stats import mcnemar_exact, wilson_interval
 from experts.experiment.version import source_digest
 from experts.safety import SafetyFilter, SafetyFilterConfig
 from hrc_env.config import check_range
-from training.dataset import add_backend_arguments, add_distribution_arguments, distribution_from_args, shared_runner
+from training.dataset import shared_runner
 from training.episodes import EpisodeDistribution
 
 EXPERT = "expert"
@@ -51,6 +51,64 @@ DEFAULT_EVAL_SEED = 1_000_000
 """First seed of the default held-out range (training data uses small seeds; DAgger uses 5·10⁶ and up)."""
 
 SCENARIO3_ALPHAS = (0.05, 0.1, 0.3, 0.5)
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """What ``hrc evaluate`` runs: the controllers, the held-out seeds and the optional scenario-3 table.
+
+    The expert always runs; every controller drives the robot on the same episodes.
+    """
+
+    policy: tuple[str, ...] = ()
+    """Policies as ``[NAME=]PATH`` (a ``.pt`` checkpoint or a ``.ts``/``.npz``/``.onnx`` export)."""
+    obstacle_margin: tuple[float, ...] = ()
+    """Run every ``.pt`` policy once per obstacle margin δ [m] in this list, each in [0, 1] (empty: the
+    checkpoint's own)."""
+    teacher_margin: tuple[float, ...] = ()
+    """Also run the expert with each of these obstacle margins [m] next to it."""
+    safety_filter: bool = False
+    """Also run every controller behind the safety filter, reported as ``NAME+filter``."""
+    baseline: bool = False
+    """Also run the non-game :class:`~experts.baselines.FormationRobot` baseline."""
+    episodes: int = 100
+    """Held-out episodes per controller, in [1, 10⁷]."""
+    seed: int = DEFAULT_EVAL_SEED
+    """First held-out seed, in [0, inf); it must not overlap a policy's training seeds."""
+    out: str = "results/evaluate"
+    """Output folder: ``summary.json``, ``summary.md``, ``episodes.csv`` and the resumable job store."""
+    scenario3: bool = False
+    """Also run the paper's scenario-3 Monte-Carlo table with every controller."""
+    scenario3_runs: int = 200
+    """Runs per α of the scenario-3 table, in [1, 10⁶]."""
+    scenario3_seed: int = 2_000_000
+    """First seed of the scenario-3 runs, in [0, inf)."""
+    scenario3_beta: float | None = None
+    """β of the scenario-3 runs in (0, 1); ``None`` means β = α."""
+
+    def __post_init__(self) -> None:
+        for name, low, high in (("episodes", 1, 10**7), ("scenario3_runs", 1, 10**6), ("seed", 0, 2**62),
+                                ("scenario3_seed", 0, 2**62)):  # fmt: skip
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        for value in self.obstacle_margin:
+            check_range("obstacle_margin", value, 0.0, 1.0, closed=True)
+        for value in self.teacher_margin:
+            check_range("teacher_margin", value, 0.0, 1.0, closed=True)
+        if self.scenario3_beta is not None:
+            check_range("scenario3_beta", self.scenario3_beta, 0.0, 1.0)
+        for item in self.policy:
+            name, sep, path = item.partition("=")
+            if sep and not name:
+                raise ValueError(f"policy: expected [NAME=]PATH, got {item!r}")
+            if not Path(path if sep else item).is_file():
+                raise FileNotFoundError(f"policy: no file at {path if sep else item}")
+
+    @property
+    def seeds(self) -> range:
+        """The held-out seeds."""
+        return range(self.seed, self.seed + self.episodes)
 
 
 @lru_cache(maxsize=16)
@@ -348,18 +406,16 @@ def _write_rows(path: Path, rows: dict[str, list[dict[str, Any]]]) -> None:
         writer.writerows(flat)
 
 
-def _parse_policies(items: list[str]) -> dict[str, str]:
+def _parse_policies(items: tuple[str, ...]) -> dict[str, str]:
     controllers = {EXPERT: EXPERT}
     for i, item in enumerate(items):
         name, sep, path = item.partition("=")
         name, path = (name, path) if sep else (f"policy{i}" if len(items) > 1 else "policy", item)
-        if not Path(path).is_file():
-            raise FileNotFoundError(f"--policy: no file at {path}")
         controllers[name] = str(Path(path).resolve())
     return controllers
 
 
-def _with_margins(controllers: dict[str, str], values: list[float]) -> tuple[dict[str, str], dict[str, float]]:
+def _with_margins(controllers: dict[str, str], values: tuple[float, ...]) -> tuple[dict[str, str], dict[str, float]]:
     """Every policy once per obstacle margin in ``values`` (named ``NAME_mδ``); no values: as given."""
     if not values:
         return controllers, {}
@@ -369,7 +425,7 @@ def _with_margins(controllers: dict[str, str], values: list[float]) -> tuple[dic
             continue
         if Path(path).suffix != ".pt":
             raise ValueError(
-                f"--obstacle-margin needs .pt checkpoints (a TorchScript export has its margin built in): {path}"
+                f"obstacle_margin needs .pt checkpoints (a TorchScript export has its margin built in): {path}"
             )
         for value in values:
             out[f"{name}_m{value:g}"] = path
@@ -400,141 +456,88 @@ def paired_with_expert(
     return out
 
 
-def _with_filter(controllers: dict[str, str], args: argparse.Namespace) -> dict[str, dict[str, Any]]:
-    """Add ``NAME+filter`` for every controller when ``--safety-filter`` is set; its filter settings by name."""
-    if not args.safety_filter:
+def _with_filter(controllers: dict[str, str], shield: SafetyFilterConfig | None) -> dict[str, dict[str, Any]]:
+    """Add ``NAME+filter`` for every controller when there is a filter; its filter settings by name."""
+    if shield is None:
         return {}
-    settings = SafetyFilterConfig(
-        margin=args.filter_margin,
-        horizon=args.filter_horizon,
-        band_fraction=args.filter_band,
-        tolerance=args.filter_tolerance,
-    ).to_dict()
+    settings = shield.to_dict()
     for name in list(controllers):
         controllers[f"{name}+filter"] = controllers[name]
     return {f"{name}+filter": settings for name in controllers if not name.endswith("+filter")}
 
 
-def main(args: argparse.Namespace) -> int:
-    """Run ``hrc evaluate``."""
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    controllers, margins = _with_margins(_parse_policies(args.policy), args.obstacle_margin)
-    distribution = distribution_from_args(args)
-    for value in args.teacher_margin:
-        check_range("--teacher-margin", value, 0.0, distribution.config.workspace_bound, closed=True)
+def evaluate(
+    config: EvaluateConfig,
+    distribution: EpisodeDistribution,
+    shield: SafetyFilterConfig | None = None,
+    runner: RunnerConfig | None = None,
+) -> dict[str, Any]:
+    """Run ``hrc evaluate``: every controller on the same held-out episodes, tables, paired tests.
+
+    Args:
+        config: The controllers and seeds.
+        distribution: The held-out episodes.
+        shield: The safety filter of the ``+filter`` controllers (used when ``config.safety_filter``;
+            ``None``: the defaults).
+        runner: Where the episodes run.
+
+    Returns:
+        The summary (also written to ``<out>/summary.json``, with ``summary.md`` and ``episodes.csv``).
+    """
+    runner = runner or RunnerConfig()
+    out = Path(config.out)
+    controllers, margins = _with_margins(_parse_policies(config.policy), config.obstacle_margin)
+    for value in config.teacher_margin:
         controllers[f"{EXPERT}_m{value!r}"] = expert_controller(value)
-    if args.baseline:
+    if config.baseline:
         controllers[BASELINE] = BASELINE
-    safety = _with_filter(controllers, args)
+    safety = _with_filter(controllers, (shield or SafetyFilterConfig()) if config.safety_filter else None)
     margins.update({name: margins[name[: -len("+filter")]] for name in safety if name[: -len("+filter")] in margins})
-    backend = {"backend": args.backend, "workers": args.workers, "address": args.address}
-    seeds = range(args.seed, args.seed + args.episodes)
+    backend = runner.kwargs()
+    seeds = config.seeds
+    out.mkdir(parents=True, exist_ok=True)
     rows = run_controllers(controllers, distribution, seeds, out / "jobs", margins=margins, safety=safety, **backend)
     _write_rows(out / "episodes.csv", rows)
     summary = {name: summarize(r) for name, r in rows.items()}
     text = f"Held-out seeds {seeds.start}..{seeds.stop - 1} ({len(seeds)} episodes per controller).\n\n"
     text += markdown_table(summary) + "\n"
-    expert = summary[EXPERT]
     paired = {name: paired_with_expert(rows[name], rows[EXPERT]) for name in summary if name != EXPERT}
-    for name, s in summary.items():
-        if name != EXPERT:
-            ratio = s["success"] / expert["success"] if expert["success"] > 0 else math.nan
-            goal = s["reached_goal"] / expert["reached_goal"] if expert["reached_goal"] > 0 else math.nan
-            err = s["mean_distance_error"] / expert["mean_distance_error"]
-            speed = expert["time_per_action"] / s["time_per_action"]
-            ps, pg = paired[name]["success"], paired[name]["reached_goal"]
-            text += (
-                f"\n{name}: success {100 * ratio:.1f} % of the expert's (only it / only the expert "
-                f"{ps['only_it']} / {ps['only_expert']}, p = {ps['p_value']:.3f}); goal reached {100 * goal:.1f} % "
-                f"({pg['only_it']} / {pg['only_expert']}, p = {pg['p_value']:.3f}); mean distance error "
-                f"{err:.2f}× the expert's; {speed:.0f}× faster per action."
-            )
-    text += "\n(p: exact McNemar test on the same episodes.)"
+    text += _comparison(summary, paired)
     result: dict[str, Any] = {
         "seeds": [seeds.start, seeds.stop],
         "distribution": distribution.to_dict(),
         "summary": summary,
         "paired_with_expert": paired,
     }
-    if args.scenario3:
+    if config.scenario3:
         s3 = run_scenario3(
-            controllers,
-            args.scenario3_runs,
-            args.scenario3_seed,
-            out,
-            beta=args.scenario3_beta,
-            expert_margin=distribution.expert_margin,
-            margins=margins,
-            safety=safety,
-            **backend,
-        )
-        text += f"\n\nScenario 3 (seeds {args.scenario3_seed}..{args.scenario3_seed + args.scenario3_runs - 1}):\n\n"
-        text += scenario3_table(s3) + "\n"
+            controllers, config.scenario3_runs, config.scenario3_seed, out, beta=config.scenario3_beta,
+            expert_margin=distribution.expert_margin, margins=margins, safety=safety, **backend,
+        )  # fmt: skip
+        last = config.scenario3_seed + config.scenario3_runs - 1
+        text += f"\n\nScenario 3 (seeds {config.scenario3_seed}..{last}):\n\n" + scenario3_table(s3) + "\n"
         result["scenario3"] = [{"controller": n, "alpha": a, **s} for (n, a), s in s3.items()]
     (out / "summary.json").write_text(json.dumps(result, indent=2, default=str))
     (out / "summary.md").write_text(text + "\n")
     print(text)
-    return 0
+    return result
 
 
-def register(parser: argparse.ArgumentParser) -> None:
-    """Add the ``hrc evaluate`` arguments to ``parser``."""
-    parser.add_argument(
-        "--policy",
-        nargs="+",
-        default=[],
-        metavar="[NAME=]PATH",
-        help="policy checkpoints (.pt) or TorchScript exports (.ts); the expert always runs",
-    )
-    parser.add_argument(
-        "--obstacle-margin",
-        type=float,
-        nargs="+",
-        default=[],
-        metavar="DELTA",
-        help="run every policy (.pt) with each of these obstacle margins [m] (default: the checkpoint's own)",
-    )
-    parser.add_argument(
-        "--teacher-margin",
-        type=float,
-        nargs="+",
-        default=[],
-        metavar="DELTA",
-        help="also run the expert with each of these obstacle margins [m] (e.g. a margined teacher) next to it",
-    )
-    parser.add_argument(
-        "--safety-filter",
-        action="store_true",
-        help="also run every controller through experts.safety.SafetyFilter (reported as NAME+filter)",
-    )
-    defaults = SafetyFilterConfig()
-    parser.add_argument("--filter-margin", type=float, default=defaults.margin, help="filter clearance [m]")
-    parser.add_argument("--filter-horizon", type=int, default=defaults.horizon, help="filter look-ahead steps")
-    parser.add_argument(
-        "--filter-band",
-        type=float,
-        default=defaults.band_fraction,
-        help="filter payload-length bound as a fraction of the drop distance (0: no band row)",
-    )
-    parser.add_argument(
-        "--filter-tolerance",
-        type=float,
-        default=defaults.tolerance,
-        help="where no action is safe, the nearest action within this much [m] of the least violation",
-    )
-    parser.add_argument(
-        "--baseline",
-        action="store_true",
-        help="also run the non-game FormationRobot baseline (with --safety-filter: filtered too)",
-    )
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="first held-out seed")
-    parser.add_argument("--out", default="results/evaluate")
-    parser.add_argument("--scenario3", action="store_true", help="also run the scenario-3 Monte-Carlo table")
-    parser.add_argument("--scenario3-runs", type=int, default=200)
-    parser.add_argument("--scenario3-seed", type=int, default=2_000_000)
-    parser.add_argument("--scenario3-beta", type=float, default=None, help="β of scenario 3 (default: β = α)")
-    add_distribution_arguments(parser)
-    add_backend_arguments(parser)
-    parser.set_defaults(func=main)
+def _comparison(summary: dict[str, dict[str, float]], paired: dict[str, dict[str, dict[str, Any]]]) -> str:
+    """One sentence per controller against the expert: ratios and the paired tests."""
+    expert, text = summary[EXPERT], ""
+    for name, s in summary.items():
+        if name == EXPERT:
+            continue
+        ratio = s["success"] / expert["success"] if expert["success"] > 0 else math.nan
+        goal = s["reached_goal"] / expert["reached_goal"] if expert["reached_goal"] > 0 else math.nan
+        err = s["mean_distance_error"] / expert["mean_distance_error"]
+        speed = expert["time_per_action"] / s["time_per_action"]
+        ps, pg = paired[name]["success"], paired[name]["reached_goal"]
+        text += (
+            f"\n{name}: success {100 * ratio:.1f} % of the expert's (only it / only the expert "
+            f"{ps['only_it']} / {ps['only_expert']}, p = {ps['p_value']:.3f}); goal reached {100 * goal:.1f} % "
+            f"({pg['only_it']} / {pg['only_expert']}, p = {pg['p_value']:.3f}); mean distance error "
+            f"{err:.2f}× the expert's; {speed:.0f}× faster per action."
+        )
+    return text + "\n(p: exact McNemar test on the same episodes.)"

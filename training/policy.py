@@ -32,7 +32,7 @@ import json
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -63,8 +63,8 @@ class PolicyConfig:
     """
 
     hidden: tuple[int, ...] = (128, 128)
-    activation: str = "tanh"
-    exclude: tuple[str, ...] = ("own_position", "time_left")
+    activation: Literal["tanh", "relu", "elu", "silu"] = "tanh"
+    exclude: tuple[Literal["own_position", "time_left"], ...] = ("own_position", "time_left")
     geometry: bool = False
 
     def __post_init__(self) -> None:
@@ -312,7 +312,7 @@ def load_policy(
     raw = payload["config"]
     config = PolicyConfig(
         hidden=tuple(raw["hidden"]),
-        activation=str(raw["activation"]),
+        activation=raw["activation"],
         exclude=tuple(raw["exclude"]),
         geometry=bool(raw.get("geometry", False)),
     )

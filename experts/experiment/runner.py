@@ -19,7 +19,7 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from tqdm.auto import tqdm
 
@@ -80,6 +80,25 @@ def default_workers() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         return os.cpu_count() or 1
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """Where :func:`run_jobs` runs its jobs (the results do not depend on it)."""
+
+    backend: Literal["serial", "process", "ray"] = "process"
+    """``serial`` (in-process), ``process`` (a local process pool) or ``ray`` (needs the ``[ray]`` extra)."""
+    workers: int | None = None
+    """Worker processes of the ``process`` backend, in [1, inf); ``None`` is one per core."""
+    address: str | None = None
+    """Address of an existing Ray cluster (``ray`` backend; ``None`` starts a local Ray)."""
+
+    def __post_init__(self) -> None:
+        _check(self.backend, self.workers)
+
+    def kwargs(self) -> dict[str, Any]:
+        """``backend``, ``workers`` and ``address`` as keyword arguments of :func:`run_jobs`."""
+        return {"backend": self.backend, "workers": self.workers, "address": self.address}
 
 
 def _check(backend: str, workers: int | None) -> int:

@@ -18,14 +18,13 @@ settings and the wall time of each part.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from experts.experiment.runner import BACKENDS, Job, ResultStore, run_jobs
 from experts.experiment.stats import cochran_armitage, pairwise_proportion_tests
@@ -45,6 +44,9 @@ from hrc_env.config import TaskConfig, check_range
 from hrc_env.plotting import plot_runs
 
 PARTS = ("1", "2", "3", "significance", "responsibility", "sensitivity")
+"""The parts of a reproduction, in the order they run; ``"all"`` in :attr:`ReproduceConfig.parts` means all."""
+Part = Literal["1", "2", "3", "significance", "responsibility", "sensitivity", "all"]
+"""A part name of :data:`PARTS`, or ``"all"``."""
 PAPER_ALPHAS = (0.05, 0.1, 0.3, 0.5)
 PAPER_TABLE = {
     "success": (75.0, 73.0, 71.5, 59.5),
@@ -61,7 +63,7 @@ AUTHORS_CODE = {"kept": (83.0, 83.0, 82.5, 80.0), "collision_free": (46.0, 44.0,
 
 @dataclass(frozen=True)
 class ReproduceConfig:
-    """Settings of one reproduction (validated; the CLI builds it from its arguments).
+    """Settings of one reproduction (``hrc reproduce``), validated.
 
     Attributes:
         runs: Monte-Carlo runs per α of the scenario-3 table.
@@ -70,7 +72,7 @@ class ReproduceConfig:
         workers: Worker processes (``None``: one per core).
         out: Output folder; finished runs go to ``<out>/store``.
         seed: Base seed of every Monte-Carlo run.
-        parts: Which parts to run, from :data:`PARTS`.
+        parts: Which parts to run, from :data:`PARTS` (``all``: every part), in that order.
         significance_runs: Runs per α of the significance study (≥ ``runs``).
         study_runs: Runs per condition of the responsibility and sensitivity studies.
         fixed: The weight held fixed in the responsibility study, in (0, 1).
@@ -78,7 +80,8 @@ class ReproduceConfig:
         max_steps: Step budget per episode (``None``: the full 10 s).
         samples: Sample trajectories per α in the scenario-3 figure.
         confidence: Confidence level of every interval.
-        backend: Runner backend.
+        backend: Runner backend, one of :data:`experts.experiment.runner.BACKENDS`.
+        address: Address of an existing Ray cluster for ``backend="ray"`` (``None``: a local Ray).
         progress: Show progress bars.
     """
 
@@ -88,7 +91,7 @@ class ReproduceConfig:
     workers: int | None = None
     out: str = "results/paper"
     seed: int = 0
-    parts: tuple[str, ...] = ("1", "2", "3")
+    parts: tuple[Part, ...] = ("1", "2", "3")
     significance_runs: int = 1000
     study_runs: int = 200
     fixed: float = 0.05
@@ -96,7 +99,8 @@ class ReproduceConfig:
     max_steps: int | None = None
     samples: int = 8
     confidence: float = 0.95
-    backend: str = "process"
+    backend: Literal["serial", "process", "ray"] = "process"
+    address: str | None = None
     progress: bool = True
     task: TaskConfig = field(default_factory=episode_config)
 
@@ -115,8 +119,7 @@ class ReproduceConfig:
         check_range("fixed", self.fixed, 0.0, 1.0)
         if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
             raise ValueError(f"seed must be an integer in [0, inf), got {self.seed!r}")
-        if unknown := set(self.parts) - set(PARTS):
-            raise ValueError(f"parts must be drawn from {PARTS}, got {sorted(unknown)}")
+        object.__setattr__(self, "parts", _parts(self.parts))
         if self.significance_runs < self.runs:
             raise ValueError(f"significance_runs must be in [runs={self.runs}, inf), got {self.significance_runs}")
         for scale in self.noise_scales:
@@ -129,6 +132,15 @@ class ReproduceConfig:
         """The scenario-3 condition at ``alpha`` (β: the argument, else ``self.beta``, else α)."""
         beta = beta if beta is not None else (self.beta if self.beta is not None else alpha)
         return Condition(alpha, beta, noise_scale)
+
+
+def _parts(parts: tuple[str, ...]) -> tuple[str, ...]:
+    """The parts to run in :data:`PARTS` order (``all``: every part), validated."""
+    if unknown := set(parts) - {*PARTS, "all"}:
+        raise ValueError(f"parts must be drawn from {(*PARTS, 'all')}, got {sorted(unknown)}")
+    if not parts:
+        raise ValueError(f"parts must name at least one of {(*PARTS, 'all')}")
+    return PARTS if "all" in parts else tuple(dict.fromkeys(parts))
 
 
 def _check_count(name: str, value: Any) -> None:
@@ -155,7 +167,7 @@ class Reproduction:
         cfg = self.config
         todo = sum(not self.store.done(job.key) for job in jobs)
         start = time.perf_counter()
-        results = run_jobs(task, jobs, self.store, backend=cfg.backend, workers=cfg.workers,
+        results = run_jobs(task, jobs, self.store, backend=cfg.backend, workers=cfg.workers, address=cfg.address,
                            progress=label if cfg.progress else False)  # fmt: skip
         timing = {"wall_time": time.perf_counter() - start, "computed": todo, "total": len(jobs)}
         return results, timing
@@ -455,37 +467,10 @@ def _jsonable(value: Any) -> Any:
 
 
 # ---------------------------------------------------------------------------------------------- CLI
-def reproduce(args: argparse.Namespace) -> int:
-    """Run the requested parts of the reproduction."""
-    parts = PARTS if "all" in args.parts else tuple(dict.fromkeys(args.parts))
-    config = ReproduceConfig(
-        runs=args.runs, alphas=tuple(args.alphas), beta=args.beta, workers=args.workers, out=args.out, seed=args.seed,
-        parts=parts, significance_runs=max(args.significance_runs, args.runs), study_runs=args.study_runs,
-        fixed=args.fixed, noise_scales=tuple(args.noise_scales), max_steps=args.max_steps, samples=args.samples,
-        backend=args.backend, progress=not args.no_progress,
-    )  # fmt: skip
+def reproduce(config: ReproduceConfig) -> dict[str, Any]:
+    """Run the parts of ``config`` in order; returns the manifest (also written to ``<out>/manifest.json``)."""
     reproduction = Reproduction(config)
     for part in config.parts:
         reproduction.part(part)
         print(f"part {part}: {reproduction.manifest['parts'][part]['wall_time']:.1f} s -> {config.out}")
-    return 0
-
-
-def register(parser: argparse.ArgumentParser) -> None:
-    """Add the ``hrc reproduce`` arguments to ``parser``."""
-    parser.add_argument("--parts", nargs="+", choices=(*PARTS, "all"), default=["1", "2", "3"])
-    parser.add_argument("--runs", type=int, default=200, help="Monte-Carlo runs per alpha (scenario 3)")
-    parser.add_argument("--alphas", type=float, nargs="+", default=list(PAPER_ALPHAS))
-    parser.add_argument("--beta", type=float, default=None, help="obstacle weight (default: beta = alpha)")
-    parser.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
-    parser.add_argument("--out", default="results/paper")
-    parser.add_argument("--seed", type=int, default=0, help="base seed of the Monte-Carlo runs")
-    parser.add_argument("--significance-runs", type=int, default=1000)
-    parser.add_argument("--study-runs", type=int, default=200, help="runs per condition of the extra studies")
-    parser.add_argument("--fixed", type=float, default=0.05, help="weight held fixed in the responsibility study")
-    parser.add_argument("--noise-scales", type=float, nargs="+", default=[0.5, 2.0])
-    parser.add_argument("--max-steps", type=int, default=None, help="step budget per episode (default: 10 s)")
-    parser.add_argument("--samples", type=int, default=8, help="sample trajectories per alpha in the figure")
-    parser.add_argument("--backend", choices=BACKENDS, default="process")
-    parser.add_argument("--no-progress", action="store_true")
-    parser.set_defaults(func=reproduce)
+    return reproduction.manifest

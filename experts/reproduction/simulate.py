@@ -1,25 +1,26 @@
 """``hrc simulate``: run a paper scenario for one or more α with the game expert and write the results.
 
 It writes, per α, the trajectory (``.npz``, see :func:`hrc_env.metrics.save_trajectory`), a row of metrics and
-solver statistics (CSV and JSON), optionally an mp4, and one paper-style figure with every α. ``--controller
-formation`` swaps the expert for the simple :class:`experts.baselines.FormationRobot` baseline.
+solver statistics (CSV and JSON), optionally an mp4, and one paper-style figure with every α
+(:func:`simulate`, configured by :class:`SimulateConfig`). ``controller="formation"`` swaps the expert for the
+simple :class:`experts.baselines.FormationRobot` baseline.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from experts.baselines import FormationRobot
 from experts.expert import GNEExpert
 from hrc_env import payload_carry_v0
-from hrc_env.config import TaskConfig
+from hrc_env.config import TaskConfig, check_range
 from hrc_env.envs.parallel import PayloadCarryParallelEnv
 from hrc_env.humans import GoalSeekingHuman, HumanModel, VirtualTargetHuman
 from hrc_env.metrics import save_trajectory
@@ -29,6 +30,45 @@ from hrc_env.rendering import write_video
 from hrc_env.rollout import rollout_parallel
 
 CONTROLLERS = ("game", "formation")
+
+
+@dataclass(frozen=True)
+class SimulateConfig:
+    """One ``hrc simulate`` run: a paper scenario for each α, with the game expert or the baseline."""
+
+    scenario: Literal[1, 2, 3] = 2
+    """Paper scenario: 1 without, 2 with the obstacle (both players play the game), 3 with the noisy
+    virtual-target human."""
+    alpha: tuple[float, ...] = (0.05, 0.5)
+    """Band responsibility weights α, one run each, each in (0, 1)."""
+    beta: float | None = None
+    """Obstacle responsibility weight β in (0, 1); ``None`` means β = α."""
+    controller: Literal["game", "formation"] = "game"
+    """The robot (and, in scenarios 1–2, the human): the GNE expert, or the non-game formation baseline."""
+    seed: int = 0
+    """Seed of the human's acceleration noise (scenario 3), in [0, inf)."""
+    max_steps: int | None = None
+    """Step budget per run, in [1, inf); ``None`` is the full episode (T_f / dt)."""
+    out: str = "results/simulate"
+    """Output folder."""
+    video: bool = False
+    """Also write an mp4 per run."""
+
+    def __post_init__(self) -> None:
+        if self.scenario not in (1, 2, 3):
+            raise ValueError(f"scenario must be 1, 2 or 3, got {self.scenario!r}")
+        if not self.alpha:
+            raise ValueError("alpha must hold at least one value in (0, 1)")
+        for value in self.alpha:
+            check_range("alpha", value, 0.0, 1.0)
+        if self.beta is not None:
+            check_range("beta", self.beta, 0.0, 1.0)
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be an integer in [0, inf), got {self.seed!r}")
+        if self.max_steps is not None and (not isinstance(self.max_steps, int) or self.max_steps < 1):
+            raise ValueError(f"max_steps must be an integer in [1, inf) or None, got {self.max_steps!r}")
 
 
 def _seeded(model: HumanModel, seed: int, config: TaskConfig) -> HumanModel:
@@ -50,60 +90,50 @@ def _policies(controller: str, scenario: int, seed: int, config: TaskConfig) -> 
     return policies, expert
 
 
-def simulate(args: argparse.Namespace) -> int:
-    """Run ``--scenario`` for every ``--alpha`` and write results to ``--out``."""
-    out = Path(args.out)
+def simulate(config: SimulateConfig) -> Path:
+    """Run ``config.scenario`` for every α and write the results to ``config.out``.
+
+    Returns:
+        The path of the figure.
+    """
+    out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
-    config = TaskConfig()
+    task = TaskConfig()
     runs, rows = [], []
-    for alpha in args.alpha:
-        beta = alpha if args.beta is None else args.beta
-        mode = "rgb_array" if args.video else None
+    for alpha in config.alpha:
+        beta = alpha if config.beta is None else config.beta
         env = payload_carry_v0.parallel_env(
-            scenario=args.scenario,
-            config=config,
+            scenario=config.scenario,
+            config=task,
             alpha=alpha,
             beta=beta,
-            render_mode=mode,
-            max_cycles=args.max_steps,
+            render_mode="rgb_array" if config.video else None,
+            max_cycles=config.max_steps,
         )
-        policies, expert = _policies(args.controller, args.scenario, args.seed, config)
+        policies, expert = _policies(config.controller, config.scenario, config.seed, task)
         label = f"α = {alpha:g}"
         frames: list = []
-        grab = partial(_grab_frame, env, frames) if args.video else None
-        trajectory, metrics = rollout_parallel(env, policies, seed=args.seed, label=label, on_step=grab)
-        stem = f"scenario{args.scenario}_alpha{alpha:g}"
+        grab = partial(_grab_frame, env, frames) if config.video else None
+        trajectory, metrics = rollout_parallel(env, policies, seed=config.seed, label=label, on_step=grab)
+        stem = f"scenario{config.scenario}_alpha{alpha:g}"
         save_trajectory(trajectory, out / f"{stem}.npz")
-        if args.video:
+        if config.video:
             write_video(frames, out / f"{stem}.mp4", fps=float(env.metadata["render_fps"]))
         runs.append(trajectory)
         solver = {f"solver_{k}": v for k, v in expert.stats.summary().items()} if expert is not None else {}
-        row = {"scenario": args.scenario, "alpha": alpha, "beta": beta, "controller": args.controller}
+        row = {"scenario": config.scenario, "alpha": alpha, "beta": beta, "controller": config.controller}
         rows.append({**row, **metrics, **solver})
         print(f"{label}: " + ", ".join(f"{k}={v:.4g}" for k, v in {**metrics, **solver}.items()))
-    figure = out / f"scenario{args.scenario}.png"
-    plot_runs(runs, title=f"Scenario {args.scenario} ({args.controller} controller)", path=figure)
-    with open(out / f"scenario{args.scenario}_metrics.csv", "w", newline="") as handle:
+    figure = out / f"scenario{config.scenario}.png"
+    plot_runs(runs, title=f"Scenario {config.scenario} ({config.controller} controller)", path=figure)
+    with open(out / f"scenario{config.scenario}_metrics.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    (out / f"scenario{args.scenario}_metrics.json").write_text(json.dumps(rows, indent=2))
+    (out / f"scenario{config.scenario}_metrics.json").write_text(json.dumps(rows, indent=2))
     print(f"wrote {figure}")
-    return 0
+    return figure
 
 
 def _grab_frame(env: PayloadCarryParallelEnv, frames: list) -> None:
     frames.append(env.render())
-
-
-def register(parser: argparse.ArgumentParser) -> None:
-    """Add the ``hrc simulate`` arguments to ``parser``."""
-    parser.add_argument("--scenario", type=int, choices=(1, 2, 3), default=2)
-    parser.add_argument("--alpha", type=float, nargs="+", default=[0.05, 0.5])
-    parser.add_argument("--beta", type=float, default=None, help="obstacle weight (default: alpha)")
-    parser.add_argument("--controller", choices=CONTROLLERS, default="game")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the human noise (scenario 3)")
-    parser.add_argument("--max-steps", type=int, default=None, help="step budget (default: T_f / dt)")
-    parser.add_argument("--out", default="results/simulate")
-    parser.add_argument("--video", action="store_true", help="also write an mp4 per run")
-    parser.set_defaults(func=simulate)

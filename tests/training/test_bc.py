@@ -14,6 +14,11 @@ from training.episodes import STATUS
 from training.policy import PolicyConfig
 
 
+def small_bc(**overrides: object) -> BCConfig:
+    """The plain-MSE, 256-batch configuration these small synthetic problems are sized for."""
+    return BCConfig(**{"batch_size": 256, "loss_space": "action", "loss_scale": 0.05, **overrides})  # type: ignore[arg-type]
+
+
 def synthetic(n_episodes: int = 20, steps: int = 30, seed: int = 0) -> Demonstrations:
     """Labels are a smooth function of the (relative) observation entries, inside the unit disc."""
     rng = np.random.default_rng(seed)
@@ -30,7 +35,7 @@ def synthetic(n_episodes: int = 20, steps: int = 30, seed: int = 0) -> Demonstra
 
 def test_bc_learns_and_keeps_the_best_checkpoint(tmp_path):
     demos = synthetic()
-    result = train_bc(demos, config=BCConfig(epochs=40, lr=3e-3, patience=40), out_dir=tmp_path, progress=False)
+    result = train_bc(demos, config=small_bc(epochs=40, lr=3e-3, patience=40), out_dir=tmp_path, progress=False)
     losses = [row["val_loss"] for row in result.history]
     assert result.best_loss == min(losses) and result.best_loss < 0.2 * losses[0]
     assert (tmp_path / "policy.pt").exists() and (tmp_path / "policy.ts").exists()
@@ -40,13 +45,13 @@ def test_bc_learns_and_keeps_the_best_checkpoint(tmp_path):
 
 def test_same_seed_same_weights_and_resume_is_exact(tmp_path):
     demos = synthetic(n_episodes=8)
-    config = BCConfig(epochs=6, patience=100, seed=3)
+    config = small_bc(epochs=6, patience=100, seed=3)
     straight = train_bc(demos, config=config, out_dir=tmp_path / "a", progress=False).policy
     again = train_bc(demos, config=config, progress=False).policy
     for p, q in zip(straight.parameters(), again.parameters(), strict=True):
         torch.testing.assert_close(p, q, rtol=0, atol=0)
     # an interrupted run (3 epochs), resumed to 6, ends where the straight run did
-    train_bc(demos, config=BCConfig(epochs=3, patience=100, seed=3), out_dir=tmp_path / "b", progress=False)
+    train_bc(demos, config=small_bc(epochs=3, patience=100, seed=3), out_dir=tmp_path / "b", progress=False)
     resumed = train_bc(demos, config=config, out_dir=tmp_path / "b", resume=True, progress=False)
     assert len(resumed.history) == 6
     for p, q in zip(straight.parameters(), resumed.policy.parameters(), strict=True):
@@ -56,11 +61,11 @@ def test_same_seed_same_weights_and_resume_is_exact(tmp_path):
 def test_plateau_decays_the_learning_rate_and_resumes_exactly(tmp_path):
     demos = synthetic(n_episodes=8)
     # lr 0.2 overshoots: the validation loss stalls and the plateau schedule must halve the rate, repeatedly
-    config = BCConfig(epochs=8, patience=100, seed=1, lr=0.2, lr_patience=1, lr_factor=0.5)
+    config = small_bc(epochs=8, patience=100, seed=1, lr=0.2, lr_patience=1, lr_factor=0.5)
     straight = train_bc(demos, config=config, progress=False)
     rates = [row["lr"] for row in straight.history]
     assert rates[0] == 0.2 and min(rates) <= 0.05 and all(b <= a for a, b in itertools.pairwise(rates))
-    constant = train_bc(demos, config=BCConfig(epochs=8, patience=100, seed=1, lr=0.2, lr_patience=0), progress=False)
+    constant = train_bc(demos, config=small_bc(epochs=8, patience=100, seed=1, lr=0.2, lr_patience=0), progress=False)
     assert {row["lr"] for row in constant.history} == {0.2}
     # interrupted after 5 epochs (mid-plateau), resumed to 8
     train_bc(demos, config=BCConfig(**{**config.__dict__, "epochs": 5}), out_dir=tmp_path, progress=False)
@@ -103,7 +108,7 @@ def test_unavailable_cuda_is_a_clear_error():
     if torch.cuda.is_available():
         pytest.skip("CUDA is available here")
     with pytest.raises(ValueError, match="not available"):
-        train_bc(synthetic(n_episodes=2), config=BCConfig(epochs=1, device="cuda"), progress=False)
+        train_bc(synthetic(n_episodes=2), config=small_bc(epochs=1, device="cuda"), progress=False)
 
 
 def test_mismatched_observations_are_refused():
@@ -111,9 +116,9 @@ def test_mismatched_observations_are_refused():
     other = Demonstrations(demos.observations[:, :24], demos.actions, demos.episodes, demos.status, demos.meta)
     with pytest.raises(ValueError, match="dimensions differ"):
         demos.concat(other)
-    policy = train_bc(demos, config=BCConfig(epochs=1), progress=False).policy
+    policy = train_bc(demos, config=small_bc(epochs=1), progress=False).policy
     with pytest.raises(ValueError, match="observation entries"):
-        train_bc(other, config=BCConfig(epochs=1), init=policy, progress=False)
+        train_bc(other, config=small_bc(epochs=1), init=policy, progress=False)
 
 
 def test_planar_augmentation_is_a_symmetry_of_the_labels():
@@ -158,7 +163,7 @@ def test_action_weight_fits_the_rare_large_labels_better():
     demos = Demonstrations(obs, actions, np.arange(3000) // 30, np.zeros(3000, np.int8), synthetic().meta)
     errors = {}
     for kappa in (0.0, 50.0):
-        config = BCConfig(epochs=15, lr=3e-3, val_fraction=0.0, augment=False, action_weight=kappa)
+        config = small_bc(epochs=15, lr=3e-3, val_fraction=0.0, augment=False, action_weight=kappa)
         policy = train_bc(demos, policy_config=PolicyConfig(hidden=(8,)), config=config, progress=False).policy
         with torch.no_grad():
             pred = policy(torch.as_tensor(obs)).numpy()
@@ -192,7 +197,7 @@ def test_symlog_loss_fits_the_small_labels_better():
     demos = Demonstrations(obs, actions, np.arange(3000) // 30, np.zeros(3000, np.int8), synthetic().meta)
     relative = {}
     for space in ("action", "symlog"):
-        config = BCConfig(epochs=30, lr=3e-3, val_fraction=0.0, augment=False, loss_space=space)
+        config = small_bc(epochs=30, lr=3e-3, val_fraction=0.0, augment=False, loss_space=space)
         policy = train_bc(demos, policy_config=PolicyConfig(hidden=(32,)), config=config, progress=False).policy
         with torch.no_grad():
             pred = policy(torch.as_tensor(obs)).numpy()
@@ -227,7 +232,7 @@ def test_mixed_loss_is_the_sum_of_both_and_keeps_the_large_labels():
     demos = Demonstrations(obs, actions, np.arange(3000) // 30, np.zeros(3000, np.int8), synthetic().meta)
     errors = {}
     for space in ("action", "symlog", "mixed"):
-        config = BCConfig(epochs=30, lr=3e-3, val_fraction=0.0, augment=False, loss_space=space, loss_scale=0.02)
+        config = small_bc(epochs=30, lr=3e-3, val_fraction=0.0, augment=False, loss_space=space, loss_scale=0.02)
         policy = train_bc(demos, policy_config=PolicyConfig(hidden=(32, 32)), config=config, progress=False).policy
         with torch.no_grad():
             pred = policy(torch.as_tensor(obs)).numpy()
@@ -266,7 +271,7 @@ def test_calibrated_loss_weights_by_the_prediction_and_learns_the_conditional_me
     demos = Demonstrations(obs, actions, np.arange(4000) // 40, np.zeros(4000, np.int8), synthetic().meta)
     ratio = {}
     for space in ("mixed", "calibrated"):
-        config = BCConfig(epochs=25, lr=3e-3, val_fraction=0.0, augment=False, loss_space=space, loss_scale=scale)
+        config = small_bc(epochs=25, lr=3e-3, val_fraction=0.0, augment=False, loss_space=space, loss_scale=scale)
         policy = train_bc(demos, policy_config=PolicyConfig(hidden=(32, 32)), config=config, progress=False).policy
         with torch.no_grad():
             ratio[space] = float(policy(torch.as_tensor(obs)).numpy()[:, 0].mean() / mean.mean())

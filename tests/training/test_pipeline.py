@@ -16,7 +16,7 @@ from training.evaluate import check_held_out, evaluate_shard, expert_controller,
 from training.policy import load_policy
 
 
-def test_tiny_end_to_end(tmp_path):
+def test_tiny_end_to_end(tmp_path, capsys):
     root, out = tmp_path / "minari", tmp_path / "out"
     common = ["--max-steps", "10", "--obstacles", "0", "1"]
     backend = ["--backend", "serial"]
@@ -156,8 +156,8 @@ def test_tiny_end_to_end(tmp_path):
     assert main([*sweep, checkpoint, "--obstacle-margin", "0", "0.05", "--teacher-margin", "0.1"]) == 0
     summary = json.loads((out / "sweep" / "summary.json").read_text())
     assert set(summary["summary"]) == {"expert", "d_m0", "d_m0.05", "expert_m0.1"}
-    with pytest.raises(ValueError, match="built in"):
-        main([*sweep, str(out / "bc" / "policy.ts"), "--obstacle-margin", "0.05"])
+    assert main([*sweep, str(out / "bc" / "policy.ts"), "--obstacle-margin", "0.05"]) == 2  # a user error
+    assert "needs .pt checkpoints" in capsys.readouterr().err
     # the safety filter: every controller also runs filtered, under its own name; margins carry over
     filtered = ["evaluate", "--episodes", "1", "--out", str(out / "filtered"), *common, *backend, "--policy"]
     options = ["--obstacle-margin", "0.05", "--safety-filter", "--filter-horizon", "1", "--baseline"]

@@ -15,13 +15,32 @@ Importing this package imports no runtime: the numpy one works without torch.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from hrc_env.registration import ENV_ID
 
 FORMATS = ("onnx", "ts", "npz")
 """Export formats of :func:`export` (their file suffixes)."""
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    """What ``hrc export`` writes."""
+
+    policy: str
+    """The policy checkpoint (``.pt``)."""
+    out: str
+    """Output folder for ``policy.onnx``, ``policy.ts`` and ``policy.npz``."""
+    formats: tuple[Literal["onnx", "ts", "npz"], ...] = FORMATS  # type: ignore[assignment]
+    """The formats to write."""
+
+    def __post_init__(self) -> None:
+        if not self.formats or set(self.formats) - set(FORMATS):
+            raise ValueError(f"formats must be one or more of {FORMATS}, got {list(self.formats)}")
+        if not Path(self.policy).is_file():
+            raise FileNotFoundError(f"policy: no checkpoint at {self.policy}")
 
 
 def load_controller(
@@ -98,18 +117,3 @@ def export(policy_path: str | Path, out: str | Path, formats: tuple[str, ...] = 
     out = Path(out)
     writers = {"onnx": export_onnx, "ts": export_torchscript, "npz": export_numpy}
     return {f: writers[f](policy, out / f"policy.{f}") for f in formats}
-
-
-def main(args: Any) -> int:
-    """``hrc export``."""
-    for name, path in export(args.policy, args.out, tuple(args.formats)).items():
-        print(f"{name}: {path}")
-    return 0
-
-
-def register(parser: Any) -> None:
-    """Arguments of ``hrc export``."""
-    parser.add_argument("policy", help="policy checkpoint (.pt)")
-    parser.add_argument("--out", required=True, help="directory for policy.onnx / policy.ts / policy.npz")
-    parser.add_argument("--formats", nargs="+", choices=FORMATS, default=list(FORMATS))
-    parser.set_defaults(func=main)

@@ -52,14 +52,14 @@ class DeployedPolicy:
 
     def check_obs(self, obs: np.ndarray, dtype: type = np.float32) -> np.ndarray:
         """``obs`` as an array of shape ``(obs_dim,)`` of ``dtype``, or ``ValueError`` naming the shape."""
-        x = np.asarray(obs, dtype=dtype)
+        x: np.ndarray = np.asarray(obs, dtype=dtype)
         if x.shape != (self.obs_dim,):
             raise ValueError(f"obs must have shape ({self.obs_dim},) for this policy, got {x.shape}")
         return x
 
     def check_batch(self, obs: np.ndarray, dtype: type = np.float32) -> np.ndarray:
         """``obs`` as a C-contiguous ``(B, obs_dim)`` array of ``dtype``, or ``ValueError`` naming the shape."""
-        x = np.ascontiguousarray(obs, dtype=dtype)
+        x: np.ndarray = np.ascontiguousarray(obs, dtype=dtype)
         if x.ndim != 2 or x.shape[1] != self.obs_dim:
             raise ValueError(f"obs must have shape (B, {self.obs_dim}) for this policy, got {x.shape}")
         return x

@@ -40,11 +40,29 @@ def test_simulate_game_expert_tiny_budget(tmp_path):
     assert float(row["solver_unrecovered"]) == 0 and (tmp_path / "scenario2.png").exists()
 
 
-def test_bad_arguments_exit_with_usage(capsys):
-    with pytest.raises(SystemExit):
+def test_user_errors_print_one_line_and_exit_2(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert main(["simulate", "--alpha", "2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "hrc simulate: error: alpha must be in (0.0, 1.0), got 2.0"
+    assert not out.exists()  # nothing is written before the config is valid
+    with pytest.raises(SystemExit) as bad_choice:
         main(["simulate", "--scenario", "7"])
-    with pytest.raises(SystemExit):
-        main(["fly"])
-    with pytest.raises(SystemExit):
-        main([])
-    assert "simulate" in capsys.readouterr().out
+    assert bad_choice.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hrc simulate: error: argument --scenario: invalid choice")
+
+
+def test_no_or_unknown_command_prints_usage_and_exits_2(capsys):
+    for argv in ([], ["fly"]):
+        with pytest.raises(SystemExit) as exit_:
+            main(argv)
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err
+        assert "usage: hrc" in err and "error:" in err
+    assert main(["--help"]) == 0 and "simulate" in capsys.readouterr().out
+
+
+def test_debug_shows_the_traceback(capsys):
+    assert main(["simulate", "--alpha", "2", "--debug"]) == 2
+    assert "Traceback" in capsys.readouterr().err

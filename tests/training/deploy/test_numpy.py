@@ -78,9 +78,7 @@ def test_missing_foreign_and_malformed_exports(tmp_path):
         NumpyPolicy([(np.zeros((3, 3)), np.zeros(3))], "tanh")
 
 
-@pytest.mark.parametrize(
-    ("name", "loss", "formats"), [("bc_mixed", "mixed", 4), ("bc_deep", "mixed", 4)]
-)
+@pytest.mark.parametrize(("name", "loss", "formats"), [("bc_mixed", "mixed", 4), ("bc_deep", "mixed", 4)])
 def test_the_shipped_policies_load_in_every_format_and_run_behind_the_filter(name, loss, formats):
     """``results/imitation/{bc_deep,bc_mixed}`` (the shipped networks) load in every format and agree."""
     from pathlib import Path

@@ -57,7 +57,7 @@ def test_onnx_export_checks_env_observation_size_and_foreign_files(tmp_path):
 
 def test_hrc_export_writes_every_format_and_they_agree(tmp_path, capsys):
     checkpoint = save_policy(make_policy("tanh", margin=0.02), tmp_path / "ckpt" / "policy.pt")
-    assert hrc(["export", str(checkpoint), "--out", str(tmp_path / "out")]) == 0
+    assert hrc(["export", str(checkpoint), str(tmp_path / "out")]) == 0
     printed = capsys.readouterr().out
     obs = observations(1, 5)[0]
     reference = load_controller(checkpoint).act(obs)
