@@ -232,16 +232,13 @@ class GNEExpert:
         return actions
 
     def _solve(self, situation: Situation, warm_start: Any) -> GameSolution:
-        cfg = self.config
         alpha = situation.alpha if self.alpha is None else self.alpha
         beta = situation.beta if self.beta is None else self.beta
         obstacles = situation.obstacles.copy()
         obstacles[:, 2] = np.sqrt(obstacles[:, 2] ** 2 + self._half_spacing2) + self.margin
         solution = solve_game(
-            situation.x0, situation.targets, obstacles, alpha, beta,
-            horizon=self.horizon, dt=cfg.dt, payload_length=cfg.payload_length, band_tolerance=cfg.band_tolerance,
-            lambda_a=cfg.cost.lambda_a, lambda_s=cfg.cost.lambda_s, segment_samples=self.segment_samples,
-            v_max=cfg.v_max, a_max=cfg.a_max, warm_start=warm_start, max_obstacles=len(obstacles),
+            situation.x0, situation.targets, obstacles, alpha, beta, config=self.config, horizon=self.horizon,
+            segment_samples=self.segment_samples, warm_start=warm_start, max_obstacles=len(obstacles),
             solver=self.solver,
         )  # fmt: skip
         self.stats.record(solution, warm_start is not None)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import matplotlib
 import numpy as np
@@ -15,8 +15,20 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-if TYPE_CHECKING:
-    from hrc_env.envs.core import PayloadCore
+
+class Drawable(Protocol):
+    """What the renderer reads of a simulation (:class:`hrc_env.envs.core.PayloadCore` has it)."""
+
+    positions: np.ndarray  # (T+1, 2, 2) [m]
+    targets: np.ndarray  # (2, 2) [m]
+    obstacles: np.ndarray  # (K, 4) slots (cx, cy, r, present) [m]
+    n_obstacles: int
+    scenario: Any  # identifies the episode's layout
+    t: int
+    collision: bool
+    distance_error: float
+    alpha: float
+    config: Any  # a TaskConfig (its dt)
 
 HUMAN_COLOR, ROBOT_COLOR, PAYLOAD_COLOR, OBSTACLE_COLOR = "tab:blue", "tab:red", "0.25", "0.55"
 
@@ -73,7 +85,7 @@ class Renderer:
         self._title = self.ax.set_title("")
         self._discs: list[Circle] = []
 
-    def _layout(self, core: PayloadCore) -> None:
+    def _layout(self, core: Drawable) -> None:
         """Per-episode artists: obstacles and view box (built once per scenario, not per frame)."""
         for disc in self._discs:
             disc.remove()
@@ -88,7 +100,7 @@ class Renderer:
         self._targets.set_data(core.targets[:, 0], core.targets[:, 1])
         self._scenario_id = id(core.scenario)
 
-    def draw(self, core: PayloadCore) -> np.ndarray | None:
+    def draw(self, core: Drawable) -> np.ndarray | None:
         """Draw the current state; returns an ``(H, W, 3)`` uint8 frame in ``rgb_array`` mode."""
         if self._scenario_id != id(core.scenario) or core.t == 0:
             self._layout(core)

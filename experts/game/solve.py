@@ -15,6 +15,10 @@ import numpy as np
 from experts.game.model import check_count, finite_array, obstacle_array
 from experts.game.structure import GameStructure, build_game
 from experts.mcp import MCPSolver, MCPStatus, SolverConfig
+from hrc_env.config import TaskConfig
+
+OVERRIDES = ("dt", "payload_length", "band_tolerance", "lambda_a", "lambda_s", "v_max", "a_max")
+"""The task values :func:`solve_game` accepts as keyword overrides of its ``config``."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,19 +93,14 @@ def solve_game(
     alpha: float,
     beta: float | None = None,
     *,
+    config: TaskConfig | None = None,
     horizon: int = 10,
-    dt: float = 0.1,
-    payload_length: float = 3.0,
-    band_tolerance: float = 0.05,
-    lambda_a: float = 0.1,
-    lambda_s: float = 1e3,
     segment_samples: int = 10,
-    v_max: float | tuple[float, float] = (1.5, 3.0),
-    a_max: float | tuple[float, float] = (5.0, 25.0),
     warm_start: Any = None,
     max_obstacles: int | None = None,
     weights: tuple[Any, Any] | None = None,
     solver: SolverConfig | None = None,
+    **overrides: Any,
 ) -> GameSolution:
     """Solve the non-normalized GNE of the payload game from a measured state.
 
@@ -115,21 +114,18 @@ def solve_game(
         obstacles: ``(M, 3)`` discs ``cx, cy, r`` [m]; ``M`` may be 0.
         alpha: Band responsibility weight of the human in (0, 1).
         beta: Obstacle weight in (0, 1); ``None`` means α.
+        config: The task: dt, d, ε, the speed and acceleration limits, λ_a and λ_s (``None``:
+            :class:`TaskConfig()`).
         horizon: ``N ≥ 1``.
-        dt: Sampling period [s].
-        payload_length: ``d`` [m].
-        band_tolerance: ``ε`` [m].
-        lambda_a: Acceleration weight.
-        lambda_s: Slack weight.
         segment_samples: ``n_p ≥ 1``.
-        v_max: Speed limits [m/s].
-        a_max: Acceleration limits [m/s²].
         warm_start: A previous :class:`GameSolution` of the same structure, or a ``z`` (e.g.
             :meth:`GameSolution.shifted`); ``None`` uses :meth:`GameStructure.initial_guess`.
         max_obstacles: Obstacle slots ``K ≥ M`` (pad so that varying obstacle counts share one structure);
             ``None`` means ``M``.
         weights: Optional per-shared-row weights ``(w_1, w_2)`` overriding α, β.
         solver: Solver configuration (``None``: the defaults of :class:`experts.mcp.SolverConfig`).
+        **overrides: Single values overriding ``config`` (``dt``, ``payload_length``, ``band_tolerance``,
+            ``lambda_a``, ``lambda_s``, ``v_max``, ``a_max``; see :meth:`GameStructure.parameters`).
 
     Returns:
         The solution; check ``converged`` (a failed solve returns its last iterate, it does not raise).
@@ -141,10 +137,10 @@ def solve_game(
     obs = obstacle_array(obstacles, 64 if max_obstacles is None else check_count("max_obstacles", max_obstacles, 0))
     slots = len(obs) if max_obstacles is None else int(max_obstacles)
     structure = build_game(horizon, slots, segment_samples)
-    p = structure.parameters(
-        x0, targets, obs, alpha, beta, dt=dt, payload_length=payload_length, band_tolerance=band_tolerance,
-        lambda_a=lambda_a, lambda_s=lambda_s, v_max=v_max, a_max=a_max, weights=weights,
-    )  # fmt: skip
+    unknown = set(overrides) - set(OVERRIDES)
+    if unknown:
+        raise TypeError(f"solve_game() got unexpected keyword arguments {sorted(unknown)}; overrides: {OVERRIDES}")
+    p = structure.parameters(x0, targets, obs, alpha, beta, config=config, weights=weights, **overrides)
     z0 = _warm_start(warm_start, structure)
     start = structure.initial_guess(p) if z0 is None else z0
     result = game_solver(structure.key, solver).solve(p, start, warm=z0 is not None)

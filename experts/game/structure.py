@@ -65,7 +65,7 @@ from experts.game.model import (
 )
 from experts.mcp import MCPProblem, RowKind
 from hrc_env import dynamics
-from hrc_env.config import as_pair, check_positive, check_range
+from hrc_env.config import TaskConfig, as_pair, check_positive, check_range
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,13 +123,14 @@ class GameStructure:
         alpha: float,
         beta: float | None = None,
         *,
-        dt: float = 0.1,
-        payload_length: float = 3.0,
-        band_tolerance: float = 0.05,
-        lambda_a: float = 0.1,
-        lambda_s: float = 1e3,
-        v_max: float | tuple[float, float] = (1.5, 3.0),
-        a_max: float | tuple[float, float] = (5.0, 25.0),
+        config: TaskConfig | None = None,
+        dt: float | None = None,
+        payload_length: float | None = None,
+        band_tolerance: float | None = None,
+        lambda_a: float | None = None,
+        lambda_s: float | None = None,
+        v_max: float | tuple[float, float] | None = None,
+        a_max: float | tuple[float, float] | None = None,
         weights: tuple[Any, Any] | None = None,
     ) -> np.ndarray:
         """Validate the arguments of one solve and pack them into ``p``.
@@ -140,6 +141,8 @@ class GameStructure:
             obstacles: ``(M, 3)`` discs ``cx, cy, r`` with ``M ≤ K``; the other slots are masked out [m].
             alpha: Band weight α ∈ (0, 1) of the human (the robot gets 1 − α).
             beta: Obstacle weight β ∈ (0, 1); ``None`` means α.
+            config: The task: dt, d, ε, the limits and the cost weights (``None``: :class:`TaskConfig()`). The
+                keyword arguments below override single values of it.
             dt: Sampling period [s].
             payload_length: ``d`` [m].
             band_tolerance: ``ε ∈ (0, d)`` [m].
@@ -156,6 +159,16 @@ class GameStructure:
         Raises:
             ValueError: naming the argument and its allowed range.
         """
+        task = config if config is not None else TaskConfig()
+        if not isinstance(task, TaskConfig):
+            raise TypeError(f"config must be a TaskConfig, got {type(config).__name__}")
+        dt = task.dt if dt is None else dt
+        payload_length = task.payload_length if payload_length is None else payload_length
+        band_tolerance = task.band_tolerance if band_tolerance is None else band_tolerance
+        lambda_a = task.cost.lambda_a if lambda_a is None else lambda_a
+        lambda_s = task.cost.lambda_s if lambda_s is None else lambda_s
+        v_max = task.v_max if v_max is None else v_max
+        a_max = task.a_max if a_max is None else a_max
         N, K = self.horizon, self.n_obstacles
         x0 = finite_array("x0", x0, (2, 4))
         targets = finite_array("targets", targets, (2, 2))

@@ -204,9 +204,7 @@ def test_oracle_weighted_nlp_matches_the_mcp_on_50_random_instances() -> None:
 def test_oracle_unilateral_deviation_with_beta_different_from_alpha(seed: int) -> None:
     inst = _instance(2000 + seed, n_obstacles=1 + seed % 3)
     sol = _solve(inst, beta=inst["beta"])
-    if not sol.converged:
-        pytest.skip(f"MCP did not converge from the default guess ({sol.status.value}); counted in the report")
-    _assert_kkt(sol)
+    _assert_kkt(sol)  # converged (a failed solve fails the test: no seed may be skipped)
     for player in (1, 2):
         dev = unilateral_deviation(sol.structure, sol.z, sol.parameters, player)
         assert dev.nlp.success, dev.nlp.status
@@ -224,13 +222,19 @@ def test_oracle_unilateral_deviation_on_the_paper_obstacle_scenario() -> None:
 
 
 def test_beta_changes_the_equilibrium_only_through_the_obstacle_weights() -> None:
-    inst = _instance(7, n_obstacles=1)
-    a, b = _solve(inst, beta=0.2), _solve(inst, weights=None, beta=0.2)
-    np.testing.assert_array_equal(a.z, b.z)
-    s = a.structure
-    w1 = np.r_[np.full(20, inst["alpha"]), np.full(s.n_shared - 20, 0.2)]
-    c = _solve(inst, weights=(w1, 1 - w1))
-    np.testing.assert_allclose(c.z, a.z, atol=1e-12)
+    inst = _instance(6, n_obstacles=1)  # its obstacle constraint is active (most random instances' are not)
+    low, high = _solve(inst, beta=0.2), _solve(inst, beta=0.8)
+    _assert_kkt(low)
+    _assert_kkt(high)
+    assert low.multipliers["obstacle"].max() > 1e-3  # an active obstacle row: β has something to act on
+    assert np.abs(low.positions - high.positions).max() > 1e-3  # and the equilibrium moves with it
+    # β is exactly the weight of the obstacle rows: the same per-row weights, given explicitly, agree
+    s = low.structure
+    w1 = np.r_[np.full(2 * s.horizon, inst["alpha"]), np.full(s.n_shared - 2 * s.horizon, 0.2)]
+    np.testing.assert_allclose(_solve(inst, weights=(w1, 1 - w1)).z, low.z, atol=1e-12)
+    # and without an obstacle β has no row to act on
+    free = _instance(6, n_obstacles=0)
+    np.testing.assert_array_equal(_solve(free, beta=0.2).z, _solve(free, beta=0.8).z)
 
 
 # ============================================================================================ analytic case
