@@ -30,19 +30,13 @@ from hrc_env.observation import Situation, decode_observation, decode_state
 PLAYERS = {"human": (0,), "robot": (1,), "both": (0, 1)}
 
 EXPERT_SOLVER = SolverConfig(max_iter=300, warm_semismooth_iter=30)
-"""The expert's solver options: the defaults with a closed-loop budget.
+"""The expert's solver configuration: the defaults with a closed-loop budget.
 
-* ``max_iter=300`` instead of 1000 Newton iterations per solve. On 20 scenario-3 runs at α = 0.5 (the
-  hardest condition) 15 of the 1199 converged warm solves took more than 400 iterations (99th percentile
-  450) and every converged cold one ≤ 107, while the failing solves (infeasible games: the human has pushed
-  the payload into the obstacle) ran the whole budget and took 78 % of the CPU time. With 300 the expert
-  reaches its cold retry and its previous-plan fallback 2.2× sooner at α = 0.5 and 1.4× sooner at α = 0.05,
-  with the same collision counts on those runs (18 vs 17 of 20 at α = 0.5, 5 vs 5 at α = 0.05).
-* ``warm_semismooth_iter=30``: a warm semismooth run that has not converged in 30 iterations hands over to
-  the interior point instead of creeping on. On the 48 benchmark episodes of ``scripts/generate_dataset.py
-  --scaling`` it removed every cold restart (9 → 0) and 2 of the 6 fallbacks and raised the rate from 239 to
-  298 steps per CPU-second; on the scenario-3 runs above, 16 instead of 18 collisions at α = 0.5 and 5 at
-  α = 0.05, 86 instead of 73 steps per CPU-second at α = 0.5.
+``max_iter=300`` (instead of 1000): converged closed-loop solves need at most a few hundred Newton iterations,
+while a failing one (an infeasible game) would run the whole budget; the smaller one reaches the cold retry
+and the previous-plan fallback sooner. ``warm_semismooth_iter=30``: a warm semismooth run that has not
+converged in 30 iterations rarely does soon after, so it hands over to the interior point. The measurements
+behind both are in ``docs/solver.md``.
 """
 
 

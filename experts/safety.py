@@ -82,10 +82,9 @@ class SafetyFilterConfig:
         agent: The filtered agent, 0 (human) or 1 (robot).
         tolerance: Where no action satisfies every row, the action nearest the proposal whose worst row is
             violated by at most this much [m] more than the least possible worst violation, in ``[0, 1]``
-            (:func:`solve_qp2`). 0 takes the least-violating action itself. The default 0.005 was chosen on
-            validation seeds: with 0, the filter answers an obstacle at the partner's end with full-magnitude
-            actions that gain nothing, and the payload starts to oscillate (``results/imitation/evaluation.md``,
-            session 5).
+            (:func:`solve_qp2`). 0 takes the least-violating action itself; then the filter answers an obstacle at
+            the partner's end with full-magnitude actions that gain nothing, and the payload starts to oscillate.
+            The default 0.005 is compared with 0, 2 and 10 mm in ``results/imitation/evaluation.md``.
     """
 
     margin: float = 0.03

@@ -16,10 +16,9 @@ square system with the fixed sparsity of ``∇F``:
     (∇F + diag(w_l/y_l + w_u/y_u) + δ_w·I_S + δ·I) Δz = −F + μ/y_l − μ/y_u,
     Δw_l = μ/y_l − w_l − (w_l/y_l)Δz,       Δw_u = μ/y_u − w_u + (w_u/y_u)Δz.
 
-``δ_w`` on the stationarity rows ``S`` is a proximal (Levenberg–Marquardt-type) primal regularisation: the
-payload game is nonconvex (the obstacle clearance and the band's lower side contribute negative curvature
-``−σ∇²g`` to a player's Lagrangian Hessian), and without it the Newton step of a cold start regularly points
-uphill (measured on 300 random cold instances: 3–9 % failures without, 0.7 % with ``δ_w = 0.1``). ``δ`` is a tiny
+``δ_w`` on the stationarity rows ``S`` is a proximal (Levenberg–Marquardt-type) primal regularisation: in a
+nonconvex problem (a game whose constraints give a player's Lagrangian negative curvature ``−σ∇²g``) the
+Newton step of a cold start otherwise regularly points uphill (``docs/solver.md``). ``δ`` is a tiny
 shift that keeps the matrix regular when constraint rows are duplicated (non-normalised GNE multipliers).
 Steps are cut by the fraction-to-the-boundary rule with ``τ = 0.995``, separately for the bounded variables
 (``α_y``) and for the free variables with the slacks (``α_w``), as MixedComplementarityProblems.jl does; ``μ``

@@ -55,17 +55,7 @@ class MCPSolver:
     attempt is retried with the larger proximal shifts ``ip_retry``. ``"auto"`` (the default) runs the interior
     point first for cold starts (after a short semismooth attempt, ``cold_semismooth_iter``) and semismooth
     Newton first for warm starts (``solve(..., warm=True)``; capped by ``warm_semismooth_iter``), each falling
-    back to the other. Measured on the payload game (n = 600, K = 3, 2-core CPU, compiled kernels):
-
-    * cold, 1024 random instances (``scripts/bench_expert.py``): semismooth 26 % failures on the first 200
-      (local minima of the FB merit, residual 1e-2..30); interior point without the proximal shift 3–9 %,
-      with ``δ_w = 0.1`` 0.7 % (divergences and polish stalls at 2e-6 where LICQ fails), with the resume and
-      the ``δ_w ∈ {1, 3}`` retries 0/1024 failures (median 19 ms, p95 84 ms);
-    * warm, scenario 2 closed loop, 94 steps: semismooth first 2.2 ms median (7 iterations, 2 fall back to
-      the interior point); min-map Newton first 4.9 ms; the interior point warm-starts poorly (it re-centres).
-    * warm, hard steps: a warm semismooth run that has not converged in a few dozen iterations rarely
-      converges soon after (it creeps along a non-monotone search); ``warm_semismooth_iter`` caps it and hands
-      over to the interior point. The expert uses 30 (:data:`experts.expert.EXPERT_SOLVER`).
+    back to the other. What these choices rest on (measured on the payload game) is in ``docs/solver.md``.
 
     Attributes:
         problem: The MCP.

@@ -55,3 +55,6 @@ def test_readme_paired_counts_match_the_stored_evaluation():
     assert f"{mixed['only_it']} episodes only it finishes, {mixed['only_expert']} only the expert" in text
     assert f"p = {mixed['p_value']:.2f}" in text
     assert f"exactly the expert's goal rate ({deep['only_it']} / {deep['only_expert']})" in text
+    summary = stored["summary"]
+    ratio = summary["bc_mixed+filter"]["reached_goal"] / summary["expert"]["reached_goal"]
+    assert f"reaches {round(100 * ratio)} % of the expert's goal rate" in text
