@@ -30,6 +30,7 @@ class Drawable(Protocol):
     alpha: float
     config: Any  # a TaskConfig (its dt)
 
+
 HUMAN_COLOR, ROBOT_COLOR, PAYLOAD_COLOR, OBSTACLE_COLOR = "tab:blue", "tab:red", "0.25", "0.55"
 
 
