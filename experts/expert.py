@@ -23,11 +23,16 @@ from typing import Any
 import numpy as np
 
 from experts.game import GameSolution, build_game, solve_game
+from experts.game.model import check_count
 from experts.mcp import SolverConfig
 from hrc_env.config import TaskConfig, check_range
 from hrc_env.observation import Situation, decode_observation, decode_state
 
 PLAYERS = {"human": (0,), "robot": (1,), "both": (0, 1)}
+
+MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
+"""Bounds of ``horizon`` and ``segment_samples``: the game's size grows with both (``N·(n_p + 1)`` rows per
+obstacle), and beyond them one solve takes seconds, far more than a control period."""
 
 EXPERT_SOLVER = SolverConfig(max_iter=300, warm_semismooth_iter=30)
 """The expert's solver configuration: the defaults with a closed-loop budget.
@@ -138,10 +143,15 @@ class GNEExpert:
                 check_range(name, value, 0.0, 1.0)
         self.players = players
         self.config = config if config is not None else TaskConfig()
+        if not isinstance(self.config, TaskConfig):
+            raise TypeError(f"config must be a TaskConfig, got {type(config).__name__}")
         check_range("margin", margin, 0.0, self.config.workspace_bound, closed=True)
         self.margin = float(margin)
-        self.horizon, self.segment_samples = horizon, segment_samples
+        self.horizon = check_count("horizon", horizon, 1, MAX_HORIZON)
+        self.segment_samples = check_count("segment_samples", segment_samples, 1, MAX_SEGMENT_SAMPLES)
         self.alpha, self.beta = alpha, beta
+        if solver is not None and not isinstance(solver, SolverConfig):
+            raise TypeError(f"solver must be a SolverConfig, got {type(solver).__name__}")
         self.solver = solver if solver is not None else EXPERT_SOLVER
         spacing = (self.config.payload_length + self.config.band_tolerance) / segment_samples
         self._half_spacing2 = (0.5 * spacing) ** 2 if inflate else 0.0

@@ -58,6 +58,7 @@ from hrc_env.observation import (
     PARTNER_VELOCITY,
     observation_size,
 )
+from hrc_env.protocol import parse_action
 
 PASSED, PROJECTED, INFEASIBLE = 0, 1, 2
 """Filter status of one action: unchanged, replaced by the QP's solution, or no action satisfies every row."""
@@ -286,11 +287,20 @@ class SafetyFilter:
         """The nearest safe action to ``action`` (normalized) at the agent's observation ``obs``.
 
         An action that passes is returned as given (the same array); a changed one is a new float64 array.
+
+        Raises:
+            TypeError, ValueError: ``obs`` is not a finite vector of this task's observation size, or ``action``
+                is not two finite numbers.
         """
-        o = np.asarray(obs).ravel().tolist()
-        if len(o) != self._obs_dim:
-            raise ValueError(f"obs must have {self._obs_dim} entries (config.max_obstacles slots), got {len(o)}")
-        ux, uy = float(action[0]), float(action[1])
+        array = np.asarray(obs, dtype=float)
+        if array.shape != (self._obs_dim,):
+            raise ValueError(
+                f"obs must have shape ({self._obs_dim},) (config.max_obstacles slots), got shape {array.shape}"
+            )
+        if not np.all(np.isfinite(array)):
+            raise ValueError("obs must be finite")
+        o = array.tolist()
+        ux, uy = parse_action("proposal", action)
         status = PASSED
         if ux * ux + uy * uy > 1.0 + _TOL or not self._clear(o, ux, uy):
             rows, violated = self.rows(o, ux, uy)

@@ -19,9 +19,23 @@ AGENTS = ("human", "robot")
 """Agent names in row order."""
 
 
+MAX_EPISODE_STEPS = 100_000
+"""The largest step budget of an episode, ``round(T_f / dt)`` [-]: the env preallocates its run buffers."""
+
+
+def check_number(name: str, value: object) -> float:
+    """``value`` as a float, or ``TypeError`` naming ``name`` if it is not a real number.
+
+    A bool, a string, ``None`` or an array is not a real number here.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
+    return float(value)
+
+
 def check_finite(name: str, value: float) -> None:
-    """Raise ``ValueError`` if ``value`` is NaN or infinite."""
-    if not math.isfinite(value):
+    """Raise ``TypeError`` if ``value`` is not a real number, ``ValueError`` if it is NaN or infinite."""
+    if not math.isfinite(check_number(name, value)):
         raise ValueError(f"{name} must be a finite number, got {value!r}")
 
 
@@ -43,7 +57,9 @@ def check_range(name: str, value: float, low: float, high: float, *, closed: boo
 
 def as_pair(name: str, value: float | tuple[float, float]) -> tuple[float, float]:
     """Turn a scalar or a (human, robot) pair into a validated pair of positive floats."""
-    values = [float(v) for v in np.ravel(value)]
+    if isinstance(value, (str, bytes)) or value is None:
+        raise TypeError(f"{name} must be a scalar or a (human, robot) pair of numbers, got {value!r}")
+    values = [check_number(name, v) for v in np.ravel(np.asarray(value, dtype=object))]
     if len(values) == 1:
         values *= 2
     if len(values) != 2:
@@ -104,7 +120,7 @@ class TaskConfig:
     a_max: tuple[float, float] = (5.0, 25.0)
     """Acceleration limits (human, robot) [m/s²]; a scalar is used for both."""
     episode_length: float = 10.0
-    """Episode length T_f [s]."""
+    """Episode length T_f [s], at most :data:`MAX_EPISODE_STEPS` steps of ``dt``."""
     goal_tolerance: float = 0.05
     """Distance to its target under which a player has arrived [m]."""
     drop_threshold: float | None = None
@@ -136,6 +152,11 @@ class TaskConfig:
         check_positive("episode_length", self.episode_length)
         if self.episode_length < self.dt:
             raise ValueError(f"episode_length must be in [dt={self.dt}, inf), got {self.episode_length!r}")
+        if self.episode_length / self.dt > MAX_EPISODE_STEPS + 0.5:
+            raise ValueError(
+                f"episode_length must be at most MAX_EPISODE_STEPS·dt = {MAX_EPISODE_STEPS * self.dt:g} s "
+                f"({MAX_EPISODE_STEPS} steps of dt={self.dt}), got {self.episode_length!r}"
+            )
         check_positive("goal_tolerance", self.goal_tolerance)
         if self.drop_threshold is not None:
             check_positive("drop_threshold", self.drop_threshold)

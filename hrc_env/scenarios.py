@@ -20,10 +20,21 @@ PAPER_OBSTACLE = (0.0, 4.0, 0.5)
 """The obstacle of paper scenarios 2 and 3 (centre x, centre y, radius) [m], from the authors' code."""
 
 
+def _numbers(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float array, or ``TypeError`` naming ``name`` (strings and non-numbers are refused)."""
+    raw = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=object)
+    if raw.dtype.kind in "OUS" and any(isinstance(v, (str, bytes)) for v in raw.flat):
+        raise TypeError(f"{name} must hold numbers, got {value!r}")
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must hold numbers, got {value!r}") from None
+
+
 def _vector(name: str, value: Any, length: int) -> np.ndarray:
-    array = np.array(value, dtype=float).reshape(-1)
+    array = _numbers(name, value)
     if array.shape != (length,):
-        raise ValueError(f"{name} must have {length} entries, got shape {np.shape(value)}")
+        raise ValueError(f"{name} must have shape ({length},), got shape {array.shape}")
     if not np.all(np.isfinite(array)):
         raise ValueError(f"{name} must be finite, got {array.tolist()}")
     array.setflags(write=False)
@@ -54,13 +65,15 @@ class Scenario:
         object.__setattr__(self, "human_start", _vector("human_start", self.human_start, 4))
         object.__setattr__(self, "robot_start", _vector("robot_start", self.robot_start, 4))
         object.__setattr__(self, "human_target", _vector("human_target", self.human_target, 2))
-        check_finite("final_heading", float(self.final_heading))
+        check_finite("final_heading", self.final_heading)
         object.__setattr__(self, "final_heading", float(self.final_heading))
-        obstacles = (
-            np.array(self.obstacles, dtype=float).reshape(-1, 3) if np.size(self.obstacles) else np.zeros((0, 3))
-        )
+        obstacles = _numbers("obstacles", self.obstacles)
+        if obstacles.size == 0:
+            obstacles = np.zeros((0, 3))
+        if obstacles.ndim != 2 or obstacles.shape[1] != 3:
+            raise ValueError(f"obstacles must have shape (M, 3), rows (cx, cy, radius), got shape {obstacles.shape}")
         if not np.all(np.isfinite(obstacles)):
-            raise ValueError("obstacles must be finite")
+            raise ValueError(f"obstacles must be finite, got {obstacles.tolist()}")
         if np.any(obstacles[:, 2] <= 0):
             raise ValueError(f"obstacles radius must be in (0, inf), got {obstacles[:, 2].tolist()}")
         obstacles.setflags(write=False)

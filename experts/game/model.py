@@ -163,8 +163,8 @@ def obstacle_array(obstacles: Any, slots: int) -> np.ndarray:
     return array
 
 
-def check_count(name: str, value: int, low: int) -> int:
-    """``value`` as an ``int ≥ low`` (bools rejected), else ``ValueError`` naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise ValueError(f"{name} must be an integer in [{low}, inf), got {value!r}")
+def check_count(name: str, value: int, low: int, high: float = math.inf) -> int:
+    """``value`` as an integer in ``[low, high]`` (bools rejected), else ``ValueError`` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= high:
+        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
     return int(value)

@@ -16,15 +16,15 @@ from hrc_env.config import AGENTS, TaskConfig, check_range
 from hrc_env.envs.episode import EpisodeSampler, ScenarioSource, WeightOrRange
 from hrc_env.metrics import Trajectory, episode_metrics
 from hrc_env.observation import Situation, encode_observations, encode_state
+from hrc_env.protocol import parse_action
 from hrc_env.rendering import Renderer
 from hrc_env.scenarios import Scenario
 
 
 def check_weight(name: str, value: float) -> float:
     """Validate a responsibility weight in (0, 1)."""
-    value = float(value)
     check_range(name, value, 0.0, 1.0)
-    return value
+    return float(value)
 
 
 class PayloadCore:
@@ -92,15 +92,14 @@ class PayloadCore:
         above ``v_max`` after the step is scaled back to ``v_max`` (the players' physical limit).
 
         Raises:
-            ValueError: if an action is NaN or infinite.
+            TypeError: an action is not two numbers.
+            ValueError: an action does not have shape ``(2,)`` or is NaN or infinite.
         """
         cfg = self.config
         new_state: list[float] = []
         accelerations: list[float] = []
         for i, (u, start) in enumerate(((human, 0), (robot, 4))):
-            ux, uy = float(u[0]), float(u[1])
-            if not (math.isfinite(ux) and math.isfinite(uy)):
-                raise ValueError(f"actions[{AGENTS[i]}] must be finite, got ({ux}, {uy})")
+            ux, uy = parse_action(AGENTS[i], u)
             scale = cfg.a_max[i] / max(1.0, math.hypot(ux, uy))
             ax, ay = ux * scale, uy * scale
             px, py, vx, vy = self._state[start : start + 4]

@@ -17,19 +17,27 @@ WeightOrRange = float | tuple[float, float]
 """A fixed weight in (0, 1), or a ``(low, high)`` range sampled uniformly per episode."""
 
 
-def check_weight_spec(name: str, spec: WeightOrRange | None) -> WeightOrRange | None:
-    """Validate a weight or a weight range (``None`` is allowed, meaning "same as α" for β)."""
+RESET_OPTIONS = ("scenario", "alpha", "beta")
+"""The keys ``reset(options=...)`` accepts."""
+
+
+def check_weight_spec(name: str, spec: WeightOrRange | None, *, optional: bool = False) -> WeightOrRange | None:
+    """Validate a weight or a weight range; ``None`` only when ``optional`` (it means "same as α" for β)."""
     if spec is None:
-        return None
-    if np.isscalar(spec):
-        check_range(name, float(spec), 0.0, 1.0)  # type: ignore[arg-type]
+        if optional:
+            return None
+        raise TypeError(f"{name} must be a weight in (0, 1) or a (low, high) range, got None")
+    if np.isscalar(spec) or isinstance(spec, (int, float)):
+        check_range(name, spec, 0.0, 1.0)  # type: ignore[arg-type]
         return float(spec)  # type: ignore[arg-type]
-    low, high = (float(v) for v in spec)  # type: ignore[union-attr]
+    if isinstance(spec, (str, bytes, dict)) or not hasattr(spec, "__len__") or len(spec) != 2:
+        raise TypeError(f"{name} must be a weight in (0, 1) or a (low, high) range, got {spec!r}")
+    low, high = spec
     check_range(f"{name}[0]", low, 0.0, 1.0)
     check_range(f"{name}[1]", high, 0.0, 1.0)
     if low > high:
         raise ValueError(f"{name} range must satisfy low <= high, got ({low}, {high})")
-    return (low, high)
+    return (float(low), float(high))
 
 
 def draw_weight(spec: WeightOrRange, rng: np.random.Generator) -> float:
@@ -55,7 +63,7 @@ class EpisodeSampler:
         self.config = config
         self.scenario = self._source(scenario)
         self.alpha = check_weight_spec("alpha", alpha)
-        self.beta = check_weight_spec("beta", beta)
+        self.beta = check_weight_spec("beta", beta, optional=True)
 
     def _source(self, scenario: ScenarioSource) -> Scenario | Callable[[np.random.Generator], Scenario]:
         if scenario is None:
@@ -69,12 +77,16 @@ class EpisodeSampler:
     def draw(self, rng: np.random.Generator, options: dict[str, Any] | None) -> tuple[Scenario, float, float]:
         """This episode's scenario, α and β; ``options`` may override ``scenario``, ``alpha`` and ``beta``."""
         options = options or {}
+        if not isinstance(options, dict):
+            raise TypeError(f"options must be a dict with keys in {RESET_OPTIONS}, got {type(options).__name__}")
+        if unknown := sorted(set(options) - set(RESET_OPTIONS)):
+            raise ValueError(f"options: unknown keys {unknown}; reset accepts {RESET_OPTIONS}")
         source = self._source(options["scenario"]) if "scenario" in options else self.scenario
         scenario = source if isinstance(source, Scenario) else source(rng)
         if not isinstance(scenario, Scenario):
             raise ValueError(f"scenario sampler must return a Scenario, got {type(scenario).__name__}")
         alpha_spec = check_weight_spec("alpha", options.get("alpha", self.alpha))
-        beta_spec = check_weight_spec("beta", options.get("beta", self.beta))
+        beta_spec = check_weight_spec("beta", options.get("beta", self.beta), optional=True)
         alpha = draw_weight(alpha_spec, rng)  # type: ignore[arg-type]
         beta = alpha if beta_spec is None else draw_weight(beta_spec, rng)
         return scenario, alpha, beta

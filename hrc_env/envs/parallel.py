@@ -84,9 +84,18 @@ class PayloadCarryParallelEnv(CoreEnvMixin, ParallelEnv):
         return {"human": obs[0], "robot": obs[1]}, {"human": info, "robot": dict(info)}
 
     def step(self, actions: dict[str, np.ndarray]) -> tuple[dict, dict, dict, dict, dict]:
-        """Apply both agents' normalized accelerations (a missing agent applies zero)."""
+        """Apply both agents' normalized accelerations (a missing agent applies zero).
+
+        Raises:
+            RuntimeError: the episode has ended (or not started): call ``reset()``.
+            TypeError, ValueError: ``actions`` is not a dict of agent names, or an action is malformed.
+        """
         if not self.agents:
             raise RuntimeError("step() called on a finished episode: call reset() first")
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        if unknown := sorted(set(actions) - set(AGENTS), key=str):
+            raise ValueError(f"actions: unknown agents {unknown}; the agents are {list(AGENTS)}")
         core = self.core
         core.step(actions.get("human", _ZERO), actions.get("robot", _ZERO))
         obs = core.observations()

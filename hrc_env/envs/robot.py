@@ -54,6 +54,7 @@ class PayloadCarryRobotEnv(CoreEnvMixin, gym.Env):
         self.action_space = action_space()
         self.state_space = state_space(self.config)
         self._human_obs = np.zeros(self.observation_space.shape, dtype=np.float32)
+        self._running = False  # True from reset until the episode ends
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode; ``options`` may hold ``scenario``, ``alpha`` and ``beta``."""
@@ -61,17 +62,26 @@ class PayloadCarryRobotEnv(CoreEnvMixin, gym.Env):
         scenario, alpha, beta = self.episode.draw(self.np_random, options)
         self.core.reset(scenario, alpha, beta)
         self.human.reset(self.np_random.spawn(1)[0], self.config)
+        self._running = True
         obs = self.core.observations()
         self._human_obs = obs[0]
         return obs[1], self.core.info()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        """Apply the robot's normalized acceleration; the human model acts on its own observation."""
+        """Apply the robot's normalized acceleration; the human model acts on its own observation.
+
+        Raises:
+            RuntimeError: the episode has ended (or not started): call ``reset()``.
+            TypeError, ValueError: the action is not two finite numbers.
+        """
+        if not self._running:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
         human_action = self.human.act(self._human_obs)
         core = self.core
         core.step(human_action, action)
         obs = core.observations()
         self._human_obs = obs[0]
+        self._running = not (core.terminated or core.truncated)
         info = core.info()
         info["human_action"] = human_action
         if self.render_mode == "human":

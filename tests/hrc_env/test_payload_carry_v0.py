@@ -5,22 +5,38 @@ import types
 import numpy as np
 import pytest
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, render_test, seed_test
+from pettingzoo.utils import OrderEnforcingWrapper
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from hrc_env import Scenario, ScenarioSampler, TaskConfig, dynamics, payload_carry_v0
+from hrc_env.envs.parallel import PayloadCarryParallelEnv
 from hrc_env.observation import decode_observation, decode_state, observation_size
 
 SCENARIOS = [1, 2, 3, None, ScenarioSampler(n_obstacles=3)]
 NO_FAILURE = TaskConfig(terminate_on_collision=False, terminate_on_drop=False)
 
 
+class _AcceptsTheProbeOption(PayloadCarryParallelEnv):
+    """PettingZoo's API tests probe ``reset(options={"options": 1})``; the env refuses unknown option
+    keys (a misspelled option must not pass silently), so the probe's key is dropped here and only here."""
+
+    def reset(self, seed=None, options=None):
+        return super().reset(seed=seed, options={k: v for k, v in (options or {}).items() if k != "options"})
+
+
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=["paper1", "paper2", "paper3", "random", "random3"])
 def test_parallel_api(scenario):
-    parallel_api_test(payload_carry_v0.parallel_env(scenario=scenario), num_cycles=200)
+    parallel_api_test(_AcceptsTheProbeOption(scenario=scenario), num_cycles=200)
+
+
+def test_unknown_reset_options_are_refused():
+    with pytest.raises(ValueError, match=r"unknown keys \['alhpa'\]"):
+        payload_carry_v0.parallel_env().reset(seed=0, options={"alhpa": 0.3})
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=["paper1", "paper2", "paper3", "random", "random3"])
 def test_aec_api(scenario):
-    api_test(payload_carry_v0.env(scenario=scenario), num_cycles=200)
+    api_test(OrderEnforcingWrapper(parallel_to_aec_wrapper(_AcceptsTheProbeOption(scenario=scenario))), num_cycles=200)
 
 
 @pytest.mark.parametrize("scenario", [2, None])

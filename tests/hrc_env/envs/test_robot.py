@@ -91,11 +91,13 @@ def test_same_seed_same_episode_including_human_noise():
 
 
 def test_virtual_target_human_reaches_its_target_without_noise():
-    cfg = TaskConfig(terminate_on_drop=False, episode_length=30.0)
+    cfg = TaskConfig(terminate_on_drop=False, terminate_on_collision=False, episode_length=30.0)
     env = PayloadCarryRobotEnv(scenario=3, config=cfg, human=VirtualTargetHuman(noise_std=0.0))
     env.reset(seed=0)
     for _ in range(cfg.max_steps):
-        env.step(np.zeros(2, dtype=np.float32))
+        _, _, terminated, truncated, _ = env.step(np.zeros(2, dtype=np.float32))
+        if terminated or truncated:
+            break
     final = env.core.positions[env.core.t, 0]
     np.testing.assert_allclose(final, [8.0, 2.0], atol=0.05)
     speeds = np.linalg.norm(env.core.velocities[: env.core.t + 1, 0], axis=1)
