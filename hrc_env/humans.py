@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from hrc_env.config import HUMAN, TaskConfig, check_finite, check_positive
-from hrc_env.observation import OWN_POSITION, OWN_TARGET, OWN_VELOCITY, TIME_LEFT
+from hrc_env.networks import load_mlp, mlp_actions
+from hrc_env.observation import OWN_POSITION, OWN_TARGET, OWN_VELOCITY, TIME_LEFT, observation_size
 from hrc_env.protocol import Policy
 
 
@@ -176,7 +178,61 @@ class PolicyHuman(HumanModel):
         return np.asarray(self.policy.act(obs), dtype=float)
 
 
-HUMAN_MODELS = {"virtual_target": VirtualTargetHuman, "goal_seeking": GoalSeekingHuman}
+LEARNED_HUMAN = Path(__file__).resolve().parent / "data" / "learned_human.npz"
+"""The shipped network of :class:`LearnedHuman` (written by ``hrc distill-human``)."""
+
+
+class LearnedHuman(HumanModel):
+    """The game expert's human side, distilled into a small network: a game-like human at network speed.
+
+    The network maps the human's observation to its normalized action (:mod:`hrc_env.networks`); it was trained
+    on the game human's actions in closed loop with the expert robot and with learned robots
+    (:mod:`training.human`), over random scenarios with 0–K obstacles and α ∈ [0.05, 0.5]. It plays the game's
+    human side only approximately: where the game human would replan around an obstacle it follows the average
+    of what it saw. ``act_batch`` evaluates a whole batch of humans at once (the vectorized environments).
+
+    Args:
+        path: The network file; ``None`` is the shipped :data:`LEARNED_HUMAN`.
+        noise_std: Acceleration noise per axis [m/s²], ``≥ 0``; 0 (the default) is deterministic.
+    """
+
+    def __init__(self, path: str | Path | None = None, noise_std: float = 0.0) -> None:
+        check_finite("noise_std", noise_std)
+        if noise_std < 0:
+            raise ValueError(f"noise_std must be in [0, inf), got {noise_std!r}")
+        self.noise_std = float(noise_std)
+        self.path = Path(path) if path is not None else LEARNED_HUMAN
+        self.layers, self.activation, header = load_mlp(self.path)
+        self.obs_dim = int(header["obs_dim"])
+        self.meta = dict(header.get("meta", {}))
+
+    def reset(self, rng: np.random.Generator | None = None, config: TaskConfig | None = None) -> None:
+        """Start an episode; the network must fit the config's observation size."""
+        super().reset(rng, config)
+        if observation_size(self.config.max_obstacles) != self.obs_dim:
+            raise ValueError(
+                f"config: the learned human takes {self.obs_dim} observation entries, this config has "
+                f"{observation_size(self.config.max_obstacles)} (max_obstacles={self.config.max_obstacles})"
+            )
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The human's normalized action for its observation ``obs``."""
+        return self.act_batch(np.asarray(obs, dtype=np.float32)[None], self.rng)[0].astype(np.float64)
+
+    def act_batch(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Normalized actions ``(B, 2)`` for human observations ``(B, 16 + 4K)``."""
+        x = np.asarray(obs, dtype=np.float32)
+        if x.ndim != 2 or x.shape[1] != self.obs_dim:
+            raise ValueError(f"obs must have shape (B, {self.obs_dim}), got shape {x.shape}")
+        u = mlp_actions(self.layers, self.activation, x)
+        if self.noise_std > 0:
+            if rng is None:
+                raise RuntimeError("LearnedHuman with noise needs reset(rng, config) (or an rng) before act()")
+            u = u + rng.normal(0.0, self.noise_std / self.config.a_max[HUMAN], u.shape)
+        return u
+
+
+HUMAN_MODELS = {"virtual_target": VirtualTargetHuman, "goal_seeking": GoalSeekingHuman, "learned": LearnedHuman}
 """Human models selectable by name."""
 
 

@@ -1,4 +1,4 @@
-"""``hrc train``: behaviour cloning of :class:`~training.policy.MLPPolicy` on expert demonstrations.
+"""``hrc train``: behaviour cloning of a policy (an MLP or the set policy) on expert demonstrations.
 
 Mean-squared error between the policy's action and the expert's, Adam, a validation split by episode, early
 stopping on the validation loss, and the best checkpoint kept (``policy.pt``, written atomically whenever
@@ -26,7 +26,7 @@ from experts.experiment.version import code_label
 from training.data import LABEL_FILTERS, Demonstrations, LabelFilter
 from training.dataset import DEFAULT_DATASET_ID
 from training.deploy import save_deployment
-from training.policy import MLPPolicy, PolicyConfig, check_margin
+from training.policy import AnyPolicy, PolicyConfig, check_margin, make_policy
 from training.symmetry import PlanarAugmentation
 
 LossSpace = Literal["action", "symlog", "mixed", "calibrated"]
@@ -144,7 +144,7 @@ def resolve_device(device: str) -> torch.device:
 class BCResult:
     """Outcome of :func:`train_bc`: the best policy (on CPU) and the per-epoch history."""
 
-    policy: MLPPolicy
+    policy: AnyPolicy
     history: list[dict[str, float]] = field(default_factory=list)
     best_epoch: int = 0
     best_loss: float = math.inf
@@ -200,7 +200,7 @@ def _error(config: BCConfig) -> Callable[[torch.Tensor, torch.Tensor], torch.Ten
 
 
 def _loss(
-    policy: MLPPolicy,
+    policy: AnyPolicy,
     obs: torch.Tensor,
     target: torch.Tensor,
     weight: torch.Tensor,
@@ -258,7 +258,7 @@ def train_bc(
     policy_config: PolicyConfig | None = None,
     config: BCConfig | None = None,
     out_dir: str | Path | None = None,
-    init: MLPPolicy | None = None,
+    init: AnyPolicy | None = None,
     meta: dict[str, Any] | None = None,
     resume: bool = False,
     progress: bool = True,
@@ -378,7 +378,7 @@ def _tensors(
     return (x, y, w), (xv, yv, label_weights(yv, kappa, scale)[0])
 
 
-def _copy(policy: MLPPolicy) -> dict[str, torch.Tensor]:
+def _copy(policy: AnyPolicy) -> dict[str, torch.Tensor]:
     return {k: v.detach().clone() for k, v in policy.state_dict().items()}
 
 
@@ -391,16 +391,16 @@ def _atomic_save(state: dict[str, Any], path: Path) -> None:
 def _initial_policy(
     data: Demonstrations,
     train: Demonstrations,
-    init: MLPPolicy | None,
+    init: AnyPolicy | None,
     policy_config: PolicyConfig | None,
     meta: dict[str, Any] | None,
     seed: int,
     augment: PlanarAugmentation | None,
-) -> MLPPolicy:
+) -> AnyPolicy:
     """A fresh policy normalised on the training split, or a copy of ``init`` (its normalisation kept)."""
     torch.manual_seed(seed)  # the initial weights
     if init is None:
-        policy = MLPPolicy(data.obs_dim, policy_config, policy_meta(data, meta))
+        policy = make_policy(data.obs_dim, policy_config, policy_meta(data, meta))
         observations = torch.as_tensor(train.observations)
         if augment is not None:  # statistics of the data the network will see: four random turns of each state
             generator = torch.Generator().manual_seed(seed)
@@ -410,13 +410,13 @@ def _initial_policy(
         return policy
     if init.obs_dim != data.obs_dim:
         raise ValueError(f"init policy takes {init.obs_dim} observation entries, the data has {data.obs_dim}")
-    policy = MLPPolicy(init.obs_dim, init.config, policy_meta(data, meta))
+    policy = make_policy(init.obs_dim, init.config, policy_meta(data, meta))
     policy.load_state_dict(init.state_dict())
     return policy
 
 
 def _epoch(
-    policy: MLPPolicy,
+    policy: AnyPolicy,
     optimizer: torch.optim.Optimizer,
     x: torch.Tensor,
     y: torch.Tensor,
@@ -441,8 +441,8 @@ def _epoch(
     return total / max(1, len(x))
 
 
-def _save_best(policy: MLPPolicy, state: dict[str, torch.Tensor], out: Path, margin: float) -> Path:
-    best = MLPPolicy(policy.obs_dim, policy.config, policy.meta, obstacle_margin=margin)
+def _save_best(policy: AnyPolicy, state: dict[str, torch.Tensor], out: Path, margin: float) -> Path:
+    best = make_policy(policy.obs_dim, policy.config, policy.meta, obstacle_margin=margin)
     best.load_state_dict({k: v.detach().cpu() for k, v in state.items()})
     return save_deployment(best, out)
 

@@ -39,7 +39,7 @@ from training.dataset import (
 )
 from training.episodes import EpisodeDistribution, EpisodeRecord
 from training.evaluate import EXPERT, run_controllers, summarize
-from training.policy import MLPPolicy, PolicyConfig, load_policy
+from training.policy import AnyPolicy, PolicyConfig, load_policy
 
 
 @dataclass(frozen=True)
@@ -212,7 +212,7 @@ def run_dagger(
     bc_config = bc_config or BCConfig()
     jobs = {"backend": backend, "workers": workers, "address": address, "progress": progress}
     data, rows = demos, []
-    policy: MLPPolicy | None = None
+    policy: AnyPolicy | None = None
     for iteration in range(config.iterations + 1):
         here = out / f"iter{iteration}"
         if iteration > 0:
@@ -263,14 +263,14 @@ def run_dagger(
 def _train(
     iteration: int,
     data: Demonstrations,
-    previous: MLPPolicy | None,
+    previous: AnyPolicy | None,
     here: Path,
     config: DaggerConfig,
     policy_config: PolicyConfig | None,
     bc_config: BCConfig,
     init: str | Path | None,
     progress: bool,
-) -> MLPPolicy:
+) -> AnyPolicy:
     """The policy of ``iteration``: loaded if finished, else trained (and saved to ``here``)."""
     if (here / "policy.ts").exists() and (here / "done").exists():
         return load_policy(here / "policy.pt")

@@ -213,6 +213,8 @@ class EpisodeRecord:
         expert_plans: ``(T, 2, N, 2)`` the expert's plan at each state (:meth:`experts.expert.GNEExpert.plan`:
             human and robot, the next ``N`` normalized inputs, the first being the label); NaN where the expert
             did not solve or had no plan; ``None`` for an expert without ``plan()``.
+        human_observations: ``(T, n_obs)`` the human's observation at each step (float32), what
+            ``human_actions`` answered; ``None`` unless the run was asked to record them.
     """
 
     spec: Episode
@@ -230,6 +232,7 @@ class EpisodeRecord:
     act_time: np.ndarray
     metrics: dict[str, float]
     expert_plans: np.ndarray | None = None
+    human_observations: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -287,6 +290,7 @@ class EpisodeRunner:
         beta_mix: float = 0.0,
         mix_rng: np.random.Generator | None = None,
         safety: SafetyFilter | None = None,
+        record_human: bool = False,
     ) -> EpisodeRecord:
         """Roll ``spec`` out; the robot is the expert (``robot=None``) or ``robot``.
 
@@ -299,6 +303,7 @@ class EpisodeRunner:
             mix_rng: The generator of the mixture draws.
             safety: A :class:`~experts.safety.SafetyFilter` (without a wrapped controller) applied to every
                 executed robot action, the expert's included; its time counts in ``act_time``.
+            record_human: Also record the human's observation at every step (``human_observations``).
         """
         if beta_mix > 0 and mix_rng is None:
             raise ValueError("beta_mix > 0 needs mix_rng")
@@ -318,23 +323,18 @@ class EpisodeRunner:
         no_plan = np.full((2, int(getattr(self.expert, "horizon", 0)), 2), np.nan)
         plans: list[np.ndarray] = []
         observations = [obs]
+        human_observations: list[np.ndarray] = []
         info: dict[str, Any] = {}
         done = False
         while not done:
+            if record_human:
+                human_observations.append(core.human_observation)  # type: ignore[attr-defined]
             expert_action, status, iterations, solve_time = np.full(2, np.nan), STATUS["none"], 0, 0.0
             if need_expert:
                 expert_action, status, iterations, solve_time = self._solve(core.situation())  # type: ignore[attr-defined]
             if plan_of is not None:
                 plans.append(plan_of() if need_expert else no_plan)
-            if robot is None:
-                action, act_time, executed = expert_action, solve_time, True
-            else:
-                start = time.perf_counter()
-                action = np.asarray(robot.act(obs), dtype=float)
-                act_time = time.perf_counter() - start
-                executed = beta_mix > 0 and mix_rng is not None and mix_rng.random() < beta_mix
-                if executed:
-                    action = expert_action
+            action, act_time, executed = self._robot_action(obs, robot, expert_action, solve_time, beta_mix, mix_rng)
             if safety is not None:
                 start = time.perf_counter()
                 action = safety.filter(obs, action)
@@ -360,7 +360,27 @@ class EpisodeRunner:
         record = self._record(spec, observations, rows, info["episode"])
         if plan_of is not None:
             record.expert_plans = np.asarray(plans, dtype=np.float32)
+        if record_human:
+            record.human_observations = np.asarray(human_observations, dtype=np.float32)
         return record
+
+    @staticmethod
+    def _robot_action(
+        obs: np.ndarray,
+        robot: Policy | None,
+        expert_action: np.ndarray,
+        solve_time: float,
+        beta_mix: float,
+        mix_rng: np.random.Generator | None,
+    ) -> tuple[np.ndarray, float, bool]:
+        """The executed robot action, the controller's time, and whether it was the expert's."""
+        if robot is None:
+            return expert_action, solve_time, True
+        start = time.perf_counter()
+        action = np.asarray(robot.act(obs), dtype=float)
+        act_time = time.perf_counter() - start
+        executed = beta_mix > 0 and mix_rng is not None and mix_rng.random() < beta_mix
+        return (expert_action if executed else action), act_time, executed
 
     def _record(
         self, spec: Episode, observations: list[np.ndarray], rows: list[tuple[Any, ...]], metrics: dict

@@ -274,7 +274,9 @@ ROLLOUT_SOURCES = (
     "training/__init__.py",
     "training/episodes.py",
     "training/dataset.py",
+    "training/architecture.py",
     "training/policy.py",
+    "training/set_policy.py",
     "training/deploy",
     "training/evaluate.py",
 )

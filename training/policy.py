@@ -29,104 +29,44 @@ from __future__ import annotations
 
 import itertools
 import json
-import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
-from hrc_env.observation import N_FIXED, OBSTACLE_FIELDS, OWN_POSITION, TIME_LEFT, obstacle_count
 from hrc_env.registration import ENV_ID
+from training.architecture import (
+    ACTIVATIONS,
+    FEATURES,
+    PolicyConfig,
+    check_margin,
+    disc_squash,
+    feature_index,
+    obstacle_slots,
+    segment_features,
+)
 from training.deploy.base import check_meta
+from training.set_policy import SetPolicy
 
-FEATURES = {"own_position": tuple(range(OWN_POSITION.start, OWN_POSITION.stop)), "time_left": (TIME_LEFT,)}
-"""Observation entries that :attr:`PolicyConfig.exclude` can leave out, by name."""
-
-ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
+__all__ = [
+    "ACTIVATIONS",
+    "FEATURES",
+    "AnyPolicy",
+    "MLPPolicy",
+    "PolicyConfig",
+    "check_margin",
+    "disc_squash",
+    "feature_index",
+    "load_policy",
+    "make_policy",
+    "save_policy",
+    "segment_features",
+]
 
 FORMAT = "hrc-policy-v1"
-
-
-@dataclass(frozen=True)
-class PolicyConfig:
-    """Architecture of :class:`MLPPolicy`.
-
-    Attributes:
-        hidden: Hidden layer widths, each in ``[1, 4096]`` (at least one layer).
-        activation: One of :data:`ACTIVATIONS`.
-        exclude: Names in :data:`FEATURES` of observation entries the policy does not see.
-        geometry: Also feed the payload–obstacle geometry of :func:`segment_features` (4 entries per obstacle
-            slot), computed from the observation inside the network.
-    """
-
-    hidden: tuple[int, ...] = (128, 128)
-    activation: Literal["tanh", "relu", "elu", "silu"] = "tanh"
-    exclude: tuple[Literal["own_position", "time_left"], ...] = ("own_position", "time_left")
-    geometry: bool = False
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
-        object.__setattr__(self, "exclude", tuple(self.exclude))
-        if not self.hidden or any(not 1 <= h <= 4096 for h in self.hidden):
-            raise ValueError(f"hidden must be one or more widths in [1, 4096], got {self.hidden!r}")
-        if self.activation not in ACTIVATIONS:
-            raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}")
-        for name in self.exclude:
-            if name not in FEATURES:
-                raise ValueError(f"exclude entries must be in {sorted(FEATURES)}, got {name!r}")
-        if not isinstance(self.geometry, bool):
-            raise ValueError(f"geometry must be a bool, got {self.geometry!r}")
-
-
-def feature_index(obs_dim: int, exclude: tuple[str, ...]) -> list[int]:
-    """Indices of the observation entries the policy sees."""
-    dropped = {i % obs_dim for name in exclude for i in FEATURES[name]}
-    return [i for i in range(obs_dim) if i not in dropped]
-
-
-def obstacle_slots(obs_dim: int) -> tuple[list[int], list[int]]:
-    """Indices of the obstacle radius entries and of their presence flags, ``(radii, flags)``."""
-    slots = [N_FIXED + OBSTACLE_FIELDS * j for j in range(obstacle_count(obs_dim))]
-    return [k + 2 for k in slots], [k + 3 for k in slots]
-
-
-def check_margin(margin: float) -> float:
-    """``margin`` as a float in ``[0, 1]`` m (``ValueError`` otherwise)."""
-    margin = float(margin)
-    if not (math.isfinite(margin) and 0.0 <= margin <= 1.0):
-        raise ValueError(f"obstacle_margin must be in [0, 1] m, got {margin!r}")
-    return margin
-
-
-def disc_squash(z: torch.Tensor) -> torch.Tensor:
-    """Map ``R²`` onto the open unit disc radially: ``z·tanh(‖z‖)/‖z‖`` (smooth, identity-like near 0)."""
-    r = torch.sqrt((z * z).sum(dim=-1, keepdim=True) + 1e-12)
-    return z * (torch.tanh(r) / r)
-
-
-def segment_features(obs: torch.Tensor, n_obstacles: int) -> torch.Tensor:
-    """Payload–obstacle geometry ``(..., 4K)`` from robot observations ``(..., 16 + 4K)``.
-
-    The payload is the segment from the own position (the origin of the relative entries) to the partner's,
-    ``p``. For each obstacle slot with centre ``o`` and radius ``r``: the clearance ``‖o − t·p‖ − r`` of the
-    segment (``t = clip(o·p/‖p‖², 0, 1)`` the closest point), ``t`` itself, and the unit vector from the closest
-    point to the centre; zero for absent slots. The network would otherwise have to learn this
-    segment–disc distance, the quantity the obstacle constraint acts on. All entries are rotation-invariant
-    scalars or rotation-equivariant vectors, so the planar augmentation of :mod:`training.symmetry` stays exact.
-    """
-    p = obs[..., 4:6].unsqueeze(-2)  # PARTNER_POSITION; TorchScript compiles only a literal slice here
-    shape = list(obs.shape[:-1]) + [n_obstacles, 4]  # noqa: RUF005 (TorchScript has no starred lists)
-    first = obs.shape[-1] - 4 * n_obstacles - 3  # the obstacle block sits before α, β and the time left
-    slots = obs[..., first : first + 4 * n_obstacles].reshape(shape)
-    centre, radius, present = slots[..., :2], slots[..., 2], slots[..., 3]
-    t = ((centre * p).sum(-1) / ((p * p).sum(-1) + 1e-9)).clamp(0.0, 1.0)
-    offset = centre - t.unsqueeze(-1) * p
-    distance = torch.sqrt((offset * offset).sum(-1) + 1e-9)
-    unit = offset / distance.unsqueeze(-1) * present.unsqueeze(-1)
-    return torch.cat([(distance - radius) * present, t * present, unit.flatten(-2)], dim=-1)
 
 
 def _mlp(sizes: list[int], activation: str) -> nn.Sequential:
@@ -264,8 +204,22 @@ class _Deployed(nn.Module):
         return self.net(obs)
 
 
+AnyPolicy = MLPPolicy | SetPolicy
+"""Either architecture (they share their interface)."""
+
+
+def make_policy(
+    obs_dim: int, config: PolicyConfig | None = None, meta: dict[str, Any] | None = None, obstacle_margin: float = 0.0
+) -> AnyPolicy:
+    """The policy of ``config``: a :class:`~training.set_policy.SetPolicy` if it has an encoder, else an MLP."""
+    config = config or PolicyConfig()
+    if config.is_set:
+        return SetPolicy(obs_dim, config, meta, obstacle_margin=obstacle_margin)
+    return MLPPolicy(obs_dim, config, meta, obstacle_margin=obstacle_margin)
+
+
 # ---------------------------------------------------------------------------------------------- checkpoints
-def save_policy(policy: MLPPolicy, path: str | Path) -> Path:
+def save_policy(policy: AnyPolicy, path: str | Path) -> Path:
     """Write a checkpoint (weights, normalisation, architecture and metadata)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -290,7 +244,7 @@ def load_policy(
     obs_dim: int | None = None,
     device: str = "cpu",
     obstacle_margin: float | None = None,
-) -> MLPPolicy:
+) -> AnyPolicy:
     """Read a checkpoint of :func:`save_policy` (``obstacle_margin``: override the stored margin).
 
     Raises:
@@ -315,8 +269,9 @@ def load_policy(
         activation=raw["activation"],
         exclude=tuple(raw["exclude"]),
         geometry=bool(raw.get("geometry", False)),
+        encoder=tuple(raw.get("encoder", ())),
     )
     margin = payload.get("obstacle_margin", 0.0) if obstacle_margin is None else obstacle_margin
-    policy = MLPPolicy(payload["obs_dim"], config, meta, obstacle_margin=margin)
+    policy = make_policy(payload["obs_dim"], config, meta, obstacle_margin=margin)
     policy.load_state_dict(payload["state_dict"])
     return policy.to(device).eval()

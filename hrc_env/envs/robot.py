@@ -67,6 +67,11 @@ class PayloadCarryRobotEnv(CoreEnvMixin, gym.Env):
         self._human_obs = obs[0]
         return obs[1], self.core.info()
 
+    @property
+    def human_observation(self) -> np.ndarray:
+        """The human's observation at the current step (what the human model acts on next)."""
+        return self._human_obs.copy()
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Apply the robot's normalized acceleration; the human model acts on its own observation.
 

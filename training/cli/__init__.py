@@ -28,8 +28,9 @@ COMMANDS = {
     "dagger": "DAgger: aggregate expert labels on the learner's states and retrain",
     "evaluate": "closed-loop evaluation of controllers against the expert on held-out seeds",
     "export": "write a policy checkpoint as ONNX, TorchScript or numpy",
+    "distill-human": "distil the game expert's human side into the learned human model of the environments",
 }
-"""Command name → one-line help; each command is the module ``training.cli.<name>``."""
+"""Command name → one-line help; each command is the module ``training.cli.<name>`` (``-`` read as ``_``)."""
 
 USER_ERRORS = (ValueError, TypeError, FileNotFoundError, FileExistsError, ImportError)
 """Exceptions that mean a bad input (or a missing optional dependency), reported in one line."""
@@ -44,7 +45,7 @@ class Parser(argparse.ArgumentParser):
 
 
 def _module(command: str) -> Any:
-    return importlib.import_module(f"training.cli.{command}")
+    return importlib.import_module(f"training.cli.{command.replace('-', '_')}")
 
 
 def _overview() -> Parser:

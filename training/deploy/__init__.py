@@ -69,12 +69,11 @@ def load_controller(
 
         controller = load_torchscript(path, env_id=env_id, obs_dim=obs_dim)
     else:
-        from training.deploy.torchscript import TorchPolicy, script
+        from training.deploy.torchscript import TorchPolicy, export_meta, script
         from training.policy import load_policy
 
         policy = load_policy(path, env_id=env_id, obs_dim=obs_dim, obstacle_margin=obstacle_margin)
-        meta = dict(policy.meta, obstacle_margin=policy.obstacle_margin)
-        return TorchPolicy(script(policy), policy.obs_dim, meta)
+        return TorchPolicy(script(policy), policy.obs_dim, export_meta(policy))
     from training.policy import check_margin
 
     stored = float(controller.meta.get("obstacle_margin", 0.0))

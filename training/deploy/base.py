@@ -23,6 +23,16 @@ def check_meta(meta: dict[str, Any], where: str, env_id: str, obs_dim: int | Non
         raise ValueError(f"{where}: the policy takes {meta.get('obs_dim')} observation entries, this env has {obs_dim}")
 
 
+def export_meta(policy: Any) -> dict[str, Any]:
+    """The metadata every export of ``policy`` carries.
+
+    Its own metadata, plus the observation size, the obstacle margin, and whether it takes any number of
+    obstacle slots (a set policy).
+    """
+    return dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin,
+                any_slots=bool(policy.config.is_set))  # fmt: skip
+
+
 def squash(zx: float, zy: float) -> np.ndarray:
     """The radial squash ``z·tanh(‖z‖)/‖z‖`` of the network output on two floats (inside the unit disc).
 
@@ -39,13 +49,24 @@ class DeployedPolicy:
     Subclasses implement :meth:`act` (one observation) and :meth:`act_batch` (a batch).
 
     Args:
-        obs_dim: Observation length the network takes.
+        obs_dim: Observation length the network was trained on.
         meta: The policy's metadata (stored with ``obs_dim``).
+        any_slots: The network takes an observation with any number of obstacle slots K (``16 + 4K`` entries),
+            as the set policy does; otherwise exactly ``obs_dim``.
     """
 
-    def __init__(self, obs_dim: int, meta: dict[str, Any] | None = None) -> None:
+    def __init__(self, obs_dim: int, meta: dict[str, Any] | None = None, any_slots: bool = False) -> None:
         self.obs_dim = int(obs_dim)
         self.meta = dict(meta or {}, obs_dim=self.obs_dim)
+        self.any_slots = bool(any_slots)
+
+    def _fits(self, size: int) -> bool:
+        if self.any_slots:
+            return size >= 16 and (size - 16) % 4 == 0
+        return size == self.obs_dim
+
+    def _expected(self) -> str:
+        return "16 + 4K for some K >= 0" if self.any_slots else str(self.obs_dim)
 
     def reset(self) -> None:
         """Stateless: nothing to reset."""
@@ -53,15 +74,15 @@ class DeployedPolicy:
     def check_obs(self, obs: np.ndarray, dtype: type = np.float32) -> np.ndarray:
         """``obs`` as an array of shape ``(obs_dim,)`` of ``dtype``, or ``ValueError`` naming the shape."""
         x: np.ndarray = np.asarray(obs, dtype=dtype)
-        if x.shape != (self.obs_dim,):
-            raise ValueError(f"obs must have shape ({self.obs_dim},) for this policy, got {x.shape}")
+        if x.ndim != 1 or not self._fits(x.shape[0]):
+            raise ValueError(f"obs must have shape ({self._expected()},) for this policy, got {x.shape}")
         return x
 
     def check_batch(self, obs: np.ndarray, dtype: type = np.float32) -> np.ndarray:
         """``obs`` as a C-contiguous ``(B, obs_dim)`` array of ``dtype``, or ``ValueError`` naming the shape."""
         x: np.ndarray = np.ascontiguousarray(obs, dtype=dtype)
-        if x.ndim != 2 or x.shape[1] != self.obs_dim:
-            raise ValueError(f"obs must have shape (B, {self.obs_dim}) for this policy, got {x.shape}")
+        if x.ndim != 2 or not self._fits(x.shape[1]):
+            raise ValueError(f"obs must have shape (B, {self._expected()}) for this policy, got {x.shape}")
         return x
 
     def act(self, obs: np.ndarray) -> np.ndarray:

@@ -23,7 +23,8 @@ import numpy as np
 
 from hrc_env.observation import PARTNER_POSITION
 from hrc_env.registration import ENV_ID
-from training.deploy.base import DeployedPolicy, check_meta, squash
+from training.deploy import numpy_set
+from training.deploy.base import DeployedPolicy, check_meta, export_meta, squash
 
 FORMAT = "hrc-policy-npz-v1"
 
@@ -142,15 +143,21 @@ class NumpyPolicy(DeployedPolicy):
         return np.concatenate([obs, segment_features(obs, self.geometry)], axis=-1)
 
 
-def numpy_policy(policy: Any, dtype: type = np.float32) -> NumpyPolicy:
-    """The :class:`NumpyPolicy` of an :class:`training.policy.MLPPolicy` (its deployable, folded form)."""
+def numpy_policy(policy: Any, dtype: type = np.float32) -> Any:
+    """The numpy runtime of a policy.
+
+    A :class:`NumpyPolicy` for an MLP (its deployable, folded form), a
+    :class:`~training.deploy.numpy_set.NumpySetPolicy` for a set policy.
+    """
+    if policy.config.is_set:
+        return numpy_set.numpy_set_policy(policy)
     deployed = policy.deployable()
     layers = [
         (module.weight.detach().numpy(), module.bias.detach().numpy())
         for module in deployed.net
         if hasattr(module, "weight")  # the linear layers; activations have no parameters
     ]
-    meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin)
+    meta = export_meta(policy)
     geometry = policy.n_obstacles if policy.config.geometry else 0
     return NumpyPolicy(layers, policy.config.activation, meta, dtype, geometry)
 
@@ -160,6 +167,8 @@ def export_numpy(policy: Any, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     deployed = numpy_policy(policy)
+    if isinstance(deployed, numpy_set.NumpySetPolicy):
+        return numpy_set.write(path, deployed)
     arrays = {f"{kind}{i}": array for i, (w, b) in enumerate(deployed.layers) for kind, array in (("W", w), ("b", b))}
     header = {
         "format": FORMAT,
@@ -169,12 +178,12 @@ def export_numpy(policy: Any, path: str | Path) -> Path:
     }
     with path.open("wb") as handle:
         arrays["header"] = np.array(json.dumps(header, default=str))
-        np.savez(handle, **arrays)  # type: ignore[arg-type]
+        np.savez(handle, **arrays)
     return path
 
 
-def load_numpy(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None) -> NumpyPolicy:
-    """A :class:`NumpyPolicy` from :func:`export_numpy` (metadata checked as for the other formats).
+def load_numpy(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None) -> Any:
+    """The numpy runtime of an :func:`export_numpy` file (metadata checked as for the other formats).
 
     Raises:
         FileNotFoundError: no such file.
@@ -186,6 +195,9 @@ def load_numpy(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = 
     try:
         with np.load(path, allow_pickle=False) as data:
             header = json.loads(str(data["header"]))
+            if header.get("format") == numpy_set.FORMAT:
+                check_meta(header["meta"], f"policy {path}", env_id, obs_dim)
+                return numpy_set.from_arrays(data, header)
             count = sum(1 for key in data.files if key.startswith("W"))
             layers = [(data[f"W{i}"], data[f"b{i}"]) for i in range(count)]
             if header.get("format") != FORMAT:

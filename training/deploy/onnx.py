@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from hrc_env.registration import ENV_ID
-from training.deploy.base import DeployedPolicy, check_meta
+from training.deploy.base import DeployedPolicy, check_meta, export_meta
 
 ONNX_EXTRA = 'ONNX export needs the optional dependencies: pip install -c constraints.txt -e ".[onnx]"'
 
@@ -72,7 +72,7 @@ def export_onnx(policy: Any, path: str | Path) -> Path:
             verbose=False,
         )
     model = program.model_proto  # type: ignore[union-attr]
-    meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin)
+    meta = dict(export_meta(policy), any_slots=False)  # the graph is exported for the training slot count
     entry = model.metadata_props.add()
     entry.key, entry.value = "meta.json", json.dumps(meta, default=str)
     onnx.checker.check_model(model)

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from hrc_env.registration import ENV_ID
-from training.deploy.base import DeployedPolicy, check_meta, squash
+from training.deploy.base import DeployedPolicy, check_meta, export_meta, squash
 
 
 @contextlib.contextmanager
@@ -46,7 +46,7 @@ def export_torchscript(policy: Any, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     scripted = script(policy)
-    meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin)
+    meta = export_meta(policy)
     with quiet_jit():
         torch.jit.save(scripted, str(path), _extra_files={"meta.json": json.dumps(meta, default=str)})
     return path
@@ -81,7 +81,8 @@ class TorchPolicy(DeployedPolicy):
     """
 
     def __init__(self, module: Any, obs_dim: int, meta: dict[str, Any] | None = None) -> None:
-        super().__init__(obs_dim, meta)
+        # a set policy takes any number of obstacle slots (its exports record it in the metadata)
+        super().__init__(obs_dim, meta, any_slots=bool((meta or {}).get("any_slots", False)))
         self.module = module
         self._raw = getattr(module, "raw", None)
         # One input tensor whose memory a numpy view shares: an observation is copied in, not wrapped anew
@@ -95,7 +96,7 @@ class TorchPolicy(DeployedPolicy):
         """The normalized action ``(2,)`` (float64) for one observation."""
         x = np.asarray(obs)
         if x.shape != (self.obs_dim,):
-            raise ValueError(f"obs must have shape ({self.obs_dim},) for this policy, got {x.shape}")
+            return self.act_batch(self.check_obs(x)[None])[0].astype(np.float64)  # another slot count
         self._input_np[:] = x
         if self._raw is None or not self._grad_free:
             with torch.no_grad():

@@ -1,0 +1,182 @@
+"""The game expert's human side distilled into a small network: :class:`hrc_env.humans.LearnedHuman`.
+
+Training an RL robot against the game's human side is slow (one game solve per step); against the scripted
+humans it never meets a human that negotiates. The learned human closes the gap: a small MLP on the human's
+observation, cloned from the game human's actions (:class:`experts.expert.GNEExpert` with ``players="both"``,
+whose human action is the human's first input of the equilibrium).
+
+Data: closed-loop episodes of :class:`~training.episodes.EpisodeDistribution` with the game human, in which the
+robot is the expert or, in a fraction ``learner_fraction`` of the episodes, a learned robot mixed with the
+expert (``beta_mix``: the probability per step of executing the expert's action), so the human also sees the
+states a learned robot leads it into. Only steps whose solve converged are labels. Generation runs in shards
+through :func:`experts.experiment.runner.run_jobs` (resumable, any backend, results independent of it).
+
+Training is behaviour cloning (:func:`training.bc.train_bc`) on the human's observations; the folded network
+is written in :mod:`hrc_env.networks`' format, which :class:`~hrc_env.humans.LearnedHuman` reads without torch.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experts.experiment.runner import Job, ResultStore, RunnerConfig, run_jobs
+from hrc_env.config import check_range
+from hrc_env.humans import LEARNED_HUMAN
+from hrc_env.networks import save_mlp
+from hrc_env.registration import ENV_ID
+from training.bc import BCConfig, train_bc
+from training.data import Demonstrations
+from training.dataset import default_work_dir, shared_runner
+from training.deploy import load_controller
+from training.episodes import STATUS, EpisodeDistribution
+from training.policy import PolicyConfig
+
+DEFAULT_LEARNER = str(Path(__file__).resolve().parents[1] / "results" / "imitation" / "bc_mixed" / "policy.npz")
+"""The learned robot of the learner episodes: the shipped ``bc_mixed`` network."""
+
+
+@dataclass(frozen=True)
+class HumanDistillConfig:
+    """What ``hrc distill-human`` generates and where it writes (the network and BC settings are separate)."""
+
+    episodes: int = 1200
+    """Closed-loop episodes of data, in [1, 10⁶]."""
+    seed: int = 7_000_000
+    """First episode seed, in [0, inf): a range of its own, apart from the robot's training and test seeds."""
+    episodes_per_shard: int = 20
+    """Episodes per parallel job, in [1, 10⁶]."""
+    learner_fraction: float = 0.5
+    """Fraction of the episodes whose robot is the learned robot (mixed with the expert), in [0, 1]."""
+    learner: str = DEFAULT_LEARNER
+    """The learned robot: a policy file (``.pt``, ``.ts``, ``.npz`` or ``.onnx``)."""
+    beta_mix: float = 0.3
+    """In learner episodes, the probability per step of executing the expert's robot action, in [0, 1]."""
+    out: str = str(LEARNED_HUMAN)
+    """The network file to write (the shipped one by default)."""
+    work_dir: str | None = None
+    """Working folder: the shard store (resumable) and the BC run; ``None`` is ``$HRC_WORK_DIR/distill_human``
+    (``HRC_WORK_DIR`` defaults to ``~/.cache/hrc_game/datasets``)."""
+
+    def __post_init__(self) -> None:
+        for name, low, high in (("episodes", 1, 10**6), ("episodes_per_shard", 1, 10**6), ("seed", 0, 2**62)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        check_range("learner_fraction", self.learner_fraction, 0.0, 1.0, closed=True)
+        check_range("beta_mix", self.beta_mix, 0.0, 1.0, closed=True)
+        if self.learner_fraction > 0 and not Path(self.learner).is_file():
+            raise FileNotFoundError(f"learner: no policy file at {self.learner}")
+
+    @property
+    def work(self) -> Path:
+        """The working folder."""
+        return Path(self.work_dir) if self.work_dir else default_work_dir("distill_human")
+
+    def shards(self) -> list[range]:
+        """The seed blocks, one per job."""
+        seeds, n = range(self.seed, self.seed + self.episodes), self.episodes_per_shard
+        return [seeds[i : i + n] for i in range(0, self.episodes, n)]
+
+
+@lru_cache(maxsize=2)
+def _learner(path: str) -> Any:
+    return load_controller(path, env_id=ENV_ID)
+
+
+def human_shard(
+    distribution: EpisodeDistribution, seeds: range, learner: str, learner_fraction: float, beta_mix: float
+) -> dict[str, np.ndarray]:
+    """Human observations, the game human's actions and their solver status for the episodes of ``seeds``."""
+    runner = shared_runner(distribution)
+    rows: dict[str, list[np.ndarray]] = {"observations": [], "actions": [], "episodes": [], "status": []}
+    for seed in seeds:
+        spec = distribution.draw(seed)
+        rng = np.random.default_rng([seed, 1])
+        robot = _learner(learner) if rng.random() < learner_fraction else None
+        mix = beta_mix if robot is not None else 0.0
+        record = runner.run(spec, robot, label=True, beta_mix=mix, mix_rng=rng, record_human=True)
+        assert record.human_observations is not None  # recorded on request
+        rows["observations"].append(record.human_observations)
+        rows["actions"].append(record.human_actions)
+        rows["episodes"].append(np.full(record.steps, seed, dtype=np.int64))
+        rows["status"].append(record.solver_status)
+    return {key: np.concatenate(values) for key, values in rows.items()}
+
+
+def human_demonstrations(
+    config: HumanDistillConfig, distribution: EpisodeDistribution, runner: RunnerConfig | None = None
+) -> Demonstrations:
+    """Generate (or resume) the data; only the game human's converged actions are labels."""
+    jobs = [
+        Job(f"shard{i:06d}", {"distribution": distribution, "seeds": seeds, "learner": config.learner,
+                              "learner_fraction": config.learner_fraction, "beta_mix": config.beta_mix})
+        for i, seeds in enumerate(config.shards())
+    ]  # fmt: skip
+    store = ResultStore(config.work / "shards")
+    results = run_jobs(human_shard, jobs, store, progress="game-human episodes", **(runner or RunnerConfig()).kwargs())
+    parts = [results[key] for key in sorted(results)]
+    data = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    keep = data["status"] == STATUS["converged"]
+    meta = {
+        "env_id": ENV_ID,
+        "max_obstacles": distribution.config.max_obstacles,
+        "seeds": [[config.seed, config.seed + config.episodes]],
+        "alpha_range": list(distribution.alpha_range),
+        "sources": ["game human (GNEExpert players='both')"],
+    }
+    return Demonstrations(
+        data["observations"][keep], data["actions"][keep], data["episodes"][keep], data["status"][keep], meta
+    )
+
+
+HUMAN_DISTRIBUTION = EpisodeDistribution(obstacles=(0, 3), humans=(("expert", 1.0),))
+"""The episodes of the data: 0–3 obstacles, α ∈ [0.05, 0.5], always the game human."""
+HUMAN_NETWORK = PolicyConfig(hidden=(64, 64), activation="tanh")
+"""A small network: it runs for every sub-environment of a vectorized env at every step."""
+HUMAN_BC = BCConfig(epochs=300, patience=30, lr_patience=8)
+"""The BC settings of the shipped human (the robot's recipe, fewer epochs for the smaller data)."""
+
+
+@dataclass(frozen=True)
+class DistillResult:
+    """What :func:`distill_human` produced."""
+
+    path: Path
+    samples: int
+    best_val_loss: float
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def distill_human(
+    config: HumanDistillConfig,
+    distribution: EpisodeDistribution = HUMAN_DISTRIBUTION,
+    network: PolicyConfig = HUMAN_NETWORK,
+    bc: BCConfig = HUMAN_BC,
+    runner: RunnerConfig | None = None,
+) -> DistillResult:
+    """Generate the data, clone the game human and write the network (:func:`hrc_env.networks.save_mlp`)."""
+    from training.deploy.numpy import numpy_policy
+
+    demos = human_demonstrations(config, distribution, runner)
+    result = train_bc(
+        demos, policy_config=network, config=bc, out_dir=config.work / "bc", resume=True,
+        meta={"trained_by": "distill-human", "bc": asdict(bc)},
+    )  # fmt: skip
+    deployed = numpy_policy(result.policy)
+    meta = {
+        "model": "game human (GNEExpert players='both'), distilled",
+        "samples": len(demos),
+        "best_val_loss": result.best_loss,
+        "distill": asdict(config),
+        "distribution": json.loads(json.dumps(distribution.to_dict(), default=str)),
+        "network": asdict(network),
+        "code_version": result.policy.meta.get("code_version"),
+    }
+    path = save_mlp(config.out, deployed.layers, deployed.activation, meta)
+    return DistillResult(path, len(demos), result.best_loss, meta)
