@@ -90,6 +90,70 @@ class RewardConfig:
 
 
 @dataclass(frozen=True)
+class RewardV1Config:
+    """Weights and bounds of the learning reward of ``payload_carry_v1`` (see its Rewards section).
+
+    Every term is dimensionless: lengths are divided by ``progress_scale`` or by the drop distance, actions are
+    normalized. The bounds that follow from the weights and a task (:meth:`step_cost_bound`,
+    :meth:`reward_bound`) are derived, never stored.
+    """
+
+    gamma: float = 0.99
+    """Discount γ of the potential-based progress term ``γΦ(s′) − Φ(s)`` [-]; match the learner's discount."""
+    progress_scale: float = 1.0
+    """Length L that turns the mean distance to the targets into the potential ``Φ = −min(D, D_max)/L`` [m]."""
+    max_distance: float = 15.0
+    """Clip D_max of the mean distance D in the potential [m] (bounds Φ, so the per-step reward is bounded)."""
+    success_bonus: float = 10.0
+    """Bonus B on the step both players reach their targets [-]."""
+    band_weight: float = 1.0
+    """Weight w_b of the band cost ``w_b·min(1, (e/e_drop)²)``, e the distance error [-]."""
+    out_of_band_weight: float = 0.1
+    """Weight w_o of the indicator ``|e| > ε`` [-]."""
+    control_weight: float = 0.05
+    """Weight w_u of the control cost ``w_u·‖u‖²`` on the agent's own normalized action [-]."""
+    failure_penalty: float = 10.0
+    """Constant P0 of the failure penalty ``P(k) = P0 + c_max·(T − k)`` [-]; > 0 makes failing strictly worse."""
+
+    def __post_init__(self) -> None:
+        check_range("gamma", self.gamma, 0.0, 1.0, closed=True)
+        if self.gamma == 0.0:
+            raise ValueError(f"gamma must be in (0, 1], got {self.gamma!r}")
+        check_positive("progress_scale", self.progress_scale)
+        check_positive("max_distance", self.max_distance)
+        check_positive("failure_penalty", self.failure_penalty)
+        for name in ("success_bonus", "band_weight", "out_of_band_weight", "control_weight"):
+            value = getattr(self, name)
+            check_finite(name, value)
+            if value < 0:
+                raise ValueError(f"{name} must be in [0, inf), got {value!r}")
+
+    def max_progress_step(self, task: TaskConfig) -> float:
+        """Δ_max: the largest change of the mean distance D in one step [m].
+
+        A player moves at most ``v_max·dt + ½·a_max·dt²`` per step (its speed is at most ``v_max`` at the step's
+        start), so D, the mean of two distances, changes by at most the mean of the two.
+        """
+        dt = task.dt
+        return 0.5 * sum(v * dt + 0.5 * a * dt * dt for v, a in zip(task.v_max, task.a_max, strict=True))
+
+    def step_cost_bound(self, task: TaskConfig) -> float:
+        """c_max: the most any step that does not fail can lose, ``w_b + w_o + w_u + γ·Δ_max/L``."""
+        progress = self.gamma * self.max_progress_step(task) / self.progress_scale
+        return self.band_weight + self.out_of_band_weight + self.control_weight + progress
+
+    def step_gain_bound(self, task: TaskConfig) -> float:
+        """The most any step can gain, ``B + γ·Δ_max/L + (1 − γ)·D_max/L``."""
+        scale = self.progress_scale
+        progress = self.gamma * self.max_progress_step(task) / scale + (1.0 - self.gamma) * self.max_distance / scale
+        return self.success_bonus + progress
+
+    def reward_bound(self, task: TaskConfig, horizon: int) -> float:
+        """The bound on ``|r|`` of every step of an episode of ``horizon`` steps: ``max(P(0), gain bound)``."""
+        return max(self.failure_penalty + self.step_cost_bound(task) * horizon, self.step_gain_bound(task))
+
+
+@dataclass(frozen=True)
 class TaskConfig:
     """Physical and episode parameters of the payload task (docs/formulation.md §1 and §4, paper Table I)."""
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from hrc_env import dynamics
 from hrc_env.config import AGENTS, TaskConfig, check_range
+from hrc_env.envs import rewards
 from hrc_env.envs.episode import EpisodeSampler, ScenarioSource, WeightOrRange
 from hrc_env.metrics import Trajectory, episode_metrics
 from hrc_env.observation import Situation, encode_observations, encode_state
@@ -137,17 +138,18 @@ class PayloadCore:
             dynamics.squared_distance(x1, (t[0], t[1])) <= tol2 and dynamics.squared_distance(x2, (t[2], t[3])) <= tol2
         )
 
+    def stage_costs(self, a: list[float]) -> tuple[float, float]:
+        """Both players' game stage costs of the step just taken with accelerations ``a`` (h x, h y, r x, r y)."""
+        s, t = self._state, self._targets
+        return rewards.stage_costs(
+            (s[0], s[1]), (s[4], s[5]), (t[0], t[1]), (t[2], t[3]), (a[0], a[1]), (a[2], a[3]), self.config
+        )
+
     def _reward(self, a: list[float]) -> None:
-        cfg, rew, s, t = self.config, self.config.reward, self._state, self._targets
-        x1, x2 = (s[0], s[1]), (s[4], s[5])
-        lam = cfg.cost.lambda_a
-        r1 = dynamics.tracking_cost(x1, (t[0], t[1])) + dynamics.effort_cost((a[0], a[1]), lam)
-        r2 = dynamics.tracking_cost(x2, (t[2], t[3])) + dynamics.effort_cost((a[2], a[3]), lam)
-        slack = dynamics.band_violation(x1, x2, cfg.payload_length, cfg.band_tolerance)
-        r2 += cfg.cost.lambda_s * slack * slack
-        penalty = rew.band_penalty * (abs(self.distance_error) > cfg.band_tolerance)
-        penalty += rew.collision_penalty * self.collision + rew.drop_penalty * self.dropped
-        self.rewards[0], self.rewards[1] = -r1 - penalty, -r2 - penalty
+        costs = self.stage_costs(a)
+        self.rewards[0], self.rewards[1] = rewards.v0_rewards(
+            costs, self.distance_error, self.collision, self.dropped, self.config
+        )
 
     # ------------------------------------------------------------------------------------------ status
     @property
@@ -231,6 +233,8 @@ class CoreEnvMixin:
     """Mixin of both environments: set-up of a ``self.core`` (a ``PayloadCore``), its state views and rendering."""
 
     core: PayloadCore
+    core_class: type[PayloadCore] = PayloadCore
+    """The core a version's env runs (a later version's reward overrides :meth:`PayloadCore._reward`)."""
     render_mode: str | None
     _renderer: Renderer | None = None
 
@@ -250,7 +254,7 @@ class CoreEnvMixin:
             raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
         if render_mode is not None and render_mode not in render_modes:
             raise ValueError(f"render_mode must be one of {render_modes} or None, got {render_mode!r}")
-        self.core = PayloadCore(self.config, max_cycles)
+        self.core = self.core_class(self.config, max_cycles)
         self.episode = EpisodeSampler(self.config, scenario, alpha, beta)
         self.render_mode = render_mode
         self._renderer = None

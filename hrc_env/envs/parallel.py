@@ -14,7 +14,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from hrc_env.config import AGENTS, TaskConfig
-from hrc_env.envs.core import CoreEnvMixin, PayloadCore
+from hrc_env.envs.core import CoreEnvMixin
 from hrc_env.envs.episode import ScenarioSource, WeightOrRange
 from hrc_env.observation import observation_space, state_space
 
@@ -68,7 +68,7 @@ class PayloadCarryParallelEnv(CoreEnvMixin, ParallelEnv):
 
     @max_cycles.setter
     def max_cycles(self, value: int) -> None:
-        self.core = PayloadCore(self.config, value)
+        self.core = self.core_class(self.config, value)
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         """Start an episode; ``options`` may hold ``scenario``, ``alpha`` and ``beta``."""
