@@ -1,16 +1,30 @@
-"""The one place where the Gymnasium environment is registered (with a string entry point)."""
+"""The one place where the Gymnasium environments are registered (with string entry points)."""
 
 from __future__ import annotations
 
 import gymnasium as gym
 
 ENV_ID = "hrc_env/PayloadCarry-v0"
-"""Gymnasium id of the robot environment; ``gym.make("hrc_env:" + ENV_ID)`` works without importing first."""
+"""Gymnasium id of the v0 robot environment; ``gym.make("hrc_env:" + ENV_ID)`` works without importing first."""
 
 ENTRY_POINT = "hrc_env.envs.robot:PayloadCarryRobotEnv"
 
+ENV_ID_V1 = "hrc_env/PayloadCarry-v1"
+"""Gymnasium id of the v1 robot environment (the learning reward); ``gym.make_vec`` with
+``vectorization_mode="vector_entry_point"`` builds its native vector env."""
+
+ENTRY_POINT_V1 = "hrc_env.envs.v1:PayloadCarryRobotEnvV1"
+VECTOR_ENTRY_POINT_V1 = "hrc_env.envs.vector:PayloadCarryVectorEnv"
+
 
 def register_envs() -> None:
-    """Register :data:`ENV_ID` once (idempotent); also the ``gymnasium.envs`` plugin hook."""
+    """Register :data:`ENV_ID` and :data:`ENV_ID_V1` once (idempotent); also the ``gymnasium.envs`` plugin hook."""
     if ENV_ID not in gym.registry:
         gym.register(id=ENV_ID, entry_point=ENTRY_POINT, disable_env_checker=False)
+    if ENV_ID_V1 not in gym.registry:
+        gym.register(
+            id=ENV_ID_V1,
+            entry_point=ENTRY_POINT_V1,
+            vector_entry_point=VECTOR_ENTRY_POINT_V1,
+            disable_env_checker=False,
+        )

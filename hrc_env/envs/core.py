@@ -67,20 +67,41 @@ class PayloadCore:
     def reset(self, scenario: Scenario, alpha: float, beta: float) -> None:
         """Start an episode from ``scenario`` (validated against the config)."""
         scenario.validate(self.config)
+        x0, targets = scenario.initial_state(), scenario.targets(self.config.payload_length)
+        self.load(x0, targets, scenario.obstacles, alpha, beta, scenario)
+
+    def load(
+        self,
+        x0: np.ndarray,
+        targets: np.ndarray,
+        obstacles: np.ndarray,
+        alpha: float,
+        beta: float,
+        scenario: Scenario | None = None,
+    ) -> None:
+        """Start an episode from arrays already checked against the config (a validated scenario or a sampler's).
+
+        Args:
+            x0: ``(2, 4)`` initial states [m, m/s].
+            targets: ``(2, 2)`` targets [m].
+            obstacles: ``(M, 3)`` present obstacles [m].
+            alpha: Band responsibility weight.
+            beta: Obstacle responsibility weight.
+            scenario: The scenario the arrays come from, if any.
+        """
         self.scenario = scenario
         self.alpha = check_weight("alpha", alpha)
         self.beta = check_weight("beta", beta)
-        x0 = scenario.initial_state()
         self._buffer[:] = 0.0
         self.positions[0], self.velocities[0] = x0[:, :2], x0[:, 2:]
-        self.targets[:] = scenario.targets(self.config.payload_length)
+        self.targets[:] = targets
         self.obstacles[:] = 0.0
-        self.n_obstacles = scenario.n_obstacles
-        self.obstacles[: self.n_obstacles, :3] = scenario.obstacles
+        self.n_obstacles = obstacles.shape[0]
+        self.obstacles[: self.n_obstacles, :3] = obstacles
         self.obstacles[: self.n_obstacles, 3] = 1.0
         self._state = tuple(float(v) for v in x0.ravel())
         self._targets = tuple(float(v) for v in self.targets.ravel())
-        self._obstacles = [(float(cx), float(cy), float(r)) for cx, cy, r in scenario.obstacles]
+        self._obstacles = [(float(cx), float(cy), float(r)) for cx, cy, r in obstacles]
         self.t = 0
         self.rewards[:] = 0.0
         self.collided_ever = self.dropped_ever = False
@@ -233,8 +254,6 @@ class CoreEnvMixin:
     """Mixin of both environments: set-up of a ``self.core`` (a ``PayloadCore``), its state views and rendering."""
 
     core: PayloadCore
-    core_class: type[PayloadCore] = PayloadCore
-    """The core a version's env runs (a later version's reward overrides :meth:`PayloadCore._reward`)."""
     render_mode: str | None
     _renderer: Renderer | None = None
 
@@ -254,10 +273,14 @@ class CoreEnvMixin:
             raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
         if render_mode is not None and render_mode not in render_modes:
             raise ValueError(f"render_mode must be one of {render_modes} or None, got {render_mode!r}")
-        self.core = self.core_class(self.config, max_cycles)
+        self.core = self.new_core(max_cycles)
         self.episode = EpisodeSampler(self.config, scenario, alpha, beta)
         self.render_mode = render_mode
         self._renderer = None
+
+    def new_core(self, max_cycles: int | None) -> PayloadCore:
+        """The core of this env's version (a later version's reward overrides :meth:`PayloadCore._reward`)."""
+        return PayloadCore(self.config, max_cycles)
 
     def state(self) -> np.ndarray:
         """The global state vector (see :mod:`hrc_env.observation`)."""

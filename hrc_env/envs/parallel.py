@@ -68,7 +68,7 @@ class PayloadCarryParallelEnv(CoreEnvMixin, ParallelEnv):
 
     @max_cycles.setter
     def max_cycles(self, value: int) -> None:
-        self.core = self.core_class(self.config, value)
+        self.core = self.new_core(value)
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         """Start an episode; ``options`` may hold ``scenario``, ``alpha`` and ``beta``."""
