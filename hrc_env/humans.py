@@ -3,12 +3,19 @@
 Every model follows the project's ``act(obs)`` protocol (:class:`Policy`): it maps the *human's* observation
 (:mod:`hrc_env.observation`) to a normalized acceleration in the unit disc. Stochastic models draw only from
 the generator handed to :meth:`HumanModel.reset`.
+
+The vector environments drive ``B`` humans at once through :class:`BatchHuman`: ``act_batch(obs, rng)`` maps
+a ``(B, n_obs)`` batch of human observations to ``(B, 2)`` actions drawing from one generator, and
+``reset_batch(mask)`` starts the episodes of the masked sub-environments. The goal-seeking and virtual-target
+models implement both protocols with one formula (:func:`pursuit`, on floats or arrays);
+:class:`BatchPolicyHuman` plugs in any network with ``act_batch(obs)``.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -38,29 +45,78 @@ class HumanModel:
         raise NotImplementedError
 
 
+def _hypot(x: Any, y: Any) -> Any:
+    return math.hypot(x, y) if isinstance(x, float) else np.hypot(x, y)
+
+
+def pursuit(px: Any, py: Any, vx: Any, vy: Any, gx: Any, gy: Any, speed_cap: Any, tau: float, a_max: float) -> Any:
+    """Pursuit guidance with speed matching on floats or on arrays: accelerate towards ``v_des`` in ``tau``.
+
+    ``v_des`` points from the position ``(px, py)`` at the goal ``(gx, gy)`` with speed ``min(speed_cap,
+    distance / tau)``, so the player slows down on arrival; with the velocity ``(vx, vy)`` the acceleration is
+    ``(v_des − v) / tau``, clipped to the disc of radius ``a_max`` [m/s²]. Returns ``(ax, ay)``.
+    """
+    ex, ey = gx - px, gy - py
+    distance = _hypot(ex, ey)
+    if isinstance(distance, float):
+        speed = min(speed_cap, distance / tau)
+        scale = speed / distance if distance > 1e-12 else 0.0
+    else:
+        speed = np.minimum(speed_cap, distance / tau)
+        scale = np.where(distance > 1e-12, speed / np.maximum(distance, 1e-12), 0.0)
+    ax, ay = (ex * scale - vx) / tau, (ey * scale - vy) / tau
+    norm = _hypot(ax, ay)
+    if isinstance(norm, float):
+        if norm > a_max:
+            ax, ay = ax * a_max / norm, ay * a_max / norm
+        return ax, ay
+    over = norm > a_max
+    safe = np.maximum(norm, 1e-300)
+    return np.where(over, ax * a_max / safe, ax), np.where(over, ay * a_max / safe, ay)
+
+
 def track(
     obs: np.ndarray, goal: tuple[float, float], speed_cap: float, tau: float, a_max: float
 ) -> tuple[float, float]:
-    """Pursuit guidance with speed matching: accelerate towards ``v_des`` with time constant ``tau``.
-
-    ``v_des`` points at ``goal`` with speed ``min(speed_cap, distance / tau)``, so the player slows down on
-    arrival. Returns the acceleration [m/s²] clipped to the disc of radius ``a_max``.
-    """
+    """:func:`pursuit` from one observation's own position and velocity towards ``goal`` [m/s²]."""
     px, py = (float(v) for v in obs[OWN_POSITION])
     vx, vy = (float(v) for v in obs[OWN_VELOCITY])
-    ex, ey = goal[0] - px, goal[1] - py
-    distance = math.hypot(ex, ey)
-    speed = min(speed_cap, distance / tau)
-    scale = speed / distance if distance > 1e-12 else 0.0
-    ax, ay = (ex * scale - vx) / tau, (ey * scale - vy) / tau
-    norm = math.hypot(ax, ay)
-    if norm > a_max:
-        ax, ay = ax * a_max / norm, ay * a_max / norm
-    return ax, ay
+    return pursuit(px, py, vx, vy, goal[0], goal[1], speed_cap, tau, a_max)
+
+
+def _own(obs: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Own position, velocity and target (position + relative target, summed in float32) of a batch, float64."""
+    own = obs[:, OWN_POSITION].astype(np.float64)
+    vel = obs[:, OWN_VELOCITY].astype(np.float64)
+    goal = (obs[:, OWN_POSITION] + obs[:, OWN_TARGET]).astype(np.float64)
+    return own[:, 0], own[:, 1], vel[:, 0], vel[:, 1], goal[:, 0], goal[:, 1]
+
+
+class BatchHuman:
+    """Base class of batched human models for the vector environments.
+
+    ``bind(num_envs, config)`` once, ``reset_batch(mask)`` when the masked sub-environments start an episode,
+    and ``act_batch(obs, rng)`` every step with the ``(B, n_obs)`` human observations; all randomness comes
+    from ``rng``. A stateless model only implements ``act_batch``.
+    """
+
+    num_envs: int = 0
+    config: TaskConfig = TaskConfig()
+
+    def bind(self, num_envs: int, config: TaskConfig) -> None:
+        """Fix the batch size and the task before the first episode."""
+        self.num_envs, self.config = num_envs, config
+
+    def reset_batch(self, mask: np.ndarray) -> None:
+        """The sub-environments where ``mask`` is true start an episode (stateless models: nothing to do)."""
+
+    def act_batch(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """``(B, 2)`` normalized accelerations for the ``(B, n_obs)`` human observations ``obs``."""
+        raise NotImplementedError
 
 
 @dataclass
-class GoalSeekingHuman(HumanModel):
+class GoalSeekingHuman(BatchHuman, HumanModel):
     """Goes straight for its own target, ignoring the robot and the obstacles.
 
     Attributes:
@@ -83,9 +139,16 @@ class GoalSeekingHuman(HumanModel):
         ax, ay = track(obs, goal, self.speed_fraction * cfg.v_max[HUMAN], self.tau, cfg.a_max[HUMAN])
         return np.array([ax, ay]) / cfg.a_max[HUMAN]
 
+    def act_batch(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """:meth:`act` for a ``(B, n_obs)`` batch (no randomness)."""
+        cfg = self.config
+        a_max = cfg.a_max[HUMAN]
+        ax, ay = pursuit(*_own(obs), self.speed_fraction * cfg.v_max[HUMAN], self.tau, a_max)
+        return np.stack([ax, ay], axis=1) / a_max
+
 
 @dataclass
-class VirtualTargetHuman(HumanModel):
+class VirtualTargetHuman(BatchHuman, HumanModel):
     """The paper's scenario-3 human (docs/formulation.md §4): follows a virtual target, with acceleration noise.
 
     The virtual target sits at ``x_f + offset_fraction·‖x_f − x‖·(cos θ, sin θ)`` and so converges to the
@@ -151,6 +214,23 @@ class VirtualTargetHuman(HumanModel):
             ax, ay = ax + nx, ay + ny
         return np.array([ax, ay]) / cfg.a_max[HUMAN]
 
+    def act_batch(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """:meth:`act` for a ``(B, n_obs)`` batch; the noise of all sub-environments is drawn from ``rng``."""
+        cfg = self.config
+        px, py, vx, vy, tx, ty = _own(obs)
+        relative = obs[:, OWN_TARGET].astype(np.float64)
+        offset = self.offset_fraction * np.hypot(relative[:, 0], relative[:, 1])
+        heading = math.radians(self.heading_deg)
+        elapsed = (1.0 - obs[:, TIME_LEFT].astype(np.float64)) * cfg.episode_length
+        fraction = np.where(elapsed < self.slow_duration - 1e-9, self.slow_speed_fraction, 1.0)
+        gx, gy = tx + offset * math.cos(heading), ty + offset * math.sin(heading)
+        a_max = cfg.a_max[HUMAN]
+        ax, ay = pursuit(px, py, vx, vy, gx, gy, fraction * cfg.v_max[HUMAN], self.tau, a_max)
+        out = np.stack([ax, ay], axis=1)
+        if self.sigma > 0:
+            out += rng.normal(0.0, self.sigma, out.shape)
+        return out / a_max
+
 
 class PolicyHuman(HumanModel):
     """Drives the human with any :class:`Policy` on the human's observation (e.g. the game expert's human side).
@@ -176,6 +256,30 @@ class PolicyHuman(HumanModel):
         return np.asarray(self.policy.act(obs), dtype=float)
 
 
+class BatchPolicyHuman(BatchHuman):
+    """Drives ``B`` humans with any batched policy ``act_batch(obs) -> (B, 2)`` (e.g. a distilled network).
+
+    Args:
+        policy: An object with ``act_batch(obs)``; its ``reset_batch(mask)`` is called when sub-environments
+            start an episode, if it has one.
+    """
+
+    def __init__(self, policy: Any) -> None:
+        if not callable(getattr(policy, "act_batch", None)):
+            raise ValueError(f"policy must have an act_batch(obs) method, got {type(policy).__name__}")
+        self.policy = policy
+
+    def reset_batch(self, mask: np.ndarray) -> None:
+        """Forward to the policy's ``reset_batch`` if it has one."""
+        reset = getattr(self.policy, "reset_batch", None)
+        if callable(reset):
+            reset(mask)
+
+    def act_batch(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Delegate to the wrapped policy (it draws no randomness from ``rng``)."""
+        return np.asarray(self.policy.act_batch(obs), dtype=np.float64).reshape(obs.shape[0], 2)
+
+
 HUMAN_MODELS = {"virtual_target": VirtualTargetHuman, "goal_seeking": GoalSeekingHuman}
 """Human models selectable by name."""
 
@@ -191,3 +295,24 @@ def make_human(spec: HumanModel | str | Policy | None) -> HumanModel:
             raise ValueError(f"human must be one of {sorted(HUMAN_MODELS)}, got {spec!r}")
         return HUMAN_MODELS[spec]()
     return PolicyHuman(spec)
+
+
+def make_batch_human(spec: BatchHuman | str | Any | None) -> BatchHuman:
+    """A batched human for the vector environments.
+
+    Args:
+        spec: A :class:`BatchHuman`, a name in :data:`HUMAN_MODELS`, an object with ``act_batch(obs)``
+            (wrapped in :class:`BatchPolicyHuman`), or ``None`` (the paper's noisy virtual target).
+    """
+    if spec is None or isinstance(spec, str):
+        human = make_human(spec)
+        assert isinstance(human, BatchHuman)
+        return human
+    if isinstance(spec, BatchHuman):
+        return spec
+    if callable(getattr(spec, "act_batch", None)):
+        return BatchPolicyHuman(spec)
+    raise ValueError(
+        f"human must be a BatchHuman, one of {sorted(HUMAN_MODELS)}, an object with act_batch(obs) or None, "
+        f"got {type(spec).__name__}"
+    )

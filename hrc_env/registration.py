@@ -28,3 +28,8 @@ def register_envs() -> None:
             vector_entry_point=VECTOR_ENTRY_POINT_V1,
             disable_env_checker=False,
         )
+        # v1 does not supersede v0: v0 keeps the game's reward for evaluation and imitation, v1 is the learning
+        # reward. Gymnasium treats the highest registered version as the replacement of the others and warns
+        # (DeprecationWarning) on every make of v0; hiding v1's version number from that lookup keeps v0
+        # silent while both ids resolve exactly as registered.
+        gym.registry[ENV_ID_V1].version = None
