@@ -257,3 +257,59 @@ def decode_state(state: np.ndarray, max_obstacles: int) -> Situation:
         float(s[-2]),
         float(s[-1]),
     )
+
+
+def encode_observations_batch(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    targets: np.ndarray,
+    obstacles: np.ndarray,
+    present: np.ndarray,
+    distance_error: np.ndarray,
+    weights: np.ndarray,
+    out: np.ndarray,
+) -> np.ndarray:
+    """Both agents' observations of ``n`` sub-environments, written into ``out`` ``(n, 2, 16 + 4K)`` float32.
+
+    The batched twin of :func:`encode_observations`: the same entries computed in float64 and rounded once to
+    float32, obstacles ordered by the distance of their edge from the own position (stable, absent slots last).
+
+    Args:
+        positions: ``(n, 2, 2)`` positions, axis 1 human/robot [m].
+        velocities: ``(n, 2, 2)`` velocities [m/s].
+        targets: ``(n, 2, 2)`` targets [m].
+        obstacles: ``(n, K, 3)`` discs ``(cx, cy, r)`` [m].
+        present: ``(n, K)`` which slots hold an obstacle.
+        distance_error: ``(n,)`` ``‖x_1 − x_2‖ − d`` [m].
+        weights: ``(n, 3)`` α, β and the fraction of the episode left.
+        out: The ``(n, 2, 16 + 4K)`` float32 array to fill.
+
+    Returns:
+        ``out``.
+    """
+    K = obstacles.shape[1]
+    n = positions.shape[0]
+    rows = np.arange(n)[:, None]
+    for own in (0, 1):
+        other = 1 - own
+        p = positions[:, own]
+        o = out[:, own]
+        o[:, 0:2] = p
+        o[:, 2:4] = velocities[:, own]
+        o[:, 4:6] = positions[:, other] - p
+        o[:, 6:8] = velocities[:, other] - velocities[:, own]
+        o[:, 8:10] = targets[:, own] - p
+        o[:, 10:12] = targets[:, other] - p
+        o[:, 12] = distance_error
+        if K:
+            rel = obstacles[:, :, 0:2] - p[:, None, :]
+            key = np.hypot(rel[..., 0], rel[..., 1]) - obstacles[:, :, 2]
+            key[~present] = np.inf
+            order = np.argsort(key, axis=1, kind="stable")
+            block = o[:, N_FIXED : N_FIXED + OBSTACLE_FIELDS * K].reshape(n, K, OBSTACLE_FIELDS)
+            mask = present[rows, order]
+            block[..., 0:2] = rel[rows, order] * mask[..., None]
+            block[..., 2] = obstacles[rows, order, 2] * mask
+            block[..., 3] = mask
+        o[:, -3:] = weights
+    return out

@@ -1,0 +1,275 @@
+"""Episodes of the vector environments: batched episode sampling, Gymnasium's autoreset modes, batched infos.
+
+Both vector environments (the robot's :mod:`hrc_env.envs.vector` and the two agents'
+:mod:`hrc_env.envs.vector_parallel`) hold a :class:`BatchEpisodes`; they differ only in where the human's
+action comes from and in the shape of their outputs.
+
+Autoreset follows Gymnasium 1.x (``gymnasium.vector.AutoresetMode``):
+
+* ``NEXT_STEP`` (the default): a sub-environment that ends on a step returns its last observation and its
+  ``metrics`` on that step; on the next step its action is ignored and it returns the first observation of a
+  new episode, reward 0, not terminated, not truncated, and the reset infos.
+* ``SAME_STEP``: it resets on the step it ends; that step returns the new episode's first observation and
+  infos, and the ended episode's last observation and infos (with its ``metrics``) in ``infos["final_obs"]``
+  (an object array, ``None`` where no episode ended) and ``infos["final_info"]``.
+
+Infos are batched as Gymnasium's vector environments batch them: every key maps to a ``(B, ...)`` array with
+a boolean ``"_key"`` mask of the sub-environments that carry it; nested dicts (``metrics``, ``final_info``)
+are batched the same way inside.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+from hrc_env.config import RewardV1Config, TaskConfig
+from hrc_env.envs.batch_core import BatchCore
+from hrc_env.envs.episode import WeightOrRange, check_weight_spec
+from hrc_env.scenarios import Scenario, ScenarioBatch, ScenarioSampler, paper_scenario, sample_scenarios
+
+AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+"""The autoreset modes the vector environments support."""
+
+STEP_INFO = ("distance_error", "min_clearance", "goal_reached", "collision", "dropped", "safe", "t")
+"""Per-step info keys shared by both agents (``stage_cost`` is per agent)."""
+
+
+def check_count(name: str, value: Any, low: int = 1) -> int:
+    """An integer argument in ``[low, inf)``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"{name} must be an integer in [{low}, inf), got {value!r}")
+    return int(value)
+
+
+def check_autoreset_mode(mode: Any) -> AutoresetMode:
+    """An :class:`AutoresetMode` (or its string value) among :data:`AUTORESET_MODES`."""
+    try:
+        mode = mode if isinstance(mode, AutoresetMode) else AutoresetMode(mode)
+    except ValueError:
+        mode = None
+    if mode not in AUTORESET_MODES:
+        allowed = [m.value for m in AUTORESET_MODES]
+        raise ValueError(f"autoreset_mode must be one of {allowed} (AutoresetMode), got {mode!r}")
+    return mode
+
+
+class BatchEpisodeSampler:
+    """Each new episode's scenario and weights, for many sub-environments at once.
+
+    Args:
+        config: The task configuration.
+        scenario: A :class:`Scenario`, a paper scenario number, a :class:`ScenarioSampler`, or ``None``
+            (``ScenarioSampler(config=config)``); random scenarios come from :func:`sample_scenarios`.
+        alpha: Band weight α in (0, 1), or a ``(low, high)`` range drawn per episode.
+        beta: Obstacle weight β likewise; ``None`` means β = α.
+    """
+
+    def __init__(self, config: TaskConfig, scenario: Any, alpha: WeightOrRange, beta: WeightOrRange | None) -> None:
+        self.config = config
+        self.scenario = self._source(scenario)
+        self.alpha = check_weight_spec("alpha", alpha)
+        self.beta = check_weight_spec("beta", beta)
+
+    def _source(self, scenario: Any) -> Scenario | ScenarioSampler:
+        if scenario is None:
+            return ScenarioSampler(config=self.config)
+        if isinstance(scenario, (int, np.integer)) and not isinstance(scenario, bool):
+            scenario = paper_scenario(int(scenario), payload_length=self.config.payload_length)
+        if isinstance(scenario, Scenario):
+            scenario.validate(self.config)
+            return scenario
+        if isinstance(scenario, ScenarioSampler):
+            return scenario
+        raise ValueError(
+            f"scenario must be a Scenario, 1, 2, 3, a ScenarioSampler or None (a vector env samples in batches), "
+            f"got {scenario!r}"
+        )
+
+    def scenarios(self, rng: np.random.Generator, n: int, source: Scenario | ScenarioSampler) -> ScenarioBatch:
+        """``n`` scenarios from ``source``."""
+        if isinstance(source, Scenario):
+            return ScenarioBatch.repeat(source, n, self.config)
+        return sample_scenarios(rng, n, source)
+
+    def draw(
+        self, rng: np.random.Generator, n: int, options: dict[str, Any] | None = None, seed: int | None = None
+    ) -> tuple[ScenarioBatch, np.ndarray, np.ndarray]:
+        """Scenarios, α and β of ``n`` new episodes.
+
+        With ``seed``, the weight ranges of sub-environment ``i`` are drawn from ``default_rng(seed + i)`` as the
+        single environment reset with ``seed + i`` draws them (α, then β); otherwise all from ``rng``.
+        ``options`` may override ``scenario``, ``alpha`` and ``beta`` for these episodes.
+        """
+        options = options or {}
+        source = self._source(options["scenario"]) if "scenario" in options else self.scenario
+        batch = self.scenarios(rng, n, source)
+        alpha_spec = check_weight_spec("alpha", options.get("alpha", self.alpha))
+        beta_spec = check_weight_spec("beta", options.get("beta", self.beta))
+        if seed is not None and (isinstance(alpha_spec, tuple) or isinstance(beta_spec, tuple)):
+            generators = [np.random.default_rng(seed + i) for i in range(n)]  # the seeded reset only
+            alpha = self._weights(alpha_spec, generators)
+            beta = alpha if beta_spec is None else self._weights(beta_spec, generators)
+        else:
+            alpha = self._weights(alpha_spec, rng, n)
+            beta = alpha if beta_spec is None else self._weights(beta_spec, rng, n)
+        return batch, alpha, beta
+
+    @staticmethod
+    def _weights(spec: Any, rng: Any, n: int = 0) -> np.ndarray:
+        if not isinstance(spec, tuple):
+            return np.full(n or len(rng), float(spec))
+        if isinstance(rng, list):
+            return np.array([g.uniform(*spec) for g in rng])
+        return rng.uniform(spec[0], spec[1], n)
+
+
+class BatchEpisodes:
+    """A :class:`BatchCore` with its episode sampler and the autoreset bookkeeping of one autoreset mode.
+
+    Args:
+        config: The task configuration.
+        num_envs: B.
+        scenario: See :class:`BatchEpisodeSampler`.
+        alpha: See :class:`BatchEpisodeSampler`.
+        beta: See :class:`BatchEpisodeSampler`.
+        max_cycles: Truncation step budget (``None``: ``config.max_steps``).
+        reward: The v1 reward weights.
+        autoreset_mode: One of :data:`AUTORESET_MODES`.
+    """
+
+    def __init__(
+        self,
+        config: TaskConfig,
+        num_envs: int,
+        scenario: Any,
+        alpha: WeightOrRange,
+        beta: WeightOrRange | None,
+        max_cycles: int | None,
+        reward: RewardV1Config,
+        autoreset_mode: Any,
+    ) -> None:
+        self.num_envs = check_count("num_envs", num_envs)
+        horizon = (
+            config.max_steps if max_cycles is None else min(config.max_steps, check_count("max_cycles", max_cycles))
+        )
+        self.mode = check_autoreset_mode(autoreset_mode)
+        self.sampler = BatchEpisodeSampler(config, scenario, alpha, beta)
+        self.core = BatchCore(config, self.num_envs, horizon, reward)
+        self.pending = np.zeros(self.num_envs, dtype=bool)  # NEXT_STEP: ended last step, reset on this one
+        self.started = False
+        self.all = np.ones(self.num_envs, dtype=bool)
+        self.all.setflags(write=False)
+
+    def reset(self, rng: np.random.Generator, seed: int | None, options: dict[str, Any] | None) -> np.ndarray:
+        """Start new episodes in every sub-environment; returns the ``(B, 2, n_obs)`` observations (a buffer)."""
+        batch, alpha, beta = self.sampler.draw(rng, self.num_envs, options, seed)
+        index = np.arange(self.num_envs)
+        self.core.load(index, batch, alpha, beta)
+        self.pending[:] = False
+        self.started = True
+        return self.core.observations()
+
+    def restart(self, rng: np.random.Generator, mask: np.ndarray) -> np.ndarray:
+        """Start new episodes where ``mask`` is true; returns their indices."""
+        index = np.flatnonzero(mask)
+        if index.size:
+            batch, alpha, beta = self.sampler.draw(rng, index.size)
+            self.core.load(index, batch, alpha, beta)
+        return index
+
+    def step(
+        self, rng: np.random.Generator, actions: np.ndarray, agents: tuple[int, ...]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[int, dict[str, Any]], np.ndarray]:
+        """Step every sub-environment with ``(B, 2, 2)`` normalized actions and autoreset as the mode says.
+
+        Returns:
+            The ``(B, 2, n_obs)`` observations (a buffer), ``(B, 2)`` rewards, terminations, truncations, the
+            batched infos of each agent in ``agents``, and the mask of sub-environments that started a new
+            episode on this step (their human models need a reset).
+        """
+        core = self.core
+        core.step(actions)
+        terminated = core.terminated
+        truncated = core.truncated(terminated)
+        rewards = core.rewards.copy()
+        infos: dict[int, dict[str, Any]]
+        if self.mode is AutoresetMode.NEXT_STEP:
+            restarted = self.pending
+            index = self.restart(rng, restarted)
+            rewards[index], terminated[index], truncated[index] = 0.0, False, False
+            done = terminated | truncated
+            obs = core.observations()
+            infos = {agent: self.info(agent) for agent in agents}
+            if done.any():
+                metrics = self.metrics(done)
+                for info in infos.values():
+                    info["metrics"], info["_metrics"] = metrics, done.copy()
+            self.pending = done
+            return obs, rewards, terminated, truncated, infos, restarted
+        done = terminated | truncated
+        obs = core.observations()
+        if not done.any():
+            return obs, rewards, terminated, truncated, {agent: self.info(agent) for agent in agents}, done
+        ended = np.flatnonzero(done)
+        final_obs = obs[ended].copy()
+        metrics = self.metrics(done)
+        finals = {agent: {**self.info(agent, done), "metrics": metrics, "_metrics": done.copy()} for agent in agents}
+        index = self.restart(rng, done)
+        obs = core.observations(index)
+        infos = {agent: self.info(agent) for agent in agents}
+        for agent, info in infos.items():
+            info["final_obs"], info["_final_obs"] = object_rows(final_obs[:, agent], ended, self.num_envs), done
+            info["final_info"], info["_final_info"] = finals[agent], done.copy()
+        return obs, rewards, terminated, truncated, infos, done
+
+    def info(self, agent: int, mask: np.ndarray | None = None) -> dict[str, Any]:
+        """The batched step info of ``agent`` (0 human, 1 robot), all sub-environments or those in ``mask``."""
+        core = self.core
+        values = {
+            "distance_error": core.distance_error,
+            "min_clearance": core.min_clearance,
+            "goal_reached": core.goal_reached,
+            "collision": core.collision,
+            "dropped": core.dropped,
+            "safe": core.safe,
+            "t": core.t,
+            "stage_cost": core.stage_cost[:, agent],
+        }
+        if mask is None:
+            out: dict[str, Any] = {}
+            for key, value in values.items():
+                out[key], out["_" + key] = value.copy(), self.all
+            return out
+        return masked(values, mask)
+
+    def metrics(self, mask: np.ndarray) -> dict[str, Any]:
+        """The ``metrics`` entry (batched, masked) of the episodes that ended where ``mask`` is true."""
+        index = np.flatnonzero(mask)
+        values = self.core.metrics(index)
+        return masked({key: scatter(value, index, self.num_envs) for key, value in values.items()}, mask)
+
+
+def masked(values: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
+    """Gymnasium's batched form of ``values``: zero where ``mask`` is false, each with its ``_key`` mask."""
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        out[key] = np.where(mask.reshape(mask.shape + (1,) * (value.ndim - 1)), value, np.zeros_like(value))
+        out["_" + key] = mask.copy()
+    return out
+
+
+def scatter(values: np.ndarray, index: np.ndarray, n: int) -> np.ndarray:
+    """A length-``n`` array holding ``values`` at ``index`` and zeros elsewhere."""
+    out = np.zeros((n, *values.shape[1:]), dtype=values.dtype)
+    out[index] = values
+    return out
+
+
+def object_rows(rows: np.ndarray, index: np.ndarray, n: int) -> np.ndarray:
+    """Gymnasium's ``final_obs``: an object array of length ``n`` with ``rows[j]`` at ``index[j]``, else None."""
+    out = np.full(n, None, dtype=object)
+    out[index] = np.fromiter(iter(rows), dtype=object, count=len(index))
+    return out
