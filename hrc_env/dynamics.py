@@ -98,10 +98,16 @@ def acceleration_constraint(acceleration: Any, a_max: float) -> Any:
     return a_max * a_max - squared_norm(acceleration)
 
 
-def project_to_disc(u: np.ndarray, radius: float = 1.0) -> np.ndarray:
-    """Project vectors (last axis 2) onto the disc of ``radius`` (radial scaling, numpy only)."""
+def project_to_disc(u: Any, radius: Any = 1.0) -> Any:
+    """Project vectors onto the disc of ``radius`` (radial scaling, numpy only).
+
+    ``u`` is an array whose last axis is 2, or a tuple ``(u_x, u_y)`` of arrays (then a tuple is returned, the
+    layout of the vector environments); ``radius`` broadcasts against the vectors.
+    """
     norm = np.sqrt(squared_norm(u))
     scale = np.minimum(1.0, radius / np.maximum(norm, 1e-300))
+    if isinstance(u, tuple):
+        return u[0] * scale, u[1] * scale
     return u * scale[..., None] if np.ndim(scale) else u * scale
 
 

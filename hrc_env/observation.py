@@ -259,6 +259,21 @@ def decode_state(state: np.ndarray, max_obstacles: int) -> Situation:
     )
 
 
+def slot_ranks(key: np.ndarray) -> np.ndarray:
+    """The position of every slot in the stable ascending order of ``key`` ``(K, n)``, as ``(K, n)`` integers."""
+    K = key.shape[0]
+    if K > 4:  # pairwise comparisons cost K² array operations; argsort wins beyond a few slots
+        rank = np.empty(key.shape, dtype=np.intp)
+        np.put_along_axis(rank, np.argsort(key, axis=0, kind="stable"), np.arange(K)[:, None], axis=0)
+        return rank
+    rank = np.zeros(key.shape, dtype=np.intp)
+    for j in range(K):
+        for i in range(K):
+            if i != j:  # ties go to the lower slot, as a stable sort does
+                rank[j] += key[i] <= key[j] if i < j else key[i] < key[j]
+    return rank
+
+
 def encode_observations_batch(
     positions: np.ndarray,
     velocities: np.ndarray,
@@ -269,47 +284,46 @@ def encode_observations_batch(
     weights: np.ndarray,
     out: np.ndarray,
 ) -> np.ndarray:
-    """Both agents' observations of ``n`` sub-environments, written into ``out`` ``(n, 2, 16 + 4K)`` float32.
+    """Both agents' observations of ``n`` sub-environments, written into ``out`` ``(2, 16 + 4K, n)`` float32.
 
-    The batched twin of :func:`encode_observations`: the same entries computed in float64 and rounded once to
-    float32, obstacles ordered by the distance of their edge from the own position (stable, absent slots last).
+    The batched twin of :func:`encode_observations` in the vector environments' layout, the batch on the last
+    axis (so every operation runs over ``n`` contiguous values): the same entries computed in float64 and
+    rounded once to float32, obstacles ordered by the distance of their edge from the own position (stable,
+    absent slots last).
 
     Args:
-        positions: ``(n, 2, 2)`` positions, axis 1 human/robot [m].
-        velocities: ``(n, 2, 2)`` velocities [m/s].
-        targets: ``(n, 2, 2)`` targets [m].
-        obstacles: ``(n, K, 3)`` discs ``(cx, cy, r)`` [m].
-        present: ``(n, K)`` which slots hold an obstacle.
+        positions: ``(2, 2, n)`` positions (agent, x/y, batch) [m].
+        velocities: ``(2, 2, n)`` velocities [m/s].
+        targets: ``(2, 2, n)`` targets [m].
+        obstacles: ``(3, K, n)`` obstacle centres x, y and radii [m].
+        present: ``(K, n)`` which slots hold an obstacle.
         distance_error: ``(n,)`` ``‖x_1 − x_2‖ − d`` [m].
-        weights: ``(n, 3)`` α, β and the fraction of the episode left.
-        out: The ``(n, 2, 16 + 4K)`` float32 array to fill.
+        weights: ``(3, n)`` α, β and the fraction of the episode left.
+        out: The ``(2, 16 + 4K, n)`` float32 array to fill (agent, entry, batch).
 
     Returns:
         ``out``.
     """
-    K = obstacles.shape[1]
-    n = positions.shape[0]
-    rows = np.arange(n)[:, None]
+    K, n = present.shape
+    columns = np.arange(n)
     for own in (0, 1):
         other = 1 - own
-        p = positions[:, own]
-        o = out[:, own]
-        o[:, 0:2] = p
-        o[:, 2:4] = velocities[:, own]
-        o[:, 4:6] = positions[:, other] - p
-        o[:, 6:8] = velocities[:, other] - velocities[:, own]
-        o[:, 8:10] = targets[:, own] - p
-        o[:, 10:12] = targets[:, other] - p
-        o[:, 12] = distance_error
-        if K:
-            rel = obstacles[:, :, 0:2] - p[:, None, :]
-            key = np.hypot(rel[..., 0], rel[..., 1]) - obstacles[:, :, 2]
-            key[~present] = np.inf
-            order = np.argsort(key, axis=1, kind="stable")
-            block = o[:, N_FIXED : N_FIXED + OBSTACLE_FIELDS * K].reshape(n, K, OBSTACLE_FIELDS)
-            mask = present[rows, order]
-            block[..., 0:2] = rel[rows, order] * mask[..., None]
-            block[..., 2] = obstacles[rows, order, 2] * mask
-            block[..., 3] = mask
-        o[:, -3:] = weights
+        p, o = positions[own], out[own]
+        o[0:2] = p
+        o[2:4] = velocities[own]
+        o[4:6] = positions[other] - p
+        o[6:8] = velocities[other] - velocities[own]
+        o[8:10] = targets[own] - p
+        o[10:12] = targets[other] - p
+        o[12] = distance_error
+        o[N_FIXED + OBSTACLE_FIELDS * K :] = weights
+        if K == 0:
+            continue
+        rx, ry = obstacles[0] - p[0, None], obstacles[1] - p[1, None]
+        key = np.sqrt(rx * rx + ry * ry) - obstacles[2]
+        key[~present] = np.inf
+        rank = slot_ranks(key)
+        block = o[N_FIXED : N_FIXED + OBSTACLE_FIELDS * K].reshape(K, OBSTACLE_FIELDS, n)
+        for field, value in enumerate((rx * present, ry * present, obstacles[2] * present, present)):
+            block[:, field][rank, columns] = value
     return out

@@ -313,6 +313,17 @@ class ScenarioBatch:
             name="random",
         )
 
+    def rows(self, start: int, stop: int) -> ScenarioBatch:
+        """Scenarios ``start`` to ``stop − 1`` (views, not copies)."""
+        return ScenarioBatch(
+            self.x0[start:stop],
+            self.human_target[start:stop],
+            self.final_heading[start:stop],
+            self.targets[start:stop],
+            self.obstacles[start:stop],
+            self.n_obstacles[start:stop],
+        )
+
     @classmethod
     def repeat(cls, scenario: Scenario, n: int, config: TaskConfig) -> ScenarioBatch:
         """``n`` copies of one scenario, validated against ``config`` (its obstacles padded to K slots)."""
@@ -495,15 +506,16 @@ class SampledScenario(Scenario):
 
 
 class ScenarioPool:
-    """``rng -> Scenario`` drawing from :func:`sample_scenarios` a block at a time (a fast single-env reset).
+    """Scenarios of :func:`sample_scenarios` drawn a block at a time and handed out in order.
 
-    The single environments of v1 use it so that they sample with the vector environments' sampler. A block
-    is drawn from the generator it is called with and handed out one scenario per call; a call with another
+    Sampling many scenarios per call spreads numpy's per-call cost over the block: the single v1 environments
+    take one scenario per reset (``pool(rng)``), the vector environments the ``n`` they restart
+    (``pool.take(rng, n)``). A block is drawn from the generator the pool is called with; a call with another
     generator (a reseeded env) discards the rest of the block, so a seed fixes the sequence of scenarios.
 
     Args:
         sampler: The distribution.
-        block: Scenarios per call of :func:`sample_scenarios` (1 draws one at each reset).
+        block: Scenarios per call of :func:`sample_scenarios` (1 samples at every reset).
     """
 
     def __init__(self, sampler: ScenarioSampler, block: int = 64) -> None:
@@ -514,11 +526,15 @@ class ScenarioPool:
         self._batch: ScenarioBatch | None = None
         self._next = 0
 
-    def __call__(self, rng: np.random.Generator) -> Scenario:
-        """The next scenario of the current block (a new block from ``rng`` when spent or when ``rng`` changed)."""
-        if rng is not self._rng or self._batch is None or self._next == len(self._batch):
+    def take(self, rng: np.random.Generator, n: int) -> ScenarioBatch:
+        """The next ``n`` scenarios (a new block from ``rng`` when the current one is short or ``rng`` changed)."""
+        if rng is not self._rng or self._batch is None or self._next + n > len(self._batch):
             self._rng = rng  # holding it keeps its id from being reused by a new generator
-            self._batch = sample_scenarios(rng, self.block, self.sampler)
+            self._batch = sample_scenarios(rng, max(self.block, n), self.sampler)
             self._next = 0
-        self._next += 1
-        return SampledScenario(self._batch, self._next - 1, self.sampler.config)
+        self._next += n
+        return self._batch.rows(self._next - n, self._next)
+
+    def __call__(self, rng: np.random.Generator) -> Scenario:
+        """The next scenario, as a :class:`SampledScenario`."""
+        return SampledScenario(self.take(rng, 1), 0, self.sampler.config)

@@ -28,10 +28,20 @@ from gymnasium.vector import AutoresetMode
 from hrc_env.config import RewardV1Config, TaskConfig
 from hrc_env.envs.batch_core import BatchCore
 from hrc_env.envs.episode import WeightOrRange, check_weight_spec
-from hrc_env.scenarios import Scenario, ScenarioBatch, ScenarioSampler, paper_scenario, sample_scenarios
+from hrc_env.scenarios import (
+    Scenario,
+    ScenarioBatch,
+    ScenarioPool,
+    ScenarioSampler,
+    paper_scenario,
+    sample_scenarios,
+)
 
 AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
 """The autoreset modes the vector environments support."""
+
+POOL_BLOCK = 4096
+"""Scenarios sampled per call when the vector environments restart episodes (about 2 µs each at this size)."""
 
 STEP_INFO = ("distance_error", "min_clearance", "goal_reached", "collision", "dropped", "safe", "t")
 """Per-step info keys shared by both agents (``stage_cost`` is per agent)."""
@@ -72,6 +82,8 @@ class BatchEpisodeSampler:
         self.scenario = self._source(scenario)
         self.alpha = check_weight_spec("alpha", alpha)
         self.beta = check_weight_spec("beta", beta)
+        sampler = self.scenario if isinstance(self.scenario, ScenarioSampler) else ScenarioSampler(config=config)
+        self.pool = ScenarioPool(sampler, block=POOL_BLOCK)
 
     def _source(self, scenario: Any) -> Scenario | ScenarioSampler:
         if scenario is None:
@@ -89,9 +101,11 @@ class BatchEpisodeSampler:
         )
 
     def scenarios(self, rng: np.random.Generator, n: int, source: Scenario | ScenarioSampler) -> ScenarioBatch:
-        """``n`` scenarios from ``source``."""
+        """``n`` scenarios from ``source`` (the constructor's sampler draws from a :class:`ScenarioPool`)."""
         if isinstance(source, Scenario):
             return ScenarioBatch.repeat(source, n, self.config)
+        if source is self.scenario:
+            return self.pool.take(rng, n)
         return sample_scenarios(rng, n, source)
 
     def draw(
@@ -164,7 +178,7 @@ class BatchEpisodes:
         self.all.setflags(write=False)
 
     def reset(self, rng: np.random.Generator, seed: int | None, options: dict[str, Any] | None) -> np.ndarray:
-        """Start new episodes in every sub-environment; returns the ``(B, 2, n_obs)`` observations (a buffer)."""
+        """Start new episodes in every sub-environment; returns the ``(2, n_obs, B)`` observations (a buffer)."""
         batch, alpha, beta = self.sampler.draw(rng, self.num_envs, options, seed)
         index = np.arange(self.num_envs)
         self.core.load(index, batch, alpha, beta)
@@ -183,10 +197,10 @@ class BatchEpisodes:
     def step(
         self, rng: np.random.Generator, actions: np.ndarray, agents: tuple[int, ...]
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[int, dict[str, Any]], np.ndarray]:
-        """Step every sub-environment with ``(B, 2, 2)`` normalized actions and autoreset as the mode says.
+        """Step every sub-environment with ``(2, 2, B)`` normalized actions (agent, axis, sub-env) and autoreset.
 
         Returns:
-            The ``(B, 2, n_obs)`` observations (a buffer), ``(B, 2)`` rewards, terminations, truncations, the
+            The ``(2, n_obs, B)`` observations (a buffer), ``(2, B)`` rewards, terminations, truncations, the
             batched infos of each agent in ``agents``, and the mask of sub-environments that started a new
             episode on this step (their human models need a reset).
         """
@@ -199,7 +213,7 @@ class BatchEpisodes:
         if self.mode is AutoresetMode.NEXT_STEP:
             restarted = self.pending
             index = self.restart(rng, restarted)
-            rewards[index], terminated[index], truncated[index] = 0.0, False, False
+            rewards[:, index], terminated[index], truncated[index] = 0.0, False, False
             done = terminated | truncated
             obs = core.observations()
             infos = {agent: self.info(agent) for agent in agents}
@@ -214,14 +228,14 @@ class BatchEpisodes:
         if not done.any():
             return obs, rewards, terminated, truncated, {agent: self.info(agent) for agent in agents}, done
         ended = np.flatnonzero(done)
-        final_obs = obs[ended].copy()
+        final_obs = obs[:, :, ended].transpose(0, 2, 1).copy()  # (agent, ended, n_obs)
         metrics = self.metrics(done)
         finals = {agent: {**self.info(agent, done), "metrics": metrics, "_metrics": done.copy()} for agent in agents}
         index = self.restart(rng, done)
         obs = core.observations(index)
         infos = {agent: self.info(agent) for agent in agents}
         for agent, info in infos.items():
-            info["final_obs"], info["_final_obs"] = object_rows(final_obs[:, agent], ended, self.num_envs), done
+            info["final_obs"], info["_final_obs"] = object_rows(final_obs[agent], ended, self.num_envs), done
             info["final_info"], info["_final_info"] = finals[agent], done.copy()
         return obs, rewards, terminated, truncated, infos, done
 
@@ -236,7 +250,7 @@ class BatchEpisodes:
             "dropped": core.dropped,
             "safe": core.safe,
             "t": core.t,
-            "stage_cost": core.stage_cost[:, agent],
+            "stage_cost": core.stage_cost[agent],
         }
         if mask is None:
             out: dict[str, Any] = {}

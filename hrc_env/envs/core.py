@@ -99,9 +99,9 @@ class PayloadCore:
         self.n_obstacles = obstacles.shape[0]
         self.obstacles[: self.n_obstacles, :3] = obstacles
         self.obstacles[: self.n_obstacles, 3] = 1.0
-        self._state = tuple(float(v) for v in x0.ravel())
-        self._targets = tuple(float(v) for v in self.targets.ravel())
-        self._obstacles = [(float(cx), float(cy), float(r)) for cx, cy, r in obstacles]
+        self._state = tuple(x0.ravel().tolist())
+        self._targets = tuple(self.targets.ravel().tolist())
+        self._obstacles = [(cx, cy, r) for cx, cy, r in np.asarray(obstacles, dtype=float).tolist()]
         self.t = 0
         self.rewards[:] = 0.0
         self.collided_ever = self.dropped_ever = False

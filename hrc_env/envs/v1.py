@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from typing import Any, ClassVar
 
+import gymnasium as gym
 import numpy as np
 
 from hrc_env.config import AGENTS, ROBOT, RewardV1Config, TaskConfig
@@ -216,11 +217,23 @@ class PayloadCarryRobotEnvV1(V1EnvMixin, PayloadCarryRobotEnv):
         self.reward_config = check_reward(reward)
         super().__init__(scenario, config, human, alpha, beta, render_mode, max_cycles)
         self.episode = EpisodeSamplerV1(self.config, scenario, alpha, beta)
+        self._human_rng: np.random.Generator | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
-        """Start an episode; ``options`` may hold ``scenario``, ``alpha`` and ``beta``."""
-        obs, info = super().reset(seed=seed, options=options)
-        return obs, self.agent_info(info, ROBOT)
+        """Start an episode; ``options`` may hold ``scenario``, ``alpha`` and ``beta``.
+
+        The human model's generator is spawned from :attr:`np_random` at the first and at every seeded reset
+        (spawning costs more than the rest of a reset), and carries on across the episodes in between.
+        """
+        gym.Env.reset(self, seed=seed)
+        scenario, alpha, beta = self.episode.draw(self.np_random, options)
+        self.core.reset(scenario, alpha, beta)
+        if seed is not None or self._human_rng is None:
+            self._human_rng = self.np_random.spawn(1)[0]
+        self.human.reset(self._human_rng, self.config)
+        obs = self.core.observations()
+        self._human_obs = obs[0]
+        return obs[1], self.agent_info(self.core.info(), ROBOT)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Apply the robot's normalized acceleration; the human model acts on its own observation."""

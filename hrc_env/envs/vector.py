@@ -123,7 +123,7 @@ class PayloadCarryVectorEnv(VectorEnv):
         self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space: spaces.Box = batch_space(self.single_action_space, self.num_envs)  # type: ignore[assignment]
-        self._actions = np.zeros((self.num_envs, 2, 2))
+        self._actions = np.zeros((2, 2, self.num_envs))  # agent, axis, sub-env: the core's layout
 
     @property
     def core(self) -> Any:
@@ -141,16 +141,16 @@ class PayloadCarryVectorEnv(VectorEnv):
         self.human.reset_batch(self.episodes.all)
         info = self.episodes.info(ROBOT)
         info["human_action"], info["_human_action"] = np.zeros((self.num_envs, 2)), self.episodes.all
-        return obs[:, ROBOT].copy(), info
+        return np.ascontiguousarray(obs[ROBOT].T), info
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Apply each robot's normalized acceleration; the human models act on their observations."""
         if not self.episodes.started:
             raise RuntimeError("step() called before reset(): call reset() first")
         robot = check_actions("actions", actions, self.num_envs)
-        human = self.human.act_batch(self.episodes.core.obs[:, HUMAN], self.np_random)
+        human = self.human.act_batch(self.episodes.core.obs[HUMAN].T, self.np_random)
         human = check_actions("human actions", human, self.num_envs)
-        self._actions[:, HUMAN], self._actions[:, ROBOT] = human, robot
+        self._actions[HUMAN], self._actions[ROBOT] = human.T, robot.T
         obs, rewards, terminated, truncated, infos, restarted = self.episodes.step(
             self.np_random, self._actions, (ROBOT,)
         )
@@ -158,4 +158,4 @@ class PayloadCarryVectorEnv(VectorEnv):
             self.human.reset_batch(restarted)
         info = infos[ROBOT]
         info["human_action"], info["_human_action"] = human, self.episodes.all
-        return obs[:, ROBOT].copy(), rewards[:, ROBOT], terminated, truncated, info
+        return np.ascontiguousarray(obs[ROBOT].T), rewards[ROBOT], terminated, truncated, info
