@@ -44,7 +44,7 @@ failure (the payload penetrates an obstacle or is dropped) both agents get ``−
   instead fails later, on step m > k, it scores at least ``S − c_max·(m − k) − P0 − c_max·(T − m)``, exactly
   the early failure's score, and more unless every step in between is the worst case of every term at once.
 * Bound: ``|r| ≤ P0 + c_max·T`` on every step (154.7 with the defaults), under any action.
-* Typical returns: about +5 to +25 for a carry that reaches the goal (progress D_0/L plus B), around −140
+* Typical returns: about +5 to +20 for a carry that reaches the goal (progress D_0/L plus B), around −140
   for an early drop; the ordering expert > behaviour cloning > zero action > yanking the payload is tested
   in ``tests/training/test_v1_reward_ordering.py``.
 
