@@ -53,7 +53,7 @@ def test_observations_are_v0s():
         np.testing.assert_array_equal(o0["robot"], o1["robot"])
         np.testing.assert_array_equal(o0["human"], o1["human"])
         o0, r0, *_, i0 = v0.step(u)
-        o1, r1, *_, i1 = v1.step(u)
+        o1, _, *_, i1 = v1.step(u)
         for agent in ("human", "robot"):  # v0's reward is minus the stage cost minus its penalties
             penalty = 1.0 * (abs(i0[agent]["distance_error"]) > 0.05)
             assert i1[agent]["stage_cost"] == pytest.approx(-r0[agent] - penalty, rel=1e-12)
@@ -124,7 +124,7 @@ def test_every_reward_is_within_the_documented_bound(seed, scale, terminate):
     bound = RewardV1Config().reward_bound(config, env.max_cycles)
     cost = RewardV1Config().step_cost_bound(config)
     while env.agents:
-        _, rewards, terms, _, infos = env.step({a: rng.uniform(-scale, scale, 2) for a in env.agents})
+        _, rewards, _, _, infos = env.step({a: rng.uniform(-scale, scale, 2) for a in env.agents})
         for agent, reward in rewards.items():
             assert abs(reward) <= bound + 1e-9
             failed = infos[agent]["collision"] or infos[agent]["dropped"]
