@@ -143,7 +143,8 @@ class GoalSeekingHuman(BatchHuman, HumanModel):
         """:meth:`act` for a ``(B, n_obs)`` batch (no randomness)."""
         cfg = self.config
         a_max = cfg.a_max[HUMAN]
-        ax, ay = pursuit(*_own(obs), self.speed_fraction * cfg.v_max[HUMAN], self.tau, a_max)
+        px, py, vx, vy, gx, gy = _own(obs)
+        ax, ay = pursuit(px, py, vx, vy, gx, gy, self.speed_fraction * cfg.v_max[HUMAN], self.tau, a_max)
         return np.stack([ax, ay], axis=1) / a_max
 
 

@@ -7,6 +7,7 @@ and :func:`random_scenario` samples feasible ones from an explicit ``np.random.G
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -342,7 +343,7 @@ class ScenarioBatch:
 
 def _first_valid(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rows of a ``(m, R)`` mask with a valid candidate, and the index of their first one."""
-    return valid.any(axis=1), valid.argmax(axis=1)
+    return np.asarray(valid.any(axis=1)), np.asarray(valid.argmax(axis=1))
 
 
 def _inside_all(workspace: tuple[float, float, float, float], *points: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -414,7 +415,10 @@ def _sample_obstacle_batch(
     raise RuntimeError(f"sample_scenarios: no obstacle placement satisfies margin={s.margin} after {ROUNDS} rounds")
 
 
-_DEFAULT_SAMPLER: ScenarioSampler | None = None
+@functools.cache
+def _default_sampler() -> ScenarioSampler:
+    """``ScenarioSampler()``, built once: building its default TaskConfig costs more than sampling a scenario."""
+    return ScenarioSampler()
 
 
 def sample_scenarios(
@@ -439,10 +443,7 @@ def sample_scenarios(
     """
     if n < 1 or oversample < 1:
         raise ValueError(f"n and oversample must be integers in [1, inf), got n={n!r}, oversample={oversample!r}")
-    global _DEFAULT_SAMPLER  # noqa: PLW0603 -- building the default TaskConfig costs more than sampling one scenario
-    if sampler is None:
-        _DEFAULT_SAMPLER = _DEFAULT_SAMPLER or ScenarioSampler()
-    s = sampler or _DEFAULT_SAMPLER
+    s = sampler if sampler is not None else _default_sampler()
     cfg = s.config
     fixed = s.n_obstacles
     counts = rng.integers(0, cfg.max_obstacles + 1, n) if fixed is None else np.full(n, fixed)
@@ -474,6 +475,10 @@ class SampledScenario(Scenario):
     It is a :class:`Scenario` in every respect, built without copying or re-validating: :meth:`validate` only
     re-checks against a configuration other than the one the batch was sampled for.
     """
+
+    _x0: np.ndarray
+    _targets: np.ndarray
+    _config: TaskConfig
 
     def __init__(self, batch: ScenarioBatch, i: int, config: TaskConfig) -> None:
         for name, value in (

@@ -21,7 +21,8 @@ As the single env; a sub-environment that ends is reset automatically (``autores
 ## Infos
 Batched as Gymnasium does (:mod:`hrc_env.envs.autoreset`): ``distance_error``, ``min_clearance``,
 ``goal_reached``, ``collision``, ``dropped``, ``safe``, ``t``, ``stage_cost`` (the robot's) and
-``human_action`` ``(B, 2)``, each with its ``_key`` mask; ``metrics`` (and ``_metrics``) where an episode ended
+``human_action`` ``(B, 2)`` (absent where a sub-environment was just reset), each with its ``_key`` mask;
+``metrics`` (and ``_metrics``) where an episode ended
 (``NEXT_STEP``), or inside ``final_info`` (``SAME_STEP``).
 
 ## Arguments
@@ -139,9 +140,7 @@ class PayloadCarryVectorEnv(VectorEnv):
             self.action_space.seed(seed)
         obs = self.episodes.reset(self.np_random, seed, options)
         self.human.reset_batch(self.episodes.all)
-        info = self.episodes.info(ROBOT)
-        info["human_action"], info["_human_action"] = np.zeros((self.num_envs, 2)), self.episodes.all
-        return np.ascontiguousarray(obs[ROBOT].T), info
+        return np.ascontiguousarray(obs[ROBOT].T), self.episodes.info(ROBOT)
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Apply each robot's normalized acceleration; the human models act on their observations."""
@@ -157,5 +156,10 @@ class PayloadCarryVectorEnv(VectorEnv):
         if restarted.any():
             self.human.reset_batch(restarted)
         info = infos[ROBOT]
-        info["human_action"], info["_human_action"] = human, self.episodes.all
+        # As in Gymnasium's SyncVectorEnv: a sub-env that was reset reports its reset info, without a human action.
+        acted = ~restarted
+        info["human_action"], info["_human_action"] = human * acted[:, None], acted
+        if "final_info" in info:
+            done = info["_final_info"]
+            info["final_info"]["human_action"], info["final_info"]["_human_action"] = human * done[:, None], done
         return np.ascontiguousarray(obs[ROBOT].T), rewards[ROBOT], terminated, truncated, info
