@@ -177,14 +177,37 @@ class BatchEpisodes:
         self.all = np.ones(self.num_envs, dtype=bool)
         self.all.setflags(write=False)
 
-    def reset(self, rng: np.random.Generator, seed: int | None, options: dict[str, Any] | None) -> np.ndarray:
-        """Start new episodes in every sub-environment; returns the ``(2, n_obs, B)`` observations (a buffer)."""
-        batch, alpha, beta = self.sampler.draw(rng, self.num_envs, options, seed)
-        index = np.arange(self.num_envs)
+    def reset(
+        self, rng: np.random.Generator, seed: int | None, options: dict[str, Any] | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Start new episodes in every sub-environment, or in those of ``options["reset_mask"]``.
+
+        ``reset_mask`` is Gymnasium's partial reset (a ``(B,)`` bool array with at least one true entry, after a
+        first full reset, without a seed): the masked sub-environments start over and leave the autoreset
+        queue, the others keep their episodes.
+
+        Returns:
+            The ``(2, n_obs, B)`` observations (a buffer) and the mask of the sub-environments reset.
+        """
+        options = dict(options or {})
+        mask = self._reset_mask(options.pop("reset_mask"), seed) if "reset_mask" in options else self.all
+        index = np.flatnonzero(mask)
+        batch, alpha, beta = self.sampler.draw(rng, index.size, options, seed)
         self.core.load(index, batch, alpha, beta)
-        self.pending[:] = False
+        self.pending[index] = False
         self.started = True
-        return self.core.observations()
+        return self.core.observations(), mask
+
+    def _reset_mask(self, mask: Any, seed: int | None) -> np.ndarray:
+        if not self.started or seed is not None:
+            raise ValueError("options['reset_mask'] needs a first full reset and no seed")
+        if not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (self.num_envs,)):
+            raise ValueError(
+                f"options['reset_mask'] must be a bool numpy array of shape ({self.num_envs},), got {mask!r}"
+            )
+        if not mask.any():
+            raise ValueError("options['reset_mask'] must hold at least one True value")
+        return mask
 
     def restart(self, rng: np.random.Generator, mask: np.ndarray) -> np.ndarray:
         """Start new episodes where ``mask`` is true; returns their indices."""

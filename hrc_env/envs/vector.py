@@ -34,6 +34,8 @@ Batched as Gymnasium does (:mod:`hrc_env.envs.autoreset`): ``distance_error``, `
 * ``config``, ``alpha``, ``beta``, ``max_cycles``, ``reward``: as the single env.
 * ``autoreset_mode``: ``AutoresetMode.NEXT_STEP`` (default) or ``AutoresetMode.SAME_STEP``
   (``metadata["autoreset_modes"]`` lists both; ``metadata["autoreset_mode"]`` is this instance's).
+  ``reset(options={"reset_mask": mask})`` resets only the masked sub-environments (Gymnasium's partial reset,
+  which SB3's adapter uses under ``NEXT_STEP``).
 
 ## Seeding
 ``reset(seed=s)`` seeds one generator, :attr:`np_random`, from which every later draw of the batch comes
@@ -138,9 +140,10 @@ class PayloadCarryVectorEnv(VectorEnv):
         super().reset(seed=seed)
         if seed is not None:
             self.action_space.seed(seed)
-        obs = self.episodes.reset(self.np_random, seed, options)
-        self.human.reset_batch(self.episodes.all)
-        return np.ascontiguousarray(obs[ROBOT].T), self.episodes.info(ROBOT)
+        obs, mask = self.episodes.reset(self.np_random, seed, options)
+        self.human.reset_batch(mask)
+        info = self.episodes.info(ROBOT, None if mask is self.episodes.all else mask)
+        return np.ascontiguousarray(obs[ROBOT].T), info
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Apply each robot's normalized acceleration; the human models act on their observations."""

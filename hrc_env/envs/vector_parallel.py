@@ -103,13 +103,17 @@ class PayloadCarryVectorParallelEnv:
         return {agent: np.ascontiguousarray(obs[i].T) for i, agent in enumerate(AGENTS)}
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
-        """Start an episode in every sub-environment; ``options`` may hold ``scenario``, ``alpha``, ``beta``."""
+        """Start an episode in every sub-environment.
+
+        ``options`` may hold ``scenario``, ``alpha``, ``beta`` and ``reset_mask`` (reset only those sub-envs).
+        """
         if seed is not None:
             self.np_random, _ = seeding.np_random(seed)
             for i, space in enumerate(self.action_spaces.values()):
                 space.seed(seed + i)
-        obs = self.episodes.reset(self.np_random, seed, options)
-        return self._split(obs), {agent: self.episodes.info(i) for i, agent in enumerate(AGENTS)}
+        obs, mask = self.episodes.reset(self.np_random, seed, options)
+        partial = None if mask is self.episodes.all else mask
+        return self._split(obs), {agent: self.episodes.info(i, partial) for i, agent in enumerate(AGENTS)}
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """Apply each agent's ``(B, 2)`` normalized accelerations (a missing agent applies zero)."""
