@@ -69,6 +69,7 @@ class PayloadCarryVectorParallelEnv:
         self.num_envs = self.episodes.num_envs
         self.autoreset_mode = self.episodes.mode
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        self.render_mode = None
         self.possible_agents = list(AGENTS)
         self.agents = list(AGENTS)
         self.single_observation_spaces = {name: observation_space(self.config, i) for i, name in enumerate(AGENTS)}
