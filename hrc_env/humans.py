@@ -46,7 +46,8 @@ class HumanModel:
 
 
 def _hypot(x: Any, y: Any) -> Any:
-    return math.hypot(x, y) if isinstance(x, float) else np.hypot(x, y)
+    # np.hypot guards against overflow that these magnitudes never reach, at several times the cost of sqrt.
+    return math.hypot(x, y) if isinstance(x, float) else np.sqrt(x * x + y * y)
 
 
 def pursuit(px: Any, py: Any, vx: Any, vy: Any, gx: Any, gy: Any, speed_cap: Any, tau: float, a_max: float) -> Any:
@@ -84,12 +85,19 @@ def track(
     return pursuit(px, py, vx, vy, goal[0], goal[1], speed_cap, tau, a_max)
 
 
+def _column(obs: np.ndarray, index: int) -> np.ndarray:
+    return obs[:, index].astype(np.float64)
+
+
 def _own(obs: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Own position, velocity and target (position + relative target, summed in float32) of a batch, float64."""
-    own = obs[:, OWN_POSITION].astype(np.float64)
-    vel = obs[:, OWN_VELOCITY].astype(np.float64)
-    goal = (obs[:, OWN_POSITION] + obs[:, OWN_TARGET]).astype(np.float64)
-    return own[:, 0], own[:, 1], vel[:, 0], vel[:, 1], goal[:, 0], goal[:, 1]
+    """Own position, velocity and target (position + relative target, summed in float32) of a batch, float64.
+
+    Column by column: the vector envs hand in a transposed view, whose columns are contiguous.
+    """
+    p, v, t = OWN_POSITION.start, OWN_VELOCITY.start, OWN_TARGET.start
+    px, py, vx, vy = _column(obs, p), _column(obs, p + 1), _column(obs, v), _column(obs, v + 1)
+    tx, ty = (obs[:, p] + obs[:, t]).astype(np.float64), (obs[:, p + 1] + obs[:, t + 1]).astype(np.float64)
+    return px, py, vx, vy, tx, ty
 
 
 class BatchHuman:
@@ -219,10 +227,10 @@ class VirtualTargetHuman(BatchHuman, HumanModel):
         """:meth:`act` for a ``(B, n_obs)`` batch; the noise of all sub-environments is drawn from ``rng``."""
         cfg = self.config
         px, py, vx, vy, tx, ty = _own(obs)
-        relative = obs[:, OWN_TARGET].astype(np.float64)
-        offset = self.offset_fraction * np.hypot(relative[:, 0], relative[:, 1])
+        rx, ry = _column(obs, OWN_TARGET.start), _column(obs, OWN_TARGET.start + 1)
+        offset = self.offset_fraction * _hypot(rx, ry)
         heading = math.radians(self.heading_deg)
-        elapsed = (1.0 - obs[:, TIME_LEFT].astype(np.float64)) * cfg.episode_length
+        elapsed = (1.0 - _column(obs, obs.shape[1] + TIME_LEFT)) * cfg.episode_length
         fraction = np.where(elapsed < self.slow_duration - 1e-9, self.slow_speed_fraction, 1.0)
         gx, gy = tx + offset * math.cos(heading), ty + offset * math.sin(heading)
         a_max = cfg.a_max[HUMAN]

@@ -305,7 +305,7 @@ def encode_observations_batch(
         ``out``.
     """
     K, n = present.shape
-    columns = np.arange(n)
+    offsets = np.arange(OBSTACLE_FIELDS * n).reshape(1, OBSTACLE_FIELDS, n)  # f·n + b
     for own in (0, 1):
         other = 1 - own
         p, o = positions[own], out[own]
@@ -319,11 +319,13 @@ def encode_observations_batch(
         o[N_FIXED + OBSTACLE_FIELDS * K :] = weights
         if K == 0:
             continue
-        rx, ry = obstacles[0] - p[0, None], obstacles[1] - p[1, None]
+        slots = np.empty((K, OBSTACLE_FIELDS, n))  # the slots' entries in scenario order
+        rx, ry = np.subtract(obstacles[0], p[0], out=slots[:, 0]), np.subtract(obstacles[1], p[1], out=slots[:, 1])
         key = np.sqrt(rx * rx + ry * ry) - obstacles[2]
         key[~present] = np.inf
-        rank = slot_ranks(key)
-        block = o[N_FIXED : N_FIXED + OBSTACLE_FIELDS * K].reshape(K, OBSTACLE_FIELDS, n)
-        for field, value in enumerate((rx * present, ry * present, obstacles[2] * present, present)):
-            block[:, field][rank, columns] = value
+        slots[:, 2], slots[:, 3] = obstacles[2], present
+        slots[:, 0:3] *= present[:, None, :]
+        # One scatter of every entry to its slot's rank: entry (k, f, b) goes to (rank[k, b], f, b) of the block.
+        target = slot_ranks(key)[:, None, :] * (OBSTACLE_FIELDS * n) + offsets
+        o[N_FIXED : N_FIXED + OBSTACLE_FIELDS * K].reshape(-1)[target.ravel()] = slots.ravel()
     return out

@@ -285,8 +285,12 @@ class BatchEpisodes:
     def metrics(self, mask: np.ndarray) -> dict[str, Any]:
         """The ``metrics`` entry (batched, masked) of the episodes that ended where ``mask`` is true."""
         index = np.flatnonzero(mask)
-        values = self.core.metrics(index)
-        return masked({key: scatter(value, index, self.num_envs) for key, value in values.items()}, mask)
+        shared = mask.copy()
+        shared.setflags(write=False)  # one read-only mask serves every key
+        out: dict[str, Any] = {}
+        for key, value in self.core.metrics(index).items():
+            out[key], out["_" + key] = scatter(value, index, self.num_envs), shared
+        return out
 
 
 def masked(values: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
