@@ -481,18 +481,18 @@ class SampledScenario(Scenario):
     _config: TaskConfig
 
     def __init__(self, batch: ScenarioBatch, i: int, config: TaskConfig) -> None:
-        for name, value in (
-            ("human_start", batch.x0[i, 0]),
-            ("robot_start", batch.x0[i, 1]),
-            ("human_target", batch.human_target[i]),
-            ("final_heading", float(batch.final_heading[i])),
-            ("obstacles", batch.obstacles[i, : int(batch.n_obstacles[i])]),
-            ("name", "random"),
-            ("_x0", batch.x0[i]),
-            ("_targets", batch.targets[i]),
-            ("_config", config),
-        ):
-            object.__setattr__(self, name, value)
+        x0 = batch.x0[i]
+        self.__dict__.update(  # the frozen dataclass forbids setattr; its fields live in __dict__
+            human_start=x0[0],
+            robot_start=x0[1],
+            human_target=batch.human_target[i],
+            final_heading=float(batch.final_heading[i]),
+            obstacles=batch.obstacles[i, : int(batch.n_obstacles[i])],
+            name="random",
+            _x0=x0,
+            _targets=batch.targets[i],
+            _config=config,
+        )
 
     def initial_state(self) -> np.ndarray:
         """Both initial states as a ``(2, 4)`` array (a view on the batch)."""
@@ -515,31 +515,44 @@ class ScenarioPool:
 
     Sampling many scenarios per call spreads numpy's per-call cost over the block: the single v1 environments
     take one scenario per reset (``pool(rng)``), the vector environments the ``n`` they restart
-    (``pool.take(rng, n)``). A block is drawn from the generator the pool is called with; a call with another
-    generator (a reseeded env) discards the rest of the block, so a seed fixes the sequence of scenarios.
+    (``pool.take(rng, n)``). Blocks are drawn from the generator the pool is called with; a call with another
+    generator (a reseeded env) discards the rest of the block, so a seed fixes the sequence of scenarios. The
+    first block after a new generator holds ``first_block`` scenarios and each next one four times as many, up
+    to ``block``: an env reseeded at every episode samples little it throws away, a long run samples in bulk.
 
     Args:
         sampler: The distribution.
-        block: Scenarios per call of :func:`sample_scenarios` (1 samples at every reset).
+        block: Largest number of scenarios per call of :func:`sample_scenarios`.
+        first_block: Scenarios in the first block after a new generator (at most ``block``).
     """
 
-    def __init__(self, sampler: ScenarioSampler, block: int = 64) -> None:
-        if isinstance(block, bool) or int(block) != block or block < 1:
-            raise ValueError(f"block must be an integer in [1, inf), got {block!r}")
-        self.sampler, self.block = sampler, int(block)
+    def __init__(self, sampler: ScenarioSampler, block: int = 1024, first_block: int = 4) -> None:
+        for name, value in (("block", block), ("first_block", first_block)):
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ValueError(f"{name} must be an integer in [1, inf), got {value!r}")
+        self.sampler, self.block, self.first_block = sampler, int(block), min(int(first_block), int(block))
         self._rng: np.random.Generator | None = None
         self._batch: ScenarioBatch | None = None
         self._next = 0
+        self._size = self.first_block
+
+    def _advance(self, rng: np.random.Generator, n: int) -> tuple[ScenarioBatch, int]:
+        """The block holding the next ``n`` scenarios and the first one's row (a new block when needed)."""
+        if rng is not self._rng:
+            self._rng, self._batch, self._size = rng, None, self.first_block  # holding rng keeps its id unique
+        if self._batch is None or self._next + n > len(self._batch):
+            self._batch = sample_scenarios(rng, max(self._size, n), self.sampler)
+            self._next = 0
+            self._size = min(4 * self._size, self.block)
+        self._next += n
+        return self._batch, self._next - n
 
     def take(self, rng: np.random.Generator, n: int) -> ScenarioBatch:
         """The next ``n`` scenarios (a new block from ``rng`` when the current one is short or ``rng`` changed)."""
-        if rng is not self._rng or self._batch is None or self._next + n > len(self._batch):
-            self._rng = rng  # holding it keeps its id from being reused by a new generator
-            self._batch = sample_scenarios(rng, max(self.block, n), self.sampler)
-            self._next = 0
-        self._next += n
-        return self._batch.rows(self._next - n, self._next)
+        batch, start = self._advance(rng, n)
+        return batch.rows(start, start + n)
 
     def __call__(self, rng: np.random.Generator) -> Scenario:
         """The next scenario, as a :class:`SampledScenario`."""
-        return SampledScenario(self.take(rng, 1), 0, self.sampler.config)
+        batch, row = self._advance(rng, 1)
+        return SampledScenario(batch, row, self.sampler.config)

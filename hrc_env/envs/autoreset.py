@@ -83,7 +83,7 @@ class BatchEpisodeSampler:
         self.alpha = check_weight_spec("alpha", alpha)
         self.beta = check_weight_spec("beta", beta)
         sampler = self.scenario if isinstance(self.scenario, ScenarioSampler) else ScenarioSampler(config=config)
-        self.pool = ScenarioPool(sampler, block=POOL_BLOCK)
+        self.pool = ScenarioPool(sampler, block=POOL_BLOCK, first_block=POOL_BLOCK)
 
     def _source(self, scenario: Any) -> Scenario | ScenarioSampler:
         if scenario is None:
