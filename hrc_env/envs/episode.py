@@ -73,8 +73,9 @@ class EpisodeSampler:
         scenario = source if isinstance(source, Scenario) else source(rng)
         if not isinstance(scenario, Scenario):
             raise ValueError(f"scenario sampler must return a Scenario, got {type(scenario).__name__}")
-        alpha_spec = check_weight_spec("alpha", options.get("alpha", self.alpha))
-        beta_spec = check_weight_spec("beta", options.get("beta", self.beta))
+        # The constructor's specs are checked already; only an override needs checking.
+        alpha_spec = check_weight_spec("alpha", options["alpha"]) if "alpha" in options else self.alpha
+        beta_spec = check_weight_spec("beta", options["beta"]) if "beta" in options else self.beta
         alpha = draw_weight(alpha_spec, rng)  # type: ignore[arg-type]
         beta = alpha if beta_spec is None else draw_weight(beta_spec, rng)
         return scenario, alpha, beta
