@@ -236,3 +236,44 @@ def test_sample_scenarios_are_valid_and_seeded():
         sample_scenarios(np.random.default_rng(0), 0)
     with pytest.raises(RuntimeError, match="margin"):
         sample_scenarios(np.random.default_rng(0), 4, ScenarioSampler(n_obstacles=3, margin=50.0))
+
+
+def test_a_batched_network_drives_the_humans():
+    """Anything with act_batch(obs) plugs in as the human (a distilled network will); reset_batch sees the masks."""
+
+    class Network:
+        def __init__(self):
+            self.resets = []
+
+        def act_batch(self, obs):
+            assert obs.shape == (4, 28)
+            return np.tile([0.5, 0.0], (obs.shape[0], 1))
+
+        def reset_batch(self, mask):
+            self.resets.append(mask.copy())
+
+    network = Network()
+    env = PayloadCarryVectorEnv(4, scenario=1, human=network)
+    env.reset(seed=0)
+    away = np.tile([[-1.0, -1.0]], (4, 1))
+    away[0] = 0.0
+    for _ in range(8):
+        _, _, _, _, info = env.step(away)
+    np.testing.assert_allclose(info["human_action"][info["_human_action"]], [[0.5, 0.0]] * info["_human_action"].sum())
+    assert network.resets[0].all() and len(network.resets) >= 2 and not network.resets[1][0]
+
+
+def test_vector_rewards_are_within_the_documented_bound():
+    from hrc_env.config import RewardV1Config
+
+    config = TaskConfig(terminate_on_collision=False, terminate_on_drop=False)
+    env = PayloadCarryVectorEnv(64, config=config, alpha=(0.05, 0.9), max_cycles=40)
+    env.reset(seed=1)
+    bound = RewardV1Config().reward_bound(config, 40)
+    cost = RewardV1Config().step_cost_bound(config)
+    rng = np.random.default_rng(1)
+    for _ in range(80):
+        _, rewards, *_, info = env.step(rng.uniform(-3, 3, (64, 2)))
+        failed = info["collision"] | info["dropped"]
+        assert np.abs(rewards).max() <= bound + 1e-9 and (rewards[~failed] >= -cost - 1e-9).all()
+    assert rewards.min() < -cost  # failures were penalised too
