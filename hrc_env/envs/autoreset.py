@@ -28,6 +28,7 @@ from gymnasium.vector import AutoresetMode
 from hrc_env.config import RewardV1Config, TaskConfig
 from hrc_env.envs.batch_core import BatchCore
 from hrc_env.envs.episode import WeightOrRange, check_weight_spec
+from hrc_env.envs.v1 import check_reward
 from hrc_env.scenarios import (
     Scenario,
     ScenarioBatch,
@@ -314,3 +315,69 @@ def object_rows(rows: np.ndarray, index: np.ndarray, n: int) -> np.ndarray:
     out = np.full(n, None, dtype=object)
     out[index] = np.fromiter(iter(rows), dtype=object, count=len(index))
     return out
+
+
+def check_config(config: TaskConfig | None) -> TaskConfig:
+    """The task configuration (defaults for ``None``)."""
+    config = config if config is not None else TaskConfig()
+    if not isinstance(config, TaskConfig):
+        raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
+    return config
+
+
+def check_actions(name: str, actions: Any, num_envs: int) -> np.ndarray:
+    """A ``(B, 2)`` finite float array of normalized actions.
+
+    Raises:
+        ValueError: another shape, or NaN or infinite entries (naming the first bad sub-environment).
+    """
+    array = np.asarray(actions, dtype=np.float64)
+    if array.shape != (num_envs, 2):
+        raise ValueError(f"{name} must have shape ({num_envs}, 2) (one (u_x, u_y) per sub-env), got {array.shape}")
+    finite = np.isfinite(array)
+    if not finite.all():
+        first = int(np.flatnonzero(~finite.all(axis=1))[0])
+        raise ValueError(f"{name} must be finite, got {array[first].tolist()} in sub-env {first}")
+    return array
+
+
+BATCHED_METADATA: dict[str, Any] = {
+    "render_modes": [],
+    "autoreset_mode": AutoresetMode.NEXT_STEP,
+    "autoreset_modes": AUTORESET_MODES,
+}
+"""Metadata of both vector environments (an instance's ``autoreset_mode`` is the one it runs)."""
+
+
+class BatchedEnvMixin:
+    """What both vector environments set up alike: the config, the reward weights and the :class:`BatchEpisodes`."""
+
+    metadata: dict[str, Any]
+    render_mode: str | None = None
+
+    def setup_batch(
+        self,
+        num_envs: int,
+        scenario: Any,
+        config: TaskConfig | None,
+        alpha: WeightOrRange,
+        beta: WeightOrRange | None,
+        max_cycles: int | None,
+        reward: RewardV1Config | None,
+        autoreset_mode: Any,
+    ) -> None:
+        """Validate the shared constructor arguments and build the batch."""
+        self.config = check_config(config)
+        self.reward_config = check_reward(reward)
+        self.episodes = BatchEpisodes(
+            self.config, num_envs, scenario, alpha, beta, max_cycles, self.reward_config, autoreset_mode
+        )
+        self.num_envs = self.episodes.num_envs
+        self.autoreset_mode = self.episodes.mode
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        self.render_mode = None
+
+    @property
+    def core(self) -> BatchCore:
+        """The :class:`~hrc_env.envs.batch_core.BatchCore` (state arrays of every sub-environment)."""
+        return self.episodes.core

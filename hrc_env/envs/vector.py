@@ -55,46 +55,17 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from hrc_env.config import HUMAN, ROBOT, RewardV1Config, TaskConfig
-from hrc_env.envs.autoreset import AUTORESET_MODES, BatchEpisodes
+from hrc_env.envs.autoreset import BATCHED_METADATA, BatchedEnvMixin, check_actions
 from hrc_env.envs.episode import WeightOrRange
 from hrc_env.envs.parallel import action_space
-from hrc_env.envs.v1 import check_reward
 from hrc_env.humans import BatchHuman, make_batch_human
 from hrc_env.observation import observation_space
 
 
-def check_config(config: TaskConfig | None) -> TaskConfig:
-    """The task configuration (defaults for ``None``)."""
-    config = config if config is not None else TaskConfig()
-    if not isinstance(config, TaskConfig):
-        raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
-    return config
-
-
-def check_actions(name: str, actions: Any, num_envs: int) -> np.ndarray:
-    """A ``(B, 2)`` finite float array of normalized actions.
-
-    Raises:
-        ValueError: another shape, or NaN or infinite entries (naming the first bad sub-environment).
-    """
-    array = np.asarray(actions, dtype=np.float64)
-    if array.shape != (num_envs, 2):
-        raise ValueError(f"{name} must have shape ({num_envs}, 2) (one (u_x, u_y) per sub-env), got {array.shape}")
-    finite = np.isfinite(array)
-    if not finite.all():
-        first = int(np.flatnonzero(~finite.all(axis=1))[0])
-        raise ValueError(f"{name} must be finite, got {array[first].tolist()} in sub-env {first}")
-    return array
-
-
-class PayloadCarryVectorEnv(VectorEnv):
+class PayloadCarryVectorEnv(BatchedEnvMixin, VectorEnv):
     """B robot sub-environments of ``hrc_env/PayloadCarry-v1`` as one numpy-batched vector env (module docs)."""
 
-    metadata: dict[str, Any] = {  # noqa: RUF012
-        "render_modes": [],
-        "autoreset_mode": AutoresetMode.NEXT_STEP,
-        "autoreset_modes": AUTORESET_MODES,
-    }
+    metadata: dict[str, Any] = dict(BATCHED_METADATA)  # noqa: RUF012
 
     def __init__(
         self,
@@ -111,15 +82,7 @@ class PayloadCarryVectorEnv(VectorEnv):
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode must be None (the vector env does not render), got {render_mode!r}")
-        self.config = check_config(config)
-        self.reward_config = check_reward(reward)
-        self.episodes = BatchEpisodes(
-            self.config, num_envs, scenario, alpha, beta, max_cycles, self.reward_config, autoreset_mode
-        )
-        self.num_envs = self.episodes.num_envs
-        self.autoreset_mode = self.episodes.mode
-        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
-        self.render_mode = None
+        self.setup_batch(num_envs, scenario, config, alpha, beta, max_cycles, reward, autoreset_mode)
         self.human = make_batch_human(human)
         self.human.bind(self.num_envs, self.config)
         self.single_observation_space = observation_space(self.config, ROBOT)
@@ -127,11 +90,6 @@ class PayloadCarryVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space: spaces.Box = batch_space(self.single_action_space, self.num_envs)  # type: ignore[assignment]
         self._actions = np.zeros((2, 2, self.num_envs))  # agent, axis, sub-env: the core's layout
-
-    @property
-    def core(self) -> Any:
-        """The :class:`~hrc_env.envs.batch_core.BatchCore` (state arrays of every sub-environment)."""
-        return self.episodes.core
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

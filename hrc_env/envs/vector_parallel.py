@@ -32,23 +32,16 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from hrc_env.config import AGENTS, RewardV1Config, TaskConfig
-from hrc_env.envs.autoreset import AUTORESET_MODES, BatchEpisodes
+from hrc_env.envs.autoreset import BATCHED_METADATA, BatchedEnvMixin, check_actions
 from hrc_env.envs.episode import WeightOrRange
 from hrc_env.envs.parallel import action_space
-from hrc_env.envs.v1 import check_reward
-from hrc_env.envs.vector import check_actions, check_config
 from hrc_env.observation import observation_space
 
 
-class PayloadCarryVectorParallelEnv:
+class PayloadCarryVectorParallelEnv(BatchedEnvMixin):
     """B two-agent sub-environments of ``payload_carry_v1`` with batched per-agent dicts (module docs)."""
 
-    metadata: dict[str, Any] = {  # noqa: RUF012
-        "name": "payload_carry_v1_vector",
-        "render_modes": [],
-        "autoreset_mode": AutoresetMode.NEXT_STEP,
-        "autoreset_modes": AUTORESET_MODES,
-    }
+    metadata: dict[str, Any] = {**BATCHED_METADATA, "name": "payload_carry_v1_vector"}  # noqa: RUF012
 
     def __init__(
         self,
@@ -61,15 +54,7 @@ class PayloadCarryVectorParallelEnv:
         reward: RewardV1Config | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
     ) -> None:
-        self.config = check_config(config)
-        self.reward_config = check_reward(reward)
-        self.episodes = BatchEpisodes(
-            self.config, num_envs, scenario, alpha, beta, max_cycles, self.reward_config, autoreset_mode
-        )
-        self.num_envs = self.episodes.num_envs
-        self.autoreset_mode = self.episodes.mode
-        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
-        self.render_mode = None
+        self.setup_batch(num_envs, scenario, config, alpha, beta, max_cycles, reward, autoreset_mode)
         self.possible_agents = list(AGENTS)
         self.agents = list(AGENTS)
         self.single_observation_spaces = {name: observation_space(self.config, i) for i, name in enumerate(AGENTS)}
@@ -94,11 +79,6 @@ class PayloadCarryVectorParallelEnv:
     def single_action_space(self, agent: str) -> spaces.Box:
         """The action space of ``agent`` in one sub-environment."""
         return self.single_action_spaces[agent]
-
-    @property
-    def core(self) -> Any:
-        """The :class:`~hrc_env.envs.batch_core.BatchCore`."""
-        return self.episodes.core
 
     def _split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         return {agent: np.ascontiguousarray(obs[i].T) for i, agent in enumerate(AGENTS)}
