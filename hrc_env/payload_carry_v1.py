@@ -71,7 +71,7 @@ standard wrapper writes: SB3's ``Monitor`` and Gymnasium's ``RecordEpisodeStatis
 ## Arguments
 * ``scenario``: a :class:`~hrc_env.scenarios.Scenario`, a paper scenario number (1, 2, 3), a
   :class:`~hrc_env.scenarios.ScenarioSampler`, a sampler ``rng -> Scenario``, or ``None`` for random feasible
-  scenarios. Random scenarios come from :func:`~hrc_env.scenarios.sample_scenarios` (the vector envs'
+  scenarios. Random scenarios come from :func:`~hrc_env.sampling.sample_scenarios` (the vector envs'
   sampler; the same distribution as v0's :func:`~hrc_env.scenarios.random_scenario`, another stream).
   ``reset(options={"scenario": ...})`` overrides it for one episode.
 * ``config``: a :class:`~hrc_env.config.TaskConfig`.

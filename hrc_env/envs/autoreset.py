@@ -29,14 +29,8 @@ from hrc_env.config import RewardV1Config, TaskConfig
 from hrc_env.envs.batch_core import BatchCore
 from hrc_env.envs.episode import WeightOrRange, check_weight_spec
 from hrc_env.envs.v1 import check_reward
-from hrc_env.scenarios import (
-    Scenario,
-    ScenarioBatch,
-    ScenarioPool,
-    ScenarioSampler,
-    paper_scenario,
-    sample_scenarios,
-)
+from hrc_env.sampling import ScenarioBatch, ScenarioPool, sample_scenarios
+from hrc_env.scenarios import Scenario, ScenarioSampler, paper_scenario
 
 AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
 """The autoreset modes the vector environments support."""

@@ -15,7 +15,7 @@ from hrc_env.config import RewardV1Config, TaskConfig
 from hrc_env.envs import rewards
 from hrc_env.envs.v1 import METRICS
 from hrc_env.observation import encode_observations_batch, observation_size
-from hrc_env.scenarios import ScenarioBatch
+from hrc_env.sampling import ScenarioBatch
 
 
 def _pair(array: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

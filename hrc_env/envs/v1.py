@@ -7,7 +7,7 @@ The physics, observations and episode ends are v0's (:class:`~hrc_env.envs.core.
 * one set of outcome names, :data:`OUTCOMES`, in step infos and episode metrics, and the metrics under
   ``info["metrics"]``, a key no standard wrapper writes (SB3's ``Monitor`` and Gymnasium's
   ``RecordEpisodeStatistics`` own ``info["episode"]``);
-* random scenarios from :func:`~hrc_env.scenarios.sample_scenarios`, the vector environments' sampler.
+* random scenarios from :func:`~hrc_env.sampling.sample_scenarios`, the vector environments' sampler.
 
 The module docstring of :mod:`hrc_env.payload_carry_v1` describes the resulting environments.
 """
@@ -28,7 +28,8 @@ from hrc_env.envs.robot import PayloadCarryRobotEnv
 from hrc_env.humans import HumanModel
 from hrc_env.metrics import episode_metrics
 from hrc_env.protocol import Policy
-from hrc_env.scenarios import Scenario, ScenarioPool, ScenarioSampler
+from hrc_env.sampling import ScenarioPool
+from hrc_env.scenarios import Scenario, ScenarioSampler
 
 OUTCOMES = ("goal_reached", "collision", "dropped", "safe")
 """v1's outcome flags: both players at their targets; the payload penetrating an obstacle; the payload

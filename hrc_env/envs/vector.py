@@ -28,7 +28,7 @@ Batched as Gymnasium does (:mod:`hrc_env.envs.autoreset`): ``distance_error``, `
 ## Arguments
 * ``num_envs``: B.
 * ``scenario``: a :class:`~hrc_env.scenarios.Scenario`, a paper scenario number, a
-  :class:`~hrc_env.scenarios.ScenarioSampler`, or ``None`` (random, :func:`~hrc_env.scenarios.sample_scenarios`).
+  :class:`~hrc_env.scenarios.ScenarioSampler`, or ``None`` (random, :func:`~hrc_env.sampling.sample_scenarios`).
 * ``human``: a :class:`~hrc_env.humans.BatchHuman` (the goal-seeking and virtual-target models are), a name,
   an object with ``act_batch(obs)``, or ``None`` (the paper's noisy virtual target).
 * ``config``, ``alpha``, ``beta``, ``max_cycles``, ``reward``: as the single env.

@@ -11,7 +11,7 @@ from hrc_env.envs.v1 import METRICS, PayloadCarryRobotEnvV1
 from hrc_env.envs.vector import PayloadCarryVectorEnv
 from hrc_env.humans import GoalSeekingHuman, VirtualTargetHuman
 from hrc_env.registration import ENV_ID_V1
-from hrc_env.scenarios import sample_scenarios
+from hrc_env.sampling import sample_scenarios
 
 B = 6
 HUMANS = {"goal_seeking": GoalSeekingHuman, "virtual_target": lambda: VirtualTargetHuman(noise_std=0.0)}
