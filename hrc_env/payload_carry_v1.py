@@ -34,7 +34,9 @@ failure (the payload penetrates an obstacle or is dropped) both agents get ``−
 ``P(k) = P0 + c_max·(T − k)``, ``failure_penalty`` P0 = 10 and T the step budget (100).
 
 * Progress is potential-based shaping (Ng, Harada & Russell, 1999): Φ depends on the state alone, so the
-  shaping changes no optimal policy of the γ-discounted task; set γ to the learner's discount.
+  shaping changes no optimal policy of the γ-discounted task; set γ to the learner's discount. Its
+  discounted sum telescopes; an undiscounted return (what ``Monitor`` reports) keeps ``−(1 − γ)·Φ`` of every
+  step, at most ``(1 − γ)·D_max/L`` (0.15) per step.
 * Every step that does not fail loses at most ``c_max = w_b + w_o + w_u + γ·Δ_max/L`` (1.447 with the
   defaults), Δ_max = ``mean_i(v_max,i·dt + ½·a_max,i·dt²)`` (0.3 m) being the most D moves in a step; and
   gains at most ``B + γ·Δ_max/L + (1 − γ)·D_max/L`` (10.447).
@@ -43,7 +45,7 @@ failure (the payload penetrates an obstacle or is dropped) both agents get ``−
   T − k remaining steps each lose at most c_max, so it scores at least ``S − c_max·(T − k)``, P0 more. If it
   instead fails later, on step m > k, it scores at least ``S − c_max·(m − k) − P0 − c_max·(T − m)``, exactly
   the early failure's score, and more unless every step in between is the worst case of every term at once.
-* Bound: ``|r| ≤ P0 + c_max·T`` on every step (154.7 with the defaults), under any action.
+* Bound: ``|r| ≤ max(P0 + c_max·T, gain bound)`` on every step (154.7 with the defaults), under any action.
 * Typical returns: about +5 to +20 for a carry that reaches the goal (progress D_0/L plus B), around −140
   for an early drop; the ordering expert > behaviour cloning > zero action > yanking the payload is tested
   in ``tests/training/test_v1_reward_ordering.py``.

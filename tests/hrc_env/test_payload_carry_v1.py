@@ -209,6 +209,9 @@ def test_reward_numbers_in_the_docstring():
     assert _number(r"``max_distance`` D_max = ([\d.]+) m", doc) == rc.max_distance
     assert _number(r"``progress_scale`` L = ([\d.]+) m", doc) == rc.progress_scale
     assert _number(r"step budget \((\d+)\)", doc) == cfg.max_steps
+    assert _number(r"``\(1 − γ\)·D_max/L`` \(([\d.]+)\) per step", doc) == pytest.approx(
+        (1 - rc.gamma) * rc.max_distance / rc.progress_scale
+    )
     assert _number(r"\(([\d.]+) with the defaults\), Δ_max", doc) == pytest.approx(rc.step_cost_bound(cfg))
     assert _number(r"\(([\d.]+) m\) being the most D moves", doc) == pytest.approx(rc.max_progress_step(cfg))
     assert _number(r"gains at most ``[^`]+`` \(([\d.]+)\)", doc) == pytest.approx(rc.step_gain_bound(cfg))
