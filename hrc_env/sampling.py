@@ -96,26 +96,26 @@ def _inside_all(workspace: tuple[float, float, float, float], *points: tuple[np.
 
 
 def _poses(draws: np.ndarray, d: float) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
-    """Human start, robot start, human target and robot target (x, y arrays) of pose draws ``(..., 6)``."""
-    hx, hy = draws[..., 0], draws[..., 1]
-    rx, ry = hx + d * np.cos(draws[..., 2]), hy + d * np.sin(draws[..., 2])
-    tx, ty = hx + draws[..., 4] * np.cos(draws[..., 3]), hy + draws[..., 4] * np.sin(draws[..., 3])
-    fx, fy = tx + d * np.cos(draws[..., 5]), ty + d * np.sin(draws[..., 5])
+    """Human start, robot start, human target and robot target (x, y arrays) of pose draws ``(6, ...)``."""
+    hx, hy, heading, direction, travel, goal_heading = draws
+    rx, ry = hx + d * np.cos(heading), hy + d * np.sin(heading)
+    tx, ty = hx + travel * np.cos(direction), hy + travel * np.sin(direction)
+    fx, fy = tx + d * np.cos(goal_heading), ty + d * np.sin(goal_heading)
     return (hx, hy), (rx, ry), (tx, ty), (fx, fy)
 
 
 def _sample_pose_batch(rng: np.random.Generator, s: ScenarioSampler, n: int, oversample: int) -> np.ndarray:
-    """``(n, 6)`` accepted pose draws: human x, y, start heading, travel direction, travel, goal heading."""
+    """``(6, n)`` accepted pose draws: human x, y, start heading, travel direction, travel, goal heading."""
     x_min, x_max, y_min, y_max = s.workspace
-    low = np.array([x_min, y_min, -math.pi, -math.pi, s.travel[0], -math.pi])
-    span = np.array([x_max, y_max, math.pi, math.pi, s.travel[1], math.pi]) - low
-    out = np.empty((n, 6))
+    low = np.array([x_min, y_min, -math.pi, -math.pi, s.travel[0], -math.pi]).reshape(6, 1, 1)
+    span = np.array([x_max, y_max, math.pi, math.pi, s.travel[1], math.pi]).reshape(6, 1, 1) - low
+    out = np.empty((6, n))
     pending = np.arange(n)
     for _ in range(ROUNDS):
-        draws = low + span * rng.random((pending.size, oversample, 6))
+        draws = low + span * rng.random((6, pending.size, oversample))  # one contiguous block per quantity
         found, first = _first_valid(_inside_all(s.workspace, *_poses(draws, s.config.payload_length)))
         rows = np.flatnonzero(found)
-        out[pending[rows]] = draws[rows, first[rows]]
+        out[:, pending[rows]] = draws[:, rows, first[rows]]
         pending = pending[~found]
         if pending.size == 0:
             return out
@@ -163,7 +163,7 @@ def _default_sampler() -> ScenarioSampler:
 
 
 def sample_scenarios(
-    rng: np.random.Generator, n: int, sampler: ScenarioSampler | None = None, *, oversample: int = 4
+    rng: np.random.Generator, n: int, sampler: ScenarioSampler | None = None, *, oversample: int = 2
 ) -> ScenarioBatch:
     """Sample ``n`` scenarios from the distribution of :func:`random_scenario`, vectorized over the batch.
 
@@ -203,7 +203,7 @@ def sample_scenarios(
     return ScenarioBatch(
         x0=x0,
         human_target=targets[:, 0].copy(),
-        final_heading=draws[:, 5].copy(),
+        final_heading=draws[5].copy(),
         targets=targets,
         obstacles=obstacles,
         n_obstacles=counts,
