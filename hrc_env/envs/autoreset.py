@@ -38,9 +38,6 @@ AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
 POOL_BLOCK = 4096
 """Scenarios sampled per call when the vector environments restart episodes (about 2 µs each at this size)."""
 
-STEP_INFO = ("distance_error", "min_clearance", "goal_reached", "collision", "dropped", "safe", "t")
-"""Per-step info keys shared by both agents (``stage_cost`` is per agent)."""
-
 
 def check_count(name: str, value: Any, low: int = 1) -> int:
     """An integer argument in ``[low, inf)``."""
@@ -119,20 +116,24 @@ class BatchEpisodeSampler:
         beta_spec = check_weight_spec("beta", options.get("beta", self.beta))
         if seed is not None and (isinstance(alpha_spec, tuple) or isinstance(beta_spec, tuple)):
             generators = [np.random.default_rng(seed + i) for i in range(n)]  # the seeded reset only
-            alpha = self._weights(alpha_spec, generators)
-            beta = alpha if beta_spec is None else self._weights(beta_spec, generators)
+            alpha = _weights_per_env(alpha_spec, generators)
+            beta = alpha if beta_spec is None else _weights_per_env(beta_spec, generators)
         else:
-            alpha = self._weights(alpha_spec, rng, n)
-            beta = alpha if beta_spec is None else self._weights(beta_spec, rng, n)
+            alpha = _weights(alpha_spec, rng, n)
+            beta = alpha if beta_spec is None else _weights(beta_spec, rng, n)
         return batch, alpha, beta
 
-    @staticmethod
-    def _weights(spec: Any, rng: Any, n: int = 0) -> np.ndarray:
-        if not isinstance(spec, tuple):
-            return np.full(n or len(rng), float(spec))
-        if isinstance(rng, list):
-            return np.array([g.uniform(*spec) for g in rng])
-        return rng.uniform(spec[0], spec[1], n)
+
+def _weights(spec: Any, rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` weights: a fixed one repeated, or uniform draws from its range."""
+    return rng.uniform(spec[0], spec[1], n) if isinstance(spec, tuple) else np.full(n, float(spec))
+
+
+def _weights_per_env(spec: Any, generators: list[np.random.Generator]) -> np.ndarray:
+    """One weight per generator, drawn as the single env draws it (nothing is drawn for a fixed weight)."""
+    if isinstance(spec, tuple):
+        return np.array([g.uniform(*spec) for g in generators])
+    return np.full(len(generators), float(spec))
 
 
 class BatchEpisodes:
