@@ -277,3 +277,22 @@ def test_vector_rewards_are_within_the_documented_bound():
         failed = info["collision"] | info["dropped"]
         assert np.abs(rewards).max() <= bound + 1e-9 and (rewards[~failed] >= -cost - 1e-9).all()
     assert rewards.min() < -cost  # failures were penalised too
+
+
+def test_partial_reset_with_a_mask():
+    env = PayloadCarryVectorEnv(4, scenario=1, human="goal_seeking")
+    mask = np.array([True, False, True, False])
+    with pytest.raises(ValueError, match="needs a first full reset"):
+        env.reset(options={"reset_mask": mask})
+    env.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = env.step(np.full((4, 2), 0.2))
+    again, info = env.reset(options={"reset_mask": mask})
+    first, _ = PayloadCarryVectorEnv(4, scenario=1, human="goal_seeking").reset(seed=0)
+    np.testing.assert_array_equal(again[mask], first[mask])  # fixed scenario: the masked ones start over
+    np.testing.assert_array_equal(again[~mask], obs[~mask])  # the others carry on
+    np.testing.assert_array_equal(info["_t"], mask)
+    with pytest.raises(ValueError, match=r"bool numpy array of shape \(4,\)"):
+        env.reset(options={"reset_mask": [True, False, True, False]})
+    with pytest.raises(ValueError, match="at least one True"):
+        env.reset(options={"reset_mask": np.zeros(4, dtype=bool)})
