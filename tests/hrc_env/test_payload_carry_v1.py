@@ -220,3 +220,12 @@ def test_reward_numbers_in_the_docstring():
     )
     assert _number(r"``goal_tolerance`` \(([\d.]+) m\)", doc) == cfg.goal_tolerance
     assert "so 28 entries" in doc
+
+
+def test_render_with_random_scenarios():
+    env = payload_carry_v1.parallel_env(render_mode="rgb_array")
+    frames = []
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        frames.append(env.render())
+    assert frames[0].shape[2] == 3 and frames[0].std() > 5 and not np.array_equal(frames[0], frames[1])
