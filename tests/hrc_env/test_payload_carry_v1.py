@@ -1,6 +1,5 @@
 """payload_carry_v1 and hrc_env/PayloadCarry-v1: APIs, the reward's formula, bounds and ordering, infos, docs."""
 
-import re
 import warnings
 
 import gymnasium as gym
@@ -16,6 +15,7 @@ from hrc_env.config import RewardV1Config
 from hrc_env.envs.v1 import METRICS, OUTCOMES, PayloadCarryRobotEnvV1, v1_metrics
 from hrc_env.metrics import episode_metrics
 from hrc_env.registration import ENV_ID_V1
+from tests.hrc_env.test_docs import _number
 
 NO_FAILURE = TaskConfig(terminate_on_collision=False, terminate_on_drop=False)
 
@@ -190,12 +190,6 @@ def test_bad_arguments():
         RewardV1Config(failure_penalty=0.0)
     with pytest.raises(ValueError, match="control_weight"):
         RewardV1Config(control_weight=-1.0)
-
-
-def _number(pattern: str, text: str) -> float:
-    match = re.search(pattern, text)
-    assert match, pattern
-    return float(match.group(1))
 
 
 def test_reward_numbers_in_the_docstring():
