@@ -6,7 +6,7 @@ import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from scipy import stats
 
-from hrc_env import ScenarioSampler, TaskConfig, payload_carry_v1, random_scenario
+from hrc_env import ScenarioSampler, TaskConfig, dynamics, payload_carry_v1, random_scenario
 from hrc_env.envs.v1 import METRICS, PayloadCarryRobotEnvV1
 from hrc_env.envs.vector import PayloadCarryVectorEnv
 from hrc_env.humans import GoalSeekingHuman, VirtualTargetHuman
@@ -86,10 +86,15 @@ def test_sub_env_i_is_the_single_env_seeded_with_seed_plus_i(human):
 
 
 def _episode_starts(env_obs_batches):
-    rows = np.concatenate(env_obs_batches)
+    """Start-goal distance, obstacle count and start clearance of the robot's first observations."""
+    rows = np.concatenate(env_obs_batches).astype(float)
     start_goal = np.hypot(rows[:, 8], rows[:, 9])  # own target − own position (the robot's)
-    count = rows[:, 16:25:4].sum(axis=1)  # presence flags of the K = 3 slots
-    return start_goal, count
+    slots = rows[:, 13:25].reshape(-1, 3, 4)  # relative centre x, y, radius, present
+    count = slots[:, :, 3].sum(axis=1)
+    human = rows[:, 4:6]  # relative to the robot, which sits at the origin of the relative frame
+    gaps = dynamics.segment_clearance(human[:, None], np.zeros((1, 1, 2)), slots[:, :, :2], slots[:, :, 2])
+    clearance = np.where(slots[:, :, 3] > 0.5, gaps, np.inf).min(axis=1)
+    return start_goal, count, clearance[np.isfinite(clearance)]
 
 
 def test_random_scenarios_match_the_single_envs_distribution():
@@ -98,14 +103,14 @@ def test_random_scenarios_match_the_single_envs_distribution():
     single = PayloadCarryRobotEnvV1(human="goal_seeking")
     rows = [single.reset(seed=10_000)[0][None]] + [single.reset()[0][None] for _ in range(2047)]
     v0 = [random_scenario(np.random.default_rng(s)) for s in range(1500)]
-    distance_v, count_v = _episode_starts(batches)
-    distance_s, count_s = _episode_starts(rows)
+    distance_v, count_v, clearance_v = _episode_starts(batches)
+    distance_s, count_s, clearance_s = _episode_starts(rows)
     assert stats.ks_2samp(distance_v, distance_s).pvalue > 1e-3
+    assert stats.ks_2samp(clearance_v, clearance_s).pvalue > 1e-3 and clearance_v.min() > 0.3 - 1e-5
     table = [np.bincount(count_v.astype(int), minlength=4), np.bincount(count_s.astype(int), minlength=4)]
     assert stats.chi2_contingency(table).pvalue > 1e-3
     # Start and goal clearance of the sampler against v0's random_scenario (same distribution, other stream).
     batch = sample_scenarios(np.random.default_rng(0), 1500)
-    from hrc_env import dynamics
 
     def clearances(starts, goals, obstacles, counts):
         out = []
