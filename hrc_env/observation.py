@@ -257,3 +257,75 @@ def decode_state(state: np.ndarray, max_obstacles: int) -> Situation:
         float(s[-2]),
         float(s[-1]),
     )
+
+
+def slot_ranks(key: np.ndarray) -> np.ndarray:
+    """The position of every slot in the stable ascending order of ``key`` ``(K, n)``, as ``(K, n)`` integers."""
+    K = key.shape[0]
+    if K > 4:  # pairwise comparisons cost K² array operations; argsort wins beyond a few slots
+        rank = np.empty(key.shape, dtype=np.intp)
+        np.put_along_axis(rank, np.argsort(key, axis=0, kind="stable"), np.arange(K)[:, None], axis=0)
+        return rank
+    rank = np.zeros(key.shape, dtype=np.intp)
+    for j in range(K):
+        for i in range(K):
+            if i != j:  # ties go to the lower slot, as a stable sort does
+                rank[j] += key[i] <= key[j] if i < j else key[i] < key[j]
+    return rank
+
+
+def encode_observations_batch(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    targets: np.ndarray,
+    obstacles: np.ndarray,
+    present: np.ndarray,
+    distance_error: np.ndarray,
+    weights: np.ndarray,
+    out: np.ndarray,
+) -> np.ndarray:
+    """Both agents' observations of ``n`` sub-environments, written into ``out`` ``(2, 16 + 4K, n)`` float32.
+
+    The batched twin of :func:`encode_observations` in the vector environments' layout, the batch on the last
+    axis (so every operation runs over ``n`` contiguous values): the same entries computed in float64 and
+    rounded once to float32, obstacles ordered by the distance of their edge from the own position (stable,
+    absent slots last).
+
+    Args:
+        positions: ``(2, 2, n)`` positions (agent, x/y, batch) [m].
+        velocities: ``(2, 2, n)`` velocities [m/s].
+        targets: ``(2, 2, n)`` targets [m].
+        obstacles: ``(3, K, n)`` obstacle centres x, y and radii [m].
+        present: ``(K, n)`` which slots hold an obstacle.
+        distance_error: ``(n,)`` ``‖x_1 − x_2‖ − d`` [m].
+        weights: ``(3, n)`` α, β and the fraction of the episode left.
+        out: The ``(2, 16 + 4K, n)`` float32 array to fill (agent, entry, batch).
+
+    Returns:
+        ``out``.
+    """
+    K, n = present.shape
+    offsets = np.arange(OBSTACLE_FIELDS * n).reshape(1, OBSTACLE_FIELDS, n)  # f·n + b
+    for own in (0, 1):
+        other = 1 - own
+        p, o = positions[own], out[own]
+        o[0:2] = p
+        o[2:4] = velocities[own]
+        o[4:6] = positions[other] - p
+        o[6:8] = velocities[other] - velocities[own]
+        o[8:10] = targets[own] - p
+        o[10:12] = targets[other] - p
+        o[12] = distance_error
+        o[N_FIXED + OBSTACLE_FIELDS * K :] = weights
+        if K == 0:
+            continue
+        slots = np.empty((K, OBSTACLE_FIELDS, n))  # the slots' entries in scenario order
+        rx, ry = np.subtract(obstacles[0], p[0], out=slots[:, 0]), np.subtract(obstacles[1], p[1], out=slots[:, 1])
+        key = np.sqrt(rx * rx + ry * ry) - obstacles[2]
+        key[~present] = np.inf
+        slots[:, 2], slots[:, 3] = obstacles[2], present
+        slots[:, 0:3] *= present[:, None, :]
+        # One scatter of every entry to its slot's rank: entry (k, f, b) goes to (rank[k, b], f, b) of the block.
+        target = slot_ranks(key)[:, None, :] * (OBSTACLE_FIELDS * n) + offsets
+        o[N_FIXED : N_FIXED + OBSTACLE_FIELDS * K].reshape(-1)[target.ravel()] = slots.ravel()
+    return out

@@ -13,6 +13,7 @@ import numpy as np
 
 from hrc_env import dynamics
 from hrc_env.config import AGENTS, TaskConfig, check_range
+from hrc_env.envs import rewards
 from hrc_env.envs.episode import EpisodeSampler, ScenarioSource, WeightOrRange
 from hrc_env.metrics import Trajectory, episode_metrics
 from hrc_env.observation import Situation, encode_observations, encode_state
@@ -66,20 +67,41 @@ class PayloadCore:
     def reset(self, scenario: Scenario, alpha: float, beta: float) -> None:
         """Start an episode from ``scenario`` (validated against the config)."""
         scenario.validate(self.config)
+        x0, targets = scenario.initial_state(), scenario.targets(self.config.payload_length)
+        self.load(x0, targets, scenario.obstacles, alpha, beta, scenario)
+
+    def load(
+        self,
+        x0: np.ndarray,
+        targets: np.ndarray,
+        obstacles: np.ndarray,
+        alpha: float,
+        beta: float,
+        scenario: Scenario | None = None,
+    ) -> None:
+        """Start an episode from arrays already checked against the config (a validated scenario or a sampler's).
+
+        Args:
+            x0: ``(2, 4)`` initial states [m, m/s].
+            targets: ``(2, 2)`` targets [m].
+            obstacles: ``(M, 3)`` present obstacles [m].
+            alpha: Band responsibility weight.
+            beta: Obstacle responsibility weight.
+            scenario: The scenario the arrays come from, if any.
+        """
         self.scenario = scenario
         self.alpha = check_weight("alpha", alpha)
         self.beta = check_weight("beta", beta)
-        x0 = scenario.initial_state()
         self._buffer[:] = 0.0
         self.positions[0], self.velocities[0] = x0[:, :2], x0[:, 2:]
-        self.targets[:] = scenario.targets(self.config.payload_length)
+        self.targets[:] = targets
         self.obstacles[:] = 0.0
-        self.n_obstacles = scenario.n_obstacles
-        self.obstacles[: self.n_obstacles, :3] = scenario.obstacles
+        self.n_obstacles = obstacles.shape[0]
+        self.obstacles[: self.n_obstacles, :3] = obstacles
         self.obstacles[: self.n_obstacles, 3] = 1.0
-        self._state = tuple(float(v) for v in x0.ravel())
-        self._targets = tuple(float(v) for v in self.targets.ravel())
-        self._obstacles = [(float(cx), float(cy), float(r)) for cx, cy, r in scenario.obstacles]
+        self._state = tuple(x0.ravel().tolist())
+        self._targets = tuple(self.targets.ravel().tolist())
+        self._obstacles = [(cx, cy, r) for cx, cy, r in np.asarray(obstacles, dtype=float).tolist()]
         self.t = 0
         self.rewards[:] = 0.0
         self.collided_ever = self.dropped_ever = False
@@ -136,17 +158,18 @@ class PayloadCore:
             dynamics.squared_distance(x1, (t[0], t[1])) <= tol2 and dynamics.squared_distance(x2, (t[2], t[3])) <= tol2
         )
 
+    def stage_costs(self, a: list[float]) -> tuple[float, float]:
+        """Both players' game stage costs of the step just taken with accelerations ``a`` (h x, h y, r x, r y)."""
+        s, t = self._state, self._targets
+        return rewards.stage_costs(
+            (s[0], s[1]), (s[4], s[5]), (t[0], t[1]), (t[2], t[3]), (a[0], a[1]), (a[2], a[3]), self.config
+        )
+
     def _reward(self, a: list[float]) -> None:
-        cfg, rew, s, t = self.config, self.config.reward, self._state, self._targets
-        x1, x2 = (s[0], s[1]), (s[4], s[5])
-        lam = cfg.cost.lambda_a
-        r1 = dynamics.tracking_cost(x1, (t[0], t[1])) + dynamics.effort_cost((a[0], a[1]), lam)
-        r2 = dynamics.tracking_cost(x2, (t[2], t[3])) + dynamics.effort_cost((a[2], a[3]), lam)
-        slack = dynamics.band_violation(x1, x2, cfg.payload_length, cfg.band_tolerance)
-        r2 += cfg.cost.lambda_s * slack * slack
-        penalty = rew.band_penalty * (abs(self.distance_error) > cfg.band_tolerance)
-        penalty += rew.collision_penalty * self.collision + rew.drop_penalty * self.dropped
-        self.rewards[0], self.rewards[1] = -r1 - penalty, -r2 - penalty
+        costs = self.stage_costs(a)
+        self.rewards[0], self.rewards[1] = rewards.v0_rewards(
+            costs, self.distance_error, self.collision, self.dropped, self.config
+        )
 
     # ------------------------------------------------------------------------------------------ status
     @property
@@ -249,10 +272,14 @@ class CoreEnvMixin:
             raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
         if render_mode is not None and render_mode not in render_modes:
             raise ValueError(f"render_mode must be one of {render_modes} or None, got {render_mode!r}")
-        self.core = PayloadCore(self.config, max_cycles)
+        self.core = self.new_core(max_cycles)
         self.episode = EpisodeSampler(self.config, scenario, alpha, beta)
         self.render_mode = render_mode
         self._renderer = None
+
+    def new_core(self, max_cycles: int | None) -> PayloadCore:
+        """The core of this env's version (a later version's reward overrides :meth:`PayloadCore._reward`)."""
+        return PayloadCore(self.config, max_cycles)
 
     def state(self) -> np.ndarray:
         """The global state vector (see :mod:`hrc_env.observation`)."""
