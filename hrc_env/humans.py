@@ -13,14 +13,16 @@ models implement both protocols with one formula (:func:`pursuit`, on floats or 
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hrc_env.config import HUMAN, TaskConfig, check_finite, check_positive
+from hrc_env.config import HUMAN, TaskConfig, check_finite, check_number, check_positive
 from hrc_env.networks import load_mlp, mlp_actions
 from hrc_env.observation import OWN_POSITION, OWN_TARGET, OWN_VELOCITY, TIME_LEFT, observation_size
 from hrc_env.protocol import Policy
@@ -351,6 +353,52 @@ class LearnedHuman(BatchHuman, HumanModel):
                 raise RuntimeError("LearnedHuman with noise needs reset(rng, config) (or an rng) before act()")
             u = u + rng.normal(0.0, self.noise_std / self.config.a_max[HUMAN], u.shape)
         return u
+
+
+class MixedHuman(BatchHuman):
+    """Several batched human models in one vector env: each sub-environment is driven by one of them.
+
+    Sub-environment ``i`` gets model ``j`` for ``i`` in the ``j``-th block of the batch, the blocks sized by the
+    weights (largest remainders): a fixed assignment, so no randomness is drawn for it and every model meets
+    the same distribution of episodes.
+
+    Args:
+        models: ``(model, weight)`` pairs; a model is anything :func:`make_batch_human` takes (e.g. a name).
+    """
+
+    def __init__(self, models: Sequence[tuple[Any, float]]) -> None:
+        if not models:
+            raise ValueError("models must hold at least one (model, weight) pair")
+        weights = np.array([check_number(f"models[{i}] weight", w) for i, (_, w) in enumerate(models)])
+        if np.any(weights < 0) or weights.sum() <= 0:
+            raise ValueError(f"models: weights must be in [0, inf) and not all 0, got {weights.tolist()}")
+        self.models = [make_batch_human(model) for model, _ in models]
+        self.weights = weights / weights.sum()
+        self.blocks: list[np.ndarray] = []
+
+    def bind(self, num_envs: int, config: TaskConfig) -> None:
+        """Split the batch into one block per model and bind each to its block's size."""
+        super().bind(num_envs, config)
+        exact = self.weights * num_envs
+        counts = np.floor(exact).astype(int)
+        counts[np.argsort(counts - exact)[: num_envs - counts.sum()]] += 1
+        edges = np.concatenate([[0], np.cumsum(counts)])
+        self.blocks = [np.arange(a, b) for a, b in itertools.pairwise(edges)]
+        for model, block in zip(self.models, self.blocks, strict=True):
+            model.bind(len(block), config)
+
+    def reset_batch(self, mask: np.ndarray) -> None:
+        """Forward each model its block of the mask."""
+        for model, block in zip(self.models, self.blocks, strict=True):
+            model.reset_batch(mask[block])
+
+    def act_batch(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Each block's actions from its model."""
+        out = np.empty((obs.shape[0], 2))
+        for model, block in zip(self.models, self.blocks, strict=True):
+            if len(block):
+                out[block] = model.act_batch(obs[block], rng)
+        return out
 
 
 HUMAN_MODELS = {"virtual_target": VirtualTargetHuman, "goal_seeking": GoalSeekingHuman, "learned": LearnedHuman}

@@ -173,15 +173,18 @@ class ScenarioSampler:
         workspace: ``(x_min, x_max, y_min, y_max)`` holding both players at start and goal [m].
         travel: ``(min, max)`` distance from the human start to the human target [m].
         radius: ``(min, max)`` obstacle radius [m].
-        n_obstacles: Fixed obstacle count, or ``None`` for uniform in ``[0, config.max_obstacles]``.
+        n_obstacles: Fixed obstacle count, or ``None`` for uniform in ``[0, max_count]``.
         margin: Least clearance of the payload from every obstacle at the start and goal poses [m].
         config: The task configuration scenarios are checked against.
+        max_count: Largest random obstacle count, in ``[0, config.max_obstacles]``; ``None`` is
+            ``config.max_obstacles`` (a curriculum lowers it to start with fewer obstacles than slots).
     """
 
     workspace: tuple[float, float, float, float] = (-6.0, 10.0, -6.0, 10.0)
     travel: tuple[float, float] = (4.0, 10.0)
     radius: tuple[float, float] = (0.3, 0.8)
     n_obstacles: int | None = None
+    max_count: int | None = None
     margin: float = 0.3
     config: TaskConfig = field(default_factory=TaskConfig)
 
@@ -194,12 +197,21 @@ class ScenarioSampler:
             raise ValueError(f"travel must satisfy 0 < min <= max, got {self.travel}")
         if not 0 < self.radius[0] <= self.radius[1]:
             raise ValueError(f"radius must satisfy 0 < min <= max, got {self.radius}")
+        if self.max_count is not None and not 0 <= self.max_count <= self.config.max_obstacles:
+            raise ValueError(
+                f"max_count must be in [0, max_obstacles={self.config.max_obstacles}] or None, got {self.max_count}"
+            )
         if self.n_obstacles is not None and not 0 <= self.n_obstacles <= self.config.max_obstacles:
             raise ValueError(
                 f"n_obstacles must be in [0, max_obstacles={self.config.max_obstacles}], got {self.n_obstacles}"
             )
         if self.margin < 0:
             raise ValueError(f"margin must be in [0, inf), got {self.margin}")
+
+    @property
+    def count_limit(self) -> int:
+        """The largest random obstacle count: ``max_count``, or ``config.max_obstacles``."""
+        return self.config.max_obstacles if self.max_count is None else self.max_count
 
     def __call__(self, rng: np.random.Generator) -> Scenario:
         """Sample one scenario (see :func:`random_scenario`)."""
@@ -267,7 +279,7 @@ def random_scenario(
     s = sampler or ScenarioSampler()
     count = n_obstacles if n_obstacles is not None else s.n_obstacles
     if count is None:
-        count = int(rng.integers(0, s.config.max_obstacles + 1))
+        count = int(rng.integers(0, s.count_limit + 1))
     if not 0 <= count <= s.config.max_obstacles:
         raise ValueError(f"n_obstacles must be in [0, {s.config.max_obstacles}], got {count}")
     human, heading0, target, heading_f = _sample_poses(rng, s)

@@ -74,11 +74,9 @@ class BatchEpisodeSampler:
 
     def __init__(self, config: TaskConfig, scenario: Any, alpha: WeightOrRange, beta: WeightOrRange | None) -> None:
         self.config = config
-        self.scenario = self._source(scenario)
         self.alpha = check_weight_spec("alpha", alpha)
         self.beta = check_weight_spec("beta", beta, optional=True)
-        sampler = self.scenario if isinstance(self.scenario, ScenarioSampler) else ScenarioSampler(config=config)
-        self.pool = ScenarioPool(sampler, block=POOL_BLOCK, first_block=POOL_BLOCK)
+        self.set_source(scenario)
 
     def _source(self, scenario: Any) -> Scenario | ScenarioSampler:
         if scenario is None:
@@ -94,6 +92,12 @@ class BatchEpisodeSampler:
             f"scenario must be a Scenario, 1, 2, 3, a ScenarioSampler or None (a vector env samples in batches), "
             f"got {scenario!r}"
         )
+
+    def set_source(self, scenario: Any) -> None:
+        """Replace the constructor's scenario source (its pool too)."""
+        self.scenario = self._source(scenario)
+        sampler = self.scenario if isinstance(self.scenario, ScenarioSampler) else ScenarioSampler(config=self.config)
+        self.pool = ScenarioPool(sampler, block=POOL_BLOCK, first_block=POOL_BLOCK)
 
     def scenarios(self, rng: np.random.Generator, n: int, source: Scenario | ScenarioSampler) -> ScenarioBatch:
         """``n`` scenarios from ``source`` (the constructor's sampler draws from a :class:`ScenarioPool`)."""
@@ -383,3 +387,12 @@ class BatchedEnvMixin:
     def core(self) -> BatchCore:
         """The :class:`~hrc_env.envs.batch_core.BatchCore` (state arrays of every sub-environment)."""
         return self.episodes.core
+
+    def set_scenarios(self, scenario: Any) -> None:
+        """The scenario source of every episode that starts from now on (a curriculum widens it as it goes).
+
+        Args:
+            scenario: As the constructor's ``scenario``: a :class:`~hrc_env.scenarios.Scenario`, a paper
+                scenario number, a :class:`~hrc_env.scenarios.ScenarioSampler`, or ``None``.
+        """
+        self.episodes.sampler.set_source(scenario)

@@ -165,3 +165,17 @@ def test_sampler_validation():
 def test_robot_target_follows_heading():
     s = _scenario(final_heading=math.pi / 2, obstacles=[])
     np.testing.assert_allclose(s.targets(2.0)[1], [5.0, 7.0])
+
+
+def test_max_count_caps_the_random_obstacle_count_and_the_default_is_unchanged():
+    import numpy as np
+
+    from hrc_env.sampling import sample_scenarios
+
+    capped = ScenarioSampler(max_count=1)
+    counts = [random_scenario(np.random.default_rng(s), sampler=capped).n_obstacles for s in range(40)]
+    assert set(counts) == {0, 1}
+    assert set(sample_scenarios(np.random.default_rng(0), 200, capped).n_obstacles) == {0, 1}
+    assert ScenarioSampler().count_limit == 3
+    with pytest.raises(ValueError, match="max_count"):
+        ScenarioSampler(max_count=4)

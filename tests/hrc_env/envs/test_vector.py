@@ -301,3 +301,30 @@ def test_partial_reset_with_a_mask():
         env.reset(options={"reset_mask": [True, False, True, False]})
     with pytest.raises(ValueError, match="at least one True"):
         env.reset(options={"reset_mask": np.zeros(4, dtype=bool)})
+
+
+def test_a_mixed_human_splits_the_batch_by_weight_and_each_block_follows_its_model():
+    from hrc_env.humans import GoalSeekingHuman, MixedHuman, VirtualTargetHuman
+
+    mixed = MixedHuman([("goal_seeking", 1.0), (VirtualTargetHuman(noise_std=0.0), 3.0)])
+    env = PayloadCarryVectorEnv(num_envs=10, scenario=2, human=mixed)
+    obs, _ = env.reset(seed=0)
+    assert [len(b) for b in mixed.blocks] == [3, 7]  # 2.5 / 7.5, the larger remainder rounds up
+    human_obs = env.core.obs[0].T
+    actions = mixed.act_batch(human_obs, np.random.default_rng(0))
+    single = GoalSeekingHuman()
+    single.reset(None, env.config)
+    np.testing.assert_allclose(actions[0], single.act(human_obs[0]), atol=1e-12)
+    with pytest.raises(ValueError, match="weights"):
+        MixedHuman([("goal_seeking", -1.0)])
+
+
+def test_set_scenarios_changes_the_episodes_that_start_next():
+    from hrc_env.scenarios import ScenarioSampler
+
+    env = PayloadCarryVectorEnv(num_envs=64, scenario=ScenarioSampler(max_count=0), human="goal_seeking")
+    env.reset(seed=0)
+    assert not env.core.present.any()
+    env.set_scenarios(ScenarioSampler(n_obstacles=2))
+    env.reset(seed=1)
+    assert np.all(env.core.present.sum(axis=0) == 2)

@@ -1,0 +1,91 @@
+"""PPO on the native vector env: it runs, it is deterministic, it resumes exactly, the demonstration loss pulls."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from hrc_env.observation import observation_size
+from training.deploy import load_controller
+from training.policy import PolicyConfig, make_policy
+from training.rl.envs import Curriculum, RLEnvConfig, make_vector_env
+from training.rl.ppo import PPO, Demonstrations, PPOConfig
+
+ENV = RLEnvConfig(humans=(("goal_seeking", 1.0), ("virtual_target", 1.0)), curriculum_steps=400)
+TINY = PPOConfig(total_steps=8 * 16 * 3, num_envs=8, rollout_steps=16, epochs=2, minibatches=2,
+                 critic_hidden=(16,), checkpoint_every=1, seed=3)  # fmt: skip
+
+
+def actor(seed: int = 0) -> torch.nn.Module:
+    torch.manual_seed(seed)
+    policy = make_policy(observation_size(3), PolicyConfig(hidden=(16, 16)), {"env_id": "hrc_env/PayloadCarry-v1"})
+    env = make_vector_env(ENV, 8)
+    obs, _ = env.reset(seed=0)
+    policy.set_normalization(obs)
+    return policy
+
+
+def run(out, config=TINY, demos=None, seed=0) -> tuple[PPO, list[dict]]:
+    ppo = PPO(lambda: make_vector_env(ENV, config.num_envs), config, actor(seed), out, demos, Curriculum(ENV))
+    return ppo, ppo.train()
+
+
+def params(module: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in module.parameters()]
+
+
+def test_a_run_trains_logs_and_writes_a_deployable_policy(tmp_path):
+    ppo, rows = run(tmp_path)
+    assert [r["update"] for r in rows] == [1, 2, 3] and rows[-1]["steps"] == 8 * 16 * 3
+    assert all(np.isfinite(r["policy_loss"]) and np.isfinite(r["value_loss"]) for r in rows)
+    assert sum(r["episodes"] for r in rows) > 0 and np.isfinite(rows[0]["episode_return"])
+    assert len(list(csv.DictReader((tmp_path / "log.csv").open()))) == 3
+    deployed = load_controller(tmp_path / "policy.npz", env_id="hrc_env/PayloadCarry-v1")
+    assert deployed.meta["rl"]["update"] == 3
+    obs = ppo.obs[:4]
+    np.testing.assert_allclose(deployed.act_batch(obs), ppo.actor(torch.as_tensor(obs)).detach().numpy(), atol=1e-5)
+
+
+def test_the_same_seed_gives_the_same_run(tmp_path):
+    a, _ = run(tmp_path / "a")
+    b, _ = run(tmp_path / "b")
+    for p, q in zip(params(a.actor), params(b.actor), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
+    straight, _ = run(tmp_path / "straight")
+    short = PPOConfig(**{**TINY.__dict__, "total_steps": 8 * 16 * 3})
+    first = PPO(lambda: make_vector_env(ENV, 8), short, actor(), tmp_path / "resumed", None, Curriculum(ENV))
+    first.train(max_updates=1)  # stop after one update, as a kill would (the checkpoint is every update)
+    again = PPO(lambda: make_vector_env(ENV, 8), short, actor(), tmp_path / "resumed", None, Curriculum(ENV))
+    assert again.resume() and again.update == 1
+    again.train()
+    for p, q in zip(params(straight.actor), params(again.actor), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="another config"):
+        PPO(lambda: make_vector_env(ENV, 8), PPOConfig(**{**TINY.__dict__, "lr": 1e-3}), actor(),
+            tmp_path / "resumed").resume()  # fmt: skip
+
+
+def test_the_demonstration_loss_pulls_the_actor_to_the_labels(tmp_path):
+    env = make_vector_env(ENV, 8)
+    obs, _ = env.reset(seed=1)
+    demos = Demonstrations(np.repeat(obs, 8, axis=0), np.tile([[0.5, -0.5]], (64, 1)).astype(np.float32))
+    config = PPOConfig(**{**TINY.__dict__, "bc_coef": 50.0, "lr": 3e-3, "anneal_lr": False})
+    ppo, rows = run(tmp_path, config, demos)
+    before = np.abs(actor()(torch.as_tensor(demos.observations)).detach().numpy() - demos.actions).mean()
+    after = np.abs(ppo.actor(torch.as_tensor(demos.observations)).detach().numpy() - demos.actions).mean()
+    assert after < 0.5 * before and rows[-1]["bc_loss"] > 0
+
+
+def test_bad_configs_name_their_field():
+    with pytest.raises(ValueError, match="minibatches must divide"):
+        PPOConfig(num_envs=8, rollout_steps=16, minibatches=3)
+    with pytest.raises(ValueError, match="gamma"):
+        PPOConfig(gamma=0.0)
+    with pytest.raises(ValueError, match="needs demonstrations"):
+        PPO(lambda: make_vector_env(ENV, 8), PPOConfig(**{**TINY.__dict__, "bc_coef": 1.0}), actor(), "/nonexistent")

@@ -1,0 +1,94 @@
+"""The training environments of the RL baselines: the v1 vector env, its human mix and a curriculum.
+
+An RL run trains on :class:`hrc_env.envs.vector.PayloadCarryVectorEnv` (``SAME_STEP`` autoreset) with a mix of
+batched humans (:class:`hrc_env.humans.MixedHuman`): the paper's noisy virtual-target follower, which never
+negotiates, and the learned human, the game expert's human side at network speed. The evaluation of
+:mod:`training.evaluate` then runs the policy against the game human itself and the virtual-target human, on
+held-out seeds.
+
+The curriculum (``curriculum_steps > 0``) widens the scenario distribution linearly with the steps trained:
+from obstacle-free scenarios with near goals (travel 2–4 m) to the full distribution (0–K obstacles, travel
+4–10 m), one obstacle more per ``1/(K+1)`` of the ramp. Past the ramp it is the full distribution.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from gymnasium.vector import AutoresetMode
+
+from hrc_env.config import TaskConfig, check_range
+from hrc_env.envs.vector import PayloadCarryVectorEnv
+from hrc_env.humans import HUMAN_MODELS, MixedHuman
+from hrc_env.scenarios import ScenarioSampler
+
+FULL_TRAVEL, NEAR_TRAVEL = (4.0, 10.0), (2.0, 4.0)
+"""The human's start-to-target distance [m] of the full distribution and of the curriculum's first stage."""
+
+
+@dataclass(frozen=True)
+class RLEnvConfig:
+    """The episodes an RL run trains on."""
+
+    humans: tuple[tuple[str, float], ...] = (("virtual_target", 0.5), ("learned", 0.5))
+    """Mix of batched human models (names of ``hrc_env.humans.HUMAN_MODELS``) and their shares of the batch."""
+    obstacles: int = 3
+    """Largest obstacle count, in [0, 3]: counts are uniform in [0, obstacles]."""
+    alpha: tuple[float, float] = (0.05, 0.5)
+    """(low, high) range of α, drawn uniformly per episode."""
+    curriculum_steps: int = 0
+    """Environment steps over which the scenarios widen from obstacle-free near goals to the full
+    distribution, in [0, 10¹¹]; 0 is no curriculum."""
+
+    def __post_init__(self) -> None:
+        if not self.humans:
+            raise ValueError(f"humans must name at least one model of {sorted(HUMAN_MODELS)}")
+        for name, weight in self.humans:
+            if name not in HUMAN_MODELS:
+                raise ValueError(f"humans: model must be one of {sorted(HUMAN_MODELS)}, got {name!r}")
+            if not (math.isfinite(weight) and weight >= 0):
+                raise ValueError(f"humans: weight of {name!r} must be in [0, inf), got {weight!r}")
+        if isinstance(self.obstacles, bool) or not isinstance(self.obstacles, int) or not 0 <= self.obstacles <= 3:
+            raise ValueError(f"obstacles must be an integer in [0, 3], got {self.obstacles!r}")
+        check_range("alpha[0]", self.alpha[0], 0.0, 1.0)
+        check_range("alpha[1]", self.alpha[1], 0.0, 1.0)
+        if self.alpha[0] > self.alpha[1]:
+            raise ValueError(f"alpha must satisfy low <= high, got {self.alpha!r}")
+        if not isinstance(self.curriculum_steps, int) or not 0 <= self.curriculum_steps <= 10**11:
+            raise ValueError(f"curriculum_steps must be an integer in [0, 1e11], got {self.curriculum_steps!r}")
+
+    def sampler(self, steps: int, config: TaskConfig | None = None) -> ScenarioSampler:
+        """The scenario distribution after ``steps`` environment steps of training."""
+        config = config or TaskConfig()
+        if self.curriculum_steps == 0 or steps >= self.curriculum_steps:
+            return ScenarioSampler(travel=FULL_TRAVEL, max_count=self.obstacles, config=config)
+        progress = steps / self.curriculum_steps
+        count = min(self.obstacles, int(progress * (self.obstacles + 1)))
+        low = NEAR_TRAVEL[0] + progress * (FULL_TRAVEL[0] - NEAR_TRAVEL[0])
+        high = NEAR_TRAVEL[1] + progress * (FULL_TRAVEL[1] - NEAR_TRAVEL[1])
+        return ScenarioSampler(travel=(low, high), max_count=count, config=config)
+
+
+def make_vector_env(config: RLEnvConfig, num_envs: int, steps: int = 0) -> PayloadCarryVectorEnv:
+    """The vector env of ``config`` (``SAME_STEP`` autoreset), at the curriculum stage of ``steps``."""
+    return PayloadCarryVectorEnv(
+        num_envs=num_envs,
+        scenario=config.sampler(steps),
+        human=MixedHuman([(name, weight) for name, weight in config.humans]),
+        alpha=config.alpha,
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
+
+
+class Curriculum:
+    """The ``on_update`` hook of a PPO run: moves its env to the curriculum stage of the steps trained."""
+
+    def __init__(self, config: RLEnvConfig) -> None:
+        self.config = config
+
+    def __call__(self, row: dict[str, float], run: Any) -> None:
+        """Set the scenario distribution of the episodes that start next in ``run.env``."""
+        if self.config.curriculum_steps:
+            run.env.set_scenarios(self.config.sampler(int(row["steps"])))

@@ -1,0 +1,430 @@
+"""Proximal policy optimisation on a native vector env, in one readable module (CleanRL's PPO, continuous).
+
+Schulman et al., *Proximal Policy Optimization Algorithms* (2017), as in CleanRL's ``ppo_continuous_action``:
+rollouts of ``rollout_steps`` steps in ``num_envs`` sub-environments, generalised advantage estimation
+(Schulman et al. 2016), ``epochs`` passes of clipped-surrogate minibatch updates with a value loss and an
+entropy bonus, gradient clipping and an early stop on the approximate KL divergence. What differs, and why:
+
+* **The actor is a deployable policy** (:class:`~training.policy.MLPPolicy` or the set policy): its output,
+  the mean action, is already in the unit disc; a state-independent ``log_std`` adds the Gaussian exploration
+  noise and the environment projects the sample onto the disc. So a trained actor is saved, exported and
+  evaluated like a cloned one, and a cloned one is the natural initialisation (``init``).
+* **A demonstration loss** (Rajeswaran et al., *DAPG*, RSS 2018; PPO with a behaviour-cloning term): with
+  ``bc_coef > 0`` every minibatch adds ``bc_coef·‖μ(s) − a*(s)‖²`` on a minibatch of expert-labelled states,
+  decayed by ``bc_decay`` per update, so fine-tuning starts from the expert's behaviour and keeps it where the
+  reward does not say otherwise.
+* **Reward scaling** by a running standard deviation of the discounted return (what SB3's ``VecNormalize``
+  and CleanRL's ``NormalizeReward`` do), so the value targets stay O(1) whatever the reward's units.
+* **Truncation** bootstraps: an episode cut by the time limit adds ``γ·V(s_T)`` of its final observation (the
+  vector env's ``SAME_STEP`` autoreset returns it in ``infos["final_obs"]``).
+* **Resumable**: every ``checkpoint_every`` updates the whole state (networks, optimiser, normaliser, random
+  generators and the vector env itself) goes to ``last.pt`` atomically; ``resume`` continues from it and ends
+  where an uninterrupted run would.
+
+The critic is a separate MLP on the observation, normalised by statistics of the first rollout.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import pickle
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from training.policy import AnyPolicy
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyper-parameters (CleanRL's defaults for continuous control, a batch sized for a vector env)."""
+
+    total_steps: int = 5_000_000
+    """Environment steps to train for (summed over the sub-environments), in [1, 10¹¹]."""
+    num_envs: int = 256
+    """Sub-environments of the vector env, in [1, 10⁶]."""
+    rollout_steps: int = 64
+    """Steps per sub-environment per update, in [1, 10⁴]."""
+    epochs: int = 4
+    """Passes over each rollout, in [1, 100]."""
+    minibatches: int = 8
+    """Minibatches per pass, in [1, 10⁴]."""
+    lr: float = 3e-4
+    """Adam learning rate, in (0, 1)."""
+    anneal_lr: bool = True
+    """Decay the learning rate linearly to 0 over the run."""
+    gamma: float = 0.99
+    """Discount factor, in (0, 1]; it should match the reward's shaping discount."""
+    gae_lambda: float = 0.95
+    """GAE λ, in [0, 1]."""
+    clip: float = 0.2
+    """Clipping range of the probability ratio, in (0, 1)."""
+    entropy: float = 0.0
+    """Entropy bonus coefficient, in [0, 1]."""
+    value_coef: float = 0.5
+    """Value loss coefficient, in [0, 10]."""
+    max_grad_norm: float = 0.5
+    """Gradient clipping norm, in (0, inf)."""
+    target_kl: float | None = 0.05
+    """Stop a pass over the rollout once the approximate KL exceeds it; ``None`` never stops."""
+    init_log_std: float = -1.0
+    """Initial log standard deviation of the exploration noise, in [-10, 2]."""
+    critic_hidden: tuple[int, ...] = (256, 256)
+    """Hidden widths of the critic MLP."""
+    bc_coef: float = 0.0
+    """Weight of the demonstration loss, in [0, 10⁴]; 0 is plain PPO."""
+    bc_decay: float = 1.0
+    """Factor of ``bc_coef`` per update, in (0, 1]."""
+    bc_batch: int = 512
+    """Expert-labelled states per minibatch of the demonstration loss, in [1, 10⁶]."""
+    seed: int = 0
+    """Seed of the env, the networks and the minibatch order, in [0, inf)."""
+    checkpoint_every: int = 10
+    """Updates between checkpoints (``last.pt`` and the policy), in [1, 10⁶]."""
+
+    def __post_init__(self) -> None:
+        for name, low, high in (("total_steps", 1, 10**11), ("num_envs", 1, 10**6), ("rollout_steps", 1, 10**4),
+                                ("epochs", 1, 100), ("minibatches", 1, 10**4), ("bc_batch", 1, 10**6),
+                                ("seed", 0, 2**62), ("checkpoint_every", 1, 10**6)):  # fmt: skip
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        for name, low, high in (("lr", 0.0, 1.0), ("clip", 0.0, 1.0)):
+            if not low < getattr(self, name) < high:
+                raise ValueError(f"{name} must be in ({low}, {high}), got {getattr(self, name)!r}")
+        for name, low, high in (("gae_lambda", 0.0, 1.0), ("entropy", 0.0, 1.0), ("value_coef", 0.0, 10.0),
+                                ("init_log_std", -10.0, 2.0), ("bc_coef", 0.0, 1e4)):  # fmt: skip
+            if not low <= getattr(self, name) <= high:
+                raise ValueError(f"{name} must be in [{low}, {high}], got {getattr(self, name)!r}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"gamma must be in (0, 1], got {self.gamma!r}")
+        if not 0.0 < self.bc_decay <= 1.0:
+            raise ValueError(f"bc_decay must be in (0, 1], got {self.bc_decay!r}")
+        if not self.max_grad_norm > 0:
+            raise ValueError(f"max_grad_norm must be in (0, inf), got {self.max_grad_norm!r}")
+        if self.target_kl is not None and not self.target_kl > 0:
+            raise ValueError(f"target_kl must be in (0, inf) or None, got {self.target_kl!r}")
+        if (self.num_envs * self.rollout_steps) % self.minibatches:
+            raise ValueError(
+                f"minibatches must divide num_envs·rollout_steps = {self.num_envs * self.rollout_steps}, "
+                f"got {self.minibatches}"
+            )
+
+    @property
+    def batch(self) -> int:
+        """Transitions per update."""
+        return self.num_envs * self.rollout_steps
+
+    @property
+    def updates(self) -> int:
+        """Updates of the run."""
+        return max(1, self.total_steps // self.batch)
+
+
+class RunningStd:
+    """Running variance of the discounted return per sub-environment (the reward scale)."""
+
+    def __init__(self, num_envs: int, gamma: float) -> None:
+        self.gamma, self.returns = gamma, np.zeros(num_envs)
+        self.count, self.mean, self.var = 1e-4, 0.0, 1.0
+
+    def scale(self, rewards: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Rewards divided by the running std of the discounted return."""
+        self.returns = self.returns * self.gamma + rewards
+        batch_mean, batch_var, n = float(self.returns.mean()), float(self.returns.var()), self.returns.size
+        delta, total = batch_mean - self.mean, self.count + n
+        self.mean += delta * n / total
+        self.var = (self.var * self.count + batch_var * n + delta**2 * self.count * n / total) / total
+        self.count = total
+        self.returns[done] = 0.0
+        return rewards / math.sqrt(self.var + 1e-8)
+
+
+class Critic(nn.Module):
+    """V(s): an MLP on the observation, normalised by fixed statistics."""
+
+    mean: torch.Tensor
+    std: torch.Tensor
+
+    def __init__(self, obs_dim: int, hidden: tuple[int, ...]) -> None:
+        super().__init__()
+        sizes = [obs_dim, *hidden, 1]
+        layers: list[nn.Module] = []
+        for i in range(len(sizes) - 1):
+            layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+            if i < len(sizes) - 2:
+                layers.append(nn.Tanh())
+        self.net = nn.Sequential(*layers)
+        self.register_buffer("mean", torch.zeros(obs_dim))
+        self.register_buffer("std", torch.ones(obs_dim))
+
+    def set_normalization(self, obs: np.ndarray) -> None:
+        """Statistics of ``obs`` (constant entries keep unit scale)."""
+        x = torch.as_tensor(obs, dtype=torch.float32)
+        std = x.std(0)
+        self.mean.copy_(x.mean(0))
+        self.std.copy_(torch.where(std > 1e-6, std, torch.ones_like(std)))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Values ``(...,)``."""
+        return self.net((obs - self.mean) / self.std).squeeze(-1)
+
+
+@dataclass
+class Demonstrations:
+    """Expert-labelled states for the demonstration loss: ``observations (n, n_obs)``, ``actions (n, 2)``."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+
+
+@dataclass
+class _State:
+    """Everything a checkpoint holds."""
+
+    update: int
+    actor: dict[str, Any]
+    log_std: torch.Tensor
+    critic: dict[str, Any]
+    optimizer: dict[str, Any]
+    scaler: RunningStd
+    torch_rng: torch.Tensor
+    numpy_rng: dict[str, Any]
+    env: bytes
+    obs: np.ndarray
+    returns: np.ndarray
+    bc_coef: float
+
+
+def _log_prob(actions: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    var = torch.exp(2 * log_std)
+    return (-((actions - mean) ** 2) / (2 * var) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+def _episodes(infos: dict[str, Any]) -> list[dict[str, float]]:
+    """The metrics of the episodes that ended at this step (SAME_STEP: in ``final_info``)."""
+    final = infos.get("final_info", {})
+    metrics, mask = final.get("metrics"), final.get("_metrics")
+    if not metrics or mask is None or not np.any(mask):
+        return []
+    rows = np.flatnonzero(mask)
+    return [{key: float(np.asarray(values)[i]) for key, values in metrics.items() if not key.startswith("_")}
+            for i in rows]  # fmt: skip
+
+
+class PPO:
+    """A PPO run: ``PPO(make_env, config, actor, out).train()``.
+
+    Args:
+        make_env: Builds the vector env (``num_envs`` sub-environments, ``SAME_STEP`` autoreset).
+        config: The hyper-parameters.
+        actor: The policy to train (from scratch or cloned); it is trained in place.
+        out_dir: Where ``log.csv``, ``last.pt`` and the policy (``policy.pt``/``.ts``/``.npz``) go.
+        demonstrations: Expert-labelled states for the demonstration loss (needed when ``bc_coef > 0``).
+        on_update: Called after every update with the log row and the run (e.g. a curriculum).
+    """
+
+    def __init__(
+        self,
+        make_env: Callable[[], Any],
+        config: PPOConfig,
+        actor: AnyPolicy,
+        out_dir: str | Path,
+        demonstrations: Demonstrations | None = None,
+        on_update: Callable[[dict[str, float], PPO], None] | None = None,
+    ) -> None:
+        if config.bc_coef > 0 and demonstrations is None:
+            raise ValueError("bc_coef > 0 needs demonstrations (expert-labelled states)")
+        self.config, self.actor, self.out = config, actor, Path(out_dir)
+        self.demos, self.on_update = demonstrations, on_update
+        torch.manual_seed(config.seed)
+        self.rng = np.random.default_rng(config.seed)
+        self.env = make_env()
+        self.log_std = nn.Parameter(torch.full((2,), config.init_log_std))
+        self.critic = Critic(actor.obs_dim, config.critic_hidden)
+        params = [*actor.parameters(), self.log_std, *self.critic.parameters()]
+        self.optimizer = torch.optim.Adam(params, lr=config.lr, eps=1e-5)
+        self.scaler = RunningStd(config.num_envs, config.gamma)
+        self.update, self.bc_coef = 0, config.bc_coef
+        self.obs, _ = self.env.reset(seed=config.seed)
+        self._returns = np.zeros(config.num_envs)  # the running undiscounted return of each sub-env's episode
+        self._normalised = False
+
+    # ------------------------------------------------------------------------------------------ checkpoints
+    def save(self) -> Path:
+        """Write ``last.pt`` (the whole run) and the policy, atomically."""
+        from training.deploy import save_deployment
+
+        self.out.mkdir(parents=True, exist_ok=True)
+        state = _State(
+            self.update, self.actor.state_dict(), self.log_std.detach().clone(), self.critic.state_dict(),
+            self.optimizer.state_dict(), self.scaler, torch.get_rng_state(), self.rng.bit_generator.state,
+            pickle.dumps(self.env), self.obs, self._returns, self.bc_coef,
+        )  # fmt: skip
+        tmp = self.out / "last.pt.tmp"
+        torch.save({"state": pickle.dumps(state), "config": asdict(self.config)}, tmp)
+        tmp.replace(self.out / "last.pt")
+        steps = self.update * self.config.batch
+        self.actor.meta["rl"] = {"update": self.update, "steps": steps, **asdict(self.config)}
+        path = save_deployment(self.actor.eval(), self.out)
+        torch.set_rng_state(state.torch_rng)  # scripting the export draws from torch's generator: undo it
+        return path
+
+    def resume(self) -> bool:
+        """Continue from ``last.pt`` if it exists; ``False`` if there is none."""
+        path = self.out / "last.pt"
+        if not path.is_file():
+            return False
+        payload = torch.load(path, weights_only=False)
+        if payload["config"] != asdict(self.config):
+            raise ValueError(f"{path}: the run was started with another config; use another out_dir")
+        state: _State = pickle.loads(payload["state"])
+        self.actor.load_state_dict(state.actor)
+        with torch.no_grad():
+            self.log_std.copy_(state.log_std)
+        self.critic.load_state_dict(state.critic)
+        self.optimizer.load_state_dict(state.optimizer)
+        self.scaler, self.update, self.bc_coef = state.scaler, state.update, state.bc_coef
+        torch.set_rng_state(state.torch_rng)
+        self.rng.bit_generator.state = state.numpy_rng
+        self.env, self.obs, self._returns = pickle.loads(state.env), state.obs, state.returns
+        self._normalised = True
+        return True
+
+    # ------------------------------------------------------------------------------------------ the loop
+    def _rollout(self) -> tuple[dict[str, torch.Tensor], list[dict[str, float]]]:
+        cfg, T, B = self.config, self.config.rollout_steps, self.config.num_envs
+        n_obs = self.obs.shape[1]
+        buf = {
+            "obs": np.zeros((T, B, n_obs), np.float32), "actions": np.zeros((T, B, 2), np.float32),
+            "logp": np.zeros((T, B), np.float32), "rewards": np.zeros((T, B), np.float32),
+            "dones": np.zeros((T, B), np.float32), "values": np.zeros((T, B), np.float32),
+        }  # fmt: skip
+        episodes: list[dict[str, float]] = []
+        for t in range(T):
+            obs = torch.as_tensor(self.obs)
+            with torch.no_grad():
+                mean = self.actor(obs)
+                noise = torch.randn(mean.shape) * torch.exp(self.log_std)
+                action = mean + noise
+                buf["logp"][t] = _log_prob(action, mean, self.log_std).numpy()
+                buf["values"][t] = self.critic(obs).numpy()
+            buf["obs"][t], buf["actions"][t] = self.obs, action.numpy()
+            self.obs, reward, terminated, truncated, infos = self.env.step(action.numpy())
+            reward = np.array(reward, dtype=np.float64)
+            self._returns += reward
+            cut = truncated & ~terminated
+            if np.any(cut):  # bootstrap the time limit from the episode's last observation
+                final = np.stack([infos["final_obs"][i] for i in np.flatnonzero(cut)])
+                with torch.no_grad():
+                    value = self.critic(torch.as_tensor(final)).numpy() * math.sqrt(self.scaler.var + 1e-8)
+                reward[cut] += cfg.gamma * value  # in reward units: the critic learns scaled returns
+            done = terminated | truncated
+            ended = _episodes(infos)
+            for row, i in zip(ended, np.flatnonzero(done), strict=True):
+                row["return"] = float(self._returns[i])
+            self._returns[done] = 0.0
+            buf["rewards"][t] = self.scaler.scale(reward, done)
+            buf["dones"][t] = done
+            episodes += ended
+        with torch.no_grad():
+            next_value = self.critic(torch.as_tensor(self.obs)).numpy()
+        advantages = np.zeros((T, B), np.float32)
+        last = np.zeros(B, np.float32)
+        for t in reversed(range(T)):
+            value_next = next_value if t == T - 1 else buf["values"][t + 1]
+            live = 1.0 - buf["dones"][t]
+            delta = buf["rewards"][t] + cfg.gamma * value_next * live - buf["values"][t]
+            last = delta + cfg.gamma * cfg.gae_lambda * live * last
+            advantages[t] = last
+        batch = {k: torch.as_tensor(v.reshape(T * B, *v.shape[2:])) for k, v in buf.items()}
+        batch["advantages"] = torch.as_tensor(advantages.reshape(-1))
+        batch["returns"] = batch["advantages"] + batch["values"]
+        return batch, episodes
+
+    def _learn(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        cfg = self.config
+        size = cfg.batch // cfg.minibatches
+        stats = {"policy_loss": 0.0, "value_loss": 0.0, "bc_loss": 0.0, "kl": 0.0, "clip_fraction": 0.0}
+        count = 0
+        for _ in range(cfg.epochs):
+            order = torch.as_tensor(self.rng.permutation(cfg.batch))
+            for start in range(0, cfg.batch, size):
+                idx = order[start : start + size]
+                mean = self.actor(batch["obs"][idx])
+                logp = _log_prob(batch["actions"][idx], mean, self.log_std)
+                ratio = torch.exp(logp - batch["logp"][idx])
+                adv = batch["advantages"][idx]
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                policy_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip, 1 + cfg.clip)).mean()
+                value_loss = 0.5 * ((self.critic(batch["obs"][idx]) - batch["returns"][idx]) ** 2).mean()
+                entropy = (self.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
+                loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy * entropy
+                if self.bc_coef > 0 and self.demos is not None:
+                    rows = self.rng.integers(0, len(self.demos.actions), cfg.bc_batch)
+                    predicted = self.actor(torch.as_tensor(self.demos.observations[rows]))
+                    bc_loss = ((predicted - torch.as_tensor(self.demos.actions[rows])) ** 2).sum(-1).mean()
+                    loss = loss + self.bc_coef * bc_loss
+                    stats["bc_loss"] += float(bc_loss.detach())
+                self.optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_([*self.actor.parameters(), self.log_std, *self.critic.parameters()],
+                                         cfg.max_grad_norm)  # fmt: skip
+                self.optimizer.step()
+                with torch.no_grad():
+                    log_ratio = logp - batch["logp"][idx]
+                    kl = float(((ratio - 1) - log_ratio).mean())
+                stats["policy_loss"] += float(policy_loss.detach())
+                stats["value_loss"] += float(value_loss.detach())
+                stats["kl"] += kl
+                stats["clip_fraction"] += float(((ratio - 1).abs() > cfg.clip).float().mean())
+                count += 1
+            if cfg.target_kl is not None and kl > cfg.target_kl:
+                break
+        return {k: v / max(count, 1) for k, v in stats.items()}
+
+    def train(self, max_updates: int | None = None) -> list[dict[str, float]]:
+        """Run the remaining updates (at most ``max_updates`` in this call); returns the log rows (``log.csv``)."""
+        cfg = self.config
+        self.out.mkdir(parents=True, exist_ok=True)
+        if not self._normalised:  # critic statistics from the initial states; the actor keeps its own
+            self.critic.set_normalization(self.obs)
+            self._normalised = True
+        rows: list[dict[str, float]] = []
+        log = self.out / "log.csv"
+        stop = cfg.updates if max_updates is None else min(cfg.updates, self.update + max_updates)
+        while self.update < stop:
+            start = time.perf_counter()
+            if cfg.anneal_lr:
+                for group in self.optimizer.param_groups:
+                    group["lr"] = cfg.lr * (1.0 - self.update / cfg.updates)
+            self.actor.train()
+            batch, episodes = self._rollout()
+            stats = self._learn(batch)
+            self.update += 1
+            self.bc_coef *= cfg.bc_decay
+            fps = cfg.batch / (time.perf_counter() - start)
+            row = {"update": self.update, "steps": self.update * cfg.batch, "fps": fps, "episodes": len(episodes),
+                   "log_std": float(self.log_std.mean()), "bc_coef": self.bc_coef, **stats}  # fmt: skip
+            for key in ("return", "steps", "goal_reached", "safe", "collision", "dropped"):
+                values = [e[key] for e in episodes if key in e]
+                row[f"episode_{key}"] = float(np.mean(values)) if values else math.nan
+            rows.append(row)
+            write_header = not log.exists()
+            with log.open("a", newline="") as handle:
+                writer = csv.DictWriter(handle, fieldnames=list(row))
+                if write_header:
+                    writer.writeheader()
+                writer.writerow(row)
+            if self.on_update is not None:
+                self.on_update(row, self)
+            if self.update % cfg.checkpoint_every == 0 or self.update == cfg.updates:
+                self.save()
+        return rows
