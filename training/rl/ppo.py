@@ -96,13 +96,13 @@ class PPOConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
                 raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
-        for name, low, high in (("lr", 0.0, 1.0), ("clip", 0.0, 1.0)):
-            if not low < getattr(self, name) < high:
-                raise ValueError(f"{name} must be in ({low}, {high}), got {getattr(self, name)!r}")
-        for name, low, high in (("gae_lambda", 0.0, 1.0), ("entropy", 0.0, 1.0), ("value_coef", 0.0, 10.0),
-                                ("init_log_std", -10.0, 2.0), ("bc_coef", 0.0, 1e4)):  # fmt: skip
-            if not low <= getattr(self, name) <= high:
-                raise ValueError(f"{name} must be in [{low}, {high}], got {getattr(self, name)!r}")
+        for name, lo, hi in (("lr", 0.0, 1.0), ("clip", 0.0, 1.0)):
+            if not lo < getattr(self, name) < hi:
+                raise ValueError(f"{name} must be in ({lo}, {hi}), got {getattr(self, name)!r}")
+        for name, lo, hi in (("gae_lambda", 0.0, 1.0), ("entropy", 0.0, 1.0), ("value_coef", 0.0, 10.0),
+                             ("init_log_std", -10.0, 2.0), ("bc_coef", 0.0, 1e4)):  # fmt: skip
+            if not lo <= getattr(self, name) <= hi:
+                raise ValueError(f"{name} must be in [{lo}, {hi}], got {getattr(self, name)!r}")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma!r}")
         if not 0.0 < self.bc_decay <= 1.0:
@@ -196,7 +196,7 @@ class _State:
     optimizer: dict[str, Any]
     scaler: RunningStd
     torch_rng: torch.Tensor
-    numpy_rng: dict[str, Any]
+    numpy_rng: Any
     env: bytes
     obs: np.ndarray
     returns: np.ndarray

@@ -308,7 +308,7 @@ def test_a_mixed_human_splits_the_batch_by_weight_and_each_block_follows_its_mod
 
     mixed = MixedHuman([("goal_seeking", 1.0), (VirtualTargetHuman(noise_std=0.0), 3.0)])
     env = PayloadCarryVectorEnv(num_envs=10, scenario=2, human=mixed)
-    obs, _ = env.reset(seed=0)
+    env.reset(seed=0)
     assert [len(b) for b in mixed.blocks] == [3, 7]  # 2.5 / 7.5, the larger remainder rounds up
     human_obs = env.core.obs[0].T
     actions = mixed.act_batch(human_obs, np.random.default_rng(0))
