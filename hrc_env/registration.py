@@ -14,6 +14,10 @@ ENV_ID_V1 = "hrc_env/PayloadCarry-v1"
 ``vectorization_mode="vector_entry_point"`` builds its native vector env."""
 
 ENTRY_POINT_V1 = "hrc_env.envs.v1:PayloadCarryRobotEnvV1"
+
+OBSERVATION_LAYOUTS = {ENV_ID: "observation-v0", ENV_ID_V1: "observation-v0"}
+"""The observation layout of each env id (:mod:`hrc_env.observation`): v1 keeps v0's, so a policy trained in
+one acts in the other (its rewards differ, not what it sees)."""
 VECTOR_ENTRY_POINT_V1 = "hrc_env.envs.vector:PayloadCarryVectorEnv"
 
 

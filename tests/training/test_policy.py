@@ -95,11 +95,11 @@ def test_checkpoint_round_trip_keeps_weights_and_normalisation(tmp_path):
 
 def test_policy_of_another_env_version_is_refused(tmp_path):
     policy = make_policy()
-    policy.meta["env_id"] = "hrc_env/PayloadCarry-v1"
+    policy.meta["env_id"] = "hrc_env/OtherTask-v0"
     path = save_policy(policy, tmp_path / "v1.pt")
-    with pytest.raises(ValueError, match="PayloadCarry-v1"):
+    with pytest.raises(ValueError, match="OtherTask-v0"):
         load_policy(path)
-    with pytest.raises(ValueError, match="PayloadCarry-v1"):
+    with pytest.raises(ValueError, match="OtherTask-v0"):
         load_torchscript(export_torchscript(policy, tmp_path / "v1.ts"))
 
 
@@ -222,3 +222,10 @@ def test_the_torchscript_literal_slice_is_the_partner_position():
     from hrc_env.observation import PARTNER_POSITION
 
     assert slice(4, 6) == PARTNER_POSITION
+
+
+def test_a_v0_policy_acts_in_v1_which_observes_alike(tmp_path):
+    path = save_policy(make_policy(), tmp_path / "v0.pt")
+    assert load_policy(path, env_id="hrc_env/PayloadCarry-v1").meta["env_id"] == ENV_ID
+    controller = load_controller(path, env_id="hrc_env/PayloadCarry-v1")
+    assert controller.act(np.zeros(28, np.float32)).shape == (2,)

@@ -13,12 +13,21 @@ from typing import Any
 
 import numpy as np
 
+from hrc_env.registration import OBSERVATION_LAYOUTS
+
 
 def check_meta(meta: dict[str, Any], where: str, env_id: str, obs_dim: int | None) -> None:
-    """Raise ``ValueError`` if a policy's metadata does not fit ``env_id`` (and ``obs_dim``)."""
+    """Raise ``ValueError`` if a policy's metadata does not fit ``env_id`` (and ``obs_dim``).
+
+    A policy fits an env id whose observation layout is its own (:data:`hrc_env.registration.OBSERVATION_LAYOUTS`:
+    a policy of ``PayloadCarry-v0`` acts in ``-v1``, which observes alike).
+    """
     found = meta.get("env_id")
-    if found != env_id:
-        raise ValueError(f"{where}: the policy was trained for {found!r}, not {env_id!r} (another env or version)")
+    layout = OBSERVATION_LAYOUTS.get(env_id)
+    if found != env_id and (layout is None or OBSERVATION_LAYOUTS.get(found) != layout):
+        raise ValueError(
+            f"{where}: the policy was trained for {found!r}, not {env_id!r} (another env or observation layout)"
+        )
     if obs_dim is not None and int(meta.get("obs_dim", -1)) != obs_dim:
         raise ValueError(f"{where}: the policy takes {meta.get('obs_dim')} observation entries, this env has {obs_dim}")
 

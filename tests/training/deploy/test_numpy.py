@@ -50,9 +50,9 @@ def test_save_deployment_writes_every_format_and_they_agree(tmp_path):
 
 def test_numpy_export_checks_env_and_observation_size(tmp_path):
     policy = make_policy("tanh")
-    policy.meta["env_id"] = "hrc_env/PayloadCarry-v1"
+    policy.meta["env_id"] = "hrc_env/OtherTask-v0"
     path = export_numpy(policy, tmp_path / "v1.npz")
-    with pytest.raises(ValueError, match="PayloadCarry-v1"):
+    with pytest.raises(ValueError, match="OtherTask-v0"):
         load_numpy(path)
     good = export_numpy(make_policy("tanh"), tmp_path / "v0.npz")
     with pytest.raises(ValueError, match="24"):

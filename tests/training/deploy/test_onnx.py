@@ -37,8 +37,8 @@ def test_onnx_export_matches_the_eager_model(tmp_path, geometry):
 
 def test_onnx_export_checks_env_observation_size_and_foreign_files(tmp_path):
     policy = make_policy("tanh")
-    policy.meta["env_id"] = "hrc_env/PayloadCarry-v1"
-    with pytest.raises(ValueError, match="PayloadCarry-v1"):
+    policy.meta["env_id"] = "hrc_env/OtherTask-v0"
+    with pytest.raises(ValueError, match="OtherTask-v0"):
         load_onnx(export_onnx(policy, tmp_path / "v1.onnx"))
     good = export_onnx(make_policy("tanh"), tmp_path / "v0.onnx")
     with pytest.raises(ValueError, match="24"):

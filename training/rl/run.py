@@ -1,0 +1,84 @@
+"""One PPO run (``hrc ppo``) from its configs.
+
+It builds the actor (a new network or a checkpoint), loads the demonstrations and sets up the env with its
+curriculum, then trains or resumes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from hrc_env.observation import observation_size
+from hrc_env.registration import ENV_ID_V1
+from training.policy import AnyPolicy, PolicyConfig, load_policy, make_policy
+from training.rl.envs import Curriculum, RLEnvConfig, make_vector_env
+from training.rl.ppo import PPO, Demonstrations, PPOConfig
+
+
+@dataclass(frozen=True)
+class PPORunConfig:
+    """What a PPO run starts from and where it writes (the hyper-parameters and the env are separate)."""
+
+    out: str = "results/rl/ppo"
+    """Output folder: ``log.csv``, ``last.pt`` (resumable) and the policy (``policy.pt``, ``.ts``, ``.npz``)."""
+    init: str | None = None
+    """Start from this policy checkpoint (``.pt``, e.g. a cloned network) instead of a new network."""
+    dataset: str | None = None
+    """Minari dataset id or directory of expert demonstrations for the demonstration loss (``bc_coef``)."""
+    root: str | None = None
+    """Minari datasets directory; ``None`` is ``$MINARI_DATASETS_PATH``."""
+    threads: int = 1
+    """torch CPU threads, in [1, 256]."""
+    resume: bool = True
+    """Continue from ``out/last.pt`` if it exists."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.threads, bool) or not isinstance(self.threads, int) or not 1 <= self.threads <= 256:
+            raise ValueError(f"threads must be an integer in [1, 256], got {self.threads!r}")
+        if self.init is not None and not Path(self.init).is_file():
+            raise FileNotFoundError(f"init: no policy checkpoint at {self.init}")
+
+
+def initial_actor(run: PPORunConfig, network: PolicyConfig, env: RLEnvConfig, seed: int) -> AnyPolicy:
+    """The checkpoint of ``run.init``, or a new network normalised on observations of random actions."""
+    if run.init is not None:
+        return load_policy(run.init, env_id=ENV_ID_V1)
+    torch.manual_seed(seed)
+    actor = make_policy(observation_size(3), network, {"env_id": ENV_ID_V1, "trained_by": "ppo"})
+    venv = make_vector_env(env, 256)
+    rng = np.random.default_rng(seed)
+    obs, _ = venv.reset(seed=seed)
+    samples = [obs]
+    for _ in range(20):
+        obs, *_ = venv.step(rng.uniform(-1.0, 1.0, (256, 2)))
+        samples.append(obs)
+    actor.set_normalization(np.concatenate(samples))
+    return actor
+
+
+def demonstrations(run: PPORunConfig) -> Demonstrations | None:
+    """The expert-labelled states of ``run.dataset`` (``None`` without one)."""
+    if run.dataset is None:
+        return None
+    from training.data import load_demonstrations
+
+    demos = load_demonstrations(run.dataset, root=run.root).filter("converged")
+    return Demonstrations(demos.observations, demos.actions)
+
+
+def ppo(run: PPORunConfig, config: PPOConfig, env: RLEnvConfig, network: PolicyConfig) -> list[dict[str, Any]]:
+    """Train (or resume) and return the log rows of this invocation."""
+    torch.set_num_threads(run.threads)
+    actor = initial_actor(run, network, env, config.seed)
+    actor.meta["rl_env"] = {"humans": [list(h) for h in env.humans], "obstacles": env.obstacles,
+                            "alpha": list(env.alpha), "curriculum_steps": env.curriculum_steps}  # fmt: skip
+    trainer = PPO(lambda: make_vector_env(env, config.num_envs), config, actor, run.out, demonstrations(run),
+                  Curriculum(env))  # fmt: skip
+    if run.resume:
+        trainer.resume()
+    return trainer.train()
