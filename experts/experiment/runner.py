@@ -23,6 +23,16 @@ from typing import Any, Literal
 
 from tqdm.auto import tqdm
 
+from experts.experiment.integrity import (
+    CorruptArtefactError,
+    atomic_write,
+    is_sealed,
+    remove_stale_temporaries,
+    seal,
+    unreadable,
+    unseal,
+)
+
 BACKENDS = ("serial", "process", "ray")
 _SAFE = re.compile(r"[^A-Za-z0-9_.=-]+")
 
@@ -40,11 +50,18 @@ class Job:
 
 
 class ResultStore:
-    """One pickle per finished job in ``root``; the presence of the file means the job is done."""
+    """One file per finished job in ``root``; the presence of the file means the job is done.
+
+    Each file is the job's pickle sealed with its SHA-256 (:func:`experts.experiment.integrity.seal`) and written
+    atomically, so a killed run leaves complete files only, and a file corrupted afterwards is reported by
+    :meth:`load` instead of being unpickled. Files written before the envelope (plain pickles) are still read,
+    unchecked.
+    """
 
     def __init__(self, root: str | Path) -> None:
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(self.root)
 
     def path(self, key: str) -> Path:
         """Where the result of ``key`` lives."""
@@ -56,18 +73,24 @@ class ResultStore:
 
     def save(self, key: str, result: Any) -> None:
         """Store atomically: a killed process leaves either no file or a complete one."""
-        final = self.path(key)
-        tmp = final.with_suffix(f".tmp{os.getpid()}")
-        with open(tmp, "wb") as handle:
-            pickle.dump(result, handle, protocol=pickle.HIGHEST_PROTOCOL)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, final)
+        atomic_write(self.path(key), seal(pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL)))
 
     def load(self, key: str) -> Any:
-        """The stored result of ``key``."""
-        with open(self.path(key), "rb") as handle:
-            return pickle.load(handle)
+        """The stored result of ``key``.
+
+        Raises:
+            CorruptArtefactError: the file is corrupted, truncated or not a stored result (delete it to
+                recompute the job).
+        """
+        path = self.path(key)
+        data = path.read_bytes()
+        try:
+            return pickle.loads(unseal(path, data) if is_sealed(data) else data)
+        except CorruptArtefactError as error:
+            reason = error.reason
+        except Exception as error:  # unpickling garbage raises many types
+            reason = unreadable(path, "stored result", error).reason
+        raise CorruptArtefactError(path, f"{reason}; delete it to recompute the job")
 
     def finished(self) -> list[str]:
         """Keys of all stored results, sorted."""
