@@ -22,11 +22,15 @@ numpy and ONNX, each behind the same ``act(obs)`` as the expert.
 
 Checkpoints (:func:`save_policy`, :func:`load_policy`) are plain ``torch.save`` dicts of tensors and JSON-like
 metadata (``weights_only`` loading), carrying the env id and version, the observation size, the α range and
-the seed ranges seen in training, so a policy for another env version or observation layout fails loudly.
+the seed ranges seen in training, so a policy for another env version or observation layout fails loudly. They
+carry the SHA-256 of their content (:func:`checkpoint_digest`, see :mod:`experts.experiment.integrity`), checked on
+loading: a corrupted checkpoint raises :class:`~experts.experiment.integrity.CorruptArtefactError` naming the
+file. Checkpoints of the format before hashes (``hrc-policy-v1``) are still read, unchecked.
 """
 
 from __future__ import annotations
 
+import io
 import itertools
 import json
 import math
@@ -38,6 +42,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from experts.experiment.integrity import HASH_KEY, Digest, atomic_write, read_bytes, unreadable, verify
 from hrc_env.observation import N_FIXED, OBSTACLE_FIELDS, OWN_POSITION, TIME_LEFT, obstacle_count
 from hrc_env.registration import ENV_ID
 from training.deploy.base import check_meta
@@ -47,7 +52,11 @@ FEATURES = {"own_position": tuple(range(OWN_POSITION.start, OWN_POSITION.stop)),
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
 
-FORMAT = "hrc-policy-v1"
+FORMAT = "hrc-policy-v2"
+"""The checkpoint format written: a ``torch.save`` dict with a content hash."""
+LEGACY_FORMAT = "hrc-policy-v1"
+"""The format before content hashes, still read (unchecked)."""
+_HEADER = ("format", "obs_dim", "config", "obstacle_margin", "meta")
 
 
 @dataclass(frozen=True)
@@ -265,10 +274,16 @@ class _Deployed(nn.Module):
 
 
 # ---------------------------------------------------------------------------------------------- checkpoints
+def checkpoint_digest(payload: dict[str, Any]) -> str:
+    """SHA-256 of a checkpoint payload: its JSON header, then each tensor of the state dict in key order."""
+    digest = Digest().json("header", {key: payload.get(key) for key in _HEADER})
+    for key in sorted(payload["state_dict"]):
+        digest.array(key, payload["state_dict"][key].detach().cpu().numpy())
+    return digest.hexdigest()
+
+
 def save_policy(policy: MLPPolicy, path: str | Path) -> Path:
-    """Write a checkpoint (weights, normalisation, architecture and metadata)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write a checkpoint (weights, normalisation, architecture, metadata and their content hash), atomically."""
     payload = {
         "format": FORMAT,
         "obs_dim": policy.obs_dim,
@@ -277,10 +292,10 @@ def save_policy(policy: MLPPolicy, path: str | Path) -> Path:
         "meta": json.loads(json.dumps(policy.meta, default=str)),
         "state_dict": {k: v.detach().cpu() for k, v in policy.state_dict().items()},
     }
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)  # atomic: a killed run leaves the previous checkpoint intact
-    return path
+    payload[HASH_KEY] = checkpoint_digest(payload)
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    return atomic_write(path, buffer.getvalue())  # a killed run leaves the previous checkpoint intact
 
 
 def load_policy(
@@ -295,17 +310,24 @@ def load_policy(
 
     Raises:
         FileNotFoundError: no such file.
-        ValueError: not a policy checkpoint, or one for another env id/version or observation size.
+        CorruptArtefactError: the file is corrupted, truncated or not a policy checkpoint (a ``ValueError``).
+        ValueError: a checkpoint for another env id/version or observation size.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"policy: no checkpoint at {path}")
+    kind = f"{FORMAT} policy checkpoint"
+    data = read_bytes(path, "policy: no checkpoint")
     try:
-        payload = torch.load(path, map_location=device, weights_only=True)
-    except Exception as error:  # torch raises several types for foreign files
-        raise ValueError(f"policy: {path} is not a policy checkpoint ({error})") from error
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise ValueError(f"policy: {path} is not a {FORMAT} checkpoint")
+        payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises several types for foreign or damaged files
+        raise unreadable(path, kind, error) from error
+    if not isinstance(payload, dict) or payload.get("format") not in (FORMAT, LEGACY_FORMAT):
+        raise unreadable(path, kind, "no checkpoint payload")
+    if payload["format"] == FORMAT:
+        try:
+            actual = checkpoint_digest(payload)
+        except Exception as error:  # a payload whose entries are not what save_policy writes
+            raise unreadable(path, kind, error) from error
+        verify(path, payload.get(HASH_KEY), actual)
     meta = dict(payload["meta"])
     meta.setdefault("obs_dim", payload["obs_dim"])
     check_meta(meta, f"policy {path}", env_id, obs_dim)

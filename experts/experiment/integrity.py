@@ -30,6 +30,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -63,9 +64,22 @@ class CorruptArtefactError(ValueError):
         return type(self), (self.path, self.reason)
 
 
+DETAIL = 100
+"""Characters of a library's own error message kept in an :func:`unreadable` error (its first line)."""
+
+
 def unreadable(path: str | Path, kind: str, error: BaseException | str) -> CorruptArtefactError:
-    """The error for a file that its library cannot parse as ``kind`` (truncated, corrupted or foreign)."""
-    detail = error if isinstance(error, str) else f"{type(error).__name__}: {error}"
+    """The error for a file that its library cannot parse as ``kind`` (truncated, corrupted or foreign).
+
+    A zip member whose CRC-32 fails is a content mismatch found by the archive's own checksum before the content
+    hash, and is reported as one (:data:`MISMATCH`). Otherwise the library's message is cut to its first line and
+    :data:`DETAIL` characters, so the error stays one line.
+    """
+    if isinstance(error, zipfile.BadZipFile) and "CRC" in str(error):
+        return CorruptArtefactError(path, MISMATCH)
+    text = error if isinstance(error, str) else f"{type(error).__name__}: {error}"
+    lines = text.strip().splitlines() or [""]
+    detail = lines[0] if len(lines[0]) <= DETAIL else lines[0][: DETAIL - 1] + "…"
     return CorruptArtefactError(path, f"not a readable {kind} (truncated, corrupted or another kind of file; {detail})")
 
 
@@ -107,19 +121,15 @@ def without_hash(meta: dict[str, Any]) -> dict[str, Any]:
     return {key: value for key, value in meta.items() if key != HASH_KEY}
 
 
-def verify(path: str | Path, stored: Any, actual: str, *, rewrite: str) -> None:
-    """Raise :class:`CorruptArtefactError` unless ``stored`` is the hash ``actual``.
-
-    Args:
-        path: The file (named in the error).
-        stored: The hash found in the file (``None``: it has none).
-        actual: The hash of the content as read.
-        rewrite: How to write the file again, for the error of a file without a hash (an older format).
-    """
-    if stored is None:
-        raise CorruptArtefactError(path, f"no content hash (written by an older hrc-game); {rewrite}")
+def verify(path: str | Path, stored: Any, actual: str) -> None:
+    """Raise :class:`CorruptArtefactError` unless ``stored`` (the hash found in the file) is ``actual``."""
     if stored != actual:
         raise CorruptArtefactError(path, MISMATCH)
+
+
+def no_hash(path: str | Path, rewrite: str) -> CorruptArtefactError:
+    """The error for a file of an older format that carries no content hash; ``rewrite`` says how to renew it."""
+    return CorruptArtefactError(path, f"no content hash (written by an older hrc-game); {rewrite}")
 
 
 def seal(payload: bytes) -> bytes:

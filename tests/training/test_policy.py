@@ -119,7 +119,7 @@ def test_missing_or_foreign_files(tmp_path):
         load_policy(tmp_path / "none.pt")
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a checkpoint")
-    with pytest.raises(ValueError, match="not a policy checkpoint"):
+    with pytest.raises(ValueError, match=r"junk\.pt: not a readable hrc-policy-v2 policy checkpoint"):
         load_policy(junk)
 
 

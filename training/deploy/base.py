@@ -8,10 +8,21 @@ env version or observation layout fails loudly instead of acting on a misread ob
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
 import numpy as np
+
+REWRITE = "export it again from its checkpoint (hrc export POLICY.pt OUT)"
+"""How to renew an export written before exports carried content hashes."""
+
+
+def export_meta(policy: Any) -> dict[str, Any]:
+    """The metadata an export of ``policy`` carries: the policy's, its ``obs_dim`` and margin, as plain JSON."""
+    meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin)
+    normalized: dict[str, Any] = json.loads(json.dumps(meta, default=str))
+    return normalized
 
 
 def check_meta(meta: dict[str, Any], where: str, env_id: str, obs_dim: int | None) -> None:

@@ -9,11 +9,14 @@ neither torch nor a GPU runtime. ``scripts/bench_policy.py`` measures it
 against TorchScript and the expert in the same run; ``tests/training/test_numpy_policy.py`` checks parity.
 
 The export (:func:`export_numpy`) is a plain ``.npz`` (no pickles): the layers ``W0, b0, W1, b1, ...``, the
-activation name and the policy's metadata as JSON, checked on loading like the other formats.
+activation name and the policy's metadata as JSON, checked on loading like the other formats. The JSON header
+carries the SHA-256 of the arrays and the header (:func:`npz_digest`), checked on loading: a corrupted file raises
+:class:`~experts.experiment.integrity.CorruptArtefactError` naming it.
 """
 
 from __future__ import annotations
 
+import io
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -21,11 +24,14 @@ from typing import Any
 
 import numpy as np
 
+from experts.experiment import integrity
 from hrc_env.observation import PARTNER_POSITION
 from hrc_env.registration import ENV_ID
-from training.deploy.base import DeployedPolicy, check_meta, squash
+from training.deploy.base import REWRITE, DeployedPolicy, check_meta, export_meta, squash
 
-FORMAT = "hrc-policy-npz-v1"
+FORMAT = "hrc-policy-npz-v2"
+"""The export format written (with a content hash); ``hrc-policy-npz-v1`` files have none and are refused."""
+"""How to renew an export of an older format."""
 
 
 def _elu(h: np.ndarray) -> None:
@@ -150,48 +156,57 @@ def numpy_policy(policy: Any, dtype: type = np.float32) -> NumpyPolicy:
         for module in deployed.net
         if hasattr(module, "weight")  # the linear layers; activations have no parameters
     ]
-    meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin)
+    meta = export_meta(policy)
     geometry = policy.n_obstacles if policy.config.geometry else 0
     return NumpyPolicy(layers, policy.config.activation, meta, dtype, geometry)
 
 
+def npz_digest(arrays: dict[str, np.ndarray], header: dict[str, Any]) -> str:
+    """SHA-256 of an export: every array but the header in name order, then the header without its hash."""
+    digest = integrity.Digest()
+    for name in sorted(arrays):
+        if name != "header":
+            digest.array(name, arrays[name])
+    return digest.json("header", integrity.without_hash(header)).hexdigest()
+
+
 def export_numpy(policy: Any, path: str | Path) -> Path:
-    """Write the folded policy as a pickle-free ``.npz`` (see the module)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write the folded policy as a pickle-free ``.npz`` with its content hash (see the module), atomically."""
     deployed = numpy_policy(policy)
     arrays = {f"{kind}{i}": array for i, (w, b) in enumerate(deployed.layers) for kind, array in (("W", w), ("b", b))}
-    header = {
-        "format": FORMAT,
-        "activation": deployed.activation,
-        "meta": deployed.meta,
-        "geometry": deployed.geometry,
-    }
-    with path.open("wb") as handle:
-        arrays["header"] = np.array(json.dumps(header, default=str))
-        np.savez(handle, **arrays)  # type: ignore[arg-type]
-    return path
+    header = {"format": FORMAT, "activation": deployed.activation, "meta": deployed.meta, "geometry": deployed.geometry}
+    header[integrity.HASH_KEY] = npz_digest(arrays, header)
+    buffer = io.BytesIO()
+    np.savez(buffer, header=np.array(json.dumps(header)), **arrays)  # type: ignore[arg-type]
+    return integrity.atomic_write(path, buffer.getvalue())
 
 
 def load_numpy(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None) -> NumpyPolicy:
-    """A :class:`NumpyPolicy` from :func:`export_numpy` (metadata checked as for the other formats).
+    """A :class:`NumpyPolicy` from :func:`export_numpy` (content hash and metadata checked).
 
     Raises:
         FileNotFoundError: no such file.
-        ValueError: not an export of this format, or one for another env id/version or observation size.
+        CorruptArtefactError: the file is corrupted, truncated, of an older format or not an export of this
+            project (a ``ValueError``).
+        ValueError: an export for another env id/version or observation size.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"policy: no numpy export at {path}")
+    kind = f"{FORMAT} export"
+    data = integrity.read_bytes(path, "policy: no numpy export")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            header = json.loads(str(data["header"]))
-            count = sum(1 for key in data.files if key.startswith("W"))
-            layers = [(data[f"W{i}"], data[f"b{i}"]) for i in range(count)]
-            if header.get("format") != FORMAT:
-                raise ValueError("wrong format field")
-            activation, meta, geometry = header["activation"], header["meta"], int(header["geometry"])
-    except (OSError, ValueError, KeyError, TypeError) as error:
-        raise ValueError(f"policy: {path} is not a {FORMAT} export ({error})") from error
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            arrays = {name: npz[name] for name in npz.files}
+        header = json.loads(str(arrays["header"]))
+        found = header["format"]
+    except Exception as error:  # numpy, zipfile and json raise many types for damaged or foreign files
+        raise integrity.unreadable(path, kind, error) from error
+    if found == "hrc-policy-npz-v1":
+        raise integrity.no_hash(path, REWRITE)
+    if found != FORMAT:
+        raise integrity.unreadable(path, kind, f"format {found!r}")
+    integrity.verify(path, header.get(integrity.HASH_KEY), npz_digest(arrays, header))
+    count = sum(1 for name in arrays if name.startswith("W"))
+    layers = [(arrays[f"W{i}"], arrays[f"b{i}"]) for i in range(count)]
+    meta = header["meta"]
     check_meta(meta, f"policy {path}", env_id, obs_dim)
-    return NumpyPolicy(layers, activation, meta, geometry=geometry)
+    return NumpyPolicy(layers, header["activation"], meta, geometry=int(header["geometry"]))

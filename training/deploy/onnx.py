@@ -4,6 +4,11 @@
 through ``torch.onnx`` (its ``torch.export``-based exporter) with a dynamic batch axis; the policy's metadata
 sits as JSON in the model's ``metadata_props`` (key ``meta.json``) and is checked on loading. C, C++, C#,
 Java, JavaScript and embedded runtimes read the same file. Needs ``pip install ".[onnx]"``.
+
+``meta.json`` also holds the SHA-256 of the model serialized without its ``metadata_props`` and of the metadata
+(:func:`onnx_digest`), checked by :func:`load_onnx`, which hands onnxruntime the very bytes it checked: a
+corrupted file raises :class:`~experts.experiment.integrity.CorruptArtefactError` naming it. Exports without
+the hash are refused.
 """
 
 from __future__ import annotations
@@ -19,9 +24,11 @@ from typing import Any
 
 import numpy as np
 
+from experts.experiment import integrity
 from hrc_env.registration import ENV_ID
-from training.deploy.base import DeployedPolicy, check_meta
+from training.deploy.base import REWRITE, DeployedPolicy, check_meta, export_meta
 
+KIND = "ONNX policy export"
 ONNX_EXTRA = 'ONNX export needs the optional dependencies: pip install -c constraints.txt -e ".[onnx]"'
 
 
@@ -57,8 +64,6 @@ def export_onnx(policy: Any, path: str | Path) -> Path:
     import onnx
     import torch
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     module = policy.deployable()
     example = torch.zeros(2, policy.obs_dim)
     with _quiet():
@@ -72,33 +77,43 @@ def export_onnx(policy: Any, path: str | Path) -> Path:
             verbose=False,
         )
     model = program.model_proto  # type: ignore[union-attr]
-    meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin)
+    meta = export_meta(policy)
+    meta[integrity.HASH_KEY] = onnx_digest(model, meta)
     entry = model.metadata_props.add()
-    entry.key, entry.value = "meta.json", json.dumps(meta, default=str)
+    entry.key, entry.value = "meta.json", json.dumps(meta)
     onnx.checker.check_model(model)
-    tmp = path.with_suffix(".tmp")
-    onnx.save(model, str(tmp))
-    tmp.replace(path)
-    return path
+    return integrity.atomic_write(path, model.SerializeToString(deterministic=True))
+
+
+def onnx_digest(model: Any, meta: dict[str, Any]) -> str:
+    """SHA-256 of an ONNX model serialized without its ``metadata_props``, then of the metadata without its hash."""
+    import onnx
+
+    bare = onnx.ModelProto()
+    bare.CopyFrom(model)
+    del bare.metadata_props[:]
+    digest = integrity.Digest().blob("model", bare.SerializeToString(deterministic=True))
+    return digest.json("meta", integrity.without_hash(meta)).hexdigest()
 
 
 class OnnxPolicy(DeployedPolicy):
     """``act(obs)`` of an ONNX export through onnxruntime (one intra-op thread by default).
 
     Args:
-        path: The ``.onnx`` file.
+        model: The ``.onnx`` file, or its bytes.
         meta: Its metadata (``obs_dim`` included).
         threads: onnxruntime intra-op threads.
     """
 
-    def __init__(self, path: str | Path, meta: dict[str, Any], threads: int = 1) -> None:
+    def __init__(self, model: str | Path | bytes, meta: dict[str, Any], threads: int = 1) -> None:
         _require("onnxruntime")
         import onnxruntime
 
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads = int(threads)
         options.inter_op_num_threads = 1
-        self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        source = model if isinstance(model, bytes) else str(model)
+        self.session = onnxruntime.InferenceSession(source, options, providers=["CPUExecutionProvider"])
         super().__init__(int(meta["obs_dim"]), meta)
         self._input = self.session.get_inputs()[0].name
 
@@ -114,24 +129,29 @@ class OnnxPolicy(DeployedPolicy):
 
 
 def load_onnx(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None) -> OnnxPolicy:
-    """An :class:`OnnxPolicy` from :func:`export_onnx` (metadata checked as for the other formats).
+    """An :class:`OnnxPolicy` from :func:`export_onnx` (content hash and metadata checked).
 
     Raises:
         FileNotFoundError: no such file.
-        ValueError: not an ONNX export of this project, or one for another env id/version or observation size.
+        CorruptArtefactError: the file is corrupted, truncated, without a hash or not an ONNX export of this
+            project (a ``ValueError``).
+        ValueError: an export for another env id/version or observation size.
         ImportError: ``onnx`` or ``onnxruntime`` is not installed.
     """
     _require("onnx", "onnxruntime")
     import onnx
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"policy: no ONNX file at {path}")
+    data = integrity.read_bytes(path, "policy: no ONNX file")
     try:
-        model = onnx.load(str(path), load_external_data=False)
-        props = {p.key: p.value for p in model.metadata_props}
-        meta = json.loads(props["meta.json"])
-    except Exception as error:  # protobuf raises its own DecodeError for foreign files
-        raise ValueError(f"policy: {path} is not an ONNX policy export ({type(error).__name__}: {error})") from error
+        model = onnx.load_model_from_string(data)
+        meta = json.loads({p.key: p.value for p in model.metadata_props}["meta.json"])
+        if not isinstance(meta, dict):
+            raise TypeError("meta.json holds no JSON object")
+    except Exception as error:  # protobuf raises its own DecodeError for damaged or foreign files
+        raise integrity.unreadable(path, KIND, error) from error
+    if integrity.HASH_KEY not in meta:
+        raise integrity.no_hash(path, REWRITE)
+    integrity.verify(path, meta[integrity.HASH_KEY], onnx_digest(model, meta))
     check_meta(meta, f"policy {path}", env_id, obs_dim)
-    return OnnxPolicy(path, meta)
+    return OnnxPolicy(data, meta)

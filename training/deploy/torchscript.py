@@ -5,13 +5,20 @@ feature selection, input normalisation and obstacle margin folded into the first
 inference and stores the policy's metadata in the archive's ``meta.json``; C++ loads it with
 ``torch::jit::load``. :class:`TorchPolicy` runs any torch module (eager or scripted) behind the numpy
 ``act(obs)`` of the project's controllers.
+
+The archive is a zip file; ``meta.json`` also holds the SHA-256 of the other members and the metadata
+(:func:`torchscript_digest`), checked by :func:`load_torchscript` before torch reads the archive (torch itself
+does not check the members' CRCs): a corrupted file raises
+:class:`~experts.experiment.integrity.CorruptArtefactError` naming it. Exports without the hash are refused.
 """
 
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import warnings
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -19,8 +26,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from experts.experiment import integrity
 from hrc_env.registration import ENV_ID
-from training.deploy.base import DeployedPolicy, check_meta, squash
+from training.deploy.base import REWRITE, DeployedPolicy, check_meta, export_meta, squash
 
 
 @contextlib.contextmanager
@@ -41,31 +49,75 @@ def script(policy: Any) -> torch.jit.ScriptModule:
         return torch.jit.optimize_for_inference(torch.jit.script(policy.deployable()), other_methods=["raw"])
 
 
-def export_torchscript(policy: Any, path: str | Path) -> Path:
-    """Script, freeze and save the deployable policy; the metadata goes in the archive's ``meta.json``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    scripted = script(policy)
-    meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin)
+META = "extra/meta.json"
+"""The archive member (below the archive's root folder) that holds the metadata and the content hash."""
+UNHASHED = (META, ".data/serialization_id")
+"""Members the hash leaves out: the metadata (hashed as JSON instead) and the random id of every save."""
+KIND = "TorchScript policy export"
+
+
+def _members(data: bytes) -> dict[str, bytes]:
+    """The members of a TorchScript archive by name below its root folder (CRCs checked by ``zipfile``)."""
+    with zipfile.ZipFile(io.BytesIO(data)) as archive:
+        return {name.partition("/")[2]: archive.read(name) for name in archive.namelist()}
+
+
+def torchscript_digest(members: dict[str, bytes], meta: dict[str, Any]) -> str:
+    """SHA-256 of an archive: its members but :data:`UNHASHED` in name order, then the metadata without its hash."""
+    digest = integrity.Digest()
+    for name in sorted(set(members) - set(UNHASHED)):
+        digest.blob(name, members[name])
+    return digest.json("meta", integrity.without_hash(meta)).hexdigest()
+
+
+def _save(scripted: torch.jit.ScriptModule, meta: dict[str, Any]) -> bytes:
+    buffer = io.BytesIO()
     with quiet_jit():
-        torch.jit.save(scripted, str(path), _extra_files={"meta.json": json.dumps(meta, default=str)})
-    return path
+        torch.jit.save(scripted, buffer, _extra_files={"meta.json": json.dumps(meta)})
+    return buffer.getvalue()
+
+
+def export_torchscript(policy: Any, path: str | Path) -> Path:
+    """Script, freeze and save the deployable policy, atomically; metadata and hash go in ``meta.json``.
+
+    The module is saved twice, the second time with the hash of the first in its metadata: saving one scripted
+    module writes the same members each time but the random ``serialization_id`` (checked below).
+    """
+    scripted = script(policy)
+    meta = export_meta(policy)
+    meta[integrity.HASH_KEY] = torchscript_digest(_members(_save(scripted, meta)), meta)
+    data = _save(scripted, meta)
+    if torchscript_digest(_members(data), meta) != meta[integrity.HASH_KEY]:
+        raise RuntimeError("torch.jit.save wrote different archives for one module; cannot record its hash")
+    return integrity.atomic_write(path, data)
 
 
 def load_torchscript(path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None) -> TorchPolicy:
-    """A :class:`TorchPolicy` around an exported TorchScript policy (metadata checked on loading).
+    """A :class:`TorchPolicy` around an exported TorchScript policy (content hash and metadata checked).
 
     Raises:
         FileNotFoundError: no such file.
+        CorruptArtefactError: the file is corrupted, truncated, without a hash or not a policy export (a
+            ``ValueError``).
         ValueError: a policy for another env id/version or observation size.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"policy: no TorchScript file at {path}")
-    extra = {"meta.json": ""}
-    with quiet_jit():
-        module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
-    meta = json.loads(extra["meta.json"] or "{}")
+    data = integrity.read_bytes(path, "policy: no TorchScript file")
+    try:
+        members = _members(data)
+        meta = json.loads(members[META])
+        if not isinstance(meta, dict):
+            raise TypeError(f"{META} holds no JSON object")
+    except Exception as error:  # zipfile and json raise many types for damaged or foreign files
+        raise integrity.unreadable(path, KIND, error) from error
+    if integrity.HASH_KEY not in meta:
+        raise integrity.no_hash(path, REWRITE)
+    integrity.verify(path, meta[integrity.HASH_KEY], torchscript_digest(members, meta))
+    try:
+        with quiet_jit():
+            module = torch.jit.load(io.BytesIO(data), map_location="cpu")
+    except Exception as error:  # a hashed archive that torch cannot read was not written by export_torchscript
+        raise integrity.unreadable(path, KIND, error) from error
     check_meta(meta, f"policy {path}", env_id, obs_dim)
     return TorchPolicy(module, int(meta["obs_dim"]), meta)
 

@@ -68,7 +68,7 @@ def test_missing_foreign_and_malformed_exports(tmp_path):
         load_numpy(tmp_path / "none.npz")
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not an archive")
-    with pytest.raises(ValueError, match="not a hrc-policy-npz-v1 export"):
+    with pytest.raises(ValueError, match=r"junk\.npz: not a readable hrc-policy-npz-v2 export"):
         load_numpy(junk)
     with pytest.raises(ValueError, match="activation"):
         NumpyPolicy([(np.zeros((2, 3)), np.zeros(2))], "gelu")

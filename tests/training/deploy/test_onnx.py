@@ -51,7 +51,7 @@ def test_onnx_export_checks_env_observation_size_and_foreign_files(tmp_path):
         load_onnx(tmp_path / "none.onnx")
     junk = tmp_path / "junk.onnx"
     junk.write_bytes(b"not a model")
-    with pytest.raises(ValueError, match="not an ONNX policy export"):
+    with pytest.raises(ValueError, match=r"junk\.onnx: not a readable ONNX policy export"):
         load_onnx(junk)
 
 
