@@ -7,6 +7,9 @@ it stopped, with no episode lost or generated twice; the same seeds give the sam
 worker count (episodes depend only on their seed, see :mod:`training.episodes`). When every shard is done the
 episodes are assembled, in seed order, into a Minari dataset (HDF5 storage) that
 ``minari.load_dataset(dataset_id)`` reads offline from ``$MINARI_DATASETS_PATH`` (or ``~/.minari/datasets``).
+The dataset is assembled in a hidden directory beside its final place and renamed into place when complete
+(:func:`write_minari`), so a run killed at any moment, in the shards or in the assembly, leaves nothing that blocks
+a rerun, and the rerun gives the episodes of an uninterrupted run.
 
 Layout of one Minari episode of ``T`` steps: ``observations`` ``(T+1, n_obs)`` robot observations;
 ``actions`` ``(T, 2)`` the executed robot actions (the expert's); ``rewards``, ``terminations``,
@@ -30,7 +33,10 @@ import hashlib
 import json
 import math
 import os
+import shutil
+import tempfile
 import time
+import uuid
 import warnings
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
@@ -40,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from experts.experiment.integrity import pid_alive
 from experts.experiment.runner import Job, ResultStore, run_jobs
 from experts.experiment.version import code_label
 from hrc_env.registration import ENV_ID
@@ -205,33 +212,120 @@ def episode_buffer(index: int, record: EpisodeRecord, max_obstacles: int) -> Any
     )
 
 
+STAGING, TRASH = "tmp", "old"
+"""Kinds of the hidden siblings ``.<name>.<kind>-<pid>-<token>`` of a dataset directory: a dataset being
+assembled, and a replaced one being deleted. Minari lists no hidden directory."""
+
+
+def is_dataset(path: Path, dataset_id: str) -> bool:
+    """Whether ``path`` holds a complete Minari dataset ``dataset_id`` (metadata readable, episodes recorded).
+
+    Minari records the episode count in the metadata after the episodes, so a dataset whose writing stopped
+    midway has none.
+    """
+    try:
+        metadata = json.loads((path / "data" / "metadata.json").read_text())
+        return metadata["dataset_id"] == dataset_id and int(metadata["total_episodes"]) >= 1
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
+
+def remove_leftovers(final: Path) -> list[Path]:
+    """Delete the staging and trash directories of ``final`` left by processes that died (see :data:`STAGING`)."""
+    removed = []
+    for kind in (STAGING, TRASH):
+        prefix = f".{final.name}.{kind}-"
+        for path in sorted(final.parent.glob(prefix + "*")):
+            pid = path.name[len(prefix) :].partition("-")[0]
+            if pid.isdigit() and not pid_alive(int(pid)):
+                shutil.rmtree(path, ignore_errors=True)
+                removed.append(path)
+    return removed
+
+
+def _sync(path: Path) -> None:
+    """Flush ``path`` (a file or a directory) to disk."""
+    descriptor = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(descriptor)
+    finally:
+        os.close(descriptor)
+
+
+def _move_into_place(built: Path, final: Path) -> None:
+    """Rename the complete dataset ``built`` to ``final``, replacing what is there.
+
+    Each rename is atomic; between the two of a replacement, ``final`` is absent, which a rerun treats as no
+    dataset (the replaced one waits in a trash sibling that :func:`remove_leftovers` deletes).
+    """
+    for path in [*built.rglob("*"), built]:
+        _sync(path)
+    trash = None
+    if final.exists() or final.is_symlink():
+        trash = final.with_name(f".{final.name}.{TRASH}-{os.getpid()}-{uuid.uuid4().hex[:8]}")
+        os.rename(final, trash)
+    os.rename(built, final)
+    _sync(final.parent)
+    if trash is not None and trash.is_dir():
+        shutil.rmtree(trash)
+    elif trash is not None:
+        trash.unlink()
+
+
+def _ensure_namespace(dataset_id: str) -> None:
+    """Create the Minari namespace of ``dataset_id`` in the current datasets root if it is missing."""
+    from minari.dataset.minari_dataset import parse_dataset_id
+    from minari.namespace import create_namespace, list_local_namespaces
+
+    namespace = parse_dataset_id(dataset_id)[0]
+    if namespace is not None and namespace not in list_local_namespaces():
+        create_namespace(namespace)
+
+
 def write_minari(
     records: list[EpisodeRecord], dataset_id: str, extra_metadata: dict[str, Any], *, description: str, force: bool
 ) -> Any:
-    """Write ``records`` as the local Minari dataset ``dataset_id`` and return it (a ``MinariDataset``)."""
-    import minari
+    """Write ``records`` as the local Minari dataset ``dataset_id`` and return it (a ``MinariDataset``).
 
-    if dataset_id in minari.list_local_datasets():
-        if not force:
-            raise FileExistsError(f"dataset_id: the Minari dataset {dataset_id!r} exists; pass force=True (--force)")
-        minari.delete_dataset(dataset_id)
+    The dataset is assembled in a hidden staging directory beside its final place (so on the same filesystem),
+    flushed, and renamed into place: a process killed at any moment leaves either no dataset or the complete one,
+    plus at most a staging directory that the next run deletes. A directory at the final place that is not a
+    complete dataset (see :func:`is_dataset`) is replaced without ``force``.
+
+    Raises:
+        FileExistsError: a complete dataset ``dataset_id`` exists and ``force`` is false.
+    """
+    import minari
+    from minari.storage import get_dataset_path
+
+    final = Path(get_dataset_path(dataset_id))
+    final.parent.mkdir(parents=True, exist_ok=True)
+    remove_leftovers(final)
+    if not force and is_dataset(final, dataset_id):
+        raise FileExistsError(f"dataset_id: the Minari dataset {dataset_id!r} exists; pass force=True (--force)")
     K = int(extra_metadata["hrc_max_obstacles"])
     buffers = [episode_buffer(i, record, K) for i, record in enumerate(records)]
-    with warnings.catch_warnings():
-        # Minari nags about author e-mail and the like; the metadata that matters is in ``extra_metadata``.
-        warnings.filterwarnings("ignore", category=UserWarning, module="minari")
-        dataset = minari.create_dataset_from_buffers(
-            dataset_id=dataset_id,
-            buffer=buffers,
-            env=ENV_ID,
-            eval_env=ENV_ID,
-            algorithm_name="GNEExpert: receding-horizon non-normalized GNE (experts.expert)",
-            author="hrc-game developers",
-            code_permalink=extra_metadata["hrc_code_version"],
-            description=description,
-        )
-    dataset.storage.update_metadata(extra_metadata)
-    return dataset
+    staging = Path(tempfile.mkdtemp(prefix=f".{final.name}.{STAGING}-{os.getpid()}-", dir=final.parent))
+    try:
+        with datasets_root(staging), warnings.catch_warnings():
+            # Minari nags about author e-mail and the like; the metadata that matters is in ``extra_metadata``.
+            warnings.filterwarnings("ignore", category=UserWarning, module="minari")
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id=dataset_id,
+                buffer=buffers,
+                env=ENV_ID,
+                eval_env=ENV_ID,
+                algorithm_name="GNEExpert: receding-horizon non-normalized GNE (experts.expert)",
+                author="hrc-game developers",
+                code_permalink=extra_metadata["hrc_code_version"],
+                description=description,
+            )
+            dataset.storage.update_metadata(extra_metadata)
+        _ensure_namespace(dataset_id)
+        _move_into_place(staging / dataset_id, final)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return minari.MinariDataset(str(final / "data"))
 
 
 def generate(

@@ -13,9 +13,18 @@ def minari_root(tmp_path_factory):
     return tmp_path_factory.mktemp("minari")
 
 
+TINY_CONFIG = DatasetConfig(dataset_id="hrc/test/tiny-v0", episodes=6, episodes_per_shard=3, distribution=TINY)
+"""Six short expert episodes (seeds 0..5) in two shards."""
+
+
 @pytest.fixture(scope="session")
-def tiny_dataset(minari_root, tmp_path_factory):
-    """Six short expert episodes (seeds 0..5) as the Minari dataset ``hrc/test/tiny-v0``; returns (id, report)."""
-    config = DatasetConfig(dataset_id="hrc/test/tiny-v0", episodes=6, episodes_per_shard=3, distribution=TINY)
-    report = generate(config, tmp_path_factory.mktemp("work"), backend="serial", progress=False, root=minari_root)
-    return config, report
+def tiny_work_dir(tmp_path_factory):
+    """The shard store of the tiny dataset (copy it before writing to it)."""
+    return tmp_path_factory.mktemp("work")
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(minari_root, tiny_work_dir):
+    """:data:`TINY_CONFIG` as the Minari dataset ``hrc/test/tiny-v0`` in ``minari_root``; returns (config, report)."""
+    report = generate(TINY_CONFIG, tiny_work_dir, backend="serial", progress=False, root=minari_root)
+    return TINY_CONFIG, report

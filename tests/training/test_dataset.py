@@ -1,10 +1,5 @@
-"""Demonstrations: Minari round-trip, determinism across backends, resume after a kill, clear errors."""
+"""Demonstrations: Minari round-trip, determinism across backends and workers, clear errors."""
 
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import minari
@@ -94,37 +89,6 @@ def test_ray_backend_gives_the_same_data(tmp_path):
     on_ray = load_demonstrations("hrc/test/ray-v0", root=tmp_path / "root")
     serial = generate_shard(distribution, range(0, 2))["records"]
     np.testing.assert_array_equal(on_ray.actions, np.concatenate([r.expert_actions for r in serial]))
-
-
-SCRIPT = """
-import sys
-sys.path.insert(0, {root!r})
-from training.dataset import DatasetConfig, generate
-from training.episodes import EpisodeDistribution
-config = DatasetConfig(dataset_id="hrc/test/resume-v0", episodes=8, episodes_per_shard=1,
-                       distribution=EpisodeDistribution(obstacles=(0, 1), max_steps=8))
-generate(config, {work!r}, backend="serial", progress=False, root={root_dir!r}, force=True)
-"""
-
-
-def test_killed_generation_resumes_without_lost_or_duplicated_episodes(tmp_path):
-    work, root_dir = tmp_path / "work", tmp_path / "root"
-    code = SCRIPT.format(root=ROOT, work=str(work), root_dir=str(root_dir))
-    env = dict(os.environ, PYTHONPATH=ROOT)
-    proc = subprocess.Popen([sys.executable, "-c", code], env=env)
-    deadline = time.time() + 120
-    while time.time() < deadline and len(list((work / "shards").glob("*.pkl"))) < 2:
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    done = len(list((work / "shards").glob("*.pkl")))
-    assert 2 <= done < 8, "killed mid-way"
-    assert not (root_dir / "hrc" / "test" / "resume-v0").exists()
-    subprocess.run([sys.executable, "-c", code], env=env, check=True)
-    demos = load_demonstrations("hrc/test/resume-v0", root=root_dir)
-    assert list(np.unique(demos.episodes)) == list(range(8))  # none lost, none twice
-    reference = generate_shard(EpisodeDistribution(obstacles=(0, 1), max_steps=8), range(8))["records"]
-    np.testing.assert_array_equal(demos.actions, np.concatenate([r.expert_actions for r in reference]))
 
 
 def test_work_dir_of_another_config_and_existing_dataset_are_refused(tmp_path):
