@@ -2,16 +2,26 @@
 
 A *job* is a picklable key plus picklable arguments; its result depends only on them (seeds live in the job,
 never in the worker), so results do not depend on the worker count or the backend. Each finished job is
-written at once to its own file in a store directory (atomically: a temporary file, then a rename), so an
-interrupted run resumes by skipping the jobs whose file exists: nothing is lost or computed twice.
+written at once to its own file in a store directory (atomically: a temporary file, then a rename; sealed with
+its SHA-256, see :mod:`experts.experiment.integrity`), so an interrupted run resumes by skipping the jobs whose
+file exists: nothing is lost or computed twice.
 
 Backends: ``"serial"`` (in-process, for debugging and tests), ``"process"`` (a local process pool, the default,
-one worker per core) and ``"ray"`` (``pip install .[ray]``; a local ``ray.init()`` or an existing cluster via
-``address``).
+one worker per core) and ``"ray"``. At most twice as many jobs as workers (or cluster CPUs) are in flight.
+
+Ray (``pip install -c constraints.txt -e ".[ray]"``): without an address, ``backend="ray"`` starts a local Ray
+with ``workers`` CPUs that dies with the driver, also when the driver is killed (:mod:`experts.experiment.cluster`).
+To use an existing cluster, start it (``ray start --head`` on the head node, ``ray start --address=HEAD:6379`` on
+the others, the project installed on every node) and pass its address: ``address="HEAD:6379"`` here, ``--address
+HEAD:6379`` on the command line (``hrc dataset``, ``hrc dagger``, ``hrc evaluate``, ``hrc reproduce``), or
+``address="auto"`` on a node of the cluster. The driver, which writes the store, runs where the command runs; the
+cluster is left running when it ends, and a killed driver resumes like any other run. If the process has already
+called ``ray.init``, that Ray is used.
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import pickle
 import re
@@ -23,6 +33,7 @@ from typing import Any, Literal
 
 from tqdm.auto import tqdm
 
+from experts.experiment.cluster import connect
 from experts.experiment.integrity import (
     CorruptArtefactError,
     atomic_write,
@@ -112,9 +123,11 @@ class RunnerConfig:
     backend: Literal["serial", "process", "ray"] = "process"
     """``serial`` (in-process), ``process`` (a local process pool) or ``ray`` (needs the ``[ray]`` extra)."""
     workers: int | None = None
-    """Worker processes of the ``process`` backend, in [1, inf); ``None`` is one per core."""
+    """Worker processes of the ``process`` backend and CPUs of a local Ray, in [1, inf); ``None`` is one per
+    core."""
     address: str | None = None
-    """Address of an existing Ray cluster (``ray`` backend; ``None`` starts a local Ray)."""
+    """Address of an existing Ray cluster (``ray`` backend, e.g. ``HEAD:6379`` or ``auto``); ``None`` starts a
+    local Ray that stops with the run."""
 
     def __post_init__(self) -> None:
         _check(self.backend, self.workers)
@@ -138,37 +151,46 @@ def _run_serial(task: Callable[..., Any], jobs: list[Job]) -> Iterator[tuple[str
         yield job.key, task(**job.kwargs)
 
 
+def _bounded(
+    jobs: list[Job], capacity: int, submit: Callable[[Job], Any], wait_any: Callable[[list[Any]], list[Any]]
+) -> Iterator[tuple[str, Any]]:
+    """``(key, handle)`` of each job as it finishes, with at most ``capacity`` in flight (memory stays flat).
+
+    ``submit`` starts a job and returns its handle; ``wait_any`` blocks until some of the handles are finished and
+    returns those.
+    """
+    pending: dict[Any, str] = {}
+    queue = iter(jobs)
+    for job in itertools.islice(queue, capacity):
+        pending[submit(job)] = job.key
+    while pending:
+        for handle in wait_any(list(pending)):
+            yield pending.pop(handle), handle
+            following = next(queue, None)
+            if following is not None:
+                pending[submit(following)] = following.key
+
+
 def _run_process(task: Callable[..., Any], jobs: list[Job], workers: int) -> Iterator[tuple[str, Any]]:
-    # Bounded submission keeps memory flat for many jobs; results are yielded as they finish.
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        pending: dict[Any, str] = {}
-        queue = iter(jobs)
-        for job in queue:
-            pending[pool.submit(task, **job.kwargs)] = job.key
-            if len(pending) >= 2 * workers:
-                break
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                yield pending.pop(future), future.result()
-                following = next(queue, None)
-                if following is not None:
-                    pending[pool.submit(task, **following.kwargs)] = following.key
+
+        def finished(futures: list[Any]) -> list[Any]:
+            return list(wait(futures, return_when=FIRST_COMPLETED)[0])
+
+        for key, future in _bounded(jobs, 2 * workers, lambda job: pool.submit(task, **job.kwargs), finished):
+            yield key, future.result()
 
 
-def _run_ray(task: Callable[..., Any], jobs: list[Job], address: str | None) -> Iterator[tuple[str, Any]]:
-    try:
-        import ray
-    except ImportError as error:  # pragma: no cover - depends on the optional extra
-        raise RuntimeError("backend='ray' needs the optional extra: pip install '.[ray]'") from error
-    if not ray.is_initialized():
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+def _run_ray(task: Callable[..., Any], jobs: list[Job], address: str | None, workers: int) -> Iterator[tuple[str, Any]]:
+    ray = connect(address, workers)
     remote = ray.remote(task)
-    refs = {remote.remote(**job.kwargs): job.key for job in jobs}
-    while refs:
-        ready, _ = ray.wait(list(refs), num_returns=1)
-        for ref in ready:
-            yield refs.pop(ref), ray.get(ref)
+    capacity = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+    def finished(refs: list[Any]) -> list[Any]:
+        return list(ray.wait(refs, num_returns=1)[0])
+
+    for key, ref in _bounded(jobs, capacity, lambda job: remote.remote(**job.kwargs), finished):
+        yield key, ray.get(ref)
 
 
 def run_jobs(
@@ -188,8 +210,9 @@ def run_jobs(
         jobs: The jobs; keys must be unique.
         store: Where results go, one file per job, written as soon as the job finishes.
         backend: ``"serial"``, ``"process"`` or ``"ray"``.
-        workers: Process count (default: one per core); ignored by ``"serial"`` and ``"ray"``.
-        address: Ray cluster address (``None``: a local Ray).
+        workers: Process count, or CPUs of a local Ray (default: one per core); ignored by ``"serial"`` and an
+            existing Ray cluster.
+        address: Ray cluster address (``None``: a local Ray, see the module).
         progress: Show a tqdm bar; a string is its description.
 
     Raises:
@@ -208,7 +231,7 @@ def run_jobs(
     elif backend == "process":
         stream = _run_process(task, todo, n)
     else:
-        stream = _run_ray(task, todo, address)
+        stream = _run_ray(task, todo, address, n)
     try:
         for key, result in stream:
             store.save(key, result)

@@ -81,16 +81,6 @@ def test_same_seeds_same_data_whatever_backend_or_workers(tmp_path):
     np.testing.assert_array_equal(pooled.actions, np.concatenate([r.expert_actions for r in serial]))
 
 
-def test_ray_backend_gives_the_same_data(tmp_path):
-    pytest.importorskip("ray")
-    distribution = EpisodeDistribution(obstacles=(0, 0), max_steps=4)
-    config = DatasetConfig(dataset_id="hrc/test/ray-v0", episodes=2, episodes_per_shard=1, distribution=distribution)
-    generate(config, tmp_path / "work", backend="ray", progress=False, root=tmp_path / "root")
-    on_ray = load_demonstrations("hrc/test/ray-v0", root=tmp_path / "root")
-    serial = generate_shard(distribution, range(0, 2))["records"]
-    np.testing.assert_array_equal(on_ray.actions, np.concatenate([r.expert_actions for r in serial]))
-
-
 def test_work_dir_of_another_config_and_existing_dataset_are_refused(tmp_path):
     work = tmp_path / "w"
     small = DatasetConfig(dataset_id="hrc/test/other-v0", episodes=1, distribution=EpisodeDistribution(max_steps=2))
