@@ -16,7 +16,7 @@ processes still running (SIGTERM, then SIGKILL after :data:`GRACE` s), and it ex
 gone (after ``ray.shutdown()``). It reads ``/proc``, so it runs on Linux only; elsewhere Ray's own cleanup
 applies. An existing cluster (``address``) is never touched.
 
-The module runs as the reaper's script (``python cluster.py PID...``) and so imports only the standard library
+The module runs as the reaper's script (``python cluster.py PID:START ...``) and so imports only the standard library
 at module level.
 """
 

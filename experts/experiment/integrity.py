@@ -107,9 +107,9 @@ class Digest:
 
     def array(self, name: str, array: np.ndarray) -> Digest:
         """Add an array: its dtype, shape and bytes (C order)."""
-        array = np.ascontiguousarray(array)
+        array = np.asarray(array)
         self.json(f"{name}:layout", [array.dtype.str, list(array.shape)])
-        return self.blob(name, array.tobytes())
+        return self.blob(name, array.tobytes(order="C"))
 
     def hexdigest(self) -> str:
         """The hash as 64 hex digits."""
