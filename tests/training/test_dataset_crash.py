@@ -165,3 +165,23 @@ def test_force_replaces_a_complete_dataset_and_a_live_staging_directory_is_left_
     assert (final_dir(root) / "data" / "main_data.hdf5").stat().st_ino != before  # written anew
     assert directories(final_dir(root).parent) == [live.name, "tiny-v0"]
     assert_same_episodes(read(root), tiny_dataset_episodes(tiny_dataset), timing=True)
+
+
+def test_a_corrupted_shard_is_one_line_of_hrc_dataset_naming_it(tiny_dataset, tiny_work_dir, tmp_path, capsys):
+    from tests.experts.experiment.test_integrity import flip_middle_byte
+    from training.cli import main
+
+    work = tmp_path / "work"
+    shutil.copytree(tiny_work_dir, work)
+    shard = work / "shards" / "shard000001.pkl"
+    flip_middle_byte(shard)
+    argv = ["dataset", "--dataset-id", TINY_CONFIG.dataset_id, "--episodes", "6", "--episodes-per-shard", "3",
+            "--obstacles", "0", "1", "--max-steps", "12", "--work-dir", str(work), "--root", str(tmp_path / "root"),
+            "--backend", "serial"]  # fmt: skip
+    assert main(argv) == 2
+    message = f"{shard}: content hash mismatch (the file is corrupted or was modified); delete it to recompute the job"
+    assert capsys.readouterr().err.splitlines()[-1] == f"hrc dataset: error: {message}"  # after the progress bar
+    assert not final_dir(tmp_path / "root").exists()
+    shard.unlink()  # as the message says: the rerun recomputes that shard and gives the clean data
+    assert main(argv) == 0
+    assert_same_episodes(read(tmp_path / "root"), tiny_dataset_episodes(tiny_dataset), timing=False)
