@@ -97,7 +97,7 @@ def test_the_reproduction_on_ray_gives_the_process_pool_rows(cluster, tmp_path):
 def test_a_killed_ray_driver_leaves_no_ray_process_and_resumes(cluster, tmp_path):
     store = tmp_path / "store"
     env = dict(os.environ, PYTHONPATH=ROOT)
-    code = SCRIPT.format(root=ROOT, store=str(store), backend="ray", address=None)
+    code = SCRIPT.format(root=ROOT, store=str(store), backend="ray", address=None, count=40)
     driver = subprocess.Popen([sys.executable, "-c", code], env=env)
     deadline = time.monotonic() + 120  # a guard against a hang
     while len(list(store.glob("*.pkl"))) < 4:
@@ -111,10 +111,10 @@ def test_a_killed_ray_driver_leaves_no_ray_process_and_resumes(cluster, tmp_path
     driver.wait()
     assert wait_until_gone(run) == {}
     done = len(list(store.glob("*.pkl")))
-    assert 4 <= done < 20, "killed mid-run"
+    assert 4 <= done < 40, "killed mid-run"
     # resume on the module's cluster, through its address (as --address does)
-    code = SCRIPT.format(root=ROOT, store=str(store), backend="ray", address=cluster)
+    code = SCRIPT.format(root=ROOT, store=str(store), backend="ray", address=cluster, count=40)
     subprocess.run([sys.executable, "-c", code], env=env, check=True)
     results = ResultStore(store)
-    assert results.finished() == [f"j{i:02d}" for i in range(20)]
-    assert [results.load(key) for key in results.finished()] == [2 * i for i in range(20)]
+    assert results.finished() == [f"j{i:02d}" for i in range(40)]
+    assert [results.load(key) for key in results.finished()] == [2 * i for i in range(40)]

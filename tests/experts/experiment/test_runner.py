@@ -51,16 +51,16 @@ from experts.experiment.runner import Job, ResultStore, run_jobs
 def slow(seed):
     time.sleep(0.15)
     return seed * 2
-jobs = [Job(f"j{{i:02d}}", {{"seed": i}}) for i in range(20)]
+jobs = [Job(f"j{{i:02d}}", {{"seed": i}}) for i in range({count})]
 run_jobs(slow, jobs, ResultStore({store!r}), backend={backend!r}, workers=2, address={address!r}, progress=False)
 """
-"""A driver of 20 slow jobs (``j00`` … ``j19``, results ``2 i``), to be killed mid-run."""
+"""A driver of ``count`` slow jobs (``j00``, ``j01`` …, results ``2 i``), to be killed mid-run."""
 
 
 def test_killed_run_resumes_with_no_lost_or_duplicated_jobs(tmp_path):
     root = str(Path(__file__).resolve().parents[3])
     store_dir = tmp_path / "store"
-    code = SCRIPT.format(root=root, store=str(store_dir), backend="serial", address=None)
+    code = SCRIPT.format(root=root, store=str(store_dir), backend="serial", address=None, count=20)
     proc = subprocess.Popen([sys.executable, "-c", code])
     deadline = time.time() + 30
     while time.time() < deadline and len(list(store_dir.glob("*.pkl"))) < 5:
