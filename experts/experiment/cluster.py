@@ -8,7 +8,7 @@ A local Ray started by ``ray.init()`` ties its head processes (GCS server, rayle
 kernel's parent-death signal, so they die with a killed driver, and its workers exit when their raylet is gone.
 The raylet's agents (``ray::DashboardAgent``, ``ray::RuntimeEnvAgent``) do not: on a SIGKILLed driver they
 notice their raylet is gone, then wait about two minutes trying to report it to the dead GCS. So a local
-cluster started here comes with a *reaper*: a small process in its own session (untouched by the terminal's
+cluster started here comes with a *reaper*: a small process detached from the driver's terminal (untouched by
 Ctrl-C or a signal to the driver's process group) that reads a pipe from the driver and keeps a record of the
 cluster's processes (what ``ray.init`` started, and their descendants, with their start times, so a reused pid
 is never mistaken for one). When the pipe closes (the driver exited or was killed) it terminates the recorded

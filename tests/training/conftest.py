@@ -1,4 +1,4 @@
-"""Shared fixtures: a tiny expert dataset in a temporary Minari root (generated once per session)."""
+"""Shared fixtures: a tiny expert dataset in a temporary Minari root (generated once per test run)."""
 
 import pytest
 
