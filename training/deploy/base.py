@@ -8,12 +8,16 @@ env version or observation layout fails loudly instead of acting on a misread ob
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
 import numpy as np
 
 from hrc_env.registration import OBSERVATION_LAYOUTS
+
+REWRITE = "export it again from its checkpoint (hrc export POLICY.pt OUT)"
+"""How to renew an export written before exports carried content hashes."""
 
 
 def check_meta(meta: dict[str, Any], where: str, env_id: str, obs_dim: int | None) -> None:
@@ -22,7 +26,7 @@ def check_meta(meta: dict[str, Any], where: str, env_id: str, obs_dim: int | Non
     A policy fits an env id whose observation layout is its own (:data:`hrc_env.registration.OBSERVATION_LAYOUTS`:
     a policy of ``PayloadCarry-v0`` acts in ``-v1``, which observes alike).
     """
-    found = meta.get("env_id")
+    found = str(meta.get("env_id"))
     layout = OBSERVATION_LAYOUTS.get(env_id)
     if found != env_id and (layout is None or OBSERVATION_LAYOUTS.get(found) != layout):
         raise ValueError(
@@ -33,13 +37,15 @@ def check_meta(meta: dict[str, Any], where: str, env_id: str, obs_dim: int | Non
 
 
 def export_meta(policy: Any) -> dict[str, Any]:
-    """The metadata every export of ``policy`` carries.
+    """The metadata every export of ``policy`` carries, as plain JSON.
 
     Its own metadata, plus the observation size, the obstacle margin, and whether it takes any number of
     obstacle slots (a set policy).
     """
-    return dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin,
+    meta = dict(policy.meta, obs_dim=policy.obs_dim, obstacle_margin=policy.obstacle_margin,
                 any_slots=bool(policy.config.is_set))  # fmt: skip
+    normalized: dict[str, Any] = json.loads(json.dumps(meta, default=str))
+    return normalized
 
 
 def squash(zx: float, zy: float) -> np.ndarray:

@@ -7,15 +7,13 @@ squash. The encoder's first layer is split into its slot and context columns, so
 once per observation instead of once per slot. Like the torch module it takes an observation with any number
 of obstacle slots K.
 
-The export is a pickle-free ``.npz``: the encoder and head layers, the normalisation statistics, the context
-indices, and a JSON header (format, activation, the training observation size, the obstacle margin, the
-policy's metadata).
+The export (written by :func:`training.deploy.numpy.export_numpy`, with its content hash) is a pickle-free
+``.npz``: the encoder and head layers, the normalisation statistics, the context indices, and a JSON header
+(format, activation, the training observation size, the obstacle margin, the policy's metadata).
 """
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -154,24 +152,15 @@ def set_arrays(deployed: NumpySetPolicy) -> tuple[dict[str, np.ndarray], dict[st
     return arrays, header
 
 
-def from_arrays(data: Any, header: dict[str, Any]) -> NumpySetPolicy:
-    """A :class:`NumpySetPolicy` from the arrays and header of an export."""
+def from_arrays(arrays: dict[str, np.ndarray], header: dict[str, Any]) -> NumpySetPolicy:
+    """A :class:`NumpySetPolicy` from the arrays and header of an export (:func:`set_arrays`)."""
 
     def layers(part: str) -> Layers:
-        count = sum(1 for key in data.files if key.startswith(f"{part}_W"))
-        return [(data[f"{part}_W{i}"], data[f"{part}_b{i}"]) for i in range(count)]
+        count = sum(1 for key in arrays if key.startswith(f"{part}_W"))
+        return [(arrays[f"{part}_W{i}"], arrays[f"{part}_b{i}"]) for i in range(count)]
 
-    stats = {name: data[name] for name in ("index", "ctx_mean", "ctx_std", "slot_mean", "slot_std")}
+    stats = {name: arrays[name] for name in ("index", "ctx_mean", "ctx_std", "slot_mean", "slot_std")}
     return NumpySetPolicy(
         layers("enc"), layers("head"), header["activation"], stats, int(header["obs_dim"]), float(header["margin"]),
         header["meta"],
     )  # fmt: skip
-
-
-def write(path: Path, deployed: NumpySetPolicy) -> Path:
-    """Write ``deployed`` as a ``.npz`` export."""
-    arrays, header = set_arrays(deployed)
-    arrays["header"] = np.array(json.dumps(header, default=str))
-    with path.open("wb") as handle:
-        np.savez(handle, **arrays)  # type: ignore[arg-type]
-    return path
