@@ -29,6 +29,7 @@ COMMANDS = {
     "evaluate": "closed-loop evaluation of controllers against the expert on held-out seeds",
     "export": "write a policy checkpoint as ONNX, TorchScript or numpy",
     "ppo": "PPO on the native vector env, from scratch or fine-tuning a cloned network",
+    "sb3": "Stable-Baselines3 PPO or SAC for the robot, or parameter-sharing PPO for both agents",
     "distill-human": "distil the game expert's human side into the learned human model of the environments",
 }
 """Command name → one-line help; each command is the module ``training.cli.<name>`` (``-`` read as ``_``)."""

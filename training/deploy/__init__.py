@@ -46,7 +46,10 @@ class ExportConfig:
 def load_controller(
     path: str | Path, *, env_id: str = ENV_ID, obs_dim: int | None = None, obstacle_margin: float | None = None
 ) -> Any:
-    """The ``act(obs)`` of a checkpoint (``.pt``) or an export (TorchScript ``.ts``, numpy ``.npz``, ONNX ``.onnx``).
+    """The ``act(obs)`` of a policy file.
+
+    A checkpoint (``.pt``), an export (TorchScript ``.ts``, numpy ``.npz``, ONNX ``.onnx``), or a
+    Stable-Baselines3 model (``.zip``).
 
     ``obstacle_margin`` overrides a checkpoint's margin; an export has its margin folded in, so asking for
     another one is an error.
@@ -56,6 +59,10 @@ def load_controller(
         ValueError: not a policy of this project, or one for another env id/version or observation size.
     """
     suffix = Path(path).suffix
+    if suffix == ".zip":
+        from training.deploy.sb3 import SB3Controller
+
+        return SB3Controller(path)
     if suffix == ".npz":
         from training.deploy.numpy import load_numpy
 
