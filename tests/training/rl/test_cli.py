@@ -35,7 +35,8 @@ def test_sb3_runs_log_a_curve_and_resume(tmp_path, algo, steps):
 def test_ppo_command_trains_resumes_and_exports(tmp_path):
     out = tmp_path / "ppo"
     args = ["ppo", "--total-steps", "1024", "--num-envs", "16", "--rollout-steps", "16", "--minibatches", "4",
-            "--hidden", "16", "16", "--critic-hidden", "16", "--checkpoint-every", "1", "--out", str(out), *ENV]  # fmt: skip
+            "--hidden", "16", "16", "--critic-hidden", "16", "--checkpoint-every", "1",
+            "--out", str(out), *ENV]  # fmt: skip
     assert main(args) == 0
     assert [int(r["update"]) for r in rows(out / "log.csv")] == [1, 2, 3, 4]
     assert main([*args[:2], "2048", *args[3:]]) == 2  # another budget is another config: refused, not mixed
