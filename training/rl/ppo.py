@@ -88,11 +88,17 @@ class PPOConfig:
     """Seed of the env, the networks and the minibatch order, in [0, inf)."""
     checkpoint_every: int = 10
     """Updates between checkpoints (``last.pt`` and the policy), in [1, 10⁶]."""
+    eval_every: int = 10
+    """Updates between evaluations of the deterministic actor, in [0, 10⁶] (0: none)."""
+    eval_envs: int = 256
+    """Episodes of an evaluation (one per sub-environment of the evaluation env, always the same seeds), in
+    [1, 10⁶]."""
 
     def __post_init__(self) -> None:
         for name, low, high in (("total_steps", 1, 10**11), ("num_envs", 1, 10**6), ("rollout_steps", 1, 10**4),
                                 ("epochs", 1, 100), ("minibatches", 1, 10**4), ("bc_batch", 1, 10**6),
-                                ("seed", 0, 2**62), ("checkpoint_every", 1, 10**6)):  # fmt: skip
+                                ("seed", 0, 2**62), ("checkpoint_every", 1, 10**6),
+                                ("eval_every", 0, 10**6), ("eval_envs", 1, 10**6)):  # fmt: skip
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
                 raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
@@ -126,6 +132,10 @@ class PPOConfig:
     def updates(self) -> int:
         """Updates of the run."""
         return max(1, self.total_steps // self.batch)
+
+
+EVAL_KEYS = ("eval_goal_reached", "eval_safe", "eval_collision", "eval_dropped", "eval_return")
+"""The columns of an evaluation in ``log.csv`` (NaN on the updates without one)."""
 
 
 class RunningStd:
@@ -229,6 +239,8 @@ class PPO:
         out_dir: Where ``log.csv``, ``last.pt`` and the policy (``policy.pt``/``.ts``/``.npz``) go.
         demonstrations: Expert-labelled states for the demonstration loss (needed when ``bc_coef > 0``).
         on_update: Called after every update with the log row and the run (e.g. a curriculum).
+        make_eval_env: Builds the evaluation env from a number of sub-environments (the full distribution, not
+            the curriculum's stage); ``None`` evaluates on ``make_env``'s kind of env.
     """
 
     def __init__(
@@ -239,11 +251,13 @@ class PPO:
         out_dir: str | Path,
         demonstrations: Demonstrations | None = None,
         on_update: Callable[[dict[str, float], PPO], None] | None = None,
+        make_eval_env: Callable[[int], Any] | None = None,
     ) -> None:
         if config.bc_coef > 0 and demonstrations is None:
             raise ValueError("bc_coef > 0 needs demonstrations (expert-labelled states)")
         self.config, self.actor, self.out = config, actor, Path(out_dir)
         self.demos, self.on_update = demonstrations, on_update
+        self.make_eval_env = make_eval_env
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.env = make_env()
@@ -390,6 +404,35 @@ class PPO:
                 break
         return {k: v / max(count, 1) for k, v in stats.items()}
 
+    def evaluate(self) -> dict[str, float]:
+        """The deterministic actor (the mean action) on ``eval_envs`` episodes with fixed seeds.
+
+        Returns:
+            ``eval_goal_reached``, ``eval_safe``, ``eval_collision``, ``eval_dropped`` (rates) and ``eval_return``.
+        """
+        cfg = self.config
+        env = self.make_eval_env(cfg.eval_envs) if self.make_eval_env is not None else None
+        if env is None:
+            return {}
+        obs, _ = env.reset(seed=10**9 + cfg.seed)
+        returns, open_ = np.zeros(cfg.eval_envs), np.ones(cfg.eval_envs, dtype=bool)
+        outcomes: dict[str, np.ndarray] = {k: np.zeros(cfg.eval_envs) for k in ("goal_reached", "safe", "collision",
+                                                                              "dropped")}  # fmt: skip
+        while open_.any():
+            with torch.no_grad():
+                action = self.actor(torch.as_tensor(obs)).numpy()
+            obs, reward, terminated, truncated, infos = env.step(action)
+            returns += np.asarray(reward) * open_
+            done = (terminated | truncated) & open_
+            if done.any():
+                metrics = infos["final_info"]["metrics"]
+                for key, values in outcomes.items():
+                    values[done] = np.asarray(metrics[key])[done]
+                open_ &= ~done
+        out = {f"eval_{key}": float(values.mean()) for key, values in outcomes.items()}
+        out["eval_return"] = float(returns.mean())
+        return out
+
     def train(self, max_updates: int | None = None) -> list[dict[str, float]]:
         """Run the remaining updates (at most ``max_updates`` in this call); returns the log rows (``log.csv``)."""
         cfg = self.config
@@ -416,6 +459,9 @@ class PPO:
             for key in ("return", "steps", "goal_reached", "safe", "collision", "dropped"):
                 values = [e[key] for e in episodes if key in e]
                 row[f"episode_{key}"] = float(np.mean(values)) if values else math.nan
+            row.update(dict.fromkeys(EVAL_KEYS, math.nan))
+            if cfg.eval_every and (self.update % cfg.eval_every == 0 or self.update == cfg.updates):
+                row.update(self.evaluate())
             rows.append(row)
             write_header = not log.exists()
             with log.open("a", newline="") as handle:

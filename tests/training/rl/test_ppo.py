@@ -89,3 +89,13 @@ def test_bad_configs_name_their_field():
         PPOConfig(gamma=0.0)
     with pytest.raises(ValueError, match="needs demonstrations"):
         PPO(lambda: make_vector_env(ENV, 8), PPOConfig(**{**TINY.__dict__, "bc_coef": 1.0}), actor(), "/nonexistent")
+
+
+def test_the_deterministic_evaluation_is_logged_every_eval_every_updates(tmp_path):
+    config = PPOConfig(**{**TINY.__dict__, "eval_every": 2, "eval_envs": 6})
+    ppo = PPO(lambda: make_vector_env(ENV, 8), config, actor(), tmp_path, None, Curriculum(ENV),
+              lambda n: make_vector_env(ENV, n))  # fmt: skip
+    rows = ppo.train()
+    assert np.isnan(rows[0]["eval_safe"]) and np.isfinite(rows[1]["eval_safe"]) and np.isfinite(rows[2]["eval_safe"])
+    assert 0.0 <= rows[1]["eval_goal_reached"] <= 1.0 and rows[1]["eval_return"] < 0
+    assert ppo.evaluate() == ppo.evaluate()  # the same seeds every time
