@@ -36,6 +36,8 @@ def curve(logs: Sequence[Mapping[str, np.ndarray]], key: str, points: int = 100)
     """
     series = []
     for log in logs:
+        if key not in log:
+            continue
         ok = np.isfinite(log[key])
         if ok.sum() >= 2:
             series.append((log["steps"][ok], log[key][ok]))
