@@ -14,7 +14,7 @@ from training.rl.run import PPORunConfig
 PRESETS: dict[str, dict[str, Any]] = {
     "scratch": {"total_steps": 20_000_000, "num_envs": 512, "curriculum_steps": 8_000_000},
     "finetune": {"total_steps": 10_000_000, "num_envs": 512, "init_log_std": -2.0, "lr": 1e-4, "bc_coef": 1.0,
-                 "bc_decay": 0.999},
+                 "bc_decay": 0.999, "critic_warmup": 5},
 }  # fmt: skip
 """``scratch``: a new network with the curriculum; ``finetune``: from a cloned network (``--init``) with the
 demonstration loss (``--dataset``), small exploration noise and a small learning rate."""

@@ -78,6 +78,9 @@ class PPOConfig:
     """Initial log standard deviation of the exploration noise, in [-10, 2]."""
     critic_hidden: tuple[int, ...] = (256, 256)
     """Hidden widths of the critic MLP."""
+    critic_warmup: int = 0
+    """First updates that train the critic only, in [0, 10⁶]: a fine-tuned actor is not moved by the
+    advantages of a critic that has not learnt its values yet."""
     bc_coef: float = 0.0
     """Weight of the demonstration loss, in [0, 10⁴]; 0 is plain PPO."""
     bc_decay: float = 1.0
@@ -98,7 +101,8 @@ class PPOConfig:
         for name, low, high in (("total_steps", 1, 10**11), ("num_envs", 1, 10**6), ("rollout_steps", 1, 10**4),
                                 ("epochs", 1, 100), ("minibatches", 1, 10**4), ("bc_batch", 1, 10**6),
                                 ("seed", 0, 2**62), ("checkpoint_every", 1, 10**6),
-                                ("eval_every", 0, 10**6), ("eval_envs", 1, 10**6)):  # fmt: skip
+                                ("eval_every", 0, 10**6), ("eval_envs", 1, 10**6),
+                                ("critic_warmup", 0, 10**6)):  # fmt: skip
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
                 raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
@@ -365,6 +369,7 @@ class PPO:
 
     def _learn(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         cfg = self.config
+        warming = self.update < cfg.critic_warmup  # the critic alone: the actor keeps its behaviour
         size = cfg.batch // cfg.minibatches
         stats = {"policy_loss": 0.0, "value_loss": 0.0, "bc_loss": 0.0, "kl": 0.0, "clip_fraction": 0.0}
         count = 0
@@ -381,7 +386,9 @@ class PPO:
                 value_loss = 0.5 * ((self.critic(batch["obs"][idx]) - batch["returns"][idx]) ** 2).mean()
                 entropy = (self.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
                 loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy * entropy
-                if self.bc_coef > 0 and self.demos is not None:
+                if warming:
+                    loss = cfg.value_coef * value_loss
+                elif self.bc_coef > 0 and self.demos is not None:
                     rows = self.rng.integers(0, len(self.demos.actions), cfg.bc_batch)
                     predicted = self.actor(torch.as_tensor(self.demos.observations[rows]))
                     bc_loss = ((predicted - torch.as_tensor(self.demos.actions[rows])) ** 2).sum(-1).mean()

@@ -99,3 +99,12 @@ def test_the_deterministic_evaluation_is_logged_every_eval_every_updates(tmp_pat
     assert np.isnan(rows[0]["eval_safe"]) and np.isfinite(rows[1]["eval_safe"]) and np.isfinite(rows[2]["eval_safe"])
     assert 0.0 <= rows[1]["eval_goal_reached"] <= 1.0 and rows[1]["eval_return"] < 0
     assert ppo.evaluate() == ppo.evaluate()  # the same seeds every time
+
+
+def test_critic_warmup_leaves_the_actor_alone(tmp_path):
+    config = PPOConfig(**{**TINY.__dict__, "critic_warmup": 2, "total_steps": 8 * 16 * 2})
+    start = actor()
+    ppo, rows = run(tmp_path, config)
+    for p, q in zip(params(start), params(ppo.actor), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+    assert rows[-1]["value_loss"] > 0
