@@ -19,7 +19,7 @@ from typing import Any
 
 from gymnasium.vector import AutoresetMode
 
-from hrc_env.config import TaskConfig, check_range
+from hrc_env.config import RewardV1Config, TaskConfig, check_range
 from hrc_env.envs.vector import PayloadCarryVectorEnv
 from hrc_env.humans import HUMAN_MODELS, MixedHuman
 from hrc_env.scenarios import ScenarioSampler
@@ -41,6 +41,9 @@ class RLEnvConfig:
     curriculum_steps: int = 0
     """Environment steps over which the scenarios widen from obstacle-free near goals to the full
     distribution, in [0, 10¹¹]; 0 is no curriculum."""
+    success_bonus: float | None = None
+    """The reward's bonus for reaching the goal (:class:`~hrc_env.config.RewardV1Config`), in [0, 10⁴];
+    ``None`` is v1's default. A larger one weighs reaching the goal against the failure penalty's caution."""
 
     def __post_init__(self) -> None:
         if not self.humans:
@@ -58,6 +61,15 @@ class RLEnvConfig:
             raise ValueError(f"alpha must satisfy low <= high, got {self.alpha!r}")
         if not isinstance(self.curriculum_steps, int) or not 0 <= self.curriculum_steps <= 10**11:
             raise ValueError(f"curriculum_steps must be an integer in [0, 1e11], got {self.curriculum_steps!r}")
+        if self.success_bonus is not None:
+            check_range("success_bonus", self.success_bonus, 0.0, 1e4, closed=True)
+
+    @property
+    def reward(self) -> RewardV1Config:
+        """The reward weights of the runs."""
+        if self.success_bonus is None:
+            return RewardV1Config()
+        return RewardV1Config(success_bonus=self.success_bonus)
 
     def sampler(self, steps: int, config: TaskConfig | None = None) -> ScenarioSampler:
         """The scenario distribution after ``steps`` environment steps of training."""
@@ -78,6 +90,7 @@ def make_vector_env(config: RLEnvConfig, num_envs: int, steps: int = 0) -> Paylo
         scenario=config.sampler(steps),
         human=MixedHuman([(name, weight) for name, weight in config.humans]),
         alpha=config.alpha,
+        reward=config.reward,
         autoreset_mode=AutoresetMode.SAME_STEP,
     )
 

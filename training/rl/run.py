@@ -76,8 +76,9 @@ def ppo(run: PPORunConfig, config: PPOConfig, env: RLEnvConfig, network: PolicyC
     torch.set_num_threads(run.threads)
     actor = initial_actor(run, network, env, config.seed)
     actor.meta["rl_env"] = {"humans": [list(h) for h in env.humans], "obstacles": env.obstacles,
-                            "alpha": list(env.alpha), "curriculum_steps": env.curriculum_steps}  # fmt: skip
-    full = RLEnvConfig(humans=env.humans, obstacles=env.obstacles, alpha=env.alpha)  # no curriculum
+                            "alpha": list(env.alpha), "curriculum_steps": env.curriculum_steps,
+                            "success_bonus": env.reward.success_bonus}  # fmt: skip
+    full = RLEnvConfig(humans=env.humans, obstacles=env.obstacles, alpha=env.alpha, success_bonus=env.success_bonus)
     trainer = PPO(lambda: make_vector_env(env, config.num_envs), config, actor, run.out, demonstrations(run),
                   Curriculum(env), lambda n: make_vector_env(full, n))  # fmt: skip
     if run.resume:
