@@ -120,3 +120,79 @@ def test_the_onnx_export_agrees(tmp_path):
     onnx = load_onnx(export_onnx(policy, tmp_path / "policy.onnx"))
     obs = observations(3)
     np.testing.assert_allclose(onnx.act_batch(obs), policy(torch.as_tensor(obs)).detach().numpy(), atol=1e-5)
+
+
+def with_absent_and_shuffled_slots(obs: np.ndarray, seed: int = 0) -> np.ndarray:
+    """``obs``, the same with the slots of each observation shuffled, and with random slots marked absent.
+
+    The env lists present slots first; the shuffled and thinned copies are not in that order, and their absent
+    slots keep their numbers (the presence flag alone must switch a slot off).
+    """
+    K = (obs.shape[1] - N_FIXED - 3) // 4
+    if K == 0:
+        return obs
+    rng = np.random.default_rng(seed)
+    shuffled = np.stack([permute_slots(o, list(rng.permutation(K))) for o in obs])
+    thinned = np.concatenate([obs, shuffled])
+    flags = thinned[:, N_FIXED + 3 : N_FIXED + 4 * K : 4]
+    flags[rng.random(flags.shape) < 0.4] = 0.0
+    out = np.concatenate([obs, shuffled, thinned])
+    return out[rng.permutation(len(out))]  # mixed slot counts: the batch path sorts them
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        CONFIG,
+        PolicyConfig(hidden=(24,), encoder=(16, 8), activation="elu"),
+        PolicyConfig(hidden=(16, 16), encoder=(8,), activation="silu"),
+        PolicyConfig(hidden=(16, 16, 16), encoder=(12,), activation="relu", exclude=("time_left",)),
+    ],
+)
+@pytest.mark.parametrize("margin", [0.0, 0.1])
+def test_the_numpy_single_and_batch_paths_agree_with_torch(config, margin):
+    """``act`` (Python-float geometry) and ``act_batch`` (sorted by slot count, feature-major), K = 0, 3, 5."""
+    from training.deploy.numpy import numpy_policy
+
+    torch.manual_seed(4)
+    policy = make_policy(observation_size(3), config, META, obstacle_margin=margin)
+    policy.set_normalization(observations())
+    runtime = numpy_policy(policy.eval())
+    for K in (0, 3, 5):
+        obs = with_absent_and_shuffled_slots(observations(K, episodes=4), seed=K)
+        expected = policy(torch.as_tensor(obs)).detach().numpy()
+        np.testing.assert_allclose(runtime.act_batch(obs), expected, atol=1e-5)
+        np.testing.assert_allclose(np.array([runtime.act(o) for o in obs]), expected, atol=1e-5)
+        np.testing.assert_allclose(np.concatenate([runtime.act_batch(o[None]) for o in obs]), expected, atol=1e-5)
+        present_first = observations(K, episodes=4)  # the env's slot order: the batch path's gather-free case
+        expected = policy(torch.as_tensor(present_first)).detach().numpy()
+        np.testing.assert_allclose(runtime.act_batch(present_first), expected, atol=1e-5)
+
+
+def test_the_numpy_batch_path_agrees_across_chunks(monkeypatch):
+    """A batch longer than a chunk (buffers reused, each chunk sorted on its own) gives the same actions."""
+    from training.deploy import numpy_set
+    from training.deploy.numpy import numpy_policy
+
+    policy = trained_like(3)
+    runtime = numpy_policy(policy)
+    obs = with_absent_and_shuffled_slots(observations(3, episodes=6))
+    expected = policy(torch.as_tensor(obs)).detach().numpy()
+    monkeypatch.setattr(numpy_set, "CHUNK", 7)
+    np.testing.assert_allclose(runtime.act_batch(obs), expected, atol=1e-5)
+    np.testing.assert_allclose(runtime.act_batch(obs[:5]), expected[:5], atol=1e-5)  # smaller after larger
+    assert runtime.act_batch(obs[:0]).shape == (0, 2)
+
+
+def test_the_numpy_runtime_matches_torch_for_presence_flags_other_than_0_and_1():
+    """Fractional flags (never produced by the env) take the literal masked computation, in both entry points."""
+    from training.deploy.numpy import numpy_policy
+
+    policy = trained_like(5)
+    runtime = numpy_policy(policy)
+    obs = observations(3)
+    obs[::2, N_FIXED + 3] = 0.5
+    obs[1::4, N_FIXED + 7] = 0.25
+    expected = policy(torch.as_tensor(obs)).detach().numpy()
+    np.testing.assert_allclose(runtime.act_batch(obs), expected, atol=1e-5)
+    np.testing.assert_allclose(np.array([runtime.act(o) for o in obs]), expected, atol=1e-5)

@@ -81,14 +81,15 @@ def load_controller(
 
         policy = load_policy(path, env_id=env_id, obs_dim=obs_dim, obstacle_margin=obstacle_margin)
         return TorchPolicy(script(policy), policy.obs_dim, export_meta(policy))
-    from training.policy import check_margin
-
     stored = float(controller.meta.get("obstacle_margin", 0.0))
-    if obstacle_margin is not None and check_margin(obstacle_margin) != stored:
-        raise ValueError(
-            f"policy {path}: an export has its obstacle margin ({stored}) built in; "
-            "pass the .pt checkpoint to use another one"
-        )
+    if obstacle_margin is not None:
+        from training.policy import check_margin  # torch: only when a margin is asked for
+
+        if check_margin(obstacle_margin) != stored:
+            raise ValueError(
+                f"policy {path}: an export has its obstacle margin ({stored}) built in; "
+                "pass the .pt checkpoint to use another one"
+            )
     return controller
 
 
