@@ -44,6 +44,11 @@ class RLEnvConfig:
     success_bonus: float | None = None
     """The reward's bonus for reaching the goal (:class:`~hrc_env.config.RewardV1Config`), in [0, 10⁴];
     ``None`` is v1's default. A larger one weighs reaching the goal against the failure penalty's caution."""
+    shaping_gamma: float | None = None
+    """The discount of the reward's progress shaping, in (0, 1]; ``None`` is v1's default (0.99). With the
+    learner's own discount the shaping telescopes exactly, and so pays a robot that stalls ``(1 − γ)·D`` per
+    step as much as one that carries the payload to the goal (its value is ``D`` either way); 1.0 pays
+    progress only, at the price of a small bias of the discounted objective."""
 
     def __post_init__(self) -> None:
         if not self.humans:
@@ -63,13 +68,18 @@ class RLEnvConfig:
             raise ValueError(f"curriculum_steps must be an integer in [0, 1e11], got {self.curriculum_steps!r}")
         if self.success_bonus is not None:
             check_range("success_bonus", self.success_bonus, 0.0, 1e4, closed=True)
+        if self.shaping_gamma is not None and not 0.0 < self.shaping_gamma <= 1.0:
+            raise ValueError(f"shaping_gamma must be in (0, 1] or None, got {self.shaping_gamma!r}")
 
     @property
     def reward(self) -> RewardV1Config:
-        """The reward weights of the runs."""
-        if self.success_bonus is None:
-            return RewardV1Config()
-        return RewardV1Config(success_bonus=self.success_bonus)
+        """The reward weights of the runs (v1's defaults where a field is ``None``)."""
+        overrides: dict[str, float] = {}
+        if self.success_bonus is not None:
+            overrides["success_bonus"] = self.success_bonus
+        if self.shaping_gamma is not None:
+            overrides["gamma"] = self.shaping_gamma
+        return RewardV1Config(**overrides)
 
     def sampler(self, steps: int, config: TaskConfig | None = None) -> ScenarioSampler:
         """The scenario distribution after ``steps`` environment steps of training."""

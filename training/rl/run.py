@@ -6,7 +6,7 @@ curriculum, then trains or resumes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -77,8 +77,8 @@ def ppo(run: PPORunConfig, config: PPOConfig, env: RLEnvConfig, network: PolicyC
     actor = initial_actor(run, network, env, config.seed)
     actor.meta["rl_env"] = {"humans": [list(h) for h in env.humans], "obstacles": env.obstacles,
                             "alpha": list(env.alpha), "curriculum_steps": env.curriculum_steps,
-                            "success_bonus": env.reward.success_bonus}  # fmt: skip
-    full = RLEnvConfig(humans=env.humans, obstacles=env.obstacles, alpha=env.alpha, success_bonus=env.success_bonus)
+                            "success_bonus": env.reward.success_bonus, "shaping_gamma": env.reward.gamma}  # fmt: skip
+    full = replace(env, curriculum_steps=0)  # the evaluation's episodes: the full distribution
     trainer = PPO(lambda: make_vector_env(env, config.num_envs), config, actor, run.out, demonstrations(run),
                   Curriculum(env), lambda n: make_vector_env(full, n))  # fmt: skip
     if run.resume:
