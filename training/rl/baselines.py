@@ -1,0 +1,82 @@
+"""The RL baselines of the results page: which runs, with which settings, and their learning curves.
+
+:data:`BASELINES` names each method by the ``hrc`` command line of one seed; :func:`run_baselines` runs every
+method for every seed (each run resumes where it stopped, so an interrupted sweep continues), and
+:func:`collect` copies the runs' logs into ``results/rl/<method>/seed<k>.csv`` and draws the curves
+(``results/rl/curves.png``). ``scripts/rl_baselines.py`` is the command-line wrapper.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from training.rl.curves import plot_curves, read_log
+
+FINETUNE = ["--preset", "finetune", "--init", "{init}", "--dataset", "{dataset}", "--shaping-gamma", "1.0",
+            "--bc-coef", "2", "--bc-decay", "0.9995", "--critic-warmup", "20"]  # fmt: skip
+
+BASELINES: dict[str, list[str]] = {
+    "ppo": ["ppo", "--preset", "scratch", "--shaping-gamma", "1.0"],
+    "ppo_set": ["ppo", "--preset", "scratch", "--shaping-gamma", "1.0", "--encoder", "64"],
+    "bc_ppo": ["ppo", *FINETUNE],
+    "sb3_ppo": ["sb3", "--algo", "ppo", "--total-steps", "3000000", "--shaping-gamma", "1.0"],
+    "sb3_sac": ["sb3", "--algo", "sac", "--total-steps", "300000", "--num-envs", "16", "--shaping-gamma", "1.0"],
+    "marl": ["sb3", "--algo", "marl", "--total-steps", "6000000", "--shaping-gamma", "1.0"],
+}
+"""Method → the ``hrc`` arguments of one seed (``--seed`` and ``--out`` are added; ``{init}`` and ``{dataset}``
+are the cloned network and the demonstrations of :func:`run_baselines`)."""
+
+CURVE_KEYS = (
+    ("episode_safe", "safe (training episodes)"),
+    ("episode_goal_reached", "goal reached (training)"),
+    ("eval_safe", "safe (deterministic evaluation)"),
+    ("eval_goal_reached", "goal reached (evaluation)"),
+)
+"""The panels of the curves figure (column, title)."""
+
+
+def argv(method: str, seed: int, out: Path, init: str, dataset: str) -> list[str]:
+    """The ``hrc`` arguments of one run."""
+    if method not in BASELINES:
+        raise ValueError(f"method must be one of {sorted(BASELINES)}, got {method!r}")
+    words = [w.format(init=init, dataset=dataset) for w in BASELINES[method]]
+    return [*words, "--seed", str(seed), "--out", str(out / method / f"seed{seed}")]
+
+
+def run_baselines(
+    methods: Sequence[str],
+    seeds: Sequence[int],
+    out: str | Path,
+    *,
+    init: str = "",
+    dataset: str = "",
+    main: Callable[[list[str]], int] | None = None,
+) -> dict[str, list[Path]]:
+    """Run (or resume) every method for every seed; returns the run folders by method."""
+    if main is None:
+        from training.cli import main as cli_main
+
+        main = cli_main
+    out = Path(out)
+    runs: dict[str, list[Path]] = {}
+    for method in methods:
+        for seed in seeds:
+            words = argv(method, seed, out, init, dataset)
+            if main(words) != 0:
+                raise RuntimeError(f"hrc {' '.join(words)} failed")
+            runs.setdefault(method, []).append(out / method / f"seed{seed}")
+    return runs
+
+
+def collect(runs: dict[str, list[Path]], results: str | Path) -> Path:
+    """Copy each run's ``log.csv`` to ``<results>/<method>/seed<k>.csv`` and draw ``<results>/curves.png``."""
+    results = Path(results)
+    logs = {}
+    for method, folders in runs.items():
+        (results / method).mkdir(parents=True, exist_ok=True)
+        for folder in folders:
+            shutil.copyfile(folder / "log.csv", results / method / f"{folder.name}.csv")
+        logs[method] = [read_log(folder / "log.csv") for folder in folders]
+    return plot_curves(logs, CURVE_KEYS, results / "curves.png")
