@@ -21,7 +21,7 @@ def rollout_parallel(
     """Run one episode of the PettingZoo parallel env with one policy per agent.
 
     Args:
-        env: A ``payload_carry_v0`` parallel env.
+        env: A ``payload_carry_v0`` or ``payload_carry_v1`` parallel env.
         policies: ``act(obs)`` policy per agent name.
         seed: Passed to ``reset``.
         options: Passed to ``reset``.
@@ -29,7 +29,7 @@ def rollout_parallel(
         on_step: Called after the reset and after every step (e.g. to grab a frame).
 
     Returns:
-        The trajectory and the episode metrics from the final ``infos``.
+        The trajectory and the episode metrics from the final ``infos`` (v1's ``metrics``, v0's ``episode``).
     """
     obs, infos = env.reset(seed=seed, options=options)
     for policy in policies.values():
@@ -41,4 +41,5 @@ def rollout_parallel(
         obs, _, _, _, infos = env.step(actions)
         if on_step is not None:
             on_step()
-    return env.core.trajectory(label), infos["robot"]["episode"]
+    final = infos["robot"]
+    return env.core.trajectory(label), final["metrics"] if "metrics" in final else final["episode"]  # v1 | v0
