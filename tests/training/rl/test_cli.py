@@ -23,10 +23,10 @@ def test_sb3_runs_log_a_curve_and_resume(tmp_path, algo, steps):
     args = ["sb3", "--algo", algo, "--total-steps", str(steps), "--num-envs", "8", "--out", str(out), *ENV]
     assert main(args) == 0
     assert (out / "model.zip").is_file() and rows(out / "log.csv")
-    if algo != "marl":  # the robot's policy evaluates like any policy file
-        controller = load_controller(out / "model.zip")
-        action = controller.act(np.zeros(28, np.float32))
-        assert action.shape == (2,) and np.all(np.isfinite(action))
+    controller = load_controller(out / "model.zip")  # a model evaluates like any policy file (marl: as the robot)
+    action = controller.act(np.zeros(28, np.float32))
+    assert action.shape == (2,) and np.all(np.isfinite(action)) and controller.obs_dim == 28
+    assert controller.meta["shared_by_both_agents"] == (algo == "marl")
     before = len(rows(out / "log.csv"))
     assert main([*args[:4], str(2 * steps), *args[5:]]) == 0  # continues from model.zip to the new budget
     assert len(rows(out / "log.csv")) > before
