@@ -1,0 +1,31 @@
+"""The shipped policies load by name, act in both env versions, and need no torch."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from training import PRETRAINED, load_pretrained
+
+
+@pytest.mark.parametrize("name", sorted(PRETRAINED))
+def test_every_shipped_policy_loads_and_acts(name):
+    policy = load_pretrained(name)
+    action = policy.act(np.zeros(28, np.float32))
+    assert action.shape == (2,) and np.hypot(*action) <= 1.0 + 1e-9
+    v1 = load_pretrained(name, env_id="hrc_env/PayloadCarry-v1")
+    assert v1.act_batch(np.zeros((3, 28), np.float32)).shape == (3, 2)
+
+
+def test_an_unknown_name_is_refused():
+    with pytest.raises(ValueError, match="name must be one of"):
+        load_pretrained("humann")
+
+
+def test_loading_a_shipped_policy_imports_no_torch():
+    code = "import sys, training; training.load_pretrained('robot').act([0.0] * 28); print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
