@@ -272,6 +272,7 @@ ROLLOUT_SOURCES = (
     "hrc_env",
     "experts",
     "training/__init__.py",
+    "training/pretrained",
     "training/episodes.py",
     "training/dataset.py",
     "training/architecture.py",

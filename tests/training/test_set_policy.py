@@ -196,3 +196,19 @@ def test_the_numpy_runtime_matches_torch_for_presence_flags_other_than_0_and_1()
     expected = policy(torch.as_tensor(obs)).detach().numpy()
     np.testing.assert_allclose(runtime.act_batch(obs), expected, atol=1e-5)
     np.testing.assert_allclose(np.array([runtime.act(o) for o in obs]), expected, atol=1e-5)
+
+
+def test_the_numpy_runtime_pickles_with_working_buffers():
+    """A pickled (or deep-copied) runtime rebuilds its buffers and their views, and acts as the original."""
+    import copy
+    import pickle
+
+    from training.deploy.numpy import numpy_policy
+
+    runtime = numpy_policy(trained_like(6))
+    obs = with_absent_and_shuffled_slots(observations(3))
+    expected = runtime.act_batch(obs)
+    for again in (pickle.loads(pickle.dumps(runtime)), copy.deepcopy(runtime)):
+        np.testing.assert_allclose(again.act_batch(obs), expected, atol=1e-6)
+        np.testing.assert_allclose(np.array([again.act(o) for o in obs]), expected, atol=1e-5)
+        assert again.meta == runtime.meta

@@ -22,8 +22,9 @@ It is arranged for speed (``scripts/bench_policy.py`` measures it; the parity te
   chunks of :data:`CHUNK` observations and in buffers reused across calls (fresh arrays of a few MB cost page
   faults on every call). It sorts the observations by their number of present slots, so that those having a
   j-th present slot come first: the embeddings of the j-th present slots are one block, pooled with whole-block
-  ``maximum``/``add`` (no masks, ``where`` or fancy indexing of embeddings), and the observations without any
-  obstacle skip the pooled columns of the head. The head's two 128-wide products are most of the remaining time.
+  ``maximum``/``add`` (no masks, ``where`` or fancy indexing of embeddings); the head's first product skips the
+  pooled rows for the observations without obstacles and takes one set of them (max- and mean-pool coincide)
+  for those with one. The head's two 128-wide products are most of the remaining time.
 
 The export (written by :func:`training.deploy.numpy.export_numpy`, with its content hash) is a pickle-free
 ``.npz``: the encoder and head layers, the normalisation statistics, the context indices, and a JSON header
@@ -57,6 +58,14 @@ _MIN_DISTANCE = math.sqrt(1e-12)
 """The torch module clamps the squared distance of a centre to the payload at 1e-12."""
 
 
+def _tanh(h: np.ndarray) -> np.ndarray:
+    return np.tanh(h, out=h)
+
+
+def _relu(h: np.ndarray) -> np.ndarray:
+    return np.maximum(h, 0.0, out=h)
+
+
 def _elu(h: np.ndarray) -> np.ndarray:
     np.copyto(h, np.expm1(h), where=h < 0)
     return h
@@ -67,13 +76,9 @@ def _silu(h: np.ndarray) -> np.ndarray:
     return h
 
 
-IN_PLACE: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-    "tanh": lambda h: np.tanh(h, out=h),
-    "relu": lambda h: np.maximum(h, 0.0, out=h),
-    "elu": _elu,
-    "silu": _silu,
-}
-"""The activations of :data:`hrc_env.networks.ACTIVATIONS`, in place (they return their argument)."""
+IN_PLACE: dict[str, Callable[[np.ndarray], np.ndarray]] = {"tanh": _tanh, "relu": _relu, "elu": _elu, "silu": _silu}
+"""The activations of :data:`hrc_env.networks.ACTIVATIONS`, in place (they return their argument; named
+functions, so that a policy pickles)."""
 
 
 @dataclass(frozen=True)
@@ -162,6 +167,12 @@ class NumpySetPolicy(DeployedPolicy):
         self._workspace: dict[str, np.ndarray] = {}
         self._fold()
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # Rebuilt from the constructor's arguments: pickling (or deepcopy) would turn the buffers' views into
+        # arrays of their own, no longer sharing memory with the buffers.
+        args = (self.encoder, self.head, self.activation, self.stats, self.trained_dim, self.margin, self.meta)
+        return type(self), args
+
     def _fold(self) -> None:
         """The weights of the fast paths, normalisation folded in (computed in float64, stored in float32)."""
         f32, f64 = np.float32, np.float64
@@ -178,11 +189,14 @@ class NumpySetPolicy(DeployedPolicy):
         self._width0, self._width = W0, W
         w1, b1 = (np.asarray(a, f64) for a in self.head[0])
         h_ctx, h_best, h_mean, h_any = w1[:, :C] / ctx_std, w1[:, C : C + W], w1[:, C + W : C + 2 * W], w1[:, -1]
-        # act_batch, feature-major: encoder input rows [7 slot features | context | 1], head input rows
-        # [max-pool | mean-pool | context | 1]; the any-obstacle flag is 1 for the rows with pooled columns
+        # act_batch, feature-major (a row per feature, a column per observation): encoder input rows [7 slot
+        # features | context | 1], head input rows [max-pool | mean-pool | context | 1]; the any-obstacle flag
+        # is 1 exactly for the observations whose pooled rows the product takes
         self._enc_batch = np.hstack([enc_slot, w_ctx, enc_bias[:, None]]).astype(f32)
         self._head_any = np.hstack([h_best, h_mean, h_ctx, (b1 + h_any)[:, None]]).astype(f32)
         self._head_none = np.hstack([h_ctx, b1[:, None]]).astype(f32)
+        # one obstacle: its max- and mean-pool are its embedding, so rows [mean | context | 1] suffice
+        self._head_one = np.hstack([h_best + h_mean, h_ctx, (b1 + h_any)[:, None]]).astype(f32)
         self._ctx_mean_rows = self._ctx_mean[:, None]
         # act: every product takes an input vector ending in 1 and has the bias as its matrix's last row, so
         # that no separate bias addition (a numpy call each) is needed; _layout completes the first layers
@@ -349,11 +363,14 @@ class NumpySetPolicy(DeployedPolicy):
         ranks = [int(n) for n in B - np.cumsum(hist[:-1]) if n > 0]  # observations with more than j slots
         if ranks:
             self._pool(self._embed(xt, presence, counts, ranks, head_in[2 * W :]), counts, ranks, head_in)
-        n_any = ranks[0] if ranks else 0
+        # the observations by their count: more than one obstacle, one (a shorter product), none (shorter still)
+        n_any, n_many = [*ranks, 0, 0][:2]
         z = self._buffer("head0", self._head_any.shape[0], B)
-        if n_any:
-            np.matmul(self._head_any, head_in[:, :n_any], out=z[:, :n_any])
-        if n_any < B:  # no obstacle: the pooled columns and the any-obstacle flag are 0
+        if n_many:
+            np.matmul(self._head_any, head_in[:, :n_many], out=z[:, :n_many])
+        if n_many < n_any:
+            np.matmul(self._head_one, head_in[W:, n_many:n_any], out=z[:, n_many:n_any])
+        if n_any < B:  # the pooled rows and the any-obstacle flag are 0
             np.matmul(self._head_none, head_in[2 * W :, n_any:], out=z[:, n_any:])
         for i, (w, b) in enumerate(self.head[1:]):
             self._activate(z)
@@ -440,7 +457,10 @@ class NumpySetPolicy(DeployedPolicy):
         return e
 
     def _pool(self, e: np.ndarray, counts: np.ndarray, ranks: list[int], head_in: np.ndarray) -> None:
-        """Max- and mean-pool the blocks of :meth:`_embed` into the first ``2W`` rows of ``head_in``."""
+        """Max- and mean-pool the blocks of :meth:`_embed` into the first ``2W`` rows of ``head_in``.
+
+        An observation with one obstacle gets its embedding in the mean-pool rows only (see ``_head_one``).
+        """
         W = self._width
         best, mean = head_in[:W], head_in[W : 2 * W]
         blocks, at = [], 0
@@ -448,15 +468,12 @@ class NumpySetPolicy(DeployedPolicy):
             blocks.append(e[:, at : at + rank])
             at += rank
         first = blocks[0]
-        if len(blocks) == 1:
-            best[:, : ranks[0]] = first
-            mean[:, : ranks[0]] = first
+        n = ranks[1] if len(ranks) > 1 else 0
+        mean[:, n : ranks[0]] = first[:, n:]
+        if not n:
             return
-        n = ranks[1]
         np.maximum(first[:, :n], blocks[1], out=best[:, :n])
         np.add(first[:, :n], blocks[1], out=mean[:, :n])
-        best[:, n : ranks[0]] = first[:, n:]
-        mean[:, n : ranks[0]] = first[:, n:]
         for block, rank in zip(blocks[2:], ranks[2:], strict=True):
             np.maximum(best[:, :rank], block, out=best[:, :rank])
             np.add(mean[:, :rank], block, out=mean[:, :rank])
