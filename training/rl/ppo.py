@@ -462,7 +462,7 @@ class PPO:
             self.bc_coef *= cfg.bc_decay
             fps = cfg.batch / (time.perf_counter() - start)
             row = {"update": self.update, "steps": self.update * cfg.batch, "fps": fps, "episodes": len(episodes),
-                   "log_std": float(self.log_std.mean()), "bc_coef": self.bc_coef, **stats}  # fmt: skip
+                   "log_std": float(self.log_std.detach().mean()), "bc_coef": self.bc_coef, **stats}  # fmt: skip
             for key in ("return", "steps", "goal_reached", "safe", "collision", "dropped"):
                 values = [e[key] for e in episodes if key in e]
                 row[f"episode_{key}"] = float(np.mean(values)) if values else math.nan
