@@ -8,6 +8,7 @@ method for every seed (each run resumes where it stopped, so an interrupted swee
 
 from __future__ import annotations
 
+import json
 import shutil
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -80,7 +81,11 @@ def run_baselines(
 
 
 def collect(runs: dict[str, list[Path]], results: str | Path) -> Path:
-    """Copy each run's ``log.csv`` to ``<results>/<method>/seed<k>.csv`` and draw ``<results>/curves.png``."""
+    """Copy each run's ``log.csv`` to ``<results>/<method>/seed<k>.csv`` and draw ``<results>/curves.png``.
+
+    With ``marl`` runs, also write ``<results>/responsibility.json``: scenario 2 at α = 0.05 and 0.5 with the GNE
+    expert and each seed's parameter-sharing policy (:mod:`training.rl.responsibility`).
+    """
     results = Path(results)
     logs = {}
     for method, folders in runs.items():
@@ -88,4 +93,18 @@ def collect(runs: dict[str, list[Path]], results: str | Path) -> Path:
         for folder in folders:
             shutil.copyfile(folder / "log.csv", results / method / f"{folder.name}.csv")
         logs[method] = [read_log(folder / "log.csv") for folder in folders]
+    if runs.get("marl"):
+        from training.rl.responsibility import responsibility_rows
+
+        rows = responsibility_rows(None)
+        for folder in runs["marl"]:
+            rows += [{**r, "controller": f"MARL {folder.name}"} for r in responsibility_rows(folder / "model.zip")[2:]]
+        (results / "responsibility.json").write_text(json.dumps(rows, indent=1) + "\n")
     return plot_curves(logs, CURVE_KEYS, results / "curves.png")
+
+
+def stored_runs(methods: Sequence[str], seeds: Sequence[int], out: str | Path) -> dict[str, list[Path]]:
+    """The run folders of :func:`run_baselines` that hold a log, without running anything."""
+    out = Path(out)
+    runs = {m: [out / m / f"seed{s}" for s in seeds if (out / m / f"seed{s}" / "log.csv").exists()] for m in methods}
+    return {m: folders for m, folders in runs.items() if folders}
