@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-SEED_SUFFIX = re.compile(r"^(?P<method>.+)_s(?P<seed>\d+)$")
-"""A controller named ``<method>_s<seed>``."""
+SEED_SUFFIX = re.compile(r"^(?P<method>.+)_s(?P<seed>\d+)(?P<variant>\+filter)?$")
+"""A controller named ``<method>_s<seed>``, or ``<method>_s<seed>+filter`` (of method ``<method>+filter``)."""
 
 COLUMNS = (
     ("success", "success [%]", 100.0, 1),
@@ -34,12 +34,30 @@ def load_summary(path: str | Path) -> dict[str, Any]:
     return data
 
 
+def merged(results: str | Path) -> dict[str, Any]:
+    """``evaluation.json`` with the ``+filter`` controllers of ``evaluation_filter.json`` (if present) added.
+
+    The filtered evaluation is a second ``hrc evaluate --safety-filter`` run on the same seeds and distribution
+    (checked), usually of a subset of the controllers.
+    """
+    results = Path(results)
+    data = load_summary(results / "evaluation.json")
+    if (results / "evaluation_filter.json").exists():
+        extra = load_summary(results / "evaluation_filter.json")
+        if (extra["seeds"], extra["distribution"]) != (data["seeds"], data["distribution"]):
+            raise ValueError("evaluation_filter.json is not on the seeds and distribution of evaluation.json")
+        for key in ("summary", "paired_with_expert"):
+            data[key] = {**data[key], **{k: v for k, v in extra[key].items() if k.endswith("+filter")}}
+    return data
+
+
 def group(names: list[str]) -> dict[str, list[str]]:
     """Controller names by method, in first-seen order (a name without ``_s<seed>`` is its own method)."""
     groups: dict[str, list[str]] = {}
     for name in names:
         match = SEED_SUFFIX.match(name)
-        groups.setdefault(match["method"] if match else name, []).append(name)
+        method = match["method"] + (match["variant"] or "") if match else name
+        groups.setdefault(method, []).append(name)
     return groups
 
 
@@ -73,13 +91,12 @@ def format_time(seconds: float) -> str:
     return f"{1e3 * seconds:.2f} ms" if seconds >= 1e-3 else f"{1e6 * seconds:.1f} µs"
 
 
-def markdown(rows: list[dict[str, Any]], names: dict[str, str] | None = None) -> str:
-    """The table; ``names`` maps a method to the label of its row."""
-    names = names or {}
+def markdown(rows: list[dict[str, Any]]) -> str:
+    """The table, each row labelled by :func:`label`."""
     head = ["method", "seeds", *(title for _, title, _, _ in COLUMNS), "time per action"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
-        cells = [names.get(row["method"], row["method"]), str(row["seeds"])]
+        cells = [label(row["method"]), str(row["seeds"])]
         cells += [format_cell(row[key], dec, row["seeds"]) for key, _, _, dec in COLUMNS]
         cells.append(format_time(row["time_per_action"]))
         lines.append("| " + " | ".join(cells) + " |")
@@ -109,15 +126,13 @@ def training_rows(runs: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]
     return rows
 
 
-def training_markdown(rows: list[dict[str, Any]], names: dict[str, str] | None = None) -> str:
+def training_markdown(rows: list[dict[str, Any]]) -> str:
     """The training-cost table."""
-    names = names or {}
     head = "| method | seeds | env steps per run | wall time per run (median) | env steps/s |"
     lines = [head, "|---|---|---|---|---|"]
     for row in rows:
-        label = names.get(row["method"], row["method"])
-        wall = f"{row['wall'] / 60:.1f} min"
-        lines.append(f"| {label} | {row['seeds']} | {row['steps'] / 1e6:.2f} M | {wall} | {row['steps_per_s']:,.0f} |")
+        cells = [label(row["method"]), str(row["seeds"]), f"{row['steps'] / 1e6:.2f} M", f"{row['wall'] / 60:.1f} min"]
+        lines.append("| " + " | ".join([*cells, f"{row['steps_per_s']:,.0f}"]) + " |")
     return "\n".join(lines)
 
 
@@ -131,7 +146,24 @@ LABELS = {
     "bc_ppo": "BC → PPO fine-tuning",
     "marl": "MARL, parameter-sharing SB3 PPO",
 }
-"""Method → its label in the tables."""
+"""Method → its label in the tables (``<method>+filter`` is labelled ``<label> + filter``)."""
+
+
+def label(method: str) -> str:
+    """The table label of a method."""
+    base = method.removesuffix("+filter")
+    return LABELS.get(base, base) + (" + filter" if method.endswith("+filter") else "")
+
+
+def ordered(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rows in :data:`LABELS` order, each ``+filter`` row after its bare one, unknown methods last."""
+    keys = list(LABELS)
+
+    def rank(row: dict[str, Any]) -> tuple[int, bool]:
+        base = row["method"].removesuffix("+filter")
+        return (keys.index(base) if base in keys else len(keys), row["method"].endswith("+filter"))
+
+    return sorted(rows, key=rank)
 
 
 def paired_markdown(paired: dict[str, dict[str, dict[str, Any]]]) -> str:
@@ -163,25 +195,26 @@ def read_runs(results: str | Path) -> dict[str, list[dict[str, Any]]]:
 def page(results: str | Path) -> str:
     """The tables of ``<results>/README.md``, from the files next to it.
 
-    Reads ``evaluation.json`` (an ``hrc evaluate`` summary), the collected logs and, if present,
+    Reads ``evaluation.json`` (an ``hrc evaluate`` summary) and ``evaluation_filter.json`` (:func:`merged`), the
+    collected logs and, if present,
     ``responsibility.json`` (:func:`training.rl.responsibility.responsibility_rows`).
     """
     from training.rl import responsibility
 
     results = Path(results)
-    evaluation = load_summary(results / "evaluation.json")
+    evaluation = merged(results)
     low, high = evaluation["seeds"]
     parts = [
         f"## Closed loop on held-out seeds {low}–{high - 1}",
         f"{high - low} episodes per controller, {evaluation['distribution']['obstacles'][0]}–"
         f"{evaluation['distribution']['obstacles'][1]} obstacles, the same episodes for every controller. Each "
         "RL method: the mean over its seeds, with the range of the seeds in brackets.",
-        markdown(method_rows(evaluation["summary"]), LABELS),
+        markdown(ordered(method_rows(evaluation["summary"]))),
         "### Paired with the expert (exact McNemar test)",
         paired_markdown(evaluation["paired_with_expert"]),
         "## Training cost",
         "Wall time on one core of a shared 2-core machine (other runs alongside).",
-        training_markdown(training_rows(read_runs(results)), LABELS),
+        training_markdown(training_rows(read_runs(results))),
     ]
     if (results / "responsibility.json").exists():
         rows = json.loads((results / "responsibility.json").read_text())

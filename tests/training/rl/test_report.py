@@ -15,13 +15,25 @@ def _summary(success, goal, error=0.05, time=1e-5):
 
 
 def test_seeds_group_by_method_and_other_names_stand_alone():
-    names = ["expert", "ppo_s0", "ppo_s1", "bc_set", "ppo_s2", "my_s_model"]
+    names = ["expert", "ppo_s0", "ppo_s1", "bc_set", "ppo_s2", "my_s_model", "ppo_s0+filter", "bc_set+filter"]
     assert report.group(names) == {
         "expert": ["expert"],
         "ppo": ["ppo_s0", "ppo_s1", "ppo_s2"],
         "bc_set": ["bc_set"],
         "my_s_model": ["my_s_model"],
+        "ppo+filter": ["ppo_s0+filter"],
+        "bc_set+filter": ["bc_set+filter"],
     }
+    rows = [{"method": m} for m in ("zzz", "ppo+filter", "bc_set", "ppo", "expert+filter", "expert")]
+    assert [r["method"] for r in report.ordered(rows)] == [
+        "expert",
+        "expert+filter",
+        "bc_set",
+        "ppo",
+        "ppo+filter",
+        "zzz",
+    ]
+    assert report.label("bc_ppo+filter") == "BC → PPO fine-tuning + filter"
 
 
 def test_method_rows_give_the_mean_and_range_over_seeds():
@@ -36,9 +48,12 @@ def test_method_rows_give_the_mean_and_range_over_seeds():
     assert rows["ppo"]["success"] == pytest.approx((30.0, 20.0, 40.0))
     assert rows["ppo"]["reached_goal"] == pytest.approx((10.0, 0.0, 20.0))
     assert rows["ppo"]["time_per_action"] == 2e-5  # the median seed
-    table = report.markdown(list(rows.values()), {"ppo": "PPO"})
-    assert "| PPO | 3 | 30.0 (20.0–40.0) | 10.0 (0.0–20.0) | 0.0500 (0.0500–0.0500) | 20.0 µs |" in table
-    assert "| expert | 1 | 80.0 | 50.0 | 0.0500 | 2.00 ms |" in table
+    table = report.markdown(list(rows.values()))
+    assert (
+        "| CleanRL-style PPO (`hrc ppo`) | 3 | 30.0 (20.0–40.0) | 10.0 (0.0–20.0) | 0.0500 (0.0500–0.0500) | 20.0 µs |"
+        in table
+    )
+    assert "| GNE expert | 1 | 80.0 | 50.0 | 0.0500 | 2.00 ms |" in table
 
 
 def test_wall_time_reads_both_log_kinds():
@@ -81,3 +96,18 @@ def test_the_page_renders_from_its_files_and_keeps_the_hand_written_text(tmp_pat
     assert "| CleanRL-style PPO (`hrc ppo`) | 2 | 0.00 M | 0.1 min | 7 |" in text
     report.write_page(tmp_path)  # idempotent: the generated part is replaced, not appended
     assert (tmp_path / "README.md").read_text() == text
+
+
+def test_the_filtered_evaluation_adds_its_filter_rows_only_on_the_same_episodes(tmp_path):
+    base = {"seeds": [0, 10], "distribution": {"obstacles": [0, 3]}, "paired_with_expert": {}}
+    bare = {**base, "summary": {"expert": _summary(0.8, 0.5), "bc_s0": _summary(0.4, 0.3)}}
+    filtered = {**base, "summary": {"expert": _summary(0.1, 0.1), "bc_s0+filter": _summary(0.9, 0.4)}}
+    (tmp_path / "evaluation.json").write_text(json.dumps(bare))
+    (tmp_path / "evaluation_filter.json").write_text(json.dumps(filtered))
+    summary = report.merged(tmp_path)["summary"]
+    assert summary["expert"]["success"] == 0.8  # the bare run's rows stay
+    assert summary["bc_s0+filter"]["success"] == 0.9
+    other = {**filtered, "seeds": [10, 20]}
+    (tmp_path / "evaluation_filter.json").write_text(json.dumps(other))
+    with pytest.raises(ValueError, match="not on the seeds"):
+        report.merged(tmp_path)
