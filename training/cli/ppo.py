@@ -12,12 +12,14 @@ from training.rl.ppo import PPOConfig
 from training.rl.run import PPORunConfig
 
 PRESETS: dict[str, dict[str, Any]] = {
-    "scratch": {"total_steps": 20_000_000, "num_envs": 512, "curriculum_steps": 8_000_000},
-    "finetune": {"total_steps": 10_000_000, "num_envs": 512, "init_log_std": -2.0, "lr": 1e-4, "bc_coef": 1.0,
-                 "bc_decay": 0.999, "critic_warmup": 5},
+    "scratch": {"total_steps": 4_000_000, "num_envs": 512, "curriculum_steps": 1_500_000, "shaping_gamma": 1.0},
+    "finetune": {"total_steps": 10_000_000, "num_envs": 512, "init_log_std": -2.0, "lr": 1e-4, "bc_coef": 2.0,
+                 "bc_decay": 0.9995, "critic_warmup": 20, "shaping_gamma": 1.0},
 }  # fmt: skip
 """``scratch``: a new network with the curriculum; ``finetune``: from a cloned network (``--init``) with the
-demonstration loss (``--dataset``), small exploration noise and a small learning rate."""
+demonstration loss (``--dataset``), small exploration noise, a small learning rate and a critic warm-up. Both
+are the recipes of the results page (:data:`training.rl.baselines.BASELINES`); both shape progress undiscounted
+(``shaping_gamma`` 1: with the learner's discount, a robot that stalls earns as much as one that delivers)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser, defaults: dict[str, Any]) -> None:

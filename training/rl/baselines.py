@@ -15,22 +15,9 @@ from pathlib import Path
 
 from training.rl.curves import plot_curves, read_log
 
-FINETUNE = ["--preset", "finetune", "--init", "{init}", "--dataset", "{dataset}", "--shaping-gamma", "1.0",
-            "--bc-coef", "2", "--bc-decay", "0.9995", "--critic-warmup", "20"]  # fmt: skip
-
 BASELINES: dict[str, list[str]] = {
-    "ppo": [
-        "ppo",
-        "--preset",
-        "scratch",
-        "--total-steps",
-        "4000000",
-        "--curriculum-steps",
-        "1500000",
-        "--shaping-gamma",
-        "1.0",
-    ],
-    "bc_ppo": ["ppo", *FINETUNE],
+    "ppo": ["ppo", "--preset", "scratch"],
+    "bc_ppo": ["ppo", "--preset", "finetune", "--init", "{init}", "--dataset", "{dataset}"],
     "sb3_ppo": ["sb3", "--algo", "ppo", "--total-steps", "1000000", "--shaping-gamma", "1.0"],
     "sb3_sac": ["sb3", "--algo", "sac", "--total-steps", "100000", "--num-envs", "16", "--shaping-gamma", "1.0"],
     "marl": ["sb3", "--algo", "marl", "--total-steps", "2000000", "--shaping-gamma", "1.0"],
