@@ -10,10 +10,9 @@ from experts.experiment.runner import RunnerConfig
 from experts.safety import SafetyFilterConfig
 from training.bc import BCConfig
 from training.cli.args import add_config, build
-from training.cli.dataset import add_distribution, add_runner
+from training.cli.dataset import add_distribution, add_runner, build_distribution
 from training.cli.train import add_learning
 from training.dagger import DaggerConfig, DaggerRunConfig
-from training.episodes import EpisodeDistribution
 from training.policy import PolicyConfig
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -51,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
 
     job = build(DaggerRunConfig, args)
     shield = build(SafetyFilterConfig, args, prefix=FILTER_PREFIX) if job.safety_filter else None
-    config = build(DaggerConfig, args, distribution=build(EpisodeDistribution, args), safety_filter=shield)
+    config = build(DaggerConfig, args, distribution=build_distribution(args), safety_filter=shield)
     policy_config, bc_config, runner = build(PolicyConfig, args), build(BCConfig, args), build(RunnerConfig, args)
     demos = load_demonstrations(job.dataset, root=job.root)
     rows = run_dagger(

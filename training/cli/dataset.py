@@ -7,6 +7,7 @@ import json
 from typing import Any
 
 from experts.experiment.runner import RunnerConfig
+from hrc_env.config import TaskConfig
 from training.cli.args import add_config, build
 from training.dataset import DatasetConfig, StorageConfig, default_work_dir, generate
 from training.episodes import EpisodeDistribution
@@ -14,7 +15,21 @@ from training.episodes import EpisodeDistribution
 
 def add_distribution(parser: argparse.ArgumentParser, defaults: dict[str, Any]) -> None:
     """The options of :class:`~training.episodes.EpisodeDistribution` (shared by dataset, dagger, evaluate)."""
-    add_config(parser.add_argument_group("episodes"), EpisodeDistribution, defaults=defaults, exclude=("config",))
+    group = parser.add_argument_group("episodes")
+    add_config(group, EpisodeDistribution, defaults=defaults, exclude=("config",))
+    group.add_argument(
+        "--max-obstacles",
+        type=int,
+        default=defaults.get("max_obstacles", TaskConfig.max_obstacles),
+        metavar="INT",
+        help="Obstacle slots of the task (TaskConfig.max_obstacles), in [0, 64]; a set policy takes any number. "
+        "(default: %(default)s)",
+    )
+
+
+def build_distribution(args: argparse.Namespace) -> EpisodeDistribution:
+    """The episode distribution of the options, on a task with ``--max-obstacles`` slots."""
+    return build(EpisodeDistribution, args, config=TaskConfig(max_obstacles=args.max_obstacles))
 
 
 def add_runner(parser: argparse.ArgumentParser, defaults: dict[str, Any]) -> None:
@@ -32,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser, defaults: dict[str, Any]) -> 
 
 def run(args: argparse.Namespace) -> int:
     """Validate every config, then generate (or resume) the dataset and print its report."""
-    config = build(DatasetConfig, args, distribution=build(EpisodeDistribution, args))
+    config = build(DatasetConfig, args, distribution=build_distribution(args))
     storage, runner = build(StorageConfig, args), build(RunnerConfig, args)
     work = storage.work_dir or default_work_dir(config.dataset_id)
     report = generate(config, work, **runner.kwargs(), force=storage.force, root=storage.root)

@@ -9,8 +9,7 @@ from experts.experiment.runner import RunnerConfig
 from experts.safety import SafetyFilterConfig
 from training.cli.args import add_config, build
 from training.cli.dagger import FILTER_PREFIX, add_filter
-from training.cli.dataset import add_distribution, add_runner
-from training.episodes import EpisodeDistribution
+from training.cli.dataset import add_distribution, add_runner, build_distribution
 from training.evaluate import EvaluateConfig
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -31,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     """Validate every config, then evaluate."""
     from training.evaluate import evaluate
 
-    config, distribution = build(EvaluateConfig, args), build(EpisodeDistribution, args)
+    config, distribution = build(EvaluateConfig, args), build_distribution(args)
     shield, runner = build(SafetyFilterConfig, args, prefix=FILTER_PREFIX), build(RunnerConfig, args)
     evaluate(config, distribution, shield, runner)
     return 0

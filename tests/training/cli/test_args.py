@@ -100,3 +100,17 @@ def test_the_defaults_are_the_shipped_recipe():
         for key, value in preset.items():
             if key in meta["bc"]:
                 assert meta["bc"][key] == value, (name, key)
+
+
+@pytest.mark.parametrize("command", ["dataset", "dagger", "evaluate"])
+def test_the_episode_options_set_the_obstacle_slots_of_the_task(command):
+    from training.cli.dataset import build_distribution
+
+    parser = build_parser(command, [])
+    extra = ["--dataset", "x", "--init", "y.pt"] if command == "dagger" else []
+    args = parser.parse_args([*extra, "--max-obstacles", "5", "--obstacles", "4", "5"])
+    distribution = build_distribution(args)
+    assert distribution.config.max_obstacles == 5 and distribution.obstacles == (4, 5)
+    assert build_distribution(parser.parse_args(extra)).config.max_obstacles == 3
+    with pytest.raises(ValueError, match="config.max_obstacles=3"):
+        build_distribution(parser.parse_args([*extra, "--obstacles", "4", "5"]))
