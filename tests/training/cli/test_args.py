@@ -112,5 +112,5 @@ def test_the_episode_options_set_the_obstacle_slots_of_the_task(command):
     distribution = build_distribution(args)
     assert distribution.config.max_obstacles == 5 and distribution.obstacles == (4, 5)
     assert build_distribution(parser.parse_args(extra)).config.max_obstacles == 3
-    with pytest.raises(ValueError, match="config.max_obstacles=3"):
+    with pytest.raises(ValueError, match=r"config\.max_obstacles=3"):
         build_distribution(parser.parse_args([*extra, "--obstacles", "4", "5"]))
