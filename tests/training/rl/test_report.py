@@ -111,3 +111,20 @@ def test_the_filtered_evaluation_adds_its_filter_rows_only_on_the_same_episodes(
     (tmp_path / "evaluation_filter.json").write_text(json.dumps(other))
     with pytest.raises(ValueError, match="not on the seeds"):
         report.merged(tmp_path)
+
+
+def test_the_page_has_the_run_with_more_slots_than_in_training(tmp_path):
+    base = {"seeds": [0, 10], "paired_with_expert": {}}
+    bare = {**base, "distribution": {"obstacles": [0, 3]}, "summary": {"expert": _summary(0.8, 0.5)}}
+    slots = {
+        **base,
+        "distribution": {"obstacles": [4, 5], "config": "TaskConfig(dt=0.1, max_obstacles=5)"},
+        "summary": {"expert": _summary(0.6, 0.4), "bc_set": _summary(0.3, 0.2)},
+    }
+    (tmp_path / "evaluation.json").write_text(json.dumps(bare))
+    text = report.page(tmp_path)
+    assert "More obstacles than in training" not in text
+    (tmp_path / "evaluation_slots.json").write_text(json.dumps(slots))
+    text = report.page(tmp_path)
+    assert "4–5 obstacles on a task with 5 obstacle slots" in text
+    assert "| BC, set encoder (bc_set) | 1 | 30.0 | 20.0 |" in text
