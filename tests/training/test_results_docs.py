@@ -1,4 +1,4 @@
-"""The README's imitation table states what the stored evaluation measured (numbers in the docs stay true)."""
+"""The results tables in README.md and results/ state what the stored evaluations measured."""
 
 from __future__ import annotations
 
@@ -6,35 +6,31 @@ import json
 import re
 from pathlib import Path
 
+from training.rl import report
+
 ROOT = Path(__file__).resolve().parents[2]
+IMITATION = ROOT / "results" / "imitation"
+RL = ROOT / "results" / "rl"
 
 
-def _readme_rows() -> dict[str, list[str]]:
-    text = (ROOT / "README.md").read_text()
-    block = text[text.index("| controller | success [%] (95 % CI) | goal [%]") :]
+def _table(text: str, header: str) -> dict[str, list[str]]:
+    """The rows of the markdown table whose header line starts with ``header``, by their first cell."""
+    block = text[text.index(header) :]
     rows = {}
     for line in block.splitlines()[2:]:
         if not line.startswith("|"):
             break
         cells = [c.strip() for c in line.strip("|").split("|")]
-        rows[cells[0]] = cells[1:]
+        rows[cells[0].strip("*`")] = cells[1:]
     return rows
 
 
-def test_readme_imitation_table_matches_the_stored_evaluation():
-    stored = json.loads((ROOT / "results" / "imitation" / "evaluation_test600.json").read_text())
+def test_imitation_table_matches_the_stored_evaluation():
+    stored = json.loads((IMITATION / "evaluation_test600.json").read_text())
     assert stored["seeds"] == [1_000_000, 1_000_600]
     summary = stored["summary"]
-    rows = _readme_rows()
-    assert set(rows) == {
-        "expert",
-        "bc_mixed",
-        "bc_deep",
-        "bc_mixed+filter",
-        "bc_deep+filter",
-        "formation+filter",
-        "expert+filter",
-    }
+    rows = _table((IMITATION / "evaluation.md").read_text(), "| controller | success [%] (95 % CI) | collision")
+    assert set(rows) == set(summary)
     for name, cells in rows.items():
         s = summary[name]
         assert s["episodes"] == 600
@@ -43,12 +39,12 @@ def test_readme_imitation_table_matches_the_stored_evaluation():
         assert [float(x) for x in success.groups()] == [
             round(100 * s[k], 1) for k in ("success", "success_low", "success_high")
         ], name
-        assert float(cells[1]) == round(100 * s["reached_goal"], 1), name
-        assert float(cells[2]) == round(s["mean_distance_error"], 4), name
+        assert float(cells[3]) == round(100 * s["reached_goal"], 1), name
+        assert float(cells[4]) == round(s["mean_distance_error"], 4), name
 
 
 def test_readme_paired_counts_match_the_stored_evaluation():
-    stored = json.loads((ROOT / "results" / "imitation" / "evaluation_test600.json").read_text())
+    stored = json.loads((IMITATION / "evaluation_test600.json").read_text())
     text = " ".join((ROOT / "README.md").read_text().split())
     mixed = stored["paired_with_expert"]["bc_mixed+filter"]["reached_goal"]
     deep = stored["paired_with_expert"]["bc_deep+filter"]["reached_goal"]
@@ -58,3 +54,25 @@ def test_readme_paired_counts_match_the_stored_evaluation():
     summary = stored["summary"]
     ratio = summary["bc_mixed+filter"]["reached_goal"] / summary["expert"]["reached_goal"]
     assert f"reaches {round(100 * ratio)} % of the expert's goal rate" in text
+
+
+def test_readme_rl_table_is_the_stored_rl_evaluation():
+    table = report.markdown(report.ordered(report.method_rows(report.merged(RL)["summary"])))
+    assert table in (ROOT / "README.md").read_text()
+
+
+def test_rl_results_page_is_generated_from_the_files_next_to_it():
+    text = (RL / "README.md").read_text()
+    assert report.GENERATED in text
+    assert text.split(report.GENERATED)[1].strip() == report.page(RL).strip()
+
+
+def test_readme_rl_findings_quote_the_table():
+    text = (ROOT / "README.md").read_text()
+    table = report.markdown(report.ordered(report.method_rows(report.merged(RL)["summary"])))
+    start = text.index(table) + len(table)
+    findings = text[start : text.index("* **With 0–2 obstacles", start)]
+    quoted = re.findall(r"(\d+\.\d) %", findings)
+    assert len(quoted) >= 4
+    for number in quoted:
+        assert re.search(rf"\| {re.escape(number)}( \(| \|)", table), number

@@ -157,13 +157,16 @@ def label(method: str) -> str:
 
 def ordered(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Rows in :data:`LABELS` order, each ``+filter`` row after its bare one, unknown methods last."""
-    keys = list(LABELS)
+    return sorted(rows, key=lambda row: rank(row["method"]))
 
-    def rank(row: dict[str, Any]) -> tuple[int, bool]:
-        base = row["method"].removesuffix("+filter")
-        return (keys.index(base) if base in keys else len(keys), row["method"].endswith("+filter"))
 
-    return sorted(rows, key=rank)
+def rank(method: str) -> tuple[int, bool]:
+    """The sort key of a method (or of a controller ``<method>_s<seed>``) in the tables."""
+    match = SEED_SUFFIX.match(method)
+    if match:
+        method = match["method"] + (match["variant"] or "")
+    base, keys = method.removesuffix("+filter"), list(LABELS)
+    return (keys.index(base) if base in keys else len(keys), method.endswith("+filter"))
 
 
 def paired_markdown(paired: dict[str, dict[str, dict[str, Any]]]) -> str:
@@ -211,7 +214,7 @@ def page(results: str | Path) -> str:
         "RL method: the mean over its seeds, with the range of the seeds in brackets.",
         markdown(ordered(method_rows(evaluation["summary"]))),
         "### Paired with the expert (exact McNemar test)",
-        paired_markdown(evaluation["paired_with_expert"]),
+        paired_markdown(dict(sorted(evaluation["paired_with_expert"].items(), key=lambda item: rank(item[0])))),
         "## Training cost",
         "Wall time on one core of a shared 2-core machine (other runs alongside).",
         training_markdown(training_rows(read_runs(results))),
