@@ -53,17 +53,19 @@ def per_call(fn: Callable[[], object], calls: int, repeats: int) -> float:
     return best
 
 
-def expert_times(episodes: int, seed: int) -> tuple[np.ndarray, int]:
+def expert_times(episodes: int, seed: int, obstacles: tuple[int, int] = (0, 2)) -> tuple[np.ndarray, int]:
     """The expert's per-step solve times over closed-loop episodes (all solves of a step summed)."""
-    runner = EpisodeRunner(EpisodeDistribution())
+    runner = EpisodeRunner(EpisodeDistribution(obstacles=obstacles))
     times = [runner.run(runner.distribution.draw(seed + k)).act_time for k in range(episodes)]
     runner.close()
     return np.concatenate(times), episodes
 
 
-def closed_loop_observations(controller: Any, episodes: int, seed: int) -> np.ndarray:
+def closed_loop_observations(
+    controller: Any, episodes: int, seed: int, obstacles: tuple[int, int] = (0, 2)
+) -> np.ndarray:
     """Robot observations of ``controller``'s own episodes (the evaluation's scenarios, virtual-target human)."""
-    runner = EpisodeRunner(EpisodeDistribution(humans=(("virtual_target", 1.0),)))
+    runner = EpisodeRunner(EpisodeDistribution(obstacles=obstacles, humans=(("virtual_target", 1.0),)))
     spec = runner.distribution.draw
     obs = [runner.run(spec(seed + k), controller, label=False).observations[:-1] for k in range(episodes)]
     runner.close()
@@ -123,6 +125,14 @@ def main() -> None:
     parser.add_argument("--expert-episodes", type=int, default=5)
     parser.add_argument("--filter-episodes", type=int, default=30, help="closed-loop episodes timing the filter")
     parser.add_argument("--seed", type=int, default=7_000_000)
+    parser.add_argument(
+        "--obstacles",
+        type=int,
+        nargs=2,
+        default=[0, 2],
+        metavar=("MIN", "MAX"),
+        help="obstacle count of the closed-loop episodes (policy and expert)",
+    )
     args = parser.parse_args()
 
     torch.set_num_threads(1)
@@ -138,7 +148,9 @@ def main() -> None:
     numpy_wrapper = numpy_policy(policy)
     # The filter's cost depends on how near the obstacles are, a set policy's on how many are present: every
     # timing runs on the policy's own episodes.
-    observations = closed_loop_observations(numpy_wrapper, args.filter_episodes, args.seed + 100_000)
+    observations = closed_loop_observations(
+        numpy_wrapper, args.filter_episodes, args.seed + 100_000, tuple(args.obstacles)
+    )
     observations = np.ascontiguousarray(observations, dtype=np.float32)
     singles = list(observations)
     rows, latency = latency_rows(policy, scripted, wrapper, numpy_wrapper, singles, args)
@@ -171,7 +183,7 @@ def main() -> None:
     if args.no_expert:
         _table(rows)
         return
-    times, episodes = expert_times(args.expert_episodes, args.seed)
+    times, episodes = expert_times(args.expert_episodes, args.seed, tuple(args.obstacles))
     median, mean = float(np.median(times)), float(np.mean(times))
     rows += [
         (f"expert solve per action, median ({times.size} steps, {episodes} episodes)", f"{1e6 * median:.0f} µs"),
