@@ -35,7 +35,9 @@ def _elu(h: np.ndarray) -> np.ndarray:
 
 
 def _silu(h: np.ndarray) -> np.ndarray:
-    return h / (1.0 + np.exp(-h))
+    # exp(-h) overflows to inf for very negative h, and h / inf is the correct limit (-0): not an error.
+    with np.errstate(over="ignore"):
+        return h / (1.0 + np.exp(-h))
 
 
 ACTIVATIONS: dict[str, Callable[[np.ndarray], np.ndarray]] = {"tanh": _tanh, "relu": _relu, "elu": _elu, "silu": _silu}
