@@ -3,8 +3,20 @@
 Every step the expert rebuilds the physical situation from an observation (or the env state), solves the
 non-normalized GNE (:func:`experts.game.solve.solve_game`) warm-started from the previous solution shifted by one
 step (primal and dual), and returns the first acceleration of the players it controls, normalized by
-``a_max``. A failed solve is never a crash: the expert retries from a re-initialised guess, then falls back
-to the previous plan's next input, and counts all of it in :class:`ExpertStats`.
+``a_max``. A failed solve is never a crash: the expert retries (from a re-initialised guess, or with the soft
+obstacle game of :mod:`experts.game.slack`), then falls back to the previous plan's next input, and counts all of
+it in :class:`ExpertStats`.
+
+**Obstacle formulations** (``obstacles=``): ``"hard"`` is the paper's sampled constraint; ``"soft"`` always plays
+the soft game (the robot may pay for penetration, so an infeasible instance still gets the least-violation plan);
+``"fallback"`` plays the hard game and switches to the soft one only for a step whose hard solves fail.
+
+**Deadline** (``deadline=``): every step that has a previous plan returns within the wall-time budget. The solves
+of a step share it; when it runs out the expert applies the previous plan's next input and counts a deadline
+hit. A step without a plan to fall back on (an episode's first, or one after an unrecovered step) solves without
+the deadline: returning no plan would leave the robot nothing to do. The default, ``deadline=None``, has none, so
+that the same seeds give the same results on any machine (:data:`REALTIME_DEADLINE` says why it is not the
+default).
 
 It follows the project's ``act(obs)`` protocol and plugs in everywhere:
 
@@ -17,24 +29,33 @@ It follows the project's ``act(obs)`` protocol and plugs in everywhere:
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from experts.game import GameSolution, build_game, solve_game
+from experts.game import GameSolution, ObstacleSlack, build_game, game_solver, solve_game
 from experts.game.model import check_count
-from experts.mcp import SolverConfig
+from experts.mcp import MCPStatus, SolverConfig
 from hrc_env.config import TaskConfig, check_range
 from hrc_env.observation import Situation, decode_observation, decode_state
 
 PLAYERS = {"human": (0,), "robot": (1,), "both": (0, 1)}
+OBSTACLE_FORMULATIONS = ("hard", "soft", "fallback")
+"""Values of ``GNEExpert(obstacles=...)`` (see the module docstring)."""
+REALTIME_DEADLINE = 0.02
+"""A real-time per-step budget [s], a fifth of the control period ``dt = 0.1`` (``GNEExpert(deadline=...)``).
+
+It is not the default: some warm solves of the current solver take 60–80 Newton iterations (10–15 ms) for many
+consecutive steps, and with this budget scenario-3 runs at α = 0.5 then drop the payload where the unbounded
+expert does not (``REPRODUCTION.md``, beyond the paper)."""
 
 MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
 """Bounds of ``horizon`` and ``segment_samples``: the game's size grows with both (``N·(n_p + 1)`` rows per
 obstacle), and beyond them one solve takes seconds, far more than a control period."""
 
-EXPERT_SOLVER = SolverConfig(max_iter=300, warm_semismooth_iter=30)
+EXPERT_SOLVER = SolverConfig(max_iter=300)
 """The expert's solver configuration: the defaults with a closed-loop budget.
 
 ``max_iter=300`` (instead of 1000): converged closed-loop solves need at most a few hundred Newton iterations,
@@ -59,6 +80,12 @@ class ExpertStats:
         cold_restarts: Steps whose warm solve failed and that retried from a re-initialised guess.
         fallbacks: Steps that applied the previous plan's next input.
         unrecovered: Steps with no converged solve and no previous plan (the last iterate was applied).
+        soft_steps: Steps answered by a converged soft-game solve (``obstacles="soft"`` or ``"fallback"``).
+        soft_violations: Of those, steps whose plan has a positive obstacle slack (the hard game had no nearby
+            solution; the plan is the least-violation one).
+        deadline_hits: Steps whose solves ran out of the deadline.
+        step_times: Wall time of every control step, all its solves together [s].
+        penalty_ratios: :attr:`~experts.game.solve.GameSolution.penalty_ratio` of every converged soft solve.
     """
 
     solve_times: list[float] = field(default_factory=list)
@@ -70,6 +97,11 @@ class ExpertStats:
     cold_restarts: int = 0
     fallbacks: int = 0
     unrecovered: int = 0
+    soft_steps: int = 0
+    soft_violations: int = 0
+    deadline_hits: int = 0
+    step_times: list[float] = field(default_factory=list)
+    penalty_ratios: list[float] = field(default_factory=list)
 
     def record(self, solution: GameSolution, warm: bool) -> None:
         """Append one solve."""
@@ -78,6 +110,8 @@ class ExpertStats:
         self.residuals.append(solution.residual)
         self.warm.append(warm)
         self.failures += not solution.converged
+        if solution.soft and solution.converged:
+            self.penalty_ratios.append(solution.penalty_ratio)
 
     def clear(self) -> None:
         """Forget everything."""
@@ -86,6 +120,7 @@ class ExpertStats:
     def summary(self) -> dict[str, float]:
         """Medians, tails and counts, for logs and tables."""
         times = np.asarray(self.solve_times) if self.solve_times else np.zeros(1)
+        steps = np.asarray(self.step_times) if self.step_times else np.zeros(1)
         return {
             "steps": self.steps,
             "solves": len(self.solve_times),
@@ -93,6 +128,13 @@ class ExpertStats:
             "cold_restarts": self.cold_restarts,
             "fallbacks": self.fallbacks,
             "unrecovered": self.unrecovered,
+            "soft_steps": self.soft_steps,
+            "soft_violations": self.soft_violations,
+            "deadline_hits": self.deadline_hits,
+            "step_time_median": float(np.median(steps)),
+            "step_time_p99": float(np.percentile(steps, 99)),
+            "step_time_max": float(steps.max()),
+            "penalty_ratio_max": float(max(self.penalty_ratios, default=0.0)),
             "solve_time_median": float(np.median(times)),
             "solve_time_p95": float(np.percentile(times, 95)),
             "solve_time_max": float(times.max()),
@@ -121,6 +163,10 @@ class GNEExpert:
             ``0`` is the paper's expert. A teacher with a margin leaves room for an imitator's errors: the
             plain expert's plans ride the obstacle boundary (the constraint is active), so any error of a
             learned copy penetrates it about half the time.
+        obstacles: ``"hard"`` (the paper), ``"soft"`` or ``"fallback"`` (see the module docstring).
+        obstacle_slack: Weights of the soft game (``None``: :class:`~experts.game.slack.ObstacleSlack()`).
+        deadline: Wall-time budget of a control step that has a previous plan [s], in ``(0, dt]``; ``None``: no
+            deadline (the results then depend only on the seeds, not on the machine's speed).
     """
 
     def __init__(
@@ -135,6 +181,9 @@ class GNEExpert:
         solver: SolverConfig | None = None,
         inflate: bool = True,
         margin: float = 0.0,
+        obstacles: str = "hard",
+        obstacle_slack: ObstacleSlack | None = None,
+        deadline: float | None = None,
     ) -> None:
         if players not in PLAYERS:
             raise ValueError(f"players must be one of {sorted(PLAYERS)}, got {players!r}")
@@ -153,6 +202,17 @@ class GNEExpert:
         if solver is not None and not isinstance(solver, SolverConfig):
             raise TypeError(f"solver must be a SolverConfig, got {type(solver).__name__}")
         self.solver = solver if solver is not None else EXPERT_SOLVER
+        if obstacles not in OBSTACLE_FORMULATIONS:
+            raise ValueError(f"obstacles must be one of {OBSTACLE_FORMULATIONS}, got {obstacles!r}")
+        if obstacle_slack is not None and not isinstance(obstacle_slack, ObstacleSlack):
+            raise TypeError(f"obstacle_slack must be an ObstacleSlack, got {type(obstacle_slack).__name__}")
+        self.obstacles = obstacles
+        self.obstacle_slack = obstacle_slack if obstacle_slack is not None else ObstacleSlack()
+        if deadline is not None:
+            check_range("deadline", deadline, 0.0, self.config.dt, closed=True)
+            if deadline == 0:
+                raise ValueError(f"deadline must be in (0, {self.config.dt}] seconds or None, got {deadline!r}")
+        self.deadline = None if deadline is None else float(deadline)
         spacing = (self.config.payload_length + self.config.band_tolerance) / segment_samples
         self._half_spacing2 = (0.5 * spacing) ** 2 if inflate else 0.0
         # One structure per present-obstacle count M ≤ K: absent slots would only add dead rows to every Newton
@@ -160,7 +220,8 @@ class GNEExpert:
         # (cached in memory and, for the compiled kernels, on disk); an episode keeps its M, so its warm start
         # always matches.
         for count in range(self.config.max_obstacles + 1):
-            build_game(horizon, count, segment_samples)
+            for soft in {"hard": (False,), "soft": (True,), "fallback": (False, True)}[obstacles]:
+                game_solver(build_game(horizon, count, segment_samples, soft).key, self.solver)
         self.stats = ExpertStats()
         self._a_max = self.config.a_max_array[:, None]
         self.reset()
@@ -185,7 +246,7 @@ class GNEExpert:
         the warm start of the closed loop.
         """
         situation = state if isinstance(state, Situation) else decode_state(state, self.config.max_obstacles)
-        solution = self._solve(situation, warm_start=None)
+        solution = self._solve(situation, warm_start=None, soft=self.obstacles == "soft")
         return self._normalize(solution.accelerations[:, 0])
 
     def plan(self) -> np.ndarray:
@@ -212,17 +273,15 @@ class GNEExpert:
         """Both players' normalized actions ``(2, 2)`` from the physical situation (with warm start)."""
         if self._last is not None and _same(self._last[0], situation):
             return self._last[1]
+        start = time.perf_counter()
         self.stats.steps += 1
-        warm = None
-        if self.solution is not None and self.solution.structure.n_obstacles == len(situation.obstacles):
-            warm = self.solution.shifted()
-        solution = self._solve(situation, warm)
-        if not solution.converged and warm is not None:
-            self.stats.cold_restarts += 1
-            solution = self._solve(situation, None)
+        solution = self._answer(situation, start)
         if solution.converged:
             self.solution, self._plan_offset = solution, 0
             accelerations = solution.accelerations[:, 0]
+            if solution.soft:
+                self.stats.soft_steps += 1
+                self.stats.soft_violations += bool(solution.obstacle_slack.max(initial=0.0) > self.solver.tol)
         elif self.solution is not None and self._plan_offset + 1 < self.horizon:
             self.stats.fallbacks += 1
             self._plan_offset += 1
@@ -233,9 +292,59 @@ class GNEExpert:
             accelerations = np.nan_to_num(solution.accelerations[:, 0])
         actions = self._normalize(accelerations)
         self._last = (situation, actions)
+        self.stats.step_times.append(time.perf_counter() - start)
         return actions
 
-    def _solve(self, situation: Situation, warm_start: Any) -> GameSolution:
+    def _answer(self, situation: Situation, start: float) -> GameSolution:
+        """The step's solves in order until one converges or the deadline passes; the last one is returned.
+
+        Hard (or soft) warm start, then: ``"fallback"`` the soft game from the same warm start, then a cold
+        start of the step's last formulation.
+        """
+        warm = None
+        if self.solution is not None and self.solution.structure.n_obstacles == len(situation.obstacles):
+            warm = self.solution
+        soft = self.obstacles == "soft"
+        attempts: list[tuple[bool, bool]] = [(soft, True)] if warm is not None else []
+        if self.obstacles == "fallback":
+            attempts += [(True, True)] if warm is not None else [(False, False)]
+            soft = True
+        attempts.append((soft, False))
+        for index, (use_soft, use_warm) in enumerate(attempts):
+            limit = None
+            # Each attempt gets an equal share of the time left. Without a plan to fall back on (an episode's
+            # first step, or after an unrecovered one) there is nothing better to return than a solution, so
+            # the solves run unbounded: the robot plans before it moves.
+            if self.deadline is not None and warm is not None:
+                remaining = self.deadline - (time.perf_counter() - start)
+                if index and remaining <= 0:
+                    break
+                limit = max(remaining, 1e-6) / (len(attempts) - index)
+            if index and not use_warm:
+                self.stats.cold_restarts += 1
+            shifted = None if not use_warm or warm is None else self._shifted(warm, use_soft)
+            solution = self._solve(situation, shifted, soft=use_soft, time_limit=limit)
+            if solution.converged:
+                return solution
+        if (
+            self.deadline is not None
+            and warm is not None
+            and (solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= self.deadline)
+        ):
+            self.stats.deadline_hits += 1
+        return solution
+
+    def _shifted(self, previous: GameSolution, soft: bool) -> np.ndarray:
+        """The previous solution shifted one step, in the layout of the hard or soft structure."""
+        z = previous.shifted()
+        if previous.soft == soft:
+            return z
+        target = build_game(self.horizon, previous.structure.n_obstacles, self.segment_samples, soft)
+        return target.embed(z, previous.structure)
+
+    def _solve(
+        self, situation: Situation, warm_start: Any, *, soft: bool = False, time_limit: float | None = None
+    ) -> GameSolution:
         alpha = situation.alpha if self.alpha is None else self.alpha
         beta = situation.beta if self.beta is None else self.beta
         obstacles = situation.obstacles.copy()
@@ -243,7 +352,7 @@ class GNEExpert:
         solution = solve_game(
             situation.x0, situation.targets, obstacles, alpha, beta, config=self.config, horizon=self.horizon,
             segment_samples=self.segment_samples, warm_start=warm_start, max_obstacles=len(obstacles),
-            solver=self.solver,
+            solver=self.solver, obstacle_slack=self.obstacle_slack if soft else None, time_limit=time_limit,
         )  # fmt: skip
         self.stats.record(solution, warm_start is not None)
         return solution

@@ -47,37 +47,43 @@ class Layout:
         return start + np.arange(math.prod(shape)).reshape(shape)
 
 
-def primal_layout(N: int) -> Layout:
-    """``z_1 = [x_1 (N,2), v_1 (N,2), a_1 (N,2)]``, then ``z_2`` alike, then ``s (N,)``."""
+def primal_layout(N: int, K: int = 0, soft: bool = False) -> Layout:
+    """``z_1 = [x_1 (N,2), v_1 (N,2), a_1 (N,2)]``, then ``z_2`` alike, then ``s (N,)``.
+
+    With soft obstacles the robot's obstacle slack ``t (K, N)`` (one per obstacle and step) follows ``s``.
+    """
     blocks: list[tuple[str, tuple[int, ...]]] = []
     for i in (1, 2):
         blocks += [(f"x{i}", (N, 2)), (f"v{i}", (N, 2)), (f"a{i}", (N, 2))]
-    return Layout([*blocks, ("s", (N,))])
+    blocks.append(("s", (N,)))
+    return Layout([*blocks, ("t", (K, N))] if soft else blocks)
 
 
-def z_layout(N: int, K: int, n_p: int) -> Layout:
+def z_layout(N: int, K: int, n_p: int, soft: bool = False) -> Layout:
     """The MCP vector: the primal blocks, then the multipliers.
 
     ``μ_i (N, 4)`` (per step: position x, y, velocity x, y), ``λ_i (2, N)`` (speed at k=1..N, acceleration
     at k=0..N−1), ``σ`` band ``(N, 2)`` (lower, upper) and obstacles ``(K, N, n_p+1)``.
     """
-    primal = list(primal_layout(N).offsets.items())
+    primal = list(primal_layout(N, K, soft).offsets.items())
     blocks = [(name, shape) for name, (_, shape) in primal]
     blocks += [("mu1", (N, 4)), ("mu2", (N, 4)), ("lam1", (2, N)), ("lam2", (2, N))]
     return Layout([*blocks, ("band", (N, 2)), ("obstacle", (K, N, n_p + 1))])
 
 
-def parameter_layout(N: int, K: int, n_p: int) -> Layout:
+def parameter_layout(N: int, K: int, n_p: int, soft: bool = False) -> Layout:
     """The parameter vector ``p``.
 
     ``x0 (2,4), targets (2,2), obstacles (K,3), mask (K,), w1, w2 (m0,), λ_a, λ_s, dt, d, ε, v_max (2,),
-    a_max (2,)`` with ``m0 = 2N + K·N·(n_p+1)`` shared rows.
+    a_max (2,)`` with ``m0 = 2N + K·N·(n_p+1)`` shared rows; with soft obstacles then ``λ_o, λ_o2`` (the
+    slack's linear and quadratic weights).
     """
     m0 = 2 * N + K * N * (n_p + 1)
     blocks: list[tuple[str, tuple[int, ...]]] = [("x0", (2, 4)), ("targets", (2, 2)), ("obstacles", (K, 3))]
     blocks += [("mask", (K,)), ("w1", (m0,)), ("w2", (m0,))]
     blocks += [(name, (1,)) for name in ("lambda_a", "lambda_s", "dt", "d", "eps")]
-    return Layout([*blocks, ("v_max", (2,)), ("a_max", (2,))])
+    blocks += [("v_max", (2,)), ("a_max", (2,))]
+    return Layout([*blocks, ("lambda_o", (1,)), ("lambda_o2", (1,))] if soft else blocks)
 
 
 # ============================================================================================ the model
@@ -85,9 +91,14 @@ def _column(vector: Any, index: np.ndarray) -> Any:
     return vector[[int(i) for i in np.ravel(index)]]
 
 
-def model_rows(w: Any, p: Any, N: int, K: int, n_p: int) -> dict[str, Any]:
-    """Costs and constraint rows of the game from :mod:`hrc_env.dynamics` (SX in, SX out)."""
-    zl, pl = primal_layout(N), parameter_layout(N, K, n_p)
+def model_rows(w: Any, p: Any, N: int, K: int, n_p: int, soft: bool = False) -> dict[str, Any]:
+    """Costs and constraint rows of the game from :mod:`hrc_env.dynamics` (SX in, SX out).
+
+    With ``soft`` the robot's slack ``t(j, k) ≥ 0`` is added to every sampled row of obstacle ``j`` at step ``k``
+    and costs it ``λ_o·t + λ_o2·t²`` (an exact L1 penalty with a strongly convex term; see
+    :mod:`experts.game.structure`).
+    """
+    zl, pl = primal_layout(N, K, soft), parameter_layout(N, K, n_p, soft)
     par = {name: _column(p, pl.index(name)) for name in pl.offsets}
     dt, d, eps = par["dt"], par["d"], par["eps"]
     x0 = pl.index("x0")
@@ -118,11 +129,15 @@ def model_rows(w: Any, p: Any, N: int, K: int, n_p: int) -> dict[str, Any]:
         lower, upper = dynamics.band_constraints(positions[0][k], positions[1][k], s[k - 1], d, eps)
         shared += [lower / (2 * d), upper / (2 * d)]
     obstacles, mask = pl.index("obstacles"), par["mask"]
+    t = _column(w, zl.index("t")) if soft else None
     for j in range(K):
         centre, radius = _column(p, obstacles[j, :2]), p[int(obstacles[j, 2])]
         for k in range(1, N + 1):
             rows = dynamics.sampled_clearance(positions[0][k], positions[1][k], centre, radius, n_p)
-            shared.append(mask[j] * rows / (2 * radius) + (1 - mask[j]))
+            row = mask[j] * rows / (2 * radius) + (1 - mask[j])
+            shared.append(row if t is None else row + t[j * N + k - 1])
+    if t is not None:
+        out["J2"] += par["lambda_o"] * ca.sum1(t) + par["lambda_o2"] * ca.sumsqr(t)
     out["g"] = ca.vertcat(*shared)
     return out
 

@@ -40,8 +40,10 @@ IPOPT_OPTIONS: dict[str, Any] = {
     "ipopt.acceptable_tol": 1e-12,
     "ipopt.constr_viol_tol": 1e-10,
     "ipopt.max_iter": 3000,
+    "ipopt.bound_relax_factor": 0.0,
 }
-"""IPOPT settings of the references: silent and tight."""
+"""IPOPT settings of the references: silent and tight. IPOPT relaxes every bound by 1e-8 by default; with the soft
+game's penalty slope of 10⁵ that relaxation alone is worth 10⁻³ of cost, so it is switched off."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,17 +118,19 @@ class WeightedNLP:
 
 
 @functools.lru_cache(maxsize=16)
-def weighted_nlp(horizon: int = 10, n_obstacles: int = 0, segment_samples: int = 10) -> WeightedNLP:
+def weighted_nlp(
+    horizon: int = 10, n_obstacles: int = 0, segment_samples: int = 10, soft_obstacles: bool = False
+) -> WeightedNLP:
     """Build (cached) the weighted-sum NLP mirroring :func:`experts.game.structure.build_game`."""
     start = time.perf_counter()
-    s = build_game(horizon, n_obstacles, segment_samples)
+    s = build_game(horizon, n_obstacles, segment_samples, soft_obstacles)
     w, p, alpha = ca.SX.sym("w", s.n_primal), ca.SX.sym("p", s.p_layout.size), ca.SX.sym("alpha")
     m = _model(s, w, p)
     g = ca.vertcat(m["h1"], m["h2"], m["g1"], m["g2"], m["g"])
     nlp = {"x": w, "p": ca.vertcat(p, alpha), "f": m["J1"] / alpha + m["J2"] / (1 - alpha), "g": g}
     solver = ca.nlpsol("weighted_nlp", "ipopt", nlp, IPOPT_OPTIONS)
     n_eq, N = 8 * s.horizon, s.horizon
-    lbx = np.r_[np.full(12 * N, -np.inf), np.zeros(N)]
+    lbx = np.r_[np.full(12 * N, -np.inf), np.zeros(s.n_primal - 12 * N)]  # the slacks s (and t) are ≥ 0
     bounds = {
         "lbx": lbx,
         "ubx": np.full(s.n_primal, np.inf),
@@ -163,12 +167,12 @@ class DeviationResult:
 
 def _own_indices(structure: GameStructure, player: int) -> np.ndarray:
     lay = structure.z_layout
-    names = ["x1", "v1", "a1"] if player == 1 else ["x2", "v2", "a2", "s"]
+    names = ["x1", "v1", "a1"] if player == 1 else ["x2", "v2", "a2", "s", *(["t"] if structure.soft_obstacles else [])]
     return np.concatenate([np.arange(structure.n_primal)[lay.slice(name)] for name in names])
 
 
 @functools.lru_cache(maxsize=16)
-def _deviation_solver(key: tuple[int, int, int], player: int) -> tuple[ca.Function, dict[str, np.ndarray]]:
+def _deviation_solver(key: tuple[int, int, int, bool], player: int) -> tuple[ca.Function, dict[str, np.ndarray]]:
     s = build_game(*key)
     own = _own_indices(s, player)
     other = np.setdiff1d(np.arange(s.n_primal), own)
@@ -182,8 +186,8 @@ def _deviation_solver(key: tuple[int, int, int], player: int) -> tuple[ca.Functi
     solver = ca.nlpsol(f"deviation_{player}", "ipopt", nlp, IPOPT_OPTIONS)
     n_eq = 4 * s.horizon
     lbx = np.full(len(own), -np.inf)
-    if player == 2:
-        lbx[-s.horizon :] = 0.0
+    if player == 2:  # the slacks s (and t) follow the robot's 6N trajectory entries x2, v2, a2
+        lbx[6 * s.horizon :] = 0.0
     bounds = {
         "lbx": lbx,
         "ubx": np.full(len(own), np.inf),

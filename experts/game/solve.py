@@ -7,12 +7,14 @@ The structure of :mod:`experts.game.structure` and its :class:`~experts.mcp.MCPS
 from __future__ import annotations
 
 import functools
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from experts.game.model import check_count, finite_array, obstacle_array
+from experts.game.slack import ObstacleSlack, multiplier_bound
 from experts.game.structure import GameStructure, build_game
 from experts.mcp import MCPSolver, MCPStatus, SolverConfig
 from hrc_env.config import TaskConfig
@@ -30,6 +32,8 @@ class GameSolution:
         velocities: ``(2, N+1, 2)`` velocities, ``k = 0`` included [m/s].
         accelerations: ``(2, N, 2)`` accelerations ``a(0..N−1)`` [m/s²].
         slack: ``(N,)`` band slack ``s(1..N)`` [m²].
+        obstacle_slack: ``(K, N)`` obstacle slack ``t`` of a soft game (:mod:`experts.game.slack`), zeros in a
+            hard one [m].
         converged: Whether the natural residual reached the solver tolerance.
         residual: Natural-residual ∞-norm.
         iterations: Newton iterations.
@@ -48,6 +52,7 @@ class GameSolution:
     velocities: np.ndarray
     accelerations: np.ndarray
     slack: np.ndarray
+    obstacle_slack: np.ndarray
     converged: bool
     residual: float
     iterations: int
@@ -61,6 +66,30 @@ class GameSolution:
     parameters: np.ndarray
     structure: GameStructure
 
+    @property
+    def soft(self) -> bool:
+        """Whether this is a solution of the soft game (obstacle slack, :mod:`experts.game.slack`)."""
+        return self.structure.soft_obstacles
+
+    @property
+    def multiplier_bound(self) -> float:
+        """The robot's largest obstacle-multiplier sum per obstacle and step.
+
+        See :func:`experts.game.slack.multiplier_bound`; below the soft game's slope ``λ_o`` the penalty is
+        exact.
+        """
+        s = self.structure
+        shape = (s.n_obstacles, s.horizon, s.segment_samples + 1)
+        robot = self.parameters[s.p_layout.slice("w2")][2 * s.horizon :].reshape(shape)
+        return multiplier_bound(self.multipliers["obstacle"], robot)
+
+    @property
+    def penalty_ratio(self) -> float:
+        """:attr:`multiplier_bound` over the slack's slope ``λ_o`` (below 1: exact); NaN for a hard game."""
+        if not self.soft:
+            return float("nan")
+        return self.multiplier_bound / float(self.parameters[self.structure.p_layout.slice("lambda_o")][0])
+
     def shifted(self) -> np.ndarray:
         """The warm start of the next receding-horizon step (:meth:`GameStructure.shift`)."""
         dt = float(self.parameters[self.structure.p_layout.slice("dt")][0])
@@ -68,7 +97,7 @@ class GameSolution:
 
 
 @functools.lru_cache(maxsize=32)
-def game_solver(key: tuple[int, int, int], solver: SolverConfig | None = None) -> MCPSolver:
+def game_solver(key: tuple[int, int, int, bool], solver: SolverConfig | None = None) -> MCPSolver:
     """The :class:`MCPSolver` of ``build_game(*key)``, built once per structure and solver configuration (cached)."""
     return MCPSolver(build_game(*key).problem, solver)
 
@@ -77,9 +106,11 @@ def _warm_start(warm_start: Any, structure: GameStructure) -> np.ndarray | None:
     if warm_start is None:
         return None
     if isinstance(warm_start, GameSolution):
+        if warm_start.structure.key[:3] == structure.key[:3]:  # hard ↔ soft: embed (zero or dropped slack)
+            return structure.embed(warm_start.z, warm_start.structure)
         if warm_start.structure.key != structure.key:
             raise ValueError(
-                f"warm_start must come from the same structure (N, K, n_p)={structure.key}, "
+                f"warm_start must come from the same structure (N, K, n_p, soft)={structure.key}, "
                 f"got {warm_start.structure.key}"
             )
         return warm_start.z
@@ -100,6 +131,8 @@ def solve_game(
     max_obstacles: int | None = None,
     weights: tuple[Any, Any] | None = None,
     solver: SolverConfig | None = None,
+    obstacle_slack: ObstacleSlack | None = None,
+    time_limit: float | None = None,
     **overrides: Any,
 ) -> GameSolution:
     """Solve the non-normalized GNE of the payload game from a measured state.
@@ -124,6 +157,12 @@ def solve_game(
             ``None`` means ``M``.
         weights: Optional per-shared-row weights ``(w_1, w_2)`` overriding α, β.
         solver: Solver configuration (``None``: the defaults of :class:`experts.mcp.SolverConfig`).
+        obstacle_slack: Solve the soft game with these slack weights (:mod:`experts.game.slack`); ``None``
+            solves the paper's hard game. A converged soft solution without slack whose
+            :attr:`GameSolution.penalty_ratio` reaches ``obstacle_slack.warn_ratio`` raises a ``RuntimeWarning``
+            (the penalty is close to losing exactness).
+        time_limit: Wall-time budget of the solve [s] (``None``: none); past it the solve stops with status
+            ``TIME_LIMIT`` (:meth:`experts.mcp.MCPSolver.solve`).
         **overrides: Single values overriding ``config`` (``dt``, ``payload_length``, ``band_tolerance``,
             ``lambda_a``, ``lambda_s``, ``v_max``, ``a_max``; see :meth:`GameStructure.parameters`).
 
@@ -136,16 +175,20 @@ def solve_game(
     """
     obs = obstacle_array(obstacles, 64 if max_obstacles is None else check_count("max_obstacles", max_obstacles, 0))
     slots = len(obs) if max_obstacles is None else int(max_obstacles)
-    structure = build_game(horizon, slots, segment_samples)
+    if obstacle_slack is not None and not isinstance(obstacle_slack, ObstacleSlack):
+        raise TypeError(f"obstacle_slack must be an ObstacleSlack, got {type(obstacle_slack).__name__}")
+    structure = build_game(horizon, slots, segment_samples, obstacle_slack is not None)
     unknown = set(overrides) - set(OVERRIDES)
     if unknown:
         raise TypeError(f"solve_game() got unexpected keyword arguments {sorted(unknown)}; overrides: {OVERRIDES}")
-    p = structure.parameters(x0, targets, obs, alpha, beta, config=config, weights=weights, **overrides)
+    p = structure.parameters(
+        x0, targets, obs, alpha, beta, config=config, weights=weights, obstacle_slack=obstacle_slack, **overrides
+    )
     z0 = _warm_start(warm_start, structure)
     start = structure.initial_guess(p) if z0 is None else z0
-    result = game_solver(structure.key, solver).solve(p, start, warm=z0 is not None)
+    result = game_solver(structure.key, solver).solve(p, start, warm=z0 is not None, time_limit=time_limit)
     z = result.z
-    return GameSolution(
+    solution = GameSolution(
         **structure.trajectories(z, p),
         converged=result.converged,
         residual=result.residual,
@@ -160,3 +203,19 @@ def solve_game(
         parameters=p,
         structure=structure,
     )
+    # With a positive slack the ratio is ≥ 1 by complementarity (the least-violation plan of an infeasible hard
+    # game); the warning is for slack-free solutions whose multipliers come close to the slope.
+    slack_free = not np.any(solution.obstacle_slack > 0.0)
+    if (
+        obstacle_slack is not None
+        and slack_free
+        and solution.converged
+        and (solution.penalty_ratio >= obstacle_slack.warn_ratio)
+    ):
+        warnings.warn(
+            f"soft obstacle penalty near its exactness bound: multiplier sum {solution.multiplier_bound:.3g} is "
+            f"{solution.penalty_ratio:.0%} of the slope weight={obstacle_slack.weight:.3g}; raise ObstacleSlack.weight",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    return solution

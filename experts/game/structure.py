@@ -63,6 +63,7 @@ from experts.game.model import (
     primal_layout,
     z_layout,
 )
+from experts.game.slack import ObstacleSlack
 from experts.mcp import MCPProblem, RowKind
 from hrc_env import dynamics
 from hrc_env.config import TaskConfig, as_pair, check_positive, check_range
@@ -76,6 +77,7 @@ class GameStructure:
         horizon: ``N``.
         n_obstacles: Obstacle slots ``K`` (absent slots are masked out at runtime).
         segment_samples: ``n_p`` (``n_p + 1`` payload points per obstacle and step).
+        soft_obstacles: Whether the robot owns an obstacle slack ``t (K, N)`` (:mod:`experts.game.slack`).
         problem: The MCP handed to :class:`experts.mcp.solver.MCPSolver`.
         model: ``Function(w, p) → (J1, J2, h1, h2, g1, g2, g)``, the primal model (for the oracles).
         residual_function: ``Function(z, p) → F``.
@@ -87,6 +89,7 @@ class GameStructure:
     horizon: int
     n_obstacles: int
     segment_samples: int
+    soft_obstacles: bool
     problem: MCPProblem
     model: ca.Function
     residual_function: ca.Function
@@ -95,9 +98,9 @@ class GameStructure:
     build_time: float
 
     @property
-    def key(self) -> tuple[int, int, int]:
-        """``(N, K, n_p)``, what the structure depends on."""
-        return self.horizon, self.n_obstacles, self.segment_samples
+    def key(self) -> tuple[int, int, int, bool]:
+        """``(N, K, n_p, soft_obstacles)``, what the structure depends on (the arguments of :func:`build_game`)."""
+        return self.horizon, self.n_obstacles, self.segment_samples, self.soft_obstacles
 
     @property
     def n(self) -> int:
@@ -106,7 +109,7 @@ class GameStructure:
 
     @property
     def n_primal(self) -> int:
-        """Number of primal variables ``13N``."""
+        """Number of primal variables ``13N`` (``13N + K·N`` with soft obstacles)."""
         return self.problem.n_primal
 
     @property
@@ -132,6 +135,7 @@ class GameStructure:
         v_max: float | tuple[float, float] | None = None,
         a_max: float | tuple[float, float] | None = None,
         weights: tuple[Any, Any] | None = None,
+        obstacle_slack: ObstacleSlack | None = None,
     ) -> np.ndarray:
         """Validate the arguments of one solve and pack them into ``p``.
 
@@ -152,6 +156,8 @@ class GameStructure:
             a_max: Acceleration limits (human, robot) or one scalar [m/s²].
             weights: Optional ``(w_1, w_2)``, positive per-shared-row weights of shape ``(m0,)`` in the
                 order of ``σ`` (the paper's diagonal ``A_i``); they override α and β.
+            obstacle_slack: The slack weights of a soft structure (``None``: :class:`ObstacleSlack()`); a hard
+                structure rejects them.
 
         Returns:
             The parameter vector ``p``.
@@ -200,6 +206,13 @@ class GameStructure:
         for name, value in scalars.items():
             p[lay.slice(name)] = value
         p[lay.slice("v_max")], p[lay.slice("a_max")] = as_pair("v_max", v_max), as_pair("a_max", a_max)
+        if obstacle_slack is not None and not isinstance(obstacle_slack, ObstacleSlack):
+            raise TypeError(f"obstacle_slack must be an ObstacleSlack, got {type(obstacle_slack).__name__}")
+        if self.soft_obstacles:
+            slack = obstacle_slack if obstacle_slack is not None else ObstacleSlack()
+            p[lay.slice("lambda_o")], p[lay.slice("lambda_o2")] = slack.weight, slack.quadratic
+        elif obstacle_slack is not None:
+            raise ValueError("obstacle_slack needs a soft structure (build_game(..., soft_obstacles=True))")
         return p
 
     # ---------------------------------------------------------------------------------------- unpacking
@@ -208,7 +221,7 @@ class GameStructure:
 
         Returns:
             ``positions (2, N+1, 2)`` and ``velocities (2, N+1, 2)`` including ``k = 0``,
-            ``accelerations (2, N, 2)`` and ``slack (N,)``.
+            ``accelerations (2, N, 2)``, ``slack (N,)`` and ``obstacle_slack (K, N)`` (zeros in a hard structure).
         """
         x0, zl = self.p_layout.get(p, "x0"), self.z_layout
         out = {}
@@ -217,6 +230,8 @@ class GameStructure:
             out[key] = np.concatenate([start, rest], axis=1)
         out["accelerations"] = np.stack([zl.get(z, "a1"), zl.get(z, "a2")])
         out["slack"] = zl.get(z, "s")
+        soft = self.soft_obstacles
+        out["obstacle_slack"] = zl.get(z, "t") if soft else np.zeros((self.n_obstacles, self.horizon))
         return out
 
     def multipliers(self, z: np.ndarray) -> dict[str, np.ndarray]:
@@ -257,6 +272,8 @@ class GameStructure:
         """
         zl, out = self.z_layout, np.array(z, dtype=float)
         axis_of = {"mu1": 0, "mu2": 0, "lam1": 1, "lam2": 1, "band": 0, "obstacle": 1, "s": 0}
+        if self.soft_obstacles:
+            axis_of["t"] = 1
         for name in ("a1", "a2", *axis_of):
             block = zl.get(out, name)
             axis = axis_of.get(name, 0)
@@ -266,6 +283,20 @@ class GameStructure:
             x_last, v_last = dynamics.step(x[-1], v[-1], a[-1], dt)
             out[zl.slice(f"x{i}")] = np.vstack([x[1:], x_last]).ravel()
             out[zl.slice(f"v{i}")] = np.vstack([v[1:], v_last]).ravel()
+        return out
+
+    def embed(self, z: np.ndarray, source: GameStructure) -> np.ndarray:
+        """``z`` of ``source`` (same ``N, K, n_p``) in this structure's layout; blocks it lacks are zero.
+
+        It carries a hard solution into the soft game (zero obstacle slack) and back (slack dropped), so either
+        can warm-start the other.
+        """
+        if source.key[:3] != self.key[:3]:
+            raise ValueError(f"source must have the same (N, K, n_p)={self.key[:3]}, got {source.key[:3]}")
+        out = np.zeros(self.n)
+        for name in self.z_layout.offsets:
+            if name in source.z_layout.offsets:
+                out[self.z_layout.slice(name)] = np.asarray(z, dtype=float)[source.z_layout.slice(name)]
         return out
 
     # ---------------------------------------------------------------------------------------- residuals
@@ -298,14 +329,17 @@ class GameStructure:
         }
 
 
-@functools.lru_cache(maxsize=32)
-def build_game(horizon: int = 10, n_obstacles: int = 0, segment_samples: int = 10) -> GameStructure:
-    """Build (once per ``(N, K, n_p)``, cached) the symbolic MCP of the game.
+def build_game(
+    horizon: int = 10, n_obstacles: int = 0, segment_samples: int = 10, soft_obstacles: bool = False
+) -> GameStructure:
+    """Build (once per ``(N, K, n_p, soft_obstacles)``, cached) the symbolic MCP of the game.
 
     Args:
         horizon: ``N ≥ 1``.
         n_obstacles: Obstacle slots ``K ≥ 0``.
         segment_samples: ``n_p ≥ 1``.
+        soft_obstacles: Give the robot the obstacle slack of :mod:`experts.game.slack` (``False``: the
+            paper's hard constraint).
 
     Returns:
         The structure; the same object for the same arguments.
@@ -313,13 +347,21 @@ def build_game(horizon: int = 10, n_obstacles: int = 0, segment_samples: int = 1
     N = check_count("horizon", horizon, 1)
     K = check_count("n_obstacles", n_obstacles, 0)
     n_p = check_count("segment_samples", segment_samples, 1)
+    if not isinstance(soft_obstacles, bool | np.bool_):
+        raise ValueError(f"soft_obstacles must be a bool (True or False), got {soft_obstacles!r}")
+    return _build(N, K, n_p, bool(soft_obstacles))
+
+
+@functools.lru_cache(maxsize=64)
+def _build(N: int, K: int, n_p: int, soft: bool) -> GameStructure:
+    """:func:`build_game` on validated arguments, cached on their normalised values (one object per structure)."""
     start = time.perf_counter()
-    zl, pl = z_layout(N, K, n_p), parameter_layout(N, K, n_p)
+    zl, pl = z_layout(N, K, n_p, soft), parameter_layout(N, K, n_p, soft)
     blocks = {name: ca.SX.sym(name, math.prod(shape)) for name, (_, shape) in zl.offsets.items()}
     z, p = ca.vertcat(*blocks.values()), ca.SX.sym("p", pl.size)
-    n_primal = primal_layout(N).size
+    n_primal = primal_layout(N, K, soft).size
     w = z[:n_primal]
-    m = model_rows(w, p, N, K, n_p)
+    m = model_rows(w, p, N, K, n_p, soft)
     w1, w2 = p[pl.slice("w1")], p[pl.slice("w2")]
     sigma = ca.vertcat(blocks["band"], blocks["obstacle"])
     lagrangians = [
@@ -335,6 +377,7 @@ def build_game(horizon: int = 10, n_obstacles: int = 0, segment_samples: int = 1
         ca.gradient(lagrangians[0], z1),
         ca.gradient(lagrangians[1], z2),
         ca.gradient(lagrangians[1], blocks["s"]),
+        *([ca.gradient(lagrangians[1], blocks["t"])] if soft else []),
         m["h1"],
         m["h2"],
         m["g1"],
@@ -342,10 +385,17 @@ def build_game(horizon: int = 10, n_obstacles: int = 0, segment_samples: int = 1
         m["g"],
     )
     n_free, n_dyn = 12 * N, 8 * N
-    lower = np.r_[np.full(n_free, -np.inf), np.zeros(N), np.full(n_dyn, -np.inf), np.zeros(zl.size - n_primal - n_dyn)]
+    lower = np.r_[
+        np.full(n_free, -np.inf), np.zeros(n_primal - n_free), np.full(n_dyn, -np.inf),
+        np.zeros(zl.size - n_primal - n_dyn),
+    ]  # fmt: skip
     kinds = np.full(zl.size, int(RowKind.COMPLEMENTARITY))
     kinds[:n_free], kinds[n_primal : n_primal + n_dyn] = RowKind.STATIONARITY, RowKind.EQUALITY
     problem = MCPProblem(z=z, p=p, F=F, lower=lower, upper=np.full(zl.size, np.inf), row_kind=kinds, n_primal=n_primal)
     model = ca.Function("game_model", [w, p], [m[name] for name in MODEL_OUTPUTS], ["w", "p"], list(MODEL_OUTPUTS))
     residual = ca.Function("game_F", [z, p], [F], ["z", "p"], ["F"])
-    return GameStructure(N, K, n_p, problem, model, residual, zl, pl, time.perf_counter() - start)
+    return GameStructure(N, K, n_p, soft, problem, model, residual, zl, pl, time.perf_counter() - start)
+
+
+build_game.cache_info = _build.cache_info  # type: ignore[attr-defined]
+build_game.cache_clear = _build.cache_clear  # type: ignore[attr-defined]

@@ -239,6 +239,8 @@ class InteriorPoint:
                 continue
             if not (np.all(np.isfinite(out[0])) and np.all(np.isfinite(out[1])) and np.all(np.isfinite(out[2]))):
                 break
+            if counters.expired():  # type: ignore[attr-defined]
+                break
             z[:] = out[0]
             self._wl[:] = out[1]
             self._wu[:] = out[2]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import enum
 import math
+import time
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -134,7 +135,11 @@ class SolverConfig:
             second-order safeguard, can end at a KKT point that is not a player's local minimum).
         warm_semismooth_iter: Iteration cap of the first, semismooth, phase of an ``"auto"`` warm start before
             it hands over to the interior point (then semismooth Newton again with the rest of ``max_iter``);
-            ``0`` (default) lets it run until it converges, stalls or uses the whole budget.
+            ``0`` lets it run until it converges, stalls or uses the whole budget.
+
+    ``warm_semismooth_iter=30`` by default, the closed-loop hand-over measured in ``docs/solver.md``: with it an
+    unshifted or stale warm start converges. ``max_iter=1000`` by default keeps every one of 1024 random cold
+    instances converging (300, the receding-horizon expert's budget, loses 7 of them).
     """
 
     tol: float = 1e-6
@@ -161,7 +166,7 @@ class SolverConfig:
     polish_steps: int = 5
     polish_from: float = 1e-3
     polish_shift: float = 1e-2
-    warm_semismooth_iter: int = 0
+    warm_semismooth_iter: int = 30
     cold_semismooth_iter: int = 25
 
     def __post_init__(self) -> None:
@@ -228,6 +233,8 @@ class MCPStatus(enum.Enum):
     """The merit fell by less than 1 % in ``stall_iter`` iterations: a local minimiser of the merit."""
     NUMERICAL_ERROR = "numerical_error"
     """``F`` or its Jacobian is not finite at the iterate (e.g. NaN from the model)."""
+    TIME_LIMIT = "time_limit"
+    """The solve's ``time_limit`` passed before convergence (the best iterate so far is returned)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -285,10 +292,16 @@ class MCPResult:
 class Counters:
     """Work counters of one solve, shared by all its methods (reported in :class:`MCPResult`).
 
-    ``history`` holds the merit of every accepted semismooth iterate of the solve (the non-monotone reference).
+    ``history`` holds the merit of every accepted semismooth iterate of the solve (the non-monotone reference);
+    ``deadline`` is the ``time.perf_counter()`` instant past which every method stops (``inf``: none).
     """
 
     fevals: int = 0
     newton: int = 0
     fallback: int = 0
     history: list[float] = field(default_factory=list)
+    deadline: float = math.inf
+
+    def expired(self) -> bool:
+        """Whether the deadline has passed (one clock read; no read at all without a deadline)."""
+        return self.deadline != math.inf and time.perf_counter() > self.deadline

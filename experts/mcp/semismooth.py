@@ -177,6 +177,8 @@ class SemismoothNewton:
                 break
             if iteration - best_iteration >= opts.stall_iter:
                 return MCPStatus.STALLED, iteration
+            if counters.expired():
+                return MCPStatus.TIME_LIMIT, iteration
             if not self._step(max(history[-opts.memory :]), psi, counters):
                 return MCPStatus.LINE_SEARCH_FAILED, iteration + 1
             self.z[:] = self.trial

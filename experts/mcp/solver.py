@@ -94,7 +94,7 @@ class MCPSolver:
         self.build_time = time.perf_counter() - start
 
     # ------------------------------------------------------------------------------------------ public
-    def solve(self, p: Any, z0: Any = None, *, warm: bool | None = None) -> MCPResult:
+    def solve(self, p: Any, z0: Any = None, *, warm: bool | None = None, time_limit: float | None = None) -> MCPResult:
         """Solve the MCP at parameters ``p`` from ``z0``; never raises on failure (see ``status``).
 
         Args:
@@ -102,18 +102,26 @@ class MCPSolver:
             z0: Initial guess ``(n,)`` (e.g. the previous solution shifted); ``None`` uses ``clip(0, l, u)``.
             warm: Whether ``z0`` is a warm start (a nearby solution, primal and dual); it selects the first
                 method of ``method="auto"``. ``None`` means ``z0 is not None``.
+            time_limit: Wall-time budget [s] in ``(0, inf)``; past it every method stops at its next iteration
+                and the solve returns :attr:`MCPStatus.TIME_LIMIT` with its best iterate (unless it converged).
+                ``None``: no limit (the result then depends only on ``p`` and ``z0``, not on the machine's speed).
 
         Returns:
             The result; ``result.converged`` tells whether the natural residual is ≤ ``tol``.
 
         Raises:
-            ValueError: ``p`` or ``z0`` has the wrong size or is not finite.
+            ValueError: ``p`` or ``z0`` has the wrong size or is not finite, or ``time_limit`` is not in
+                ``(0, inf)``.
         """
         start = time.perf_counter()
+        if time_limit is not None and not (
+            isinstance(time_limit, float | int) and not isinstance(time_limit, bool) and 0 < time_limit < math.inf
+        ):
+            raise ValueError(f"time_limit must be in (0, inf) seconds or None, got {time_limit!r}")
         self._p[:] = _as_vector("p", p, self.problem.n_param)
         self._start[:] = self._default_z0 if z0 is None else _as_vector("z0", z0, self.problem.n)
         warm = z0 is not None if warm is None else bool(warm)
-        counters = Counters()
+        counters = Counters(deadline=math.inf if time_limit is None else start + float(time_limit))
         opts = self.config
         interior = [("interior", proximal) for proximal in (opts.ip_proximal, *opts.ip_retry)]
         if opts.method == "semismooth":
@@ -142,6 +150,9 @@ class MCPSolver:
             iterations += used
             if status is MCPStatus.CONVERGED:
                 break
+            if counters.expired():
+                status = MCPStatus.TIME_LIMIT
+                break
         return self._finish(status, iterations, counters, start)
 
     # ------------------------------------------------------------------------------------------ internals
@@ -163,8 +174,8 @@ class MCPSolver:
         reached, iterations, best = self._interior.run(settings, counters)
         if not math.isfinite(best):
             return MCPStatus.NUMERICAL_ERROR, iterations
-        if best <= opts.tol:
-            return MCPStatus.CONVERGED, iterations
+        if best <= opts.tol or counters.expired():
+            return (MCPStatus.CONVERGED if best <= opts.tol else MCPStatus.TIME_LIMIT), iterations
         status = MCPStatus.MAX_ITERATIONS
         if reached or best <= opts.polish_from:
             status, iterations = self._polish(status, iterations, counters)

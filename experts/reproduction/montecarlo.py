@@ -24,7 +24,7 @@ import numpy as np
 
 from experts.experiment.runner import Job
 from experts.experiment.stats import bootstrap_interval, sample_std, t_interval, wilson_interval
-from experts.expert import GNEExpert
+from experts.expert import OBSTACLE_FORMULATIONS, GNEExpert
 from hrc_env import payload_carry_v0
 from hrc_env.config import HUMAN, TaskConfig, check_range
 from hrc_env.envs.robot import PayloadCarryRobotEnv
@@ -32,7 +32,8 @@ from hrc_env.humans import VirtualTargetHuman
 from hrc_env.metrics import Trajectory, episode_metrics
 from hrc_env.rollout import rollout_parallel
 
-SOLVER_COUNTS = ("steps", "solves", "failures", "cold_restarts", "fallbacks", "unrecovered")
+SOLVER_COUNTS = ("steps", "solves", "failures", "cold_restarts", "fallbacks", "unrecovered", "soft_steps",
+                 "soft_violations", "deadline_hits")  # fmt: skip
 """Integer solver statistics of :class:`experts.expert.ExpertStats` that add up across runs."""
 
 
@@ -56,22 +57,28 @@ class Condition:
         alpha: Band weight α in (0, 1).
         beta: Obstacle weight β in (0, 1).
         noise_scale: Human acceleration-noise std relative to the paper's ``a_max/5`` (0 is noise-free).
+        obstacles: The expert's obstacle formulation, one of :data:`experts.expert.OBSTACLE_FORMULATIONS`
+            (``"hard"``: the paper's).
     """
 
     alpha: float
     beta: float
     noise_scale: float = 1.0
+    obstacles: str = "hard"
 
     def __post_init__(self) -> None:
         check_range("alpha", self.alpha, 0.0, 1.0)
         check_range("beta", self.beta, 0.0, 1.0)
         if not np.isfinite(self.noise_scale) or self.noise_scale < 0:
             raise ValueError(f"noise_scale must be in [0, inf), got {self.noise_scale!r}")
+        if self.obstacles not in OBSTACLE_FORMULATIONS:
+            raise ValueError(f"obstacles must be one of {OBSTACLE_FORMULATIONS}, got {self.obstacles!r}")
 
     @property
     def name(self) -> str:
-        """A file-name-safe key, e.g. ``a0.05_b0.05_n1``."""
-        return f"a{self.alpha:g}_b{self.beta:g}_n{self.noise_scale:g}"
+        """A file-name-safe key, e.g. ``a0.05_b0.05_n1`` (``..._soft`` for a non-hard formulation)."""
+        suffix = "" if self.obstacles == "hard" else f"_{self.obstacles}"
+        return f"a{self.alpha:g}_b{self.beta:g}_n{self.noise_scale:g}{suffix}"
 
 
 def run_seed(base_seed: int, alpha: float, run: int) -> int:
@@ -119,7 +126,7 @@ def run_scenario3(
         scenario=3, config=config, human=VirtualTargetHuman(noise_std=sigma),
         alpha=condition.alpha, beta=condition.beta, max_cycles=max_steps,
     )  # fmt: skip
-    expert = GNEExpert("robot", config=config)
+    expert = GNEExpert("robot", config=config, obstacles=condition.obstacles)
     obs, _ = env.reset(seed=seed)
     done = False
     while not done:
@@ -150,7 +157,8 @@ def trajectory_metrics(trajectory: Trajectory, config: TaskConfig) -> dict[str, 
 
     :func:`hrc_env.metrics.episode_metrics` plus ``success`` (no penetration and no drop), ``kept`` (no drop),
     ``robot_effort_ms`` (time-averaged ``‖a_2‖²``, for the pooled per-step spread of the effort) and the
-    distance error at the last state ``final_distance_error`` [m].
+    distance error at the last state ``final_distance_error`` [m] and the deepest penetration of an obstacle
+    ``penetration_depth`` (0 without one) [m].
     """
     metrics = episode_metrics(trajectory, config.goal_tolerance, config.drop_distance)
     norms = trajectory.acceleration_norms[:, 1]
@@ -158,6 +166,8 @@ def trajectory_metrics(trajectory: Trajectory, config: TaskConfig) -> dict[str, 
     metrics["kept"] = 1.0 - metrics["dropped"]
     metrics["robot_effort_ms"] = float((norms * norms).mean()) if norms.size else 0.0
     metrics["final_distance_error"] = float(abs(trajectory.distance_errors[-1]))
+    clearances = trajectory.clearances
+    metrics["penetration_depth"] = float(max(0.0, -clearances.min())) if clearances.size else 0.0
     return metrics
 
 
@@ -167,8 +177,12 @@ def run_row(result: dict[str, Any], config: TaskConfig) -> dict[str, Any]:
     row: dict[str, Any] = {"alpha": condition.alpha, "beta": condition.beta, "noise_scale": condition.noise_scale,
                            "run": result["run"], "seed": result["seed"]}  # fmt: skip
     row |= trajectory_metrics(result["trajectory"], config)
-    row |= {k: result["solver"][k] for k in (f"solver_{c}" for c in SOLVER_COUNTS)}
+    row["obstacles"] = condition.obstacles
+    # counts absent from results stored before they were recorded are 0 (those runs are hard, without deadline)
+    row |= {k: result["solver"].get(k, 0.0) for k in (f"solver_{c}" for c in SOLVER_COUNTS)}
     row["solver_solve_time_median"] = result["solver"]["solver_solve_time_median"]
+    for key in ("solver_step_time_median", "solver_step_time_max"):  # absent before step times were recorded
+        row[key] = result["solver"].get(key, float("nan"))
     row["wall_time"] = result["wall_time"]
     row["cpu_time"] = result.get("cpu_time", float("nan"))  # absent in results stored before it was recorded
     return row

@@ -10,6 +10,8 @@ Parts (``--parts``, default ``1 2 3``; ``all`` adds the studies beyond the paper
   Cochran–Armitage trend test and Holm-corrected pairwise Fisher tests of the success rate.
 * ``responsibility``: β fixed while α varies, and α fixed while β varies (``--fixed``).
 * ``sensitivity``: the human noise std scaled by ``--noise-scales``.
+* ``soft``: scenario 3 with the hard, the soft and the fallback obstacle formulations side by side
+  (:mod:`experts.reproduction.formulations`), ``--runs`` per α and formulation.
 
 Every episode is a job of :func:`experts.experiment.runner.run_jobs` stored in ``<out>/store`` as soon as it
 finishes, so an interrupted reproduction resumes where it stopped; ``manifest.json`` records the code version, the
@@ -29,7 +31,7 @@ from typing import Any, Literal
 from experts.experiment.runner import BACKENDS, Job, ResultStore, run_jobs
 from experts.experiment.stats import cochran_armitage, pairwise_proportion_tests
 from experts.experiment.version import code_version
-from experts.reproduction import figures
+from experts.reproduction import figures, formulations
 from experts.reproduction.montecarlo import (
     Condition,
     episode_config,
@@ -43,9 +45,9 @@ from experts.reproduction.montecarlo import (
 from hrc_env.config import TaskConfig, check_range
 from hrc_env.plotting import plot_runs
 
-PARTS = ("1", "2", "3", "significance", "responsibility", "sensitivity")
+PARTS = ("1", "2", "3", "significance", "responsibility", "sensitivity", "soft")
 """The parts of a reproduction, in the order they run; ``"all"`` in :attr:`ReproduceConfig.parts` means all."""
-Part = Literal["1", "2", "3", "significance", "responsibility", "sensitivity", "all"]
+Part = Literal["1", "2", "3", "significance", "responsibility", "sensitivity", "soft", "all"]
 """A part name of :data:`PARTS`, or ``"all"``."""
 PAPER_ALPHAS = (0.05, 0.1, 0.3, 0.5)
 PAPER_TABLE = {
@@ -292,6 +294,16 @@ class Reproduction:
         rows, timing = self.scenario3(every, cfg.study_runs, "sensitivity")
         write_csv(self.out / "sensitivity_runs.csv", rows)
         (self.out / "sensitivity.md").write_text(study_markdown("Sensitivity to the human noise", cfg, rows, lines))
+        return timing
+
+    def part_soft(self) -> dict[str, float]:
+        """Hard, soft and fallback obstacle formulations side by side (paired at each α)."""
+        cfg = self.config
+        conditions = formulations.conditions(cfg.alphas, cfg.beta)
+        rows, timing = self.scenario3(conditions, cfg.runs, "soft")
+        write_csv(self.out / "soft_runs.csv", rows)
+        text = formulations.markdown(rows, conditions, cfg.runs, cfg.confidence, cfg.seed)
+        (self.out / "soft.md").write_text(text)
         return timing
 
 

@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
-from experts.mcp import MCPSolver, SolverConfig
+from experts.mcp import MCPSolver, MCPStatus, SolverConfig
 from tests.experts.mcp.test_solver import METHODS, TOL, assert_solution
 
 GAME_OPTIONS = SolverConfig(codegen=False)
@@ -130,3 +130,22 @@ def test_cold_robustness_on_200_random_games(game_solvers: dict[str, MCPSolver])
         if not result.converged:
             failures.append(index)
     assert len(failures) <= 1, failures
+
+
+def test_a_time_limit_stops_the_solve_with_a_status(game_solvers: dict[str, MCPSolver]) -> None:
+    structure, p = _cold_game(233)  # needs the proximal retry: hundreds of iterations
+    z0 = structure.initial_guess(p)  # type: ignore[attr-defined]
+    unlimited = game_solvers["auto"].solve(p, z0, warm=False)
+    limited = game_solvers["auto"].solve(p, z0, warm=False, time_limit=1e-4)
+    assert limited.status is MCPStatus.TIME_LIMIT and not limited.converged
+    assert limited.iterations < unlimited.iterations
+    assert np.all(np.isfinite(limited.z))
+    ample = game_solvers["auto"].solve(p, z0, warm=False, time_limit=60.0)
+    assert ample.converged and ample.iterations == unlimited.iterations  # a generous limit changes nothing
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("inf"), float("nan"), True, "1"])
+def test_time_limit_must_be_positive_and_finite(bad: object, game_solvers: dict[str, MCPSolver]) -> None:
+    _, p = _cold_game(1)
+    with pytest.raises(ValueError, match="time_limit must be in \\(0, inf\\)"):
+        game_solvers["auto"].solve(p, time_limit=bad)  # type: ignore[arg-type]

@@ -21,7 +21,7 @@ from hrc_env.metrics import Trajectory, episode_metrics
 from training.cli import main
 
 CONFIG = episode_config()
-TIMING = ("wall_time", "cpu_time", "solver_solve_time_median")
+TIMING = ("wall_time", "cpu_time", "solver_solve_time_median", "solver_step_time_median", "solver_step_time_max")
 
 
 def _untimed(rows):
@@ -200,3 +200,14 @@ def test_reproduce_studies_smoke(tmp_path):
     assert "Cochran–Armitage" in (tmp_path / "significance.md").read_text()
     assert "β varies" in (tmp_path / "responsibility.md").read_text()
     assert "noise × 2" in (tmp_path / "sensitivity.md").read_text()
+
+
+def test_reproduce_soft_part_smoke(tmp_path):
+    args = ["reproduce", "--runs", "2", "--max-steps", "8", "--alphas", "0.05", "--out", str(tmp_path),
+            "--no-progress", "--parts", "soft", "--workers", "1"]  # fmt: skip
+    assert main(args) == 0
+    text = (tmp_path / "soft.md").read_text()
+    for name in ("| 0.05 | 0.05 | hard |", "| 0.05 | 0.05 | soft |", "| 0.05 | 0.05 | fallback |"):
+        assert name in text
+    rows = (tmp_path / "soft_runs.csv").read_text().splitlines()
+    assert len(rows) == 1 + 3 * 2 and "penetration_depth" in rows[0] and "obstacles" in rows[0]

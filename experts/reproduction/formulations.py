@@ -1,0 +1,87 @@
+"""Beyond the paper: the hard and the soft obstacle constraint side by side in scenario 3 (``--parts soft``).
+
+The expert plays the paper's hard game, the soft game of :mod:`experts.game.slack` at every step, or the hard game
+with the soft one as the fallback of a failed step (:data:`experts.expert.OBSTACLE_FORMULATIONS`). Each
+formulation sees the same human noise at a given α (the run seeds do not depend on the formulation), so the
+comparison at one α is paired. The table reports what the choice of default rests on: success, drops,
+penetrations and their depth, the distance error, the robot's effort, and the steps the expert could not answer
+(a failed step replays the previous plan).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from experts.experiment.stats import wilson_interval
+from experts.expert import OBSTACLE_FORMULATIONS
+from experts.reproduction.montecarlo import Condition, summarize
+
+
+def conditions(alphas: Sequence[float], beta: float | None) -> list[Condition]:
+    """Every formulation at every α (β: the given one, else α)."""
+    return [Condition(a, a if beta is None else beta, 1.0, f) for a in alphas for f in OBSTACLE_FORMULATIONS]
+
+
+def _matches(row: dict[str, Any], condition: Condition) -> bool:
+    return (row["alpha"], row["beta"], row["noise_scale"], row["obstacles"]) == (
+        condition.alpha, condition.beta, condition.noise_scale, condition.obstacles,
+    )  # fmt: skip
+
+
+def rows_of(rows: Sequence[dict[str, Any]], condition: Condition) -> list[dict[str, Any]]:
+    """The CSV rows of one condition."""
+    return [r for r in rows if _matches(r, condition)]
+
+
+def summary(rows: Sequence[dict[str, Any]], confidence: float, seed: int) -> dict[str, Any]:
+    """:func:`~experts.reproduction.montecarlo.summarize` plus penetration depth and unanswered steps."""
+    out = summarize(rows, confidence, seed)
+    depth = np.array([float(r["penetration_depth"]) for r in rows])
+    steps = sum(float(r["solver_steps"]) for r in rows)
+    unanswered = sum(float(r["solver_fallbacks"]) + float(r["solver_unrecovered"]) for r in rows)
+    low, high = wilson_interval(int(unanswered), int(steps), confidence)
+    out["penetration_depth_max"] = float(depth.max(initial=0.0))
+    out["penetration_depth_mean"] = float(depth[depth > 0].mean()) if np.any(depth > 0) else 0.0
+    out["unanswered"] = {"value": unanswered / max(steps, 1.0), "low": low, "high": high, "count": int(unanswered)}
+    out["soft_violation_steps"] = int(sum(float(r["solver_soft_violations"]) for r in rows))
+    out["step_time_median"] = float(np.median([float(r["solver_step_time_median"]) for r in rows]))
+    out["step_time_max"] = float(max(float(r["solver_step_time_max"]) for r in rows))
+    return out
+
+
+def _pct(entry: dict[str, float]) -> str:
+    return f"{100 * entry['value']:.1f} [{100 * entry['low']:.1f}, {100 * entry['high']:.1f}]"
+
+
+def markdown(
+    rows: Sequence[dict[str, Any]], conds: Sequence[Condition], runs: int, confidence: float, seed: int
+) -> str:
+    """The side-by-side table, one line per α and formulation."""
+    head = ("α", "β", "obstacles", "success [%]", "drops", "runs with a penetration", "mean / max depth [m]",
+            "mean max distance [m]", "mean effort [m/s²]", "unanswered steps [%]", "steps with slack",
+            "step time median / max [ms]")  # fmt: skip
+    lines = [f"### Hard and soft obstacle constraints, scenario 3 ({runs} runs per cell, "
+             f"{100 * confidence:g} % intervals, seed {seed})\n",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]  # fmt: skip
+    for c in conds:
+        s = summary(rows_of(rows, c), confidence, seed)
+        m = s["max_distance_error"]
+        cells = (f"{c.alpha:g}", f"{c.beta:g}", c.obstacles, _pct(s["success"]), str(s["dropped"]["count"]),
+                 str(s["runs"] - s["collision_free"]["count"]),
+                 f"{s['penetration_depth_mean']:.3f} / {s['penetration_depth_max']:.3f}",
+                 f"{m['value']:.3f} [{m['low']:.3f}, {m['high']:.3f}]", f"{s['robot_effort']['value']:.3f}",
+                 f"{_pct(s['unanswered'])} ({s['unanswered']['count']})", str(s["soft_violation_steps"]),
+                 f"{1e3 * s['step_time_median']:.1f} / {1e3 * s['step_time_max']:.0f}")  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "*Unanswered*: steps whose solves all failed, so the expert replayed its previous plan (or, with no "
+        "plan, applied the failed iterate). *Steps with slack*: soft-game answers with a positive obstacle "
+        "slack (the hard game had no nearby solution). The mean depth is over the runs with a penetration. "
+        "*Step time*: wall time of one `act()` (all its solves), the median of the runs' medians and the largest "
+        "over all steps, with as many episodes in parallel as workers.",
+    ]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,119 @@
+"""The expert's obstacle formulations (hard, soft, fallback), its deadline and its bad-input errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from experts.expert import GNEExpert
+from experts.game import solve_game
+from experts.reproduction.montecarlo import episode_config, run_seed
+from hrc_env import paper_scenario, payload_carry_v0
+from hrc_env.config import HUMAN
+from hrc_env.envs.robot import PayloadCarryRobotEnv
+from hrc_env.humans import VirtualTargetHuman
+
+CONFIG = episode_config()
+HARD_CASE = (0.05, 1)
+"""(α, run) of a scenario-3 run in which the hard expert's solves fail on several steps (the human pushes the payload
+into the obstacle), so it replays stale plans."""
+
+
+def _scenario3(expert: GNEExpert, alpha: float, run: int) -> PayloadCarryRobotEnv:
+    human = VirtualTargetHuman(noise_std=CONFIG.a_max[HUMAN] / 5.0)
+    env = PayloadCarryRobotEnv(scenario=3, config=CONFIG, human=human, alpha=alpha, beta=alpha)
+    obs, _ = env.reset(seed=run_seed(0, alpha, run))
+    done = False
+    while not done:
+        action = expert.act(obs)
+        assert np.all(np.isfinite(action))
+        obs, _, terminated, truncated, _ = env.step(action)
+        done = terminated or truncated
+    return env
+
+
+@pytest.fixture(scope="module")
+def hard_and_soft() -> dict[str, GNEExpert]:
+    experts = {name: GNEExpert("robot", config=CONFIG, obstacles=name) for name in ("hard", "soft", "fallback")}
+    for expert in experts.values():
+        _scenario3(expert, *HARD_CASE)
+    return experts
+
+
+def test_the_hard_expert_replays_stale_plans_where_the_soft_one_answers_every_step(hard_and_soft) -> None:
+    hard, soft = hard_and_soft["hard"].stats, hard_and_soft["soft"].stats
+    assert hard.fallbacks > 0 and hard.soft_steps == 0  # the case is a hard one
+    assert soft.fallbacks == 0 and soft.unrecovered == 0
+    assert soft.soft_steps == soft.steps and soft.soft_violations > 0  # some steps needed the slack
+    assert max(soft.penalty_ratios) >= 1.0 - 1e-6  # those pin the multiplier sum at the slope
+
+
+def test_fallback_plays_hard_until_a_step_fails(hard_and_soft) -> None:
+    fallback = hard_and_soft["fallback"].stats
+    assert 0 < fallback.soft_steps < fallback.steps  # soft only on the steps whose hard solves failed
+    assert fallback.fallbacks < hard_and_soft["hard"].stats.fallbacks
+
+
+def test_a_deadline_bounds_the_step_and_falls_back_to_the_plan() -> None:
+    scenario = paper_scenario(2)
+    env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
+    expert = GNEExpert("both", deadline=1e-6)  # every solve with a plan to fall back on runs out of time
+    obs, _ = env.reset(seed=0)
+    while env.agents:
+        actions = expert.act(obs["robot"])
+        assert np.all(np.isfinite(actions))
+        obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+    stats = expert.stats
+    # the first step has no plan (it solves unbounded); then the plan is replayed until it runs out (that step is
+    # unrecovered: the timed-out iterate is applied), the next step has no plan again, and so on
+    assert stats.deadline_hits > 0 and stats.fallbacks > 0
+    assert stats.fallbacks <= stats.deadline_hits <= stats.fallbacks + stats.unrecovered
+    assert stats.summary()["deadline_hits"] == stats.deadline_hits
+    assert GNEExpert("both").deadline is None  # the default: results depend only on the seeds
+
+
+def test_on_feasible_steps_the_soft_expert_acts_like_the_hard_one() -> None:
+    scenario = paper_scenario(2)
+    env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.1, max_cycles=5)
+    obs, _ = env.reset(seed=0)
+    soft, hard = GNEExpert("both", obstacles="soft"), GNEExpert("both")
+    for _ in range(5):  # the penalty is exact, so the equilibria agree
+        a_soft, a_hard = soft.act(obs["robot"]), hard.act(obs["robot"])
+        assert np.allclose(a_soft, a_hard, atol=1e-5)
+        obs, *_ = env.step({"human": a_hard[0], "robot": a_hard[1]})
+    assert soft.stats.soft_steps == 5 and soft.stats.soft_violations == 0 and soft.stats.deadline_hits == 0
+    assert soft.label(env.unwrapped.state()).shape == (2, 2)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"obstacles": "elastic"}, ValueError, "obstacles must be one of"),
+        ({"deadline": 0.0}, ValueError, "deadline"),
+        ({"deadline": 0.5}, ValueError, "deadline"),
+        ({"deadline": -1.0}, ValueError, "deadline"),
+        ({"obstacle_slack": 1e5}, TypeError, "obstacle_slack must be an ObstacleSlack"),
+    ],
+)
+def test_bad_formulation_arguments_name_the_field(kwargs: dict, error: type, match: str) -> None:
+    with pytest.raises(error, match=match):
+        GNEExpert("robot", **kwargs)
+
+
+def test_an_unshifted_warm_start_converges_with_the_default_options() -> None:
+    """Scenario 2 in closed loop: every step's game is solved with ``solve_game``'s defaults from the previous
+    step's solution as it is, not shifted (a stale warm start)."""
+    scenario = paper_scenario(2)
+    env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.05)
+    expert = GNEExpert("both")
+    obs, _ = env.reset(seed=0)
+    previous, steps = None, 0
+    while env.agents:
+        actions = expert.act(obs["robot"])
+        assert expert.solution is not None
+        x0 = np.c_[expert.solution.positions[:, 0], expert.solution.velocities[:, 0]]  # this step's measured state
+        solution = solve_game(x0, scenario.targets(3.0), scenario.obstacles, 0.05, warm_start=previous)
+        assert solution.converged, (steps, solution.status, solution.iterations)
+        previous, steps = solution, steps + 1
+        obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+    assert steps > 50
