@@ -71,6 +71,9 @@ class EpisodeDistribution:
         expert_margin: Obstacle margin δ [m] of the expert that drives, labels and is compared in these
             episodes (:class:`experts.expert.GNEExpert` ``margin``), in ``[0, config.workspace_bound]``; ``0`` is
             the paper's expert. The environment always checks the true obstacles.
+        expert_obstacles: The obstacle formulation of the same expert, ``hard`` (the paper's), ``soft`` or
+            ``fallback`` (:class:`experts.expert.GNEExpert` ``obstacles``). :meth:`to_dict` leaves it out when it
+            is ``"hard"``, so the descriptions (and fingerprints) of existing datasets and checkpoints stay valid.
         config: The task configuration.
     """
 
@@ -84,6 +87,7 @@ class EpisodeDistribution:
     paper_scenario: int | None = None
     max_steps: int | None = None
     expert_margin: float = 0.0
+    expert_obstacles: str = "hard"
     config: TaskConfig = field(default_factory=TaskConfig)
 
     def __post_init__(self) -> None:
@@ -111,6 +115,10 @@ class EpisodeDistribution:
         if self.max_steps is not None and not (isinstance(self.max_steps, int) and self.max_steps >= 1):
             raise ValueError(f"max_steps must be an integer in [1, inf) or None, got {self.max_steps!r}")
         check_range("expert_margin", self.expert_margin, 0.0, self.config.workspace_bound, closed=True)
+        if self.expert_obstacles not in ("hard", "soft", "fallback"):  # experts.expert.OBSTACLE_FORMULATIONS
+            raise ValueError(
+                f"expert_obstacles must be one of ('hard', 'soft', 'fallback'), got {self.expert_obstacles!r}"
+            )
 
     @property
     def alpha_range(self) -> tuple[float, float]:
@@ -140,6 +148,8 @@ class EpisodeDistribution:
         """A JSON-ready description (for dataset and checkpoint metadata)."""
         out = asdict(self)
         out["config"] = repr(self.config)
+        if out["expert_obstacles"] == "hard":
+            del out["expert_obstacles"]
         return out
 
 
@@ -253,7 +263,10 @@ class EpisodeRunner:
         if expert is None:
             from experts.expert import GNEExpert
 
-            expert = GNEExpert("both", config=distribution.config, margin=distribution.expert_margin)
+            expert = GNEExpert(
+                "both", config=distribution.config, margin=distribution.expert_margin,
+                obstacles=distribution.expert_obstacles,
+            )  # fmt: skip
         self.distribution = distribution
         self.expert = expert
         self._expert_human = PolicyHuman(expert.policies()["human"])

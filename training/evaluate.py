@@ -67,6 +67,8 @@ class EvaluateConfig:
     checkpoint's own)."""
     teacher_margin: tuple[float, ...] = ()
     """Also run the expert with each of these obstacle margins [m] next to it."""
+    teacher_obstacles: tuple[str, ...] = ()
+    """Also run the expert with each of these obstacle formulations (``soft``, ``fallback``), as ``expert@NAME``."""
     safety_filter: bool = False
     """Also run every controller behind the safety filter, reported as ``NAME+filter``."""
     baseline: bool = False
@@ -96,6 +98,9 @@ class EvaluateConfig:
             check_range("obstacle_margin", value, 0.0, 1.0, closed=True)
         for value in self.teacher_margin:
             check_range("teacher_margin", value, 0.0, 1.0, closed=True)
+        for value in self.teacher_obstacles:
+            if value not in ("soft", "fallback"):
+                raise ValueError(f"teacher_obstacles must be drawn from ('soft', 'fallback'), got {value!r}")
         if self.scenario3_beta is not None:
             check_range("scenario3_beta", self.scenario3_beta, 0.0, 1.0)
         for item in self.policy:
@@ -129,7 +134,7 @@ def expert_controller(margin: float) -> str:
 
 def _expert_margin(controller: str) -> float | None:
     """The obstacle margin of an expert controller string, ``None`` for a policy path."""
-    if controller == EXPERT:
+    if controller == EXPERT or controller.startswith(EXPERT + "@"):
         return 0.0
     if controller.startswith(EXPERT + ":"):
         return float(controller.partition(":")[2])
@@ -146,12 +151,15 @@ def evaluate_shard(
     """Per-episode rows of one controller on ``seeds``.
 
     ``controller`` is ``"expert"`` (the distribution's expert), ``"expert:δ"`` (the expert with obstacle margin
-    δ, e.g. a margined teacher), ``"formation"`` (the non-game baseline) or a policy path (run with obstacle
-    margin ``margin``); ``safety`` holds
-    :class:`~experts.safety.SafetyFilterConfig` fields to filter its actions with.
+    δ, e.g. a margined teacher), ``"expert@soft"`` / ``"expert@fallback"`` (the expert with that obstacle
+    formulation, :class:`experts.expert.GNEExpert` ``obstacles``), ``"formation"`` (the non-game baseline) or a
+    policy path (run with obstacle margin ``margin``); ``safety`` holds :class:`~experts.safety.SafetyFilterConfig`
+    fields to filter its actions with.
     """
     teacher = _expert_margin(controller)
-    if teacher is not None and controller != EXPERT:
+    if controller.startswith(EXPERT + "@"):  # the distribution's expert with another obstacle formulation
+        distribution = dataclasses.replace(distribution, expert_obstacles=controller.partition("@")[2])
+    elif teacher is not None and controller != EXPERT:
         distribution = dataclasses.replace(distribution, expert_margin=teacher)
     runner = shared_runner(distribution)
     if teacher is not None:
@@ -492,6 +500,8 @@ def evaluate(
     controllers, margins = _with_margins(_parse_policies(config.policy), config.obstacle_margin)
     for value in config.teacher_margin:
         controllers[f"{EXPERT}_m{value!r}"] = expert_controller(value)
+    for formulation in config.teacher_obstacles:
+        controllers[f"{EXPERT}@{formulation}"] = f"{EXPERT}@{formulation}"
     if config.baseline:
         controllers[BASELINE] = BASELINE
     safety = _with_filter(controllers, (shield or SafetyFilterConfig()) if config.safety_filter else None)

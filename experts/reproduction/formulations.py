@@ -17,7 +17,8 @@ import numpy as np
 
 from experts.experiment.stats import wilson_interval
 from experts.expert import OBSTACLE_FORMULATIONS
-from experts.reproduction.montecarlo import Condition, summarize
+from experts.reproduction.montecarlo import Condition, run_row, run_scenario3, run_seed, summarize
+from hrc_env.config import TaskConfig
 
 
 def conditions(alphas: Sequence[float], beta: float | None) -> list[Condition]:
@@ -48,6 +49,7 @@ def summary(rows: Sequence[dict[str, Any]], confidence: float, seed: int) -> dic
     out["unanswered"] = {"value": unanswered / max(steps, 1.0), "low": low, "high": high, "count": int(unanswered)}
     out["soft_violation_steps"] = int(sum(float(r["solver_soft_violations"]) for r in rows))
     out["step_time_median"] = float(np.median([float(r["solver_step_time_median"]) for r in rows]))
+    out["step_time_p99"] = float(max(float(r["solver_step_time_p99"]) for r in rows))
     out["step_time_max"] = float(max(float(r["solver_step_time_max"]) for r in rows))
     return out
 
@@ -62,7 +64,7 @@ def markdown(
     """The side-by-side table, one line per α and formulation."""
     head = ("α", "β", "obstacles", "success [%]", "drops", "runs with a penetration", "mean / max depth [m]",
             "mean max distance [m]", "mean effort [m/s²]", "unanswered steps [%]", "steps with slack",
-            "step time median / max [ms]")  # fmt: skip
+            "step time median / p99 / max [ms]")  # fmt: skip
     lines = [f"### Hard and soft obstacle constraints, scenario 3 ({runs} runs per cell, "
              f"{100 * confidence:g} % intervals, seed {seed})\n",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]  # fmt: skip
@@ -74,14 +76,73 @@ def markdown(
                  f"{s['penetration_depth_mean']:.3f} / {s['penetration_depth_max']:.3f}",
                  f"{m['value']:.3f} [{m['low']:.3f}, {m['high']:.3f}]", f"{s['robot_effort']['value']:.3f}",
                  f"{_pct(s['unanswered'])} ({s['unanswered']['count']})", str(s["soft_violation_steps"]),
-                 f"{1e3 * s['step_time_median']:.1f} / {1e3 * s['step_time_max']:.0f}")  # fmt: skip
+                 f"{1e3 * s['step_time_median']:.1f} / {1e3 * s['step_time_p99']:.0f} / "
+                 f"{1e3 * s['step_time_max']:.0f}")  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",
         "*Unanswered*: steps whose solves all failed, so the expert replayed its previous plan (or, with no "
         "plan, applied the failed iterate). *Steps with slack*: soft-game answers with a positive obstacle "
         "slack (the hard game had no nearby solution). The mean depth is over the runs with a penetration. "
-        "*Step time*: wall time of one `act()` (all its solves), the median of the runs' medians and the largest "
-        "over all steps, with as many episodes in parallel as workers.",
+        "*Step time*: wall time of one `act()` (all its solves): the median of the runs' medians, the largest of "
+        "the runs' 99th percentiles and the largest step, with as many episodes in parallel as workers.",
     ]
+    return "\n".join(lines) + "\n"
+
+
+def cooperative_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """Scenarios 1 and 2 (both players play the game) under each formulation."""
+    head = ("scenario", "α", "obstacles", "goal", "final time [s]", "min clearance [m]", "max |Δd| [m]",
+            "failed solves / fallbacks")  # fmt: skip
+    lines = ["### Scenarios 1 and 2 under each formulation\n", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = (str(r["scenario"]), f"{r['alpha']:g}", r["obstacles"], "yes" if r["reached_goal"] else "no",
+                 f"{r['final_time']:.1f}", f"{r['min_clearance']:.3f}", f"{r['max_distance_error']:.3f}",
+                 f"{r['solver_failures']:.0f} / {r['solver_fallbacks']:.0f}")  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------- real-time benchmark
+def realtime(
+    conditions: Sequence[Condition], runs: int, seed: int, config: TaskConfig, max_steps: int | None = None
+) -> list[dict[str, Any]]:
+    """Closed-loop scenario 3, serially in this process (nothing else of ours running): one row per condition.
+
+    Each row pools every ``act()`` of its ``runs`` episodes: ``step_median``, ``step_p99`` and ``step_max`` [s],
+    ``unanswered`` (the share of steps that replayed a plan or applied a failed iterate), ``deadline_hits``,
+    ``drops`` and ``success`` (counts of runs). The episodes are those of the reproduction (same seeds).
+    """
+    out = []
+    for condition in conditions:
+        times, results = [], []
+        for run in range(runs):
+            result = run_scenario3(condition, run, run_seed(seed, condition.alpha, run), config, max_steps)
+            times.append(result["step_times"])
+            results.append(run_row(result, config))
+        steps = np.concatenate(times)
+        unanswered = sum(r["solver_fallbacks"] + r["solver_unrecovered"] for r in results)
+        out.append({
+            "alpha": condition.alpha, "obstacles": condition.obstacles, "deadline": condition.deadline, "runs": runs,
+            "steps": int(steps.size), "step_median": float(np.median(steps)),
+            "step_p99": float(np.percentile(steps, 99)), "step_max": float(steps.max()),
+            "unanswered": float(unanswered / steps.size), "deadline_hits": int(sum(r["solver_deadline_hits"]
+                                                                                     for r in results)),
+            "drops": int(sum(r["dropped"] for r in results)), "success": int(sum(r["success"] for r in results)),
+        })  # fmt: skip
+    return out
+
+
+def realtime_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """The real-time table of :func:`realtime`."""
+    head = ("α", "obstacles", "deadline", "runs", "steps", "act() median / p99 / max [ms]", "unanswered steps",
+            "deadline hits", "drops", "success")  # fmt: skip
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        deadline = "none" if r["deadline"] is None else f"{1e3 * r['deadline']:g} ms"
+        cells = (f"{r['alpha']:g}", r["obstacles"], deadline, str(r["runs"]), str(r["steps"]),
+                 f"{1e3 * r['step_median']:.2f} / {1e3 * r['step_p99']:.1f} / {1e3 * r['step_max']:.0f}",
+                 f"{100 * r['unanswered']:.2f} %", str(r["deadline_hits"]), str(r["drops"]),
+                 f"{r['success']} / {r['runs']}")  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

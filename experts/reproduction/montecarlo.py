@@ -59,12 +59,15 @@ class Condition:
         noise_scale: Human acceleration-noise std relative to the paper's ``a_max/5`` (0 is noise-free).
         obstacles: The expert's obstacle formulation, one of :data:`experts.expert.OBSTACLE_FORMULATIONS`
             (``"hard"``: the paper's).
+        deadline: The expert's per-step wall-time budget [s] (``None``: none, the results depend only on the seed;
+            with one they also depend on the machine's speed and load).
     """
 
     alpha: float
     beta: float
     noise_scale: float = 1.0
     obstacles: str = "hard"
+    deadline: float | None = None
 
     def __post_init__(self) -> None:
         check_range("alpha", self.alpha, 0.0, 1.0)
@@ -73,11 +76,14 @@ class Condition:
             raise ValueError(f"noise_scale must be in [0, inf), got {self.noise_scale!r}")
         if self.obstacles not in OBSTACLE_FORMULATIONS:
             raise ValueError(f"obstacles must be one of {OBSTACLE_FORMULATIONS}, got {self.obstacles!r}")
+        if self.deadline is not None:
+            check_range("deadline", self.deadline, 0.0, 1.0)
 
     @property
     def name(self) -> str:
-        """A file-name-safe key, e.g. ``a0.05_b0.05_n1`` (``..._soft`` for a non-hard formulation)."""
+        """A file-name-safe key, e.g. ``a0.05_b0.05_n1`` (``..._soft``, ``..._dl0.02`` for the other options)."""
         suffix = "" if self.obstacles == "hard" else f"_{self.obstacles}"
+        suffix += "" if self.deadline is None else f"_dl{self.deadline:g}"
         return f"a{self.alpha:g}_b{self.beta:g}_n{self.noise_scale:g}{suffix}"
 
 
@@ -117,8 +123,9 @@ def run_scenario3(
     """One scenario-3 episode: the virtual-target human with noise, the robot plays the game.
 
     Returns:
-        ``condition``, ``run``, ``seed``, the ``trajectory``, the expert's ``solver`` summary and the episode
-        ``wall_time`` and ``cpu_time`` (of this process, unaffected by other load on the machine) [s].
+        ``condition``, ``run``, ``seed``, the ``trajectory``, the expert's ``solver`` summary, the wall time of
+        every ``act()`` (``step_times`` [s]) and the episode ``wall_time`` and ``cpu_time`` (of this process,
+        unaffected by other load on the machine) [s].
     """
     start, cpu = time.perf_counter(), time.process_time()
     sigma = condition.noise_scale * config.a_max[HUMAN] / 5.0
@@ -126,7 +133,7 @@ def run_scenario3(
         scenario=3, config=config, human=VirtualTargetHuman(noise_std=sigma),
         alpha=condition.alpha, beta=condition.beta, max_cycles=max_steps,
     )  # fmt: skip
-    expert = GNEExpert("robot", config=config, obstacles=condition.obstacles)
+    expert = GNEExpert("robot", config=config, obstacles=condition.obstacles, deadline=condition.deadline)
     obs, _ = env.reset(seed=seed)
     done = False
     while not done:
@@ -134,17 +141,21 @@ def run_scenario3(
         done = terminated or truncated
     return {
         "condition": condition, "run": run, "seed": seed, "trajectory": env.core.trajectory(f"run {run}"),
-        "solver": _solver(expert), "wall_time": time.perf_counter() - start, "cpu_time": time.process_time() - cpu,
+        "solver": _solver(expert), "step_times": np.asarray(expert.stats.step_times),
+        "wall_time": time.perf_counter() - start, "cpu_time": time.process_time() - cpu,
     }  # fmt: skip
 
 
 def run_cooperative(
-    scenario: int, alpha: float, beta: float, config: TaskConfig, max_steps: int | None = None
+    scenario: int, alpha: float, beta: float, config: TaskConfig, max_steps: int | None = None, obstacles: str = "hard"
 ) -> dict[str, Any]:
-    """One scenario-1 or -2 episode: both players play the game (one shared solve per step)."""
+    """One scenario-1 or -2 episode: both players play the game (one shared solve per step).
+
+    ``obstacles`` is the expert's obstacle formulation (:data:`experts.expert.OBSTACLE_FORMULATIONS`).
+    """
     start = time.perf_counter()
     env = payload_carry_v0.parallel_env(scenario=scenario, config=config, alpha=alpha, beta=beta, max_cycles=max_steps)
-    expert = GNEExpert("both", config=config)
+    expert = GNEExpert("both", config=config, obstacles=obstacles)
     trajectory, _ = rollout_parallel(env, expert.policies(), seed=0, label=f"α = {alpha:g}")
     return {
         "scenario": scenario, "alpha": alpha, "beta": beta, "trajectory": trajectory,
@@ -181,7 +192,7 @@ def run_row(result: dict[str, Any], config: TaskConfig) -> dict[str, Any]:
     # counts absent from results stored before they were recorded are 0 (those runs are hard, without deadline)
     row |= {k: result["solver"].get(k, 0.0) for k in (f"solver_{c}" for c in SOLVER_COUNTS)}
     row["solver_solve_time_median"] = result["solver"]["solver_solve_time_median"]
-    for key in ("solver_step_time_median", "solver_step_time_max"):  # absent before step times were recorded
+    for key in ("solver_step_time_median", "solver_step_time_p99", "solver_step_time_max"):  # absent in older results
         row[key] = result["solver"].get(key, float("nan"))
     row["wall_time"] = result["wall_time"]
     row["cpu_time"] = result.get("cpu_time", float("nan"))  # absent in results stored before it was recorded

@@ -31,6 +31,7 @@ from typing import Any, Literal
 from experts.experiment.runner import BACKENDS, Job, ResultStore, run_jobs
 from experts.experiment.stats import cochran_armitage, pairwise_proportion_tests
 from experts.experiment.version import code_version
+from experts.expert import OBSTACLE_FORMULATIONS
 from experts.reproduction import figures, formulations
 from experts.reproduction.montecarlo import (
     Condition,
@@ -208,14 +209,21 @@ class Reproduction:
         return previous.get("full_computation") or {k: previous.get(k, 0) for k in keys}
 
     # ------------------------------------------------------------------------------------------ parts
-    def _cooperative(self, scenario: int) -> dict[str, float]:
+    def cooperative_jobs(self, scenario: int, obstacles: str = "hard") -> list[Job]:
+        """One :func:`~experts.reproduction.montecarlo.run_cooperative` job per α (hard keys carry no suffix)."""
         cfg = self.config
         jobs = []
         for alpha in cfg.alphas:
             beta = cfg.beta if cfg.beta is not None else alpha
             kwargs = {"scenario": scenario, "alpha": alpha, "beta": beta, "config": cfg.task,
-                      "max_steps": cfg.max_steps}  # fmt: skip
-            jobs.append(Job(f"s{scenario}_a{alpha:g}_b{beta:g}_steps{cfg.max_steps}", kwargs))
+                      "max_steps": cfg.max_steps, "obstacles": obstacles}  # fmt: skip
+            suffix = "" if obstacles == "hard" else f"_{obstacles}"
+            jobs.append(Job(f"s{scenario}_a{alpha:g}_b{beta:g}_steps{cfg.max_steps}{suffix}", kwargs))
+        return jobs
+
+    def _cooperative(self, scenario: int) -> dict[str, float]:
+        cfg = self.config
+        jobs = self.cooperative_jobs(scenario)
         results, timing = self.run(jobs, run_cooperative, f"scenario {scenario}")
         runs = [results[job.key] for job in jobs]
         title = f"Scenario {scenario}: both players play the game" + (" (obstacle)" if scenario == 2 else "")
@@ -302,8 +310,16 @@ class Reproduction:
         conditions = formulations.conditions(cfg.alphas, cfg.beta)
         rows, timing = self.scenario3(conditions, cfg.runs, "soft")
         write_csv(self.out / "soft_runs.csv", rows)
+        cooperative = []
+        for scenario in (1, 2):
+            for obstacles in OBSTACLE_FORMULATIONS:
+                jobs = self.cooperative_jobs(scenario, obstacles)
+                results, _ = self.run(jobs, run_cooperative, f"scenario {scenario} {obstacles}")
+                cooperative += [{"scenario": scenario, "obstacles": obstacles,
+                                 **cooperative_row(results[job.key], cfg.task)} for job in jobs]  # fmt: skip
+        write_csv(self.out / "soft_cooperative.csv", cooperative)
         text = formulations.markdown(rows, conditions, cfg.runs, cfg.confidence, cfg.seed)
-        (self.out / "soft.md").write_text(text)
+        (self.out / "soft.md").write_text(text + "\n" + formulations.cooperative_markdown(cooperative))
         return timing
 
 

@@ -190,6 +190,31 @@ def test_teacher_margin_reaches_the_expert_that_drives_and_labels(monkeypatch):
     assert expert_controller(0.0) == "expert:0.0"
 
 
+def test_expert_obstacles_reach_the_expert_that_drives_and_labels(monkeypatch):
+    """``expert@soft`` controllers and ``expert_obstacles`` distributions run a GNEExpert with that formulation."""
+    from training import evaluate
+
+    distribution = EpisodeDistribution(obstacles=(1, 1), max_steps=2)
+    used = []
+
+    def recording_runner(d):
+        runner = shared_runner(d)
+        used.append(runner.expert.obstacles)
+        return runner
+
+    monkeypatch.setattr(evaluate, "shared_runner", recording_runner)
+    for controller in ("expert", "expert@soft", "expert@fallback"):
+        assert evaluate_shard(controller, distribution, range(3, 4))[0]["seed"] == 3
+    assert used == ["hard", "soft", "fallback"]
+    # a hard distribution describes itself as before (dataset and checkpoint fingerprints stay valid)
+    assert "expert_obstacles" not in distribution.to_dict()
+    assert EpisodeDistribution(expert_obstacles="soft").to_dict()["expert_obstacles"] == "soft"
+    with pytest.raises(ValueError, match="expert_obstacles must be one of"):
+        EpisodeDistribution(expert_obstacles="elastic")
+    with pytest.raises(ValueError, match="teacher_obstacles must be drawn from"):
+        evaluate.EvaluateConfig(teacher_obstacles=("hard",))
+
+
 def test_evaluation_store_keys_follow_the_checkpoint_bytes(tmp_path):
     """A policy retrained into the same path must not be served the old policy's stored episodes."""
     from training.evaluate import _fingerprint

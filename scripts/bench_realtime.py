@@ -1,0 +1,52 @@
+"""Benchmark of the expert's real-time behaviour in closed loop: scenario 3 at every α, per formulation and deadline.
+
+Every episode runs serially in this process (start it on an otherwise idle machine); the episodes are the
+reproduction's (``hrc reproduce``, same seeds). For each α, obstacle formulation (``hard``, ``soft``,
+``fallback``) and deadline (none, ``--deadline``) it reports the wall time of every ``act()`` (median, p99,
+max), the steps the expert could not answer, the deadline hits, the drops and the successes
+(:func:`experts.reproduction.formulations.realtime`).
+
+Usage::
+
+    python scripts/bench_realtime.py [--runs 20] [--alphas 0.05 0.1 0.3 0.5] [--deadline 0.02] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from experts.expert import OBSTACLE_FORMULATIONS, GNEExpert
+from experts.reproduction.formulations import realtime, realtime_markdown
+from experts.reproduction.montecarlo import Condition, episode_config
+
+
+def main() -> None:
+    """Parse the options, run the episodes, print (and write) the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=20, help="episodes per cell")
+    parser.add_argument("--alphas", type=float, nargs="+", default=[0.05, 0.1, 0.3, 0.5])
+    parser.add_argument("--deadline", type=float, default=0.02, help="the deadline column [s]")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--max-steps", type=int, default=None)
+    parser.add_argument("--out", type=Path, default=None, help="also write the Markdown table here")
+    args = parser.parse_args()
+    config = episode_config()
+    GNEExpert("robot", config=config, obstacles="fallback")  # builds and loads every compiled solver before timing
+    conditions = [Condition(a, a, 1.0, f, d) for a in args.alphas for f in OBSTACLE_FORMULATIONS
+                  for d in (None, args.deadline)]  # fmt: skip
+    rows = realtime(conditions, args.runs, args.seed, config, args.max_steps)
+    text = (f"Closed-loop scenario 3, {args.runs} runs per cell, seed {args.seed}, one process on "
+            f"{platform.processor() or platform.machine()} (`python scripts/bench_realtime.py --runs {args.runs}`)."
+            f"\n\n{realtime_markdown(rows)}")  # fmt: skip
+    print(text)
+    if args.out is not None:
+        args.out.write_text(text)
+
+
+if __name__ == "__main__":
+    main()
