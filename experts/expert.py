@@ -38,6 +38,7 @@ import numpy as np
 from experts.game import GameSolution, ObstacleSlack, build_game, game_solver, solve_game
 from experts.game.model import check_count
 from experts.mcp import MCPStatus, SolverConfig
+from experts.responsibility import EstimatorConfig, ResponsibilityEstimator
 from hrc_env.config import TaskConfig, check_range
 from hrc_env.observation import Situation, decode_observation, decode_state
 
@@ -86,6 +87,7 @@ class ExpertStats:
         deadline_hits: Steps whose solves ran out of the deadline.
         step_times: Wall time of every control step, all its solves together [s].
         penalty_ratios: :attr:`~experts.game.solve.GameSolution.penalty_ratio` of every converged soft solve.
+        estimates: The ``(α̂, β̂)`` each step played with (``adapt=True``; empty otherwise).
     """
 
     solve_times: list[float] = field(default_factory=list)
@@ -102,6 +104,7 @@ class ExpertStats:
     deadline_hits: int = 0
     step_times: list[float] = field(default_factory=list)
     penalty_ratios: list[float] = field(default_factory=list)
+    estimates: list[tuple[float, float]] = field(default_factory=list)
 
     def record(self, solution: GameSolution, warm: bool) -> None:
         """Append one solve."""
@@ -167,6 +170,10 @@ class GNEExpert:
         obstacle_slack: Weights of the soft game (``None``: :class:`~experts.game.slack.ObstacleSlack()`).
         deadline: Wall-time budget of a control step that has a previous plan [s], in ``(0, dt]``; ``None``: no
             deadline (the results then depend only on the seeds, not on the machine's speed).
+        adapt: Estimate the human's responsibility (α, β) online from its observed accelerations
+            (:mod:`experts.responsibility`) and play the game with the estimate, starting from the nominal
+            weights of the observation; only for ``players="robot"``.
+        estimator: Settings of that estimator (``None``: :class:`~experts.responsibility.EstimatorConfig()`).
     """
 
     def __init__(
@@ -184,6 +191,8 @@ class GNEExpert:
         obstacles: str = "hard",
         obstacle_slack: ObstacleSlack | None = None,
         deadline: float | None = None,
+        adapt: bool = False,
+        estimator: EstimatorConfig | None = None,
     ) -> None:
         if players not in PLAYERS:
             raise ValueError(f"players must be one of {sorted(PLAYERS)}, got {players!r}")
@@ -202,17 +211,7 @@ class GNEExpert:
         if solver is not None and not isinstance(solver, SolverConfig):
             raise TypeError(f"solver must be a SolverConfig, got {type(solver).__name__}")
         self.solver = solver if solver is not None else EXPERT_SOLVER
-        if obstacles not in OBSTACLE_FORMULATIONS:
-            raise ValueError(f"obstacles must be one of {OBSTACLE_FORMULATIONS}, got {obstacles!r}")
-        if obstacle_slack is not None and not isinstance(obstacle_slack, ObstacleSlack):
-            raise TypeError(f"obstacle_slack must be an ObstacleSlack, got {type(obstacle_slack).__name__}")
-        self.obstacles = obstacles
-        self.obstacle_slack = obstacle_slack if obstacle_slack is not None else ObstacleSlack()
-        if deadline is not None:
-            check_range("deadline", deadline, 0.0, self.config.dt, closed=True)
-            if deadline == 0:
-                raise ValueError(f"deadline must be in (0, {self.config.dt}] seconds or None, got {deadline!r}")
-        self.deadline = None if deadline is None else float(deadline)
+        self._options(obstacles, obstacle_slack, deadline, adapt, estimator)
         spacing = (self.config.payload_length + self.config.band_tolerance) / segment_samples
         self._half_spacing2 = (0.5 * spacing) ** 2 if inflate else 0.0
         # One structure per present-obstacle count M ≤ K: absent slots would only add dead rows to every Newton
@@ -226,12 +225,45 @@ class GNEExpert:
         self._a_max = self.config.a_max_array[:, None]
         self.reset()
 
+    def _options(
+        self, obstacles: str, obstacle_slack: ObstacleSlack | None, deadline: float | None, adapt: bool,
+        estimator: EstimatorConfig | None,
+    ) -> None:  # fmt: skip
+        """Validate and store the formulation, deadline and adaptation options of :meth:`__init__`."""
+        players = self.players
+        if obstacles not in OBSTACLE_FORMULATIONS:
+            raise ValueError(f"obstacles must be one of {OBSTACLE_FORMULATIONS}, got {obstacles!r}")
+        if obstacle_slack is not None and not isinstance(obstacle_slack, ObstacleSlack):
+            raise TypeError(f"obstacle_slack must be an ObstacleSlack, got {type(obstacle_slack).__name__}")
+        self.obstacles = obstacles
+        self.obstacle_slack = obstacle_slack if obstacle_slack is not None else ObstacleSlack()
+        if deadline is not None:
+            check_range("deadline", deadline, 0.0, self.config.dt, closed=True)
+            if deadline == 0:
+                raise ValueError(f"deadline must be in (0, {self.config.dt}] seconds or None, got {deadline!r}")
+        self.deadline = None if deadline is None else float(deadline)
+        if not isinstance(adapt, bool):
+            raise ValueError(f"adapt must be a bool (True or False), got {adapt!r}")
+        if adapt and players != "robot":
+            raise ValueError(f"adapt=True needs players='robot' (the human is the one estimated), got {players!r}")
+        if estimator is not None and not isinstance(estimator, EstimatorConfig):
+            raise TypeError(f"estimator must be an EstimatorConfig, got {type(estimator).__name__}")
+        self.adapt = adapt
+        self.estimator = ResponsibilityEstimator(estimator if estimator is not None else EstimatorConfig())
+
     # ------------------------------------------------------------------------------------------ protocol
     def reset(self) -> None:
         """Start a new episode: forget the warm start and the previous plan (statistics are kept)."""
         self.solution: GameSolution | None = None
         self._plan_offset = 0
         self._last: tuple[Situation, np.ndarray] | None = None
+        self._played: GameSolution | None = None  # the converged solve of the previous step (for the estimator)
+        self._weights: tuple[float, float] | None = None  # the (α, β) the game is played with when adapting
+
+    @property
+    def responsibility_estimate(self) -> tuple[float, float] | None:
+        """The ``(α̂, β̂)`` of the adaptive expert (``None`` before its first step or without ``adapt``)."""
+        return self._weights
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Normalized action(s) for an observation of the controlled player (the robot's for ``"both"``)."""
@@ -275,7 +307,10 @@ class GNEExpert:
             return self._last[1]
         start = time.perf_counter()
         self.stats.steps += 1
+        if self.adapt:
+            self._estimate(situation)
         solution = self._answer(situation, start)
+        self._played = solution if solution.converged else None
         if solution.converged:
             self.solution, self._plan_offset = solution, 0
             accelerations = solution.accelerations[:, 0]
@@ -294,6 +329,18 @@ class GNEExpert:
         self._last = (situation, actions)
         self.stats.step_times.append(time.perf_counter() - start)
         return actions
+
+    def _estimate(self, situation: Situation) -> None:
+        """Update the responsibility estimate with the human's acceleration since the previous step."""
+        nominal = (situation.alpha if self.alpha is None else self.alpha, situation.beta if self.beta is None else
+                   self.beta)  # fmt: skip
+        if self._weights is None:
+            self.estimator.reset(*nominal)
+        elif self._last is not None and self._played is not None:
+            measured = (situation.x0[0, 2:] - self._last[0].x0[0, 2:]) / self.config.dt
+            self.estimator.update(measured, self._played)
+        self._weights = self.estimator.estimate
+        self.stats.estimates.append(self._weights)
 
     def _answer(self, situation: Situation, start: float) -> GameSolution:
         """The step's solves in order until one converges or the deadline passes; the last one is returned.
@@ -347,6 +394,8 @@ class GNEExpert:
     ) -> GameSolution:
         alpha = situation.alpha if self.alpha is None else self.alpha
         beta = situation.beta if self.beta is None else self.beta
+        if self._weights is not None:
+            alpha, beta = self._weights
         obstacles = situation.obstacles.copy()
         obstacles[:, 2] = np.sqrt(obstacles[:, 2] ** 2 + self._half_spacing2) + self.margin
         solution = solve_game(

@@ -269,6 +269,36 @@ class PolicyHuman(HumanModel):
         return np.asarray(self.policy.act(obs), dtype=float)
 
 
+class SwitchingHuman(HumanModel):
+    """One human model until a fraction of the episode has passed, then another (a human who changes its mind).
+
+    Args:
+        first: The model at the start of the episode.
+        second: The model after the switch.
+        switch: Fraction of the episode ``T_f`` after which ``second`` acts, in ``(0, 1)``.
+    """
+
+    def __init__(self, first: HumanModel, second: HumanModel, switch: float = 0.5) -> None:
+        for name, model in (("first", first), ("second", second)):
+            if not isinstance(model, HumanModel):
+                raise ValueError(f"{name} must be a HumanModel, got {type(model).__name__}")
+        check_number("switch", switch)
+        if not 0.0 < switch < 1.0:
+            raise ValueError(f"switch must be in (0, 1), got {switch!r}")
+        self.first, self.second, self.switch = first, second, float(switch)
+
+    def reset(self, rng: np.random.Generator | None = None, config: TaskConfig | None = None) -> None:
+        """Reset both models (they share the episode's generator)."""
+        super().reset(rng, config)
+        self.first.reset(rng, config)
+        self.second.reset(rng, config)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """``first`` while more than ``1 − switch`` of the episode is left, then ``second``."""
+        time_left = float(obs[TIME_LEFT])
+        return (self.first if time_left > 1.0 - self.switch else self.second).act(obs)
+
+
 class BatchPolicyHuman(BatchHuman):
     """Drives ``B`` humans with any batched policy ``act_batch(obs) -> (B, 2)`` (e.g. a distilled network).
 

@@ -295,8 +295,8 @@ out, so editing it does not make every stored episode (the expert's included) be
 
 
 def _slug(name: str) -> str:
-    """A controller name as it appears in a job key (``+`` is not safe in every file system tool)."""
-    return name.replace("+", "_plus_")
+    """A controller name as it appears in a job key (``+`` and ``@`` are not safe in every file system tool)."""
+    return name.replace("+", "_plus_").replace("@", "_at_")
 
 
 def summarize(rows: list[dict[str, Any]]) -> dict[str, float]:

@@ -61,6 +61,8 @@ class Condition:
             (``"hard"``: the paper's).
         deadline: The expert's per-step wall-time budget [s] (``None``: none, the results depend only on the seed;
             with one they also depend on the machine's speed and load).
+        adapt: The robot estimates the human's responsibility online (:mod:`experts.responsibility`), starting
+            from the nominal ``alpha`` and ``beta``.
     """
 
     alpha: float
@@ -68,6 +70,7 @@ class Condition:
     noise_scale: float = 1.0
     obstacles: str = "hard"
     deadline: float | None = None
+    adapt: bool = False
 
     def __post_init__(self) -> None:
         check_range("alpha", self.alpha, 0.0, 1.0)
@@ -84,6 +87,7 @@ class Condition:
         """A file-name-safe key, e.g. ``a0.05_b0.05_n1`` (``..._soft``, ``..._dl0.02`` for the other options)."""
         suffix = "" if self.obstacles == "hard" else f"_{self.obstacles}"
         suffix += "" if self.deadline is None else f"_dl{self.deadline:g}"
+        suffix += "_adapt" if self.adapt else ""
         return f"a{self.alpha:g}_b{self.beta:g}_n{self.noise_scale:g}{suffix}"
 
 
@@ -133,7 +137,9 @@ def run_scenario3(
         scenario=3, config=config, human=VirtualTargetHuman(noise_std=sigma),
         alpha=condition.alpha, beta=condition.beta, max_cycles=max_steps,
     )  # fmt: skip
-    expert = GNEExpert("robot", config=config, obstacles=condition.obstacles, deadline=condition.deadline)
+    expert = GNEExpert(
+        "robot", config=config, obstacles=condition.obstacles, deadline=condition.deadline, adapt=condition.adapt
+    )
     obs, _ = env.reset(seed=seed)
     done = False
     while not done:
@@ -142,6 +148,7 @@ def run_scenario3(
     return {
         "condition": condition, "run": run, "seed": seed, "trajectory": env.core.trajectory(f"run {run}"),
         "solver": _solver(expert), "step_times": np.asarray(expert.stats.step_times),
+        "estimates": np.asarray(expert.stats.estimates, dtype=float).reshape(-1, 2),
         "wall_time": time.perf_counter() - start, "cpu_time": time.process_time() - cpu,
     }  # fmt: skip
 
@@ -189,6 +196,7 @@ def run_row(result: dict[str, Any], config: TaskConfig) -> dict[str, Any]:
                            "run": result["run"], "seed": result["seed"]}  # fmt: skip
     row |= trajectory_metrics(result["trajectory"], config)
     row["obstacles"] = condition.obstacles
+    row["adapt"] = condition.adapt
     # counts absent from results stored before they were recorded are 0 (those runs are hard, without deadline)
     row |= {k: result["solver"].get(k, 0.0) for k in (f"solver_{c}" for c in SOLVER_COUNTS)}
     row["solver_solve_time_median"] = result["solver"]["solver_solve_time_median"]

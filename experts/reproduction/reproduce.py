@@ -12,6 +12,7 @@ Parts (``--parts``, default ``1 2 3``; ``all`` adds the studies beyond the paper
 * ``sensitivity``: the human noise std scaled by ``--noise-scales``.
 * ``soft``: scenario 3 with the hard, the soft and the fallback obstacle formulations side by side
   (:mod:`experts.reproduction.formulations`), ``--runs`` per α and formulation.
+* ``adaptive``: the robot that estimates the human's responsibility online (:mod:`experts.reproduction.adaptive`).
 
 Every episode is a job of :func:`experts.experiment.runner.run_jobs` stored in ``<out>/store`` as soon as it
 finishes, so an interrupted reproduction resumes where it stopped; ``manifest.json`` records the code version, the
@@ -28,11 +29,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
+
 from experts.experiment.runner import BACKENDS, Job, ResultStore, run_jobs
 from experts.experiment.stats import cochran_armitage, pairwise_proportion_tests
 from experts.experiment.version import code_version
 from experts.expert import OBSTACLE_FORMULATIONS
-from experts.reproduction import figures, formulations
+from experts.reproduction import adaptive, figures, formulations
 from experts.reproduction.montecarlo import (
     Condition,
     episode_config,
@@ -46,9 +49,9 @@ from experts.reproduction.montecarlo import (
 from hrc_env.config import TaskConfig, check_range
 from hrc_env.plotting import plot_runs
 
-PARTS = ("1", "2", "3", "significance", "responsibility", "sensitivity", "soft")
+PARTS = ("1", "2", "3", "significance", "responsibility", "sensitivity", "soft", "adaptive")
 """The parts of a reproduction, in the order they run; ``"all"`` in :attr:`ReproduceConfig.parts` means all."""
-Part = Literal["1", "2", "3", "significance", "responsibility", "sensitivity", "soft", "all"]
+Part = Literal["1", "2", "3", "significance", "responsibility", "sensitivity", "soft", "adaptive", "all"]
 """A part name of :data:`PARTS`, or ``"all"``."""
 PAPER_ALPHAS = (0.05, 0.1, 0.3, 0.5)
 PAPER_TABLE = {
@@ -320,6 +323,28 @@ class Reproduction:
         write_csv(self.out / "soft_cooperative.csv", cooperative)
         text = formulations.markdown(rows, conditions, cfg.runs, cfg.confidence, cfg.seed)
         (self.out / "soft.md").write_text(text + "\n" + formulations.cooperative_markdown(cooperative))
+        return timing
+
+    def part_adaptive(self) -> dict[str, float]:
+        """The adaptive robot in scenario 3 beside the fixed one, and against cooperative and switching humans."""
+        cfg = self.config
+        conditions = adaptive.conditions(cfg.alphas, cfg.beta)
+        jobs = scenario3_jobs(conditions, cfg.runs, cfg.seed, cfg.task, cfg.max_steps)
+        results, timing = self.run(jobs, run_scenario3, "adaptive")
+        rows = [run_row(results[job.key], cfg.task) for job in jobs]
+        write_csv(self.out / "adaptive_runs.csv", rows)
+        finals: dict[str, list[float]] = {}
+        for job in jobs:
+            estimates = results[job.key].get("estimates")
+            if estimates is not None and len(estimates):
+                finals.setdefault(job.kwargs["condition"].name, []).append(float(estimates[-1, 0]))
+        means = {name: float(np.mean(values)) for name, values in finals.items()}
+        text = adaptive.scenario3_markdown(rows, conditions, means, cfg.runs, cfg.seed, cfg.confidence)
+        studies, _ = self.run(adaptive.cooperative_jobs(cfg.task, cfg.max_steps), adaptive.run_cooperative_estimate,
+                              "adaptive cooperative")  # fmt: skip
+        ordered = [studies[job.key] for job in adaptive.cooperative_jobs(cfg.task, cfg.max_steps)]
+        adaptive.estimate_figure(ordered, self.out / "adaptive_estimates.png")
+        (self.out / "adaptive.md").write_text(text + "\n" + adaptive.cooperative_markdown(ordered))
         return timing
 
 

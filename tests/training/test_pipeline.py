@@ -153,9 +153,10 @@ def test_tiny_end_to_end(tmp_path, capsys):
     # a margin sweep: every checkpoint once per margin, on the same episodes
     sweep = ["evaluate", "--episodes", "1", "--out", str(out / "sweep"), *common, *backend, "--policy"]
     checkpoint = f"d={out / 'dagger' / 'iter1' / 'policy.pt'}"
-    assert main([*sweep, checkpoint, "--obstacle-margin", "0", "0.05", "--teacher-margin", "0.1"]) == 0
+    teachers = ["--teacher-margin", "0.1", "--teacher-obstacles", "soft"]
+    assert main([*sweep, checkpoint, "--obstacle-margin", "0", "0.05", *teachers]) == 0
     summary = json.loads((out / "sweep" / "summary.json").read_text())
-    assert set(summary["summary"]) == {"expert", "d_m0", "d_m0.05", "expert_m0.1"}
+    assert set(summary["summary"]) == {"expert", "d_m0", "d_m0.05", "expert_m0.1", "expert@soft"}
     assert main([*sweep, str(out / "bc" / "policy.ts"), "--obstacle-margin", "0.05"]) == 2  # a user error
     assert "needs .pt checkpoints" in capsys.readouterr().err
     # the safety filter: every controller also runs filtered, under its own name; margins carry over

@@ -21,7 +21,14 @@ from hrc_env.metrics import Trajectory, episode_metrics
 from training.cli import main
 
 CONFIG = episode_config()
-TIMING = ("wall_time", "cpu_time", "solver_solve_time_median", "solver_step_time_median", "solver_step_time_max")
+TIMING = (
+    "wall_time",
+    "cpu_time",
+    "solver_solve_time_median",
+    "solver_step_time_median",
+    "solver_step_time_p99",
+    "solver_step_time_max",
+)
 
 
 def _untimed(rows):
@@ -211,3 +218,14 @@ def test_reproduce_soft_part_smoke(tmp_path):
         assert name in text
     rows = (tmp_path / "soft_runs.csv").read_text().splitlines()
     assert len(rows) == 1 + 3 * 2 and "penetration_depth" in rows[0] and "obstacles" in rows[0]
+
+
+def test_reproduce_adaptive_part_smoke(tmp_path):
+    args = ["reproduce", "--runs", "1", "--max-steps", "8", "--alphas", "0.05", "--out", str(tmp_path),
+            "--no-progress", "--parts", "adaptive", "--workers", "1"]  # fmt: skip
+    assert main(args) == 0
+    text = (tmp_path / "adaptive.md").read_text()
+    assert "| 0.05 | fixed |" in text and "| 0.05 | adaptive |" in text and "switch" in text
+    assert (tmp_path / "adaptive_estimates.png").stat().st_size > 1000
+    rows = (tmp_path / "adaptive_runs.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2 and "adapt" in rows[0]
