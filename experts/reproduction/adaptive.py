@@ -75,7 +75,8 @@ def run_cooperative_estimate(
 
     Returns:
         ``estimates (T, 2)``, the adaptive run's ``trajectory`` and ``step_times``, the reference run (the robot
-        plays the game at the true α, fixed) ``reference`` trajectory and ``reference_step_times``.
+        plays the game at the true α, fixed) ``reference`` trajectory and ``reference_step_times``, and the
+        full episode's ``episode_steps``.
     """
     adaptive = GNEExpert("robot", config=config, adapt=True, estimator=EstimatorConfig(measurement_std=COOPERATIVE_STD))
     env = _episode(adaptive, _human(true_alpha, config, switch), scenario, nominal, config, max_steps)
@@ -86,6 +87,7 @@ def run_cooperative_estimate(
         "estimates": np.asarray(adaptive.stats.estimates), "trajectory": env.core.trajectory("adaptive"),
         "step_times": np.asarray(adaptive.stats.step_times), "reference": reference.core.trajectory("true α fixed"),
         "reference_step_times": np.asarray(fixed.stats.step_times),
+        "episode_steps": round(config.episode_length / config.dt),
     }  # fmt: skip
 
 
@@ -93,6 +95,12 @@ def effort_share(trajectory: Any) -> float:
     """The human's share of the two players' time-averaged acceleration norms."""
     norms = trajectory.acceleration_norms.mean(axis=0)
     return float(norms[0] / max(norms.sum(), 1e-12))
+
+
+def halving_step(estimates: np.ndarray, start: int, level: float) -> int | None:
+    """Steps after ``start`` until ``α̂ ≤ level`` first holds (``None``: never)."""
+    below = np.flatnonzero(estimates[start:, 0] <= level)
+    return int(below[0]) if below.size else None
 
 
 def settling_step(estimates: np.ndarray, target: float, tolerance: float = 0.05) -> int | None:
@@ -132,17 +140,23 @@ def scenario3_markdown(
 
 def cooperative_markdown(results: Sequence[dict[str, Any]]) -> str:
     """The convergence, effort-share and cost table of the cooperative and switching runs."""
-    head = ("scenario", "human", "true α", "told α", "α̂ at 1 s / 3 s / end", "settles within 0.05 at",
+    head = ("scenario", "human", "true α", "told α", "α̂ at 1 s / 3 s / end", "follows",
             "human effort share, adaptive / true α fixed", "step time median, adaptive / fixed [ms]")  # fmt: skip
     lines = ["### A cooperative human, and one who switches\n", "| " + " | ".join(head) + " |",
              "|" + "---|" * len(head)]  # fmt: skip
     for r in results:
         est = r["estimates"]
         at = [f"{est[min(k, len(est) - 1), 0]:.3f}" for k in (10, 30, len(est) - 1)]
-        settle = settling_step(est, r["true_alpha"]) if r["switch"] is None else None
-        human = "game" if r["switch"] is None else f"game, then ignores all after {r['switch']:g}·T_f"
-        cells = (str(r["scenario"]), human, f"{r['true_alpha']:g}", f"{r['nominal']:g}", " / ".join(at),
-                 "–" if settle is None else f"step {settle} ({settle * 0.1:.1f} s)",
+        if r["switch"] is None:
+            settle = settling_step(est, r["true_alpha"])
+            follows = "never" if settle is None else f"within 0.05 from {settle * 0.1:.1f} s on"
+            human = "game"
+        else:
+            switch = round(r["switch"] * r["episode_steps"])
+            half = halving_step(est, switch, r["true_alpha"] / 2)
+            follows = "never" if half is None else f"α̂ ≤ {r['true_alpha'] / 2:g} {half * 0.1:.1f} s after the switch"
+            human = f"game, then ignores all from {switch * 0.1:g} s"
+        cells = (str(r["scenario"]), human, f"{r['true_alpha']:g}", f"{r['nominal']:g}", " / ".join(at), follows,
                  f"{effort_share(r['trajectory']):.3f} / {effort_share(r['reference']):.3f}",
                  f"{1e3 * np.median(r['step_times']):.2f} / "
                  f"{1e3 * np.median(r['reference_step_times']):.2f}")  # fmt: skip
