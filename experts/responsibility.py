@@ -17,7 +17,8 @@ their bound) satisfy ``F_B(z; θ) = 0``, so
     ∂z_B/∂θ = −(∂F_B/∂z_B)⁻¹ ∂F_B/∂θ,
 
 and the measurement Jacobian is the rows of the human's first acceleration, times ``dθ/dφ = θ(1 − θ)``. One
-sparse LU factorisation per step (the solve itself is the robot's own, which it needs to act anyway).
+sparse QR factorisation per step in compiled code (:class:`_Sensitivity`); the solve itself is the robot's own,
+which it needs to act anyway.
 
 **Where it fails.** ``∂a_1/∂α`` is nonzero only while the band constraint is active, ``∂a_1/∂β`` only while an
 obstacle constraint is; when neither is, the measurement carries no information and the estimate (and its
@@ -34,12 +35,12 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from experts.game import GameSolution, build_game
 from experts.game.structure import GameStructure
 from experts.mcp.kernels import Kernel, compile_kernels
+from experts.mcp.problem import SolverConfig
+from experts.mcp.semismooth import reformulate
 from hrc_env.config import check_positive, check_range
 
 
@@ -86,10 +87,14 @@ class EstimatorConfig:
 
 # ============================================================================================ sensitivity
 class _Sensitivity:
-    """``(z, p) → (F, ∂F/∂z, ∂F/∂θ)`` of one structure as a compiled kernel on fixed buffers.
+    """``∂a_1(0)/∂θ`` of one structure as one compiled kernel: a solve with the semismooth Newton matrix.
 
-    θ = (α, β) enters through the row weights: ``w_1 = α`` on the band rows and β on the obstacle rows,
-    ``w_2 = 1 − w_1``.
+    At a solution with strict complementarity the Newton matrix ``H = D_a + D_b ∇F`` of the Fischer–Burmeister
+    reformulation (:mod:`experts.mcp.semismooth`) has the rows ``λ∇F_i`` on basic bounded variables, ``λe_i`` on
+    variables at their bound and ``∇F_i`` on free ones, so ``H dz = −D_b ∂F/∂θ`` is exactly the implicit-function
+    system of the module docstring (the variables at their bound get ``dz_i = 0``). It is factorised by CasADi's
+    sparse QR inside compiled code, like a Newton step. θ = (α, β) enters through the row weights: ``w_1 = α`` on
+    the band rows and β on the obstacle rows, ``w_2 = 1 − w_1``.
     """
 
     def __init__(self, structure: GameStructure) -> None:
@@ -101,40 +106,25 @@ class _Sensitivity:
         rows = np.zeros((s.n_shared, 2))
         rows[: 2 * s.horizon, 0] = 1.0
         rows[2 * s.horizon :, 1] = 1.0
-        dtheta = ca.densify(ca.mtimes(dF_dw1 - dF_dw2, ca.DM(rows)))
-        jac = ca.jacobian(s.problem.F, z)
-        fun = ca.Function("game_sensitivity", [z, p], [s.problem.F, jac, dtheta])
+        dtheta = ca.mtimes(dF_dw1 - dF_dw2, ca.DM(rows))
+        _, da, db = reformulate(s.problem, SolverConfig().penalty)
+        H = ca.diag(da) + ca.mtimes(ca.diag(db), ca.jacobian(s.problem.F, z))
+        a1 = [int(i) for i in s.z_layout.index("a1")[0]]  # a_1(0), x and y
+        zm, pm = ca.MX.sym("z", s.n), ca.MX.sym("p", lay.size)
+        system = ca.Function("sensitivity_system", [z, p], [H, ca.mtimes(ca.diag(db), dtheta)])
+        H_m, rhs_m = system(zm, pm)
+        dz = -ca.solve(H_m, rhs_m, "qr")
+        fun = ca.Function("game_sensitivity", [zm, pm], [ca.densify(dz[a1, :])])
         funs = compile_kernels({"sensitivity": fun}, None) or {"sensitivity": fun}
-        self.structure = s
         self._z, self._p = np.zeros(s.n), np.zeros(lay.size)
         self._kernel = Kernel(funs["sensitivity"], [self._z, self._p])
-        pattern = jac.sparsity()
-        self._rows = np.asarray(pattern.get_triplet()[0])
-        self._cols = np.asarray(pattern.get_triplet()[1])
-        self._a1 = s.z_layout.index("a1")[0]  # a_1(0), x and y
 
     def human_acceleration(self, solution: GameSolution) -> np.ndarray | None:
-        """``∂a_1(0)/∂(α, β)`` ``(2, 2)`` at ``solution`` (``None`` if the basic system is singular)."""
-        s = self.structure
+        """``∂a_1(0)/∂(α, β)`` ``(2, 2)`` at ``solution`` (``None`` if the system is singular or not finite)."""
         self._z[:], self._p[:] = solution.z, solution.parameters
         if not self._kernel():
             return None
-        F, data, dtheta = self._kernel.out
-        lower = s.problem.lower
-        basic = ~np.isfinite(lower) | (self._z - lower > F)  # free, or off its bound (degenerate ones: bound)
-        # the basic block, with the non-basic variables pinned (dz_i = 0) by identity rows
-        keep = basic[self._rows] & basic[self._cols]
-        pinned = np.flatnonzero(~basic)
-        rows = np.concatenate([self._rows[keep], pinned])
-        cols = np.concatenate([self._cols[keep], pinned])
-        values = np.concatenate([data[keep], np.ones(pinned.size)])
-        matrix = sp.csc_matrix((values, (rows, cols)), shape=(s.n, s.n))
-        rhs = -dtheta.reshape(2, s.n).T * basic[:, None]
-        try:
-            dz = spla.splu(matrix).solve(rhs)
-        except RuntimeError:  # singular: dependent active constraints
-            return None
-        out = dz[self._a1]
+        out = self._kernel.out[0].reshape(2, 2).T.copy()  # column-major (2 rows of a_1, 2 columns of θ)
         return out if np.all(np.isfinite(out)) else None
 
 

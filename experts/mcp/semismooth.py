@@ -52,7 +52,7 @@ def _penalized_fb(a: Any, b: Any, lam: float) -> tuple[Any, Any, Any]:
     return phi, da, db
 
 
-def _reformulate(problem: MCPProblem, lam: float) -> tuple[ca.SX, ca.SX, ca.SX]:
+def reformulate(problem: MCPProblem, lam: float) -> tuple[ca.SX, ca.SX, ca.SX]:
     """The equation reformulation ``Φ(z) = 0`` and diagonals ``Da, Db`` with ``H = Da + Db·∇F ∈ ∂Φ``.
 
     Rows by bound type (Billups' composition for two-sided boxes):
@@ -98,7 +98,7 @@ def build_semismooth_functions(problem: MCPProblem, config: SolverConfig) -> dic
     Each direction kernel returns ``(d, ∇ψᵀd, ‖d‖)``; ``merit(z, p) → (ψ, natural residual)``.
     """
     z, p, n = problem.z, problem.p, problem.n
-    phi, da, db = _reformulate(problem, config.penalty)
+    phi, da, db = reformulate(problem, config.penalty)
     # H = Da + Db·∇F; the dense diagonal keeps the pattern fixed whatever the active set.
     H = ca.diag(da) + ca.mtimes(ca.diag(db), ca.jacobian(problem.F, z))
     system = ca.Function("mcp_system", [z, p], [phi, H])
