@@ -11,12 +11,12 @@ it in :class:`ExpertStats`.
 the soft game (the robot may pay for penetration, so an infeasible instance still gets the least-violation plan);
 ``"fallback"`` plays the hard game and switches to the soft one only for a step whose hard solves fail.
 
-**Deadline** (``deadline=``): every step that has a previous plan returns within the wall-time budget. The solves
-of a step share it; when it runs out the expert applies the previous plan's next input and counts a deadline
-hit. A step without a plan to fall back on (an episode's first, or one after an unrecovered step) solves without
-the deadline: returning no plan would leave the robot nothing to do. The default, ``deadline=None``, has none, so
-that the same seeds give the same results on any machine (:data:`REALTIME_DEADLINE` says why it is not the
-default).
+**Deadline** (``deadline=``): every step that has a previous plan to fall back on returns within the wall-time
+budget. Its warm solves share it; when it runs out the expert applies the plan's next input and counts a deadline
+hit. A step without such a plan (an episode's first, one after an unrecovered step, or once the plan is used up)
+solves without the deadline, cold restarts included: returning no plan would leave the robot nothing to do. The
+default, ``deadline=None``, has none, so that the same seeds give the same results on any machine
+(:data:`REALTIME_DEADLINE` says why it is not the default).
 
 It follows the project's ``act(obs)`` protocol and plugs in everywhere:
 
@@ -357,12 +357,16 @@ class GNEExpert:
             attempts += [(True, True)] if warm is not None else [(False, False)]
             soft = True
         attempts.append((soft, False))
+        # Without a plan to fall back on (an episode's first step, one after an unrecovered step, or once the plan
+        # is used up) there is nothing better to return than a solution, so the solves run unbounded: the robot
+        # plans before it moves. With one, the warm attempts share the deadline equally and the cold restarts
+        # (about 5 ms each, far longer in the tail) are left to the unbounded steps.
+        bounded = self.deadline is not None and warm is not None and self._plan_offset + 1 < self.horizon
+        if bounded:
+            attempts = [attempt for attempt in attempts if attempt[1]]
         for index, (use_soft, use_warm) in enumerate(attempts):
             limit = None
-            # Each attempt gets an equal share of the time left. Without a plan to fall back on (an episode's
-            # first step, or after an unrecovered one) there is nothing better to return than a solution, so
-            # the solves run unbounded: the robot plans before it moves.
-            if self.deadline is not None and warm is not None:
+            if bounded:
                 remaining = self.deadline - (time.perf_counter() - start)
                 if index and remaining <= 0:
                     break
@@ -373,11 +377,7 @@ class GNEExpert:
             solution = self._solve(situation, shifted, soft=use_soft, time_limit=limit)
             if solution.converged:
                 return solution
-        if (
-            self.deadline is not None
-            and warm is not None
-            and (solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= self.deadline)
-        ):
+        if bounded and (solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= self.deadline):
             self.stats.deadline_hits += 1
         return solution
 

@@ -1,0 +1,58 @@
+"""The second-order check: closed-loop equilibria are strict local best responses, and a saddle is caught."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from experts.expert import GNEExpert
+from experts.game.oracles import unilateral_deviation
+from experts.game.second_order import second_order
+from hrc_env import payload_carry_v0
+from tests.experts.game.test_game import _instance, _solve
+
+
+@pytest.fixture(scope="module")
+def closed_loop_sample() -> list:
+    """Every 12th converged solve of scenario 2 at α = 0.05 and 0.5, both players driven by the expert."""
+    solutions = []
+    for alpha in (0.05, 0.5):
+        env = payload_carry_v0.parallel_env(scenario=2, alpha=alpha)
+        expert = GNEExpert("both")
+        obs, _ = env.reset(seed=0)
+        step = 0
+        while env.agents:
+            actions = expert.act(obs["robot"])
+            if step % 12 == 0 and expert.solution is not None and expert.solution.converged:
+                solutions.append(expert.solution)
+            obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+            step += 1
+    assert len(solutions) >= 12
+    return solutions
+
+
+def test_closed_loop_equilibria_pass_the_second_order_check_and_the_deviation_oracle(closed_loop_sample) -> None:
+    for solution in closed_loop_sample:
+        result = second_order(solution)
+        assert result.local_equilibrium, result
+        for player in (1, 2):  # where the curvature says "local best response", no deviation pays
+            dev = unilateral_deviation(solution.structure, solution.z, solution.parameters, player)
+            assert dev.improvement <= 1e-8, (player, dev.improvement)
+
+
+def test_a_large_multiplier_on_the_nonconvex_band_row_is_a_saddle() -> None:
+    """Inflating the band's lower-side multiplier gives each player's Lagrangian −2σ curvature along the rotation of
+    the payload (the constraint ‖x_1 − x_2‖² ≥ (d − ε)² bounds a nonconvex set): the check must see it."""
+    inst = _instance(6, n_obstacles=1)
+    sol = _solve(inst, beta=inst["beta"])
+    assert second_order(sol).local_equilibrium
+    lay = sol.structure.z_layout
+    z = np.array(sol.z)
+    band = lay.get(z, "band")
+    band[:, 0] = 1e4  # the lower rows, at every step
+    z[lay.slice("band")] = band.ravel()
+    saddle = dataclasses.replace(sol, z=z)
+    result = second_order(saddle)
+    assert not result.local_equilibrium and min(result.min_eigenvalue) < -1.0
