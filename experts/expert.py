@@ -361,13 +361,14 @@ class GNEExpert:
         # is used up) there is nothing better to return than a solution, so the solves run unbounded: the robot
         # plans before it moves. With one, the warm attempts share the deadline equally and the cold restarts
         # (about 5 ms each, far longer in the tail) are left to the unbounded steps.
-        bounded = self.deadline is not None and warm is not None and self._plan_offset + 1 < self.horizon
+        budget = self.deadline if warm is not None and self._plan_offset + 1 < self.horizon else None
+        bounded = budget is not None
         if bounded:
             attempts = [attempt for attempt in attempts if attempt[1]]
         for index, (use_soft, use_warm) in enumerate(attempts):
             limit = None
-            if bounded:
-                remaining = self.deadline - (time.perf_counter() - start)
+            if budget is not None:
+                remaining = budget - (time.perf_counter() - start)
                 if index and remaining <= 0:
                     break
                 limit = max(remaining, 1e-6) / (len(attempts) - index)
@@ -377,7 +378,7 @@ class GNEExpert:
             solution = self._solve(situation, shifted, soft=use_soft, time_limit=limit)
             if solution.converged:
                 return solution
-        if bounded and (solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= self.deadline):
+        if budget is not None and (solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= budget):
             self.stats.deadline_hits += 1
         return solution
 
