@@ -262,8 +262,12 @@ class GNEExpert:
 
     @property
     def responsibility_estimate(self) -> tuple[float, float] | None:
-        """The ``(α̂, β̂)`` of the adaptive expert (``None`` before its first step or without ``adapt``)."""
-        return self._weights
+        """The ``(α̂, β̂)`` of the adaptive expert (``None`` before its first step or without ``adapt``).
+
+        It plays the game with :attr:`~experts.responsibility.ResponsibilityEstimator.played`, which is this
+        estimate unless ``EstimatorConfig.caution`` is positive.
+        """
+        return None if self._weights is None else self.estimator.estimate
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Normalized action(s) for an observation of the controlled player (the robot's for ``"both"``)."""
@@ -339,8 +343,8 @@ class GNEExpert:
         elif self._last is not None and self._played is not None:
             measured = (situation.x0[0, 2:] - self._last[0].x0[0, 2:]) / self.config.dt
             self.estimator.update(measured, self._played)
-        self._weights = self.estimator.estimate
-        self.stats.estimates.append(self._weights)
+        self._weights = self.estimator.played
+        self.stats.estimates.append(self.estimator.estimate)
 
     def _answer(self, situation: Situation, start: float) -> GameSolution:
         """The step's solves in order until one converges or the deadline passes; the last one is returned.
@@ -371,7 +375,8 @@ class GNEExpert:
                 remaining = budget - (time.perf_counter() - start)
                 if index and remaining <= 0:
                     break
-                limit = max(remaining, 1e-6) / (len(attempts) - index)
+                # the solver checks its clock once per iteration and then packs its result: keep 7.5 % in hand
+                limit = max(remaining - 0.075 * budget, 1e-6) / (len(attempts) - index)
             if index and not use_warm:
                 self.stats.cold_restarts += 1
             shifted = None if not use_warm or warm is None else self._shifted(warm, use_soft)

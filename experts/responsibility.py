@@ -62,6 +62,11 @@ class EstimatorConfig:
         tied: Estimate one weight ``θ = α = β`` (the paper's β = α; the default): the band, active most of the
             time, then informs the obstacle weight too, which its own short active phases barely do. It starts
             from the mean of the nominal logits. ``False`` estimates α and β separately.
+        caution: The robot plays the weights this many standard deviations (in logit) below the estimate, in
+            ``[0, 5]``: while the estimate is uncertain it takes over the human's share, and as the evidence that
+            the human shares the work grows, the weights it plays approach the estimate. ``0`` plays the
+            estimate itself. The default 1 was chosen on scenario-3 seeds apart from the reported ones (base
+            seed 1, 40 runs at nominal α = 0.5: 31 successes against 27 with 0; 2 gave 31 too).
     """
 
     measurement_std: float = 1.0
@@ -71,11 +76,13 @@ class EstimatorConfig:
     estimate_alpha: bool = True
     estimate_beta: bool = True
     tied: bool = True
+    caution: float = 1.0
 
     def __post_init__(self) -> None:
         check_positive("measurement_std", self.measurement_std)
         check_positive("prior_std", self.prior_std)
         check_range("process_std", self.process_std, 0.0, 10.0, closed=True)
+        check_range("caution", self.caution, 0.0, 5.0, closed=True)
         low, high = self.bounds
         if not 0.0 < low < high < 1.0:
             raise ValueError(f"bounds must satisfy 0 < low < high < 1, got {self.bounds!r}")
@@ -188,6 +195,14 @@ class ResponsibilityEstimator:
         return float(alpha), float(beta)
 
     @property
+    def played(self) -> tuple[float, float]:
+        """The weights the robot plays: ``caution`` standard deviations below the estimate in logit, clipped."""
+        low, high = self.config.bounds
+        shifted = self.mean - self.config.caution * np.sqrt(np.maximum(np.diag(self.covariance), 0.0))
+        alpha, beta = np.clip(_sigmoid(shifted), low, high)
+        return float(alpha), float(beta)
+
+    @property
     def std(self) -> tuple[float, float]:
         """Std of ``(α̂, β̂)`` by the delta method (``θ(1 − θ)·std(logit θ)``)."""
         theta = _sigmoid(self.mean)
@@ -224,7 +239,12 @@ class ResponsibilityEstimator:
             return False
         theta = _sigmoid(self.mean)
         H = sensitivity * (theta * (1 - theta) * self._active())[None, :]  # ∂a/∂φ
-        predicted = solution.accelerations[0, 0]
+        # the solve was played at other weights than the estimate (caution): carry its prediction over to the
+        # estimate along the sensitivity
+        lay, N = solution.structure.p_layout, solution.structure.horizon
+        w1 = solution.parameters[lay.slice("w1")]
+        played = np.array([w1[0], w1[2 * N] if w1.size > 2 * N else w1[0]])
+        predicted = solution.accelerations[0, 0] + sensitivity @ ((theta - played) * self._active())
         S = H @ self.covariance @ H.T + self.config.measurement_std**2 * np.eye(2)
         gain = self.covariance @ H.T @ np.linalg.inv(S)
         self.mean = self.mean + gain @ (y - predicted)

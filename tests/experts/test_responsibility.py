@@ -141,3 +141,19 @@ def test_switching_human_changes_model_at_the_fraction() -> None:
         SwitchingHuman(GoalSeekingHuman(), GoalSeekingHuman(), 1.0)
     with pytest.raises(ValueError, match="first must be a HumanModel"):
         SwitchingHuman(object(), GoalSeekingHuman())  # type: ignore[arg-type]
+
+
+def test_a_cautious_robot_plays_below_the_estimate_until_the_evidence_is_in() -> None:
+    cautious, plain = (
+        ResponsibilityEstimator(EstimatorConfig(caution=1.0)),
+        ResponsibilityEstimator(EstimatorConfig(caution=0.0)),
+    )
+    for estimator in (cautious, plain):
+        estimator.reset(0.5, 0.5)
+    assert plain.played == plain.estimate == pytest.approx((0.5, 0.5))
+    alpha, beta = cautious.played
+    assert alpha == beta < 0.1  # one prior std (3 in logit) below 0.5
+    cautious.covariance = cautious.covariance * 1e-6  # a confident estimate: the played weights meet it
+    assert cautious.played == pytest.approx(cautious.estimate, abs=2e-3)
+    with pytest.raises(ValueError, match="caution"):
+        EstimatorConfig(caution=-1.0)
