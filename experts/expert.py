@@ -48,9 +48,10 @@ OBSTACLE_FORMULATIONS = ("hard", "soft", "fallback")
 REALTIME_DEADLINE = 0.02
 """A real-time per-step budget [s], a fifth of the control period ``dt = 0.1`` (``GNEExpert(deadline=...)``).
 
-It is not the default: some warm solves of the current solver take 60–80 Newton iterations (10–15 ms) for many
-consecutive steps, and with this budget scenario-3 runs at α = 0.5 then drop the payload where the unbounded
-expert does not (``REPRODUCTION.md``, beyond the paper)."""
+It is not the default, which keeps results independent of the machine. Measured on scenario 3
+(``results/bench_realtime.md``): with the soft game (``obstacles="soft"``) and this budget every ``act()`` took at
+most 20–21 ms, with no drop at α ≤ 0.3; with the hard game a failing warm solve uses up the budget and the plan is
+replayed on more steps; with ``"fallback"`` the two formulations split it and runs drop at α ≥ 0.3."""
 
 MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
 """Bounds of ``horizon`` and ``segment_samples``: the game's size grows with both (``N·(n_p + 1)`` rows per

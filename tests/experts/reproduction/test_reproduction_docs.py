@@ -24,6 +24,8 @@ def test_the_soft_and_adaptive_tables_are_quoted_whole() -> None:
     assert all(row in PAGE for row in soft[:14])  # the scenario-3 table: head, rule, 12 cells
     assert all(row in PAGE for row in _rows("soft_heldout.md"))
     assert all(row in PAGE for row in _rows("adaptive.md"))
-    for number in ("55.5 %", "24.5 %", "69.0 %", "51.0 %"):
-        assert number in PAGE
-    assert "| 0.5 | adaptive | 55.5 [48.6, 62.2] |" in "\n".join(_rows("adaptive.md"))
+    adaptive_table = "\n".join(_rows("adaptive.md"))
+    for quoted in ("70.0 [63.3, 75.9]", "74.5 [68.0, 80.0]", "67.0 [60.2, 73.1]"):  # quoted in the findings
+        assert quoted in adaptive_table and quoted in PAGE
+    readme = (ROOT / "README.md").read_text()
+    assert "succeeds in 70.0 % of the runs instead of 24.5 %" in readme and "| 0.5 | adaptive | 70.0" in PAGE
