@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from experts.game import GameSolution, ObstacleSlack, build_game, game_solver, solve_game
+from experts.game import GameSolution, ObstacleSlack, build_game, solve_game
 from experts.game.model import check_count
 from experts.mcp import MCPStatus, SolverConfig
 from experts.responsibility import EstimatorConfig, ResponsibilityEstimator
@@ -221,7 +221,7 @@ class GNEExpert:
         # always matches.
         for count in range(self.config.max_obstacles + 1):
             for soft in {"hard": (False,), "soft": (True,), "fallback": (False, True)}[obstacles]:
-                game_solver(build_game(horizon, count, segment_samples, soft).key, self.solver)
+                build_game(horizon, count, segment_samples, soft)
         self.stats = ExpertStats()
         self._a_max = self.config.a_max_array[:, None]
         self.reset()

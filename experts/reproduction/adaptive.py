@@ -21,7 +21,7 @@ import numpy as np
 
 from experts.experiment.runner import Job
 from experts.expert import GNEExpert
-from experts.reproduction.montecarlo import Condition, summarize
+from experts.reproduction.montecarlo import Condition, run_row, run_scenario3, scenario3_jobs, summarize, write_csv
 from experts.responsibility import EstimatorConfig
 from hrc_env.config import TaskConfig
 from hrc_env.envs.robot import PayloadCarryRobotEnv
@@ -190,3 +190,26 @@ def estimate_figure(results: Sequence[dict[str, Any]], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def part(reproduction: Any) -> dict[str, float]:
+    """The ``adaptive`` part of a :class:`experts.reproduction.reproduce.Reproduction`: runs, tables, figure."""
+    cfg = reproduction.config
+    conds = conditions(cfg.alphas, cfg.beta)
+    jobs = scenario3_jobs(conds, cfg.runs, cfg.seed, cfg.task, cfg.max_steps)
+    results, timing = reproduction.run(jobs, run_scenario3, "adaptive")
+    rows = [run_row(results[job.key], cfg.task) for job in jobs]
+    write_csv(reproduction.out / "adaptive_runs.csv", rows)
+    finals: dict[str, list[float]] = {}
+    for job in jobs:
+        estimates = results[job.key].get("estimates")
+        if estimates is not None and len(estimates):
+            finals.setdefault(job.kwargs["condition"].name, []).append(float(estimates[-1, 0]))
+    means = {name: float(np.mean(values)) for name, values in finals.items()}
+    text = scenario3_markdown(rows, conds, means, cfg.runs, cfg.seed, cfg.confidence)
+    study = cooperative_jobs(cfg.task, cfg.max_steps)
+    studies, _ = reproduction.run(study, run_cooperative_estimate, "adaptive cooperative")
+    ordered = [studies[job.key] for job in study]
+    estimate_figure(ordered, reproduction.out / "adaptive_estimates.png")
+    (reproduction.out / "adaptive.md").write_text(text + "\n" + cooperative_markdown(ordered))
+    return timing

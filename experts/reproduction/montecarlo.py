@@ -15,9 +15,11 @@ Cochran–Armitage trend test assumes.
 
 from __future__ import annotations
 
+import csv
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -260,3 +262,11 @@ def summarize(rows: Sequence[dict[str, Any]], confidence: float = 0.95, seed: in
     counts["failure_rate"] = counts["failures"] / max(counts["solves"], 1)
     summary["solver"] = counts
     return summary
+
+
+def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Write rows with the keys of the first row as header."""
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)

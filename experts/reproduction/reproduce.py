@@ -21,15 +21,12 @@ settings and the wall time of each part.
 
 from __future__ import annotations
 
-import csv
 import json
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
-
-import numpy as np
 
 from experts.experiment.runner import BACKENDS, Job, ResultStore, run_jobs
 from experts.experiment.stats import cochran_armitage, pairwise_proportion_tests
@@ -45,6 +42,7 @@ from experts.reproduction.montecarlo import (
     scenario3_jobs,
     summarize,
     trajectory_metrics,
+    write_csv,
 )
 from hrc_env.config import TaskConfig, check_range
 from hrc_env.plotting import plot_runs
@@ -327,25 +325,7 @@ class Reproduction:
 
     def part_adaptive(self) -> dict[str, float]:
         """The adaptive robot in scenario 3 beside the fixed one, and against cooperative and switching humans."""
-        cfg = self.config
-        conditions = adaptive.conditions(cfg.alphas, cfg.beta)
-        jobs = scenario3_jobs(conditions, cfg.runs, cfg.seed, cfg.task, cfg.max_steps)
-        results, timing = self.run(jobs, run_scenario3, "adaptive")
-        rows = [run_row(results[job.key], cfg.task) for job in jobs]
-        write_csv(self.out / "adaptive_runs.csv", rows)
-        finals: dict[str, list[float]] = {}
-        for job in jobs:
-            estimates = results[job.key].get("estimates")
-            if estimates is not None and len(estimates):
-                finals.setdefault(job.kwargs["condition"].name, []).append(float(estimates[-1, 0]))
-        means = {name: float(np.mean(values)) for name, values in finals.items()}
-        text = adaptive.scenario3_markdown(rows, conditions, means, cfg.runs, cfg.seed, cfg.confidence)
-        studies, _ = self.run(adaptive.cooperative_jobs(cfg.task, cfg.max_steps), adaptive.run_cooperative_estimate,
-                              "adaptive cooperative")  # fmt: skip
-        ordered = [studies[job.key] for job in adaptive.cooperative_jobs(cfg.task, cfg.max_steps)]
-        adaptive.estimate_figure(ordered, self.out / "adaptive_estimates.png")
-        (self.out / "adaptive.md").write_text(text + "\n" + adaptive.cooperative_markdown(ordered))
-        return timing
+        return adaptive.part(self)
 
 
 # ---------------------------------------------------------------------------------------------- tables
@@ -501,14 +481,6 @@ def flatten(condition: Condition, summary: dict[str, Any]) -> dict[str, Any]:
         else:
             row[key] = value
     return row
-
-
-def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    """Write rows with the keys of the first row as header."""
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def _jsonable(value: Any) -> Any:
