@@ -18,7 +18,7 @@ from typing import Any, Literal
 import numpy as np
 
 from experts.baselines import FormationRobot
-from experts.expert import GNEExpert
+from experts.expert import OBSTACLE_FORMULATIONS, GNEExpert
 from hrc_env import payload_carry_v0
 from hrc_env.config import TaskConfig, check_range
 from hrc_env.envs.parallel import PayloadCarryParallelEnv
@@ -45,6 +45,10 @@ class SimulateConfig:
     """Obstacle responsibility weight β in (0, 1); ``None`` means β = α."""
     controller: Literal["game", "formation"] = "game"
     """The robot (and, in scenarios 1–2, the human): the GNE expert, or the non-game formation baseline."""
+    obstacles: Literal["hard", "soft", "fallback"] = "hard"
+    """The expert's obstacle formulation: the paper's hard constraint, the soft game, or soft as the fallback."""
+    adapt: bool = False
+    """Scenario 3: the robot estimates the human's responsibility online instead of trusting the nominal α."""
     seed: int = 0
     """Seed of the human's acceleration noise (scenario 3), in [0, inf)."""
     max_steps: int | None = None
@@ -69,6 +73,12 @@ class SimulateConfig:
             raise ValueError(f"seed must be an integer in [0, inf), got {self.seed!r}")
         if self.max_steps is not None and (not isinstance(self.max_steps, int) or self.max_steps < 1):
             raise ValueError(f"max_steps must be an integer in [1, inf) or None, got {self.max_steps!r}")
+        if self.obstacles not in OBSTACLE_FORMULATIONS:
+            raise ValueError(f"obstacles must be one of {OBSTACLE_FORMULATIONS}, got {self.obstacles!r}")
+        if self.adapt and (self.scenario != 3 or self.controller != "game"):
+            raise ValueError(
+                "adapt needs scenario 3 and the game controller (the robot estimates a human it does not drive)"
+            )
 
 
 def _seeded(model: HumanModel, seed: int, config: TaskConfig) -> HumanModel:
@@ -77,11 +87,13 @@ def _seeded(model: HumanModel, seed: int, config: TaskConfig) -> HumanModel:
     return model
 
 
-def _policies(controller: str, scenario: int, seed: int, config: TaskConfig) -> tuple[dict[str, Policy], Any]:
+def _policies(run: SimulateConfig, config: TaskConfig) -> tuple[dict[str, Policy], Any]:
     """The policy of each agent, and the expert (for its statistics) if there is one."""
+    controller, scenario, seed = run.controller, run.scenario, run.seed
     expert = None
     if controller == "game":
-        expert = GNEExpert(players="both" if scenario != 3 else "robot", config=config)
+        players = "both" if scenario != 3 else "robot"
+        expert = GNEExpert(players=players, config=config, obstacles=run.obstacles, adapt=run.adapt)
         policies: dict[str, Policy] = expert.policies() if scenario != 3 else {"robot": expert}
     else:
         policies = {"robot": FormationRobot(config), "human": _seeded(GoalSeekingHuman(), seed, config)}
@@ -110,7 +122,7 @@ def simulate(config: SimulateConfig) -> Path:
             render_mode="rgb_array" if config.video else None,
             max_cycles=config.max_steps,
         )
-        policies, expert = _policies(config.controller, config.scenario, config.seed, task)
+        policies, expert = _policies(config, task)
         label = f"α = {alpha:g}"
         frames: list = []
         grab = partial(_grab_frame, env, frames) if config.video else None

@@ -40,6 +40,16 @@ def test_simulate_game_expert_tiny_budget(tmp_path):
     assert float(row["solver_unrecovered"]) == 0 and (tmp_path / "scenario2.png").exists()
 
 
+def test_simulate_soft_adaptive_expert_tiny_budget(tmp_path):
+    args = ["simulate", "--scenario", "3", "--alpha", "0.5", "--obstacles", "soft", "--adapt", "--max-steps", "4",
+            "--out", str(tmp_path)]  # fmt: skip
+    assert main(args) == 0
+    with open(tmp_path / "scenario3_metrics.csv") as handle:
+        row = next(csv.DictReader(handle))
+    assert float(row["solver_soft_steps"]) == float(row["solver_steps"]) == 4
+    assert main(["simulate", "--scenario", "2", "--adapt", "--out", str(tmp_path / "never")]) == 2
+
+
 def test_user_errors_print_one_line_and_exit_2(tmp_path, capsys):
     out = tmp_path / "never"
     assert main(["simulate", "--alpha", "2", "--out", str(out)]) == 2
