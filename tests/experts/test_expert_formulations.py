@@ -100,20 +100,23 @@ def test_bad_formulation_arguments_name_the_field(kwargs: dict, error: type, mat
         GNEExpert("robot", **kwargs)
 
 
-def test_an_unshifted_warm_start_converges_with_the_default_options() -> None:
-    """Scenario 2 in closed loop: every step's game is solved with ``solve_game``'s defaults from the previous
-    step's solution as it is, not shifted (a stale warm start)."""
+@pytest.mark.parametrize(("alpha", "lag"), [(0.05, 1), (0.5, 3)])
+def test_an_unshifted_or_stale_warm_start_converges_with_the_default_options(alpha: float, lag: int) -> None:
+    """Scenario 2 in closed loop: every step's game is solved with ``solve_game``'s defaults from the solution of
+    ``lag`` steps before, as it is (not shifted). Some need more than the expert's 300 iterations (up to about 350
+    at α = 0.5), which is why the default budget stays 1000."""
     scenario = paper_scenario(2)
-    env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.05)
+    env = payload_carry_v0.parallel_env(scenario=scenario, alpha=alpha)
     expert = GNEExpert("both")
     obs, _ = env.reset(seed=0)
-    previous, steps = None, 0
+    history: list = []
     while env.agents:
         actions = expert.act(obs["robot"])
         assert expert.solution is not None
         x0 = np.c_[expert.solution.positions[:, 0], expert.solution.velocities[:, 0]]  # this step's measured state
-        solution = solve_game(x0, scenario.targets(3.0), scenario.obstacles, 0.05, warm_start=previous)
-        assert solution.converged, (steps, solution.status, solution.iterations)
-        previous, steps = solution, steps + 1
+        if len(history) >= lag:
+            solution = solve_game(x0, scenario.targets(3.0), scenario.obstacles, alpha, warm_start=history[-lag])
+            assert solution.converged, (len(history), solution.status, solution.iterations)
+        history.append(expert.solution)
         obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
-    assert steps > 50
+    assert len(history) > 50
