@@ -9,7 +9,8 @@ it in :class:`ExpertStats`.
 
 **Obstacle formulations** (``obstacles=``): ``"hard"`` is the paper's sampled constraint; ``"soft"`` always plays
 the soft game (the robot may pay for penetration, so an infeasible instance still gets the least-violation plan);
-``"fallback"`` plays the hard game and switches to the soft one only for a step whose hard solves fail.
+``"fallback"`` plays the hard game and switches to the soft one only for a step whose hard solves fail, staying
+soft while its plans need slack (the hard game is then most likely still infeasible).
 
 **Deadline** (``deadline=``): every step that has a previous plan to fall back on returns within the wall-time
 budget. Its warm solves share it; when it runs out the expert applies the plan's next input and counts a deadline
@@ -350,8 +351,8 @@ class GNEExpert:
     def _answer(self, situation: Situation, start: float) -> GameSolution:
         """The step's solves in order until one converges or the deadline passes; the last one is returned.
 
-        Hard (or soft) warm start, then: ``"fallback"`` the soft game from the same warm start, then a cold
-        start of the step's last formulation.
+        Hard (or soft) warm start, then: ``"fallback"`` the soft game from the same warm start (directly, while
+        the last plan needed slack), then a cold start of the step's last formulation.
         """
         warm = None
         if self.solution is not None and self.solution.structure.n_obstacles == len(situation.obstacles):
@@ -359,12 +360,15 @@ class GNEExpert:
         soft = self.obstacles == "soft"
         attempts: list[tuple[bool, bool]] = [(soft, True)] if warm is not None else []
         if self.obstacles == "fallback":
-            attempts += [(True, True)] if warm is not None else [(False, False)]
+            # while the last plan needed slack the hard game is most likely still infeasible: go soft directly
+            stuck = warm is not None and warm.soft and bool(np.any(warm.obstacle_slack > self.solver.tol))
+            attempts = [(True, True)] if stuck else [*attempts, (True, True)] if warm is not None else [(False, False)]
             soft = True
         attempts.append((soft, False))
         # Without a plan to fall back on (an episode's first step, one after an unrecovered step, or once the plan
         # is used up) there is nothing better to return than a solution, so the solves run unbounded: the robot
-        # plans before it moves. With one, the warm attempts share the deadline equally and the cold restarts
+        # plans before it moves. With one, only the warm attempts run, each with the time left; one that runs
+        # out of time ends the step (a slow solve is no reason to change formulation), and the cold restarts
         # (about 5 ms each, far longer in the tail) are left to the unbounded steps.
         budget = self.deadline if warm is not None and self._plan_offset + 1 < self.horizon else None
         bounded = budget is not None
@@ -377,13 +381,15 @@ class GNEExpert:
                 if index and remaining <= 0:
                     break
                 # the solver checks its clock once per iteration and then packs its result: keep 7.5 % in hand
-                limit = max(remaining - 0.075 * budget, 1e-6) / (len(attempts) - index)
+                limit = max(remaining - 0.075 * budget, 1e-6)
             if index and not use_warm:
                 self.stats.cold_restarts += 1
             shifted = None if not use_warm or warm is None else self._shifted(warm, use_soft)
             solution = self._solve(situation, shifted, soft=use_soft, time_limit=limit)
-            if solution.converged:
-                return solution
+            if solution.converged or solution.status is MCPStatus.TIME_LIMIT:
+                break
+        if solution.converged:
+            return solution
         if budget is not None and (solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= budget):
             self.stats.deadline_hits += 1
         return solution
