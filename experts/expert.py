@@ -13,11 +13,15 @@ the soft game (the robot may pay for penetration, so an infeasible instance stil
 soft while its plans need slack (the hard game is then most likely still infeasible).
 
 **Deadline** (``deadline=``): every step that has a previous plan to fall back on returns within the wall-time
-budget. Its warm solves share it; when it runs out the expert applies the plan's next input and counts a deadline
-hit. A step without such a plan (an episode's first, one after an unrecovered step, or once the plan is used up)
+budget. Its warm solves run within it (a solve that runs out of time ends the step's attempts); when it runs out
+the expert applies the plan's next input and counts a deadline hit. A step without such a plan (an episode's first, one after an unrecovered step, or once the plan is used up)
 solves without the deadline, cold restarts included: returning no plan would leave the robot nothing to do. The
 default, ``deadline=None``, has none, so that the same seeds give the same results on any machine
 (:data:`REALTIME_DEADLINE` says why it is not the default).
+
+**Adaptive responsibility** (``adapt=True``, robot only): the expert estimates the human's weights from its
+observed accelerations (:mod:`experts.responsibility`) and plays the game with them instead of the nominal α, β
+of the observation (``docs/adaptive.md``).
 
 It follows the project's ``act(obs)`` protocol and plugs in everywhere:
 
