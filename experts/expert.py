@@ -14,10 +14,11 @@ soft while its plans need slack (the hard game is then most likely still infeasi
 
 **Deadline** (``deadline=``): every step that has a previous plan to fall back on returns within the wall-time
 budget. Its warm solves run within it (a solve that runs out of time ends the step's attempts); when it runs out
-the expert applies the plan's next input and counts a deadline hit. A step without such a plan (an episode's first, one after an unrecovered step, or once the plan is used up)
-solves without the deadline, cold restarts included: returning no plan would leave the robot nothing to do. The
-default, ``deadline=None``, has none, so that the same seeds give the same results on any machine
-(:data:`REALTIME_DEADLINE` says why it is not the default).
+the expert applies the plan's next input and counts a deadline hit. A step without such a plan (an episode's
+first, one after an unrecovered step, or once the plan is used up) solves without the deadline, cold restarts
+included: returning no plan would leave the robot nothing to do. The default, ``deadline=None``, has none, so
+that the same seeds give the same results on any machine (:data:`REALTIME_DEADLINE` says why it is not the
+default).
 
 **Adaptive responsibility** (``adapt=True``, robot only): the expert estimates the human's weights from its
 observed accelerations (:mod:`experts.responsibility`) and plays the game with them instead of the nominal α, β
