@@ -17,13 +17,35 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
+import scipy.linalg
 
 from experts.game.model import MODEL_OUTPUTS
-from experts.game.solve import GameSolution
 from experts.game.structure import GameStructure, build_game
+from experts.mcp.kernels import Kernel
+
+
+class GameSolution(Protocol):
+    """What the check reads of an :class:`experts.game.solve.GameSolution`.
+
+    This module must not import :mod:`experts.game.solve`, since :func:`~experts.game.solve.solve_game` runs
+    the check itself.
+    """
+
+    @property
+    def structure(self) -> GameStructure:
+        """The game's structure."""
+
+    @property
+    def z(self) -> np.ndarray:
+        """The MCP vector."""
+
+    @property
+    def parameters(self) -> np.ndarray:
+        """The parameter vector."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +101,33 @@ def _functions(key: tuple[int, int, int, bool], player: int) -> ca.Function:
     return ca.Function(f"second_order_{player}", [z, p], [ca.densify(o) for o in outputs])
 
 
+@functools.lru_cache(maxsize=64)
+def _evaluator(key: tuple[int, int, int, bool], player: int) -> tuple[Kernel, np.ndarray, np.ndarray, list]:
+    """:func:`_functions` bound to preallocated inputs (no DM conversion per call) and its output shapes."""
+    fun = _functions(key, player)
+    z, p = np.zeros(fun.nnz_in(0)), np.zeros(fun.nnz_in(1))
+    return Kernel(fun, [z, p]), z, p, [fun.size_out(i) for i in range(fun.n_out())]
+
+
+def _evaluate(key: tuple[int, int, int, bool], player: int, z: np.ndarray, p: np.ndarray) -> list[np.ndarray]:
+    """The dense outputs of :func:`_functions` at ``(z, p)``."""
+    kernel, z_in, p_in, shapes = _evaluator(key, player)
+    z_in[:], p_in[:] = z, p
+    if not kernel():
+        raise FloatingPointError("the second-order kernel failed to evaluate")
+    return [out.reshape(shape, order="F").copy() for out, shape in zip(kernel.out, shapes, strict=True)]
+
+
+def _null_space(A: np.ndarray, n: int) -> np.ndarray:
+    """An orthonormal basis of ``{d ∈ ℝⁿ : A d = 0}`` by a column-pivoted QR of ``Aᵀ`` (cheaper than an SVD)."""
+    if A.shape[0] == 0:
+        return np.eye(n)
+    q, r, _ = scipy.linalg.qr(A.T, mode="full", pivoting=True)
+    diagonal = np.abs(np.diag(r))
+    rank = int(np.sum(diagonal > 1e-10 * max(1.0, diagonal.max(initial=0.0))))
+    return q[:, rank:]
+
+
 def second_order(solution: GameSolution, tolerance: float = 1e-8, active: float = 1e-7) -> SecondOrderResult:
     """The second-order sufficient condition of both players at ``solution`` (see the module docstring).
 
@@ -94,7 +143,7 @@ def second_order(solution: GameSolution, tolerance: float = 1e-8, active: float 
     F = s.residual_vector(z, p)
     eigenvalues, dimensions = [], []
     for player in (1, 2):
-        hessian, dh, dg_own, dg, _, _ = (np.asarray(m) for m in _functions(s.key, player)(z, p))
+        hessian, dh, dg_own, dg, _, _ = _evaluate(s.key, player, z, p)
         lam = lay.get(z, f"lam{player}").ravel()
         weights = p[s.p_layout.slice(f"w{player}")]
         rows = [dh, dg_own[lam > active], dg[weights * sigma > active]]
@@ -103,10 +152,7 @@ def second_order(solution: GameSolution, tolerance: float = 1e-8, active: float 
         fixed = np.flatnonzero(bounded & (z[own] <= active) & (F[own] > active))
         unit = np.zeros((fixed.size, own.size))
         unit[np.arange(fixed.size), fixed] = 1.0
-        A = np.vstack([*rows, unit])
-        _, singular, vt = np.linalg.svd(A, full_matrices=True)
-        rank = int(np.sum(singular > 1e-10 * max(1.0, singular.max(initial=0.0))))
-        basis = vt[rank:].T
+        basis = _null_space(np.vstack([*rows, unit]), own.size)
         dimensions.append(basis.shape[1])
         if basis.shape[1] == 0:
             eigenvalues.append(float("inf"))

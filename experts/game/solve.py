@@ -6,7 +6,10 @@ The structure of :mod:`experts.game.structure` and its :class:`~experts.mcp.MCPS
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import math
+import time
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -14,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from experts.game.model import check_count, finite_array, obstacle_array
+from experts.game.second_order import second_order as second_order_check
 from experts.game.slack import ObstacleSlack, multiplier_bound
 from experts.game.structure import GameStructure, build_game
 from experts.mcp import MCPSolver, MCPStatus, SolverConfig
@@ -46,6 +50,9 @@ class GameSolution:
         complementarity: Complementarity violation (see :class:`experts.mcp.solver.MCPResult`).
         parameters: The parameter vector ``p`` of the solve.
         structure: The structure it was solved with.
+        local_equilibrium: Whether both players' reduced Hessians are positive definite at the solution, each
+            plan a strict local best response (:func:`experts.game.second_order.second_order`); ``None`` when
+            :func:`solve_game` did not check it.
     """
 
     positions: np.ndarray
@@ -65,6 +72,7 @@ class GameSolution:
     complementarity: float
     parameters: np.ndarray
     structure: GameStructure
+    local_equilibrium: bool | None = None
 
     @property
     def soft(self) -> bool:
@@ -94,6 +102,13 @@ class GameSolution:
         """The warm start of the next receding-horizon step (:meth:`GameStructure.shift`)."""
         dt = float(self.parameters[self.structure.p_layout.slice("dt")][0])
         return self.structure.shift(self.z, dt)
+
+
+CURVATURE_RETRY = {"method": "interior", "ip_proximal": 1.0}
+"""The solver options of :func:`solve_game`'s second-order safeguard: a converged solution that fails the
+second-order check (a saddle of a player's problem) is solved again from the same start by the interior point
+alone with a stronger proximal term. On 1024 random cold instances the default solve ended at a saddle of the
+robot's problem 11 times, and this retry found a local equilibrium in all 11 (``docs/solver.md``)."""
 
 
 @functools.lru_cache(maxsize=32)
@@ -133,6 +148,7 @@ def solve_game(
     solver: SolverConfig | None = None,
     obstacle_slack: ObstacleSlack | None = None,
     time_limit: float | None = None,
+    second_order: bool | None = None,
     **overrides: Any,
 ) -> GameSolution:
     """Solve the non-normalized GNE of the payload game from a measured state.
@@ -156,13 +172,21 @@ def solve_game(
         max_obstacles: Obstacle slots ``K ≥ M`` (pad so that varying obstacle counts share one structure);
             ``None`` means ``M``.
         weights: Optional per-shared-row weights ``(w_1, w_2)`` overriding α, β.
-        solver: Solver configuration (``None``: the defaults of :class:`experts.mcp.SolverConfig`).
+        solver: Solver configuration (``None``: the defaults of :class:`experts.mcp.SolverConfig`). With the
+            defaults a hard game whose constraints admit no point near the start stops early with status
+            ``INFEASIBLE`` (``SolverConfig.infeasible_multiplier``).
         obstacle_slack: Solve the soft game with these slack weights (:mod:`experts.game.slack`); ``None``
-            solves the paper's hard game. A converged soft solution without slack whose
-            :attr:`GameSolution.penalty_ratio` reaches ``obstacle_slack.warn_ratio`` raises a ``RuntimeWarning``
-            (the penalty is close to losing exactness).
+            solves the paper's hard game. The soft game is feasible by construction, so its solves run without
+            the infeasibility test (its iterates can show large multipliers on the way to a solution). A
+            converged soft solution without slack whose :attr:`GameSolution.penalty_ratio` reaches
+            ``obstacle_slack.warn_ratio`` raises a ``RuntimeWarning`` (the penalty is close to losing exactness).
         time_limit: Wall-time budget of the solve [s] (``None``: none); past it the solve stops with status
             ``TIME_LIMIT`` (:meth:`experts.mcp.MCPSolver.solve`).
+        second_order: The second-order safeguard: check that a converged solution is a local equilibrium
+            (:attr:`GameSolution.local_equilibrium`) and, if it is a saddle of a player's problem, solve again
+            with :data:`CURVATURE_RETRY` and keep the retry if it is a local equilibrium. ``None`` (default)
+            checks cold starts only (``warm_start=None``; no warm closed-loop solve has failed the check, and it
+            costs about 3 ms, several warm solves); ``True`` checks every solve, ``False`` none.
         **overrides: Single values overriding ``config`` (``dt``, ``payload_length``, ``band_tolerance``,
             ``lambda_a``, ``lambda_s``, ``v_max``, ``a_max``; see :meth:`GameStructure.parameters`).
 
@@ -186,10 +210,21 @@ def solve_game(
     )
     z0 = _warm_start(warm_start, structure)
     start = structure.initial_guess(p) if z0 is None else z0
+    if obstacle_slack is not None:
+        solver = dataclasses.replace(solver or SolverConfig(), infeasible_multiplier=math.inf)
     result = game_solver(structure.key, solver).solve(p, start, warm=z0 is not None, time_limit=time_limit)
+    solution = _solution(structure, p, result)
+    if solution.converged and ((z0 is None) if second_order is None else bool(second_order)):
+        solution = _safeguard(solution, start, solver, time_limit)
+    _warn_near_bound(solution, obstacle_slack)
+    return solution
+
+
+def _solution(structure: GameStructure, p: np.ndarray, result: Any) -> GameSolution:
+    """The :class:`GameSolution` of an :class:`~experts.mcp.MCPResult`."""
     z = result.z
-    solution = GameSolution(
-        **structure.trajectories(z, p),
+    return GameSolution(
+        **structure.trajectories(z, p),  # type: ignore[arg-type]  # the four array fields
         converged=result.converged,
         residual=result.residual,
         iterations=result.iterations,
@@ -203,6 +238,35 @@ def solve_game(
         parameters=p,
         structure=structure,
     )
+
+
+def _safeguard(
+    solution: GameSolution, start: np.ndarray, solver: SolverConfig | None, time_limit: float | None
+) -> GameSolution:
+    """The second-order check of a converged solution and the :data:`CURVATURE_RETRY` of a saddle.
+
+    The returned solution's ``solve_time`` and ``iterations`` include the check and the retry.
+    """
+    begin = time.perf_counter()
+    if second_order_check(solution).local_equilibrium:
+        return dataclasses.replace(solution, local_equilibrium=True, solve_time=solution.solve_time
+                                   + time.perf_counter() - begin)  # fmt: skip
+    retry_solver = dataclasses.replace(solver or SolverConfig(), **CURVATURE_RETRY)  # type: ignore[arg-type]
+    remaining = None if time_limit is None else time_limit - solution.solve_time - (time.perf_counter() - begin)
+    best, extra = solution, 0
+    if remaining is None or remaining > 0:
+        p = solution.parameters
+        result = game_solver(solution.structure.key, retry_solver).solve(p, start, warm=False, time_limit=remaining)
+        retry, extra = _solution(solution.structure, p, result), result.iterations
+        if retry.converged and second_order_check(retry).local_equilibrium:
+            best = dataclasses.replace(retry, local_equilibrium=True)
+    if best is solution:
+        best = dataclasses.replace(solution, local_equilibrium=False)
+    return dataclasses.replace(best, iterations=solution.iterations + extra,
+                               solve_time=solution.solve_time + time.perf_counter() - begin)  # fmt: skip
+
+
+def _warn_near_bound(solution: GameSolution, obstacle_slack: ObstacleSlack | None) -> None:
     # With a positive slack the ratio is ≥ 1 by complementarity (the least-violation plan of an infeasible hard
     # game); the warning is for slack-free solutions whose multipliers come close to the slope.
     slack_free = not np.any(solution.obstacle_slack > 0.0)
@@ -216,6 +280,5 @@ def solve_game(
             f"soft obstacle penalty near its exactness bound: multiplier sum {solution.multiplier_bound:.3g} is "
             f"{solution.penalty_ratio:.0%} of the slope weight={obstacle_slack.weight:.3g}; raise ObstacleSlack.weight",
             RuntimeWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
-    return solution

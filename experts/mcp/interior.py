@@ -81,8 +81,9 @@ def build_interior_functions(problem: object, stationarity: np.ndarray, solver: 
         solver: CasADi linear-solver plugin for the unsymmetric systems.
 
     Returns:
-        ``ip_step(z, w_l, w_u, p, μ, δ_w) → (z⁺, w_l⁺, w_u⁺, relaxed residual ∞-norm, natural residual, α_y, α_w)``
-        (the residuals at the *current* point, so one call per iteration) and
+        ``ip_step(z, w_l, w_u, p, μ, δ_w) → (z⁺, w_l⁺, w_u⁺, relaxed residual ∞-norm, natural residual, α_y, α_w,
+        largest inequality multiplier, largest violation of an inequality row)`` (the residuals at the *current*
+        point, so one call per iteration) and
         ``polish(z, p, shift) → (z⁺, natural residual at z)``.
     """
     z, p, F = problem.z, problem.p, problem.F  # type: ignore[attr-defined]
@@ -109,10 +110,15 @@ def build_interior_functions(problem: object, stationarity: np.ndarray, solver: 
     z_next = zm + (a_w + (a_y - a_w) * bounded) * dz
     relaxed = ca.vertcat(Fm - mL * wl + mU * wu, mL * (yl * wl - mu), mU * (yu * wu - mu))
     natural = _natural(zm, F_true, lo, up)
+    # the local-infeasibility test: the largest inequality multiplier and the largest violation of its rows
+    # (constraints g = F ≥ 0 with multipliers z ≥ 0)
+    rows = np.flatnonzero(sets.lower & ~sets.upper & sets.multiplier).tolist()
+    largest = ca.mmax(zm[rows]) if rows else ca.MX(0)
+    violation = ca.mmax(ca.fmax(-F_true[rows], 0)) if rows else ca.MX(0)
     ip_step = ca.Function(
         "mcp_ip_step",
         [zm, wl, wu, pm, mu, prox],
-        [z_next, wl + a_w * dwl, wu + a_w * dwu, ca.mmax(ca.fabs(relaxed)), natural, a_y, a_w],
+        [z_next, wl + a_w * dwl, wu + a_w * dwu, ca.mmax(ca.fabs(relaxed)), natural, a_y, a_w, largest, violation],
     )
     # Min-map Newton: rows whose z − F lies strictly inside the box follow ∇F, the others pin z to the bound.
     shifted = zm - F_true
@@ -153,6 +159,8 @@ class InteriorConfig:
     push: float = 1e-2
     proximal: float = 0.1
     diverged: float = 1e8
+    infeasible_multiplier: float = math.inf
+    infeasible_violation: float = 1e-2
 
 
 class InteriorPoint:
@@ -187,6 +195,8 @@ class InteriorPoint:
         self._mu, self._prox = np.zeros(1), np.zeros(1)
         self._step = Kernel(funs["ip_step"], [z, self._wl, self._wu, p, self._mu, self._prox])
         self.best = np.zeros(n)
+        self.infeasible = False
+        """Whether the last :meth:`run` stopped at the local-infeasibility test."""
 
     def initialise(self, push: float, mu0: float) -> None:
         """Push ``z`` into the interior and set slacks ``w = max(±F, θ)`` and centred multipliers."""
@@ -213,9 +223,14 @@ class InteriorPoint:
             resume: Continue from the state where the previous call stopped at ``switch`` (no initialisation).
 
         Returns:
-            ``(reached natural residual ≤ switch, iterations, best natural residual)``.
+            ``(reached natural residual ≤ switch, iterations, best natural residual)``; :attr:`infeasible` tells
+            whether it stopped at the local-infeasibility test: an iterate with a multiplier
+            ``≥ settings.infeasible_multiplier`` while an inequality is violated by ``≥ infeasible_violation``.
+            Multipliers diverging at an infeasible point are how an interior point sees that the constraints
+            have no point nearby; the thresholds are measured in ``docs/solver.md``.
         """
         z, out = self.z, self._step.out
+        self.infeasible = False
         if not resume:
             self.initialise(settings.push, settings.mu0)
             self._mu[0], self._prox[0] = settings.mu0, settings.proximal
@@ -233,6 +248,9 @@ class InteriorPoint:
                 self.best[:] = z
             if natural <= settings.switch:
                 return True, iterations, best
+            if out[7][0] >= settings.infeasible_multiplier and out[8][0] >= settings.infeasible_violation:
+                self.infeasible = True
+                break
             if relaxed <= settings.kappa * self._mu[0] and self._mu[0] > settings.mu_min:
                 mu = float(self._mu[0])
                 self._mu[0] = max(settings.mu_min, min(0.2 * mu, mu**1.5))

@@ -136,10 +136,19 @@ class SolverConfig:
         warm_semismooth_iter: Iteration cap of the first, semismooth, phase of an ``"auto"`` warm start before
             it hands over to the interior point (then semismooth Newton again with the rest of ``max_iter``);
             ``0`` lets it run until it converges, stalls or uses the whole budget.
+        infeasible_multiplier: Local-infeasibility test of the interior point, multiplier part, in ``(0, inf]``:
+            the solve stops as :attr:`MCPStatus.INFEASIBLE` once an interior-point iterate has a multiplier
+            ``≥ infeasible_multiplier`` while a constraint it multiplies is violated by ``≥ infeasible_violation``;
+            ``inf`` switches the test off (every solve then runs to convergence or the end of ``max_iter``).
+        infeasible_violation: Local-infeasibility test, violation part (``F_i < 0`` on a multiplier row), in
+            ``(0, inf)``.
 
     ``warm_semismooth_iter=30`` by default, the closed-loop hand-over measured in ``docs/solver.md``: with it an
     unshifted or stale warm start converges. ``max_iter=1000`` by default keeps every one of 1024 random cold
-    instances converging (300, the receding-horizon expert's budget, loses 7 of them).
+    instances converging (300, the receding-horizon expert's budget, loses 7 of them). The infeasibility test
+    (``infeasible_multiplier=1e6``, ``infeasible_violation=1e-2``) is the one measured in ``docs/solver.md``: it
+    stops most solves of an infeasible game after a few dozen iterations instead of the whole budget, and it
+    stopped none of 1024 random cold instances.
     """
 
     tol: float = 1e-6
@@ -168,6 +177,8 @@ class SolverConfig:
     polish_shift: float = 1e-2
     warm_semismooth_iter: int = 30
     cold_semismooth_iter: int = 25
+    infeasible_multiplier: float = 1e6
+    infeasible_violation: float = 1e-2
 
     def __post_init__(self) -> None:
         _check_open("tol", self.tol, 0.0, 1.0)
@@ -188,6 +199,10 @@ class SolverConfig:
         _check_int("cold_semismooth_iter", self.cold_semismooth_iter, 0, 100_000)
         _check_int("warm_semismooth_iter", self.warm_semismooth_iter, 0, 100_000)
         _check_int("max_iter", self.max_iter, 1, 100_000)
+        if not (isinstance(self.infeasible_multiplier, float | int) and not isinstance(self.infeasible_multiplier, bool)
+                and 0.0 < self.infeasible_multiplier <= math.inf):  # fmt: skip
+            raise ValueError(f"infeasible_multiplier must be in (0, inf], got {self.infeasible_multiplier!r}")
+        _check_open("infeasible_violation", self.infeasible_violation, 0.0, math.inf)
         _check_open("penalty", self.penalty, 0.0, 1.0, closed_high=True)
         _check_open("armijo", self.armijo, 0.0, 0.5)
         _check_open("backtrack", self.backtrack, 0.0, 1.0)
@@ -235,6 +250,11 @@ class MCPStatus(enum.Enum):
     """``F`` or its Jacobian is not finite at the iterate (e.g. NaN from the model)."""
     TIME_LIMIT = "time_limit"
     """The solve's ``time_limit`` passed before convergence (the best iterate so far is returned)."""
+    INFEASIBLE = "infeasible"
+    """Local infeasibility: an interior-point iterate violated a constraint while its multiplier diverged
+    (``SolverConfig.infeasible_multiplier``), the sign that no point near the start satisfies the constraints;
+    the solve stops there instead of running the rest of its budget. A test, not a certificate: the
+    least-violation problem (for the payload game, the soft game of :mod:`experts.game.slack`) certifies it."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -55,7 +55,9 @@ class MCPSolver:
     attempt is retried with the larger proximal shifts ``ip_retry``. ``"auto"`` (the default) runs the interior
     point first for cold starts (after a short semismooth attempt, ``cold_semismooth_iter``) and semismooth
     Newton first for warm starts (``solve(..., warm=True)``; capped by ``warm_semismooth_iter``), each falling
-    back to the other. What these choices rest on (measured on the payload game) is in ``docs/solver.md``.
+    back to the other. An interior-point iterate whose multipliers diverge at a point that violates a constraint
+    ends the solve as :attr:`MCPStatus.INFEASIBLE` (``SolverConfig.infeasible_multiplier``; no retry follows).
+    What these choices rest on (measured on the payload game) is in ``docs/solver.md``.
 
     Attributes:
         problem: The MCP.
@@ -87,7 +89,8 @@ class MCPSolver:
         self._polisher = Polisher(funs, self._z, self._p, self._trial, self._merit, self.config.polish_shift)
         self._settings = InteriorConfig(
             max_iter=self.config.ip_max_iter, switch=self.config.ip_switch, mu0=self.config.ip_mu0,
-            proximal=self.config.ip_proximal,
+            proximal=self.config.ip_proximal, infeasible_multiplier=self.config.infeasible_multiplier,
+            infeasible_violation=self.config.infeasible_violation,
         )  # fmt: skip
         self._default_z0 = np.clip(0.0, problem.lower, problem.upper)
         self._start = np.zeros(n)
@@ -148,7 +151,7 @@ class MCPSolver:
             else:
                 status, used = self._interior_point(counters, parameter, remaining)
             iterations += used
-            if status is MCPStatus.CONVERGED:
+            if status is MCPStatus.CONVERGED or status is MCPStatus.INFEASIBLE:
                 break
             if counters.expired():
                 status = MCPStatus.TIME_LIMIT
@@ -172,10 +175,9 @@ class MCPSolver:
         opts = self.config
         settings = dataclasses.replace(self._settings, proximal=proximal, max_iter=min(self._settings.max_iter, budget))
         reached, iterations, best = self._interior.run(settings, counters)
-        if not math.isfinite(best):
-            return MCPStatus.NUMERICAL_ERROR, iterations
-        if best <= opts.tol or counters.expired():
-            return (MCPStatus.CONVERGED if best <= opts.tol else MCPStatus.TIME_LIMIT), iterations
+        ended = self._interior_outcome(best, counters)
+        if ended is not None:
+            return ended, iterations
         status = MCPStatus.MAX_ITERATIONS
         if reached or best <= opts.polish_from:
             status, iterations = self._polish(status, iterations, counters)
@@ -187,13 +189,23 @@ class MCPSolver:
             )
             _, used, best = self._interior.run(settings, counters, resume=True)
             iterations += used
-            if best <= opts.tol:
-                return MCPStatus.CONVERGED, iterations
+            if best <= opts.tol or self._interior.infeasible:
+                return (MCPStatus.CONVERGED if best <= opts.tol else MCPStatus.INFEASIBLE), iterations
         if iterations >= budget:
             return status, iterations
         self._trial[:] = self._z
         status, used = self._semismooth(counters, budget - iterations)
         return status, iterations + used
+
+    def _interior_outcome(self, best: float, counters: Counters) -> MCPStatus | None:
+        """The status an interior-point run ends the phase with (``None``: the phase goes on)."""
+        if self._interior.infeasible:
+            return MCPStatus.INFEASIBLE
+        if not math.isfinite(best):
+            return MCPStatus.NUMERICAL_ERROR
+        if best <= self.config.tol:
+            return MCPStatus.CONVERGED
+        return MCPStatus.TIME_LIMIT if counters.expired() else None
 
     def _polish(self, status: MCPStatus, iterations: int, counters: Counters) -> tuple[MCPStatus, int]:
         """Min-map Newton steps from ``z`` when its natural residual is ≤ ``polish_from``."""

@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 
 from experts.expert import GNEExpert
+from experts.game import solve_game
 from experts.game.oracles import unilateral_deviation
 from experts.game.second_order import second_order
 from hrc_env import payload_carry_v0
+from hrc_env.scenarios import random_scenario
 from tests.experts.game.test_game import _instance, _solve
 
 
@@ -56,3 +58,35 @@ def test_a_large_multiplier_on_the_nonconvex_band_row_is_a_saddle() -> None:
     saddle = dataclasses.replace(sol, z=z)
     result = second_order(saddle)
     assert not result.local_equilibrium and min(result.min_eigenvalue) < -1.0
+
+
+def _cold_instance(index: int) -> tuple:
+    """Instance ``index`` of ``scripts/bench_expert.py``'s cold-start set (seed 0)."""
+    rng = np.random.default_rng([0, index])
+    scenario = random_scenario(rng)
+    alpha, beta = rng.uniform(0.05, 0.95, 2)
+    return scenario.initial_state(), scenario.targets(3.0), scenario.obstacles, float(alpha), float(beta)
+
+
+@pytest.mark.parametrize("index", [61, 344])
+def test_the_safeguard_replaces_a_cold_saddle_by_a_local_equilibrium(index: int) -> None:
+    """Two of the 11 cold instances (of 1024) whose default solve ends at a saddle of the robot's problem."""
+    plain = solve_game(*_cold_instance(index), max_obstacles=3, second_order=False)
+    assert plain.converged and plain.local_equilibrium is None
+    check = second_order(plain)
+    assert not check.local_equilibrium and check.min_eigenvalue[1] < 0  # the robot's plan is a saddle ...
+    assert unilateral_deviation(plain.structure, plain.z, plain.parameters, 2).improvement > 1e-4  # ... it can gain
+    safe = solve_game(*_cold_instance(index), max_obstacles=3)  # cold: checked by default
+    assert safe.converged and safe.local_equilibrium is True and second_order(safe).local_equilibrium
+    for player in (1, 2):
+        assert unilateral_deviation(safe.structure, safe.z, safe.parameters, player).improvement <= 1e-8
+    assert safe.iterations > plain.iterations  # the retry's iterations are counted
+
+
+def test_only_cold_solves_are_checked_by_default() -> None:
+    inst = _cold_instance(5)
+    cold = solve_game(*inst, max_obstacles=3)
+    assert cold.converged and cold.local_equilibrium is True
+    assert solve_game(*inst, max_obstacles=3, warm_start=cold).local_equilibrium is None
+    assert solve_game(*inst, max_obstacles=3, warm_start=cold, second_order=True).local_equilibrium is True
+    assert solve_game(*inst, max_obstacles=3, second_order=False).local_equilibrium is None

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import warnings
 
 import numpy as np
@@ -10,6 +12,7 @@ import pytest
 from experts.game import ObstacleSlack, build_game, solve_game
 from experts.game.oracles import unilateral_deviation, weighted_nlp
 from experts.game.slack import multiplier_bound
+from experts.mcp import MCPStatus
 from tests.experts.game.test_game import OPTIONS, SLOTS, TOL, _assert_kkt, _instance, _solve
 
 SOFT = ObstacleSlack()
@@ -45,6 +48,11 @@ def test_the_hard_game_is_infeasible_and_the_soft_one_gives_the_least_violation_
     inst = _straddling()
     hard = _solve(inst, beta=inst["beta"])
     assert not hard.converged  # a status, not an exception
+    # the solver's infeasibility test stops it early; switched off, the same solve runs on without converging
+    assert hard.status is MCPStatus.INFEASIBLE and hard.iterations < 150
+    assert hard.feasibility > 0.1
+    endless = _solve(inst, beta=inst["beta"], solver=dataclasses.replace(OPTIONS, infeasible_multiplier=math.inf))
+    assert not endless.converged and endless.status is not MCPStatus.INFEASIBLE and endless.iterations > 150
     soft = _solve(inst, beta=inst["beta"], obstacle_slack=SOFT)
     _assert_kkt(soft)
     t = soft.obstacle_slack[0]

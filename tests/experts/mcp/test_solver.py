@@ -244,6 +244,30 @@ def test_infeasible_lcp_returns_a_status() -> None:
     assert result.residual > 1e-3 and result.feasibility > 1e-3
 
 
+def _bounded_qp() -> MCPProblem:
+    """KKT of ``min x² s.t. p₀ ≤ x ≤ p₁``: ``z = (x, λ₁, λ₂)``, infeasible when ``p₀ > p₁``."""
+    z, p = ca.SX.sym("z", 3), ca.SX.sym("p", 2)
+    F = ca.vertcat(2 * z[0] - z[1] + z[2], z[0] - p[0], p[1] - z[0])
+    return MCPProblem(z=z, p=p, F=F, lower=np.array([-np.inf, 0.0, 0.0]), upper=np.full(3, np.inf),
+                      row_kind=np.array([RowKind.STATIONARITY, RowKind.COMPLEMENTARITY, RowKind.COMPLEMENTARITY]),
+                      n_primal=1)  # fmt: skip
+
+
+@pytest.mark.parametrize("method", ("interior", "auto"))
+def test_infeasible_constraints_end_early_as_infeasible(method: str) -> None:
+    on = MCPSolver(_bounded_qp(), SolverConfig(codegen=False, method=method))
+    off = MCPSolver(_bounded_qp(), SolverConfig(codegen=False, method=method, infeasible_multiplier=math.inf))
+    for bounds in ([1.0, -1.0], [2.0, 1.9]):
+        stopped, endless = on.solve(bounds), off.solve(bounds)
+        assert stopped.status is MCPStatus.INFEASIBLE and stopped.iterations < 60
+        assert stopped.feasibility > 0.01  # the iterate violates a bound ...
+        assert not endless.converged and endless.iterations > 200  # ... and without the test the solve runs on
+    feasible_on, feasible_off = on.solve([1.0, 3.0]), off.solve([1.0, 3.0])
+    assert_solution(feasible_on)
+    np.testing.assert_allclose(feasible_on.z, [1.0, 2.0, 0.0], atol=1e-6)  # x = 1, λ₁ = 2x
+    assert np.array_equal(feasible_on.z, feasible_off.z)  # the test never touches a solve that converges
+
+
 def test_nan_function_returns_numerical_error() -> None:
     z, p = ca.SX.sym("z", 2), ca.SX.sym("p", 1)
     problem = MCPProblem(z=z, p=p, F=ca.log(z) - p, lower=np.full(2, -np.inf), upper=np.full(2, np.inf),
@@ -275,7 +299,9 @@ def test_bad_arguments_raise_value_error_naming_them() -> None:
      ("backtrack", 1.0), ("memory", 0), ("regularization", -1.0), ("lm_max", 1e-12), ("linear_solver", "nope"),
      ("codegen", 1), ("method", "newton"), ("ip_max_iter", 0), ("ip_proximal", -0.1), ("ip_retry", [1.0]),
      ("ip_mu0", 0.0), ("ip_switch", 1.0), ("polish_steps", -1), ("polish_from", 0.0), ("polish_shift", 0.0),
-     ("warm_semismooth_iter", -1), ("cold_semismooth_iter", 1.5)],
+     ("warm_semismooth_iter", -1), ("cold_semismooth_iter", 1.5), ("infeasible_multiplier", 0.0),
+     ("infeasible_multiplier", -1.0), ("infeasible_multiplier", True), ("infeasible_violation", 0.0),
+     ("infeasible_violation", math.inf)],
 )  # fmt: skip
 def test_invalid_options(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=field):
