@@ -10,7 +10,11 @@ it in :class:`ExpertStats`.
 **Obstacle formulations** (``obstacles=``): ``"hard"`` is the paper's sampled constraint; ``"soft"`` always plays
 the soft game (the robot may pay for penetration, so an infeasible instance still gets the least-violation plan);
 ``"fallback"`` plays the hard game and switches to the soft one only for a step whose hard solves fail, staying
-soft while its plans need slack (the hard game is then most likely still infeasible).
+soft while its plans need slack (the hard game is then most likely still infeasible). It is also the formulation
+with both safeguards: its hard solves stop at the solver's infeasibility test (status ``INFEASIBLE``), so such a
+step reaches the soft game quickly, and its cold solves pass :func:`~experts.game.solve.solve_game`'s
+second-order check (a saddle of a player's problem is solved again). ``"hard"`` and ``"soft"`` run without them,
+as measured in the reproduction.
 
 **Deadline** (``deadline=``): every step that has a previous plan to fall back on returns within the wall-time
 budget. Its warm solves run within it (a solve that runs out of time ends the step's attempts); when it runs out
@@ -35,6 +39,8 @@ It follows the project's ``act(obs)`` protocol and plugs in everywhere:
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -64,15 +70,22 @@ MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
 """Bounds of ``horizon`` and ``segment_samples``: the game's size grows with both (``N·(n_p + 1)`` rows per
 obstacle), and beyond them one solve takes seconds, far more than a control period."""
 
-EXPERT_SOLVER = SolverConfig(max_iter=300)
-"""The expert's solver configuration: the defaults with a closed-loop budget.
+EXPERT_SOLVER = SolverConfig(max_iter=300, infeasible_multiplier=math.inf)
+"""The expert's solver configuration: the defaults with a closed-loop budget, as the paper's expert.
 
 ``max_iter=300`` (instead of 1000): converged closed-loop solves need at most a few hundred Newton iterations,
 while a failing one (an infeasible game) would run the whole budget; the smaller one reaches the cold retry
 and the previous-plan fallback sooner. ``warm_semismooth_iter=30``: a warm semismooth run that has not
 converged in 30 iterations rarely does soon after, so it hands over to the interior point. The measurements
-behind both are in ``docs/solver.md``.
+behind both are in ``docs/solver.md``. The solver's infeasibility test is off: the hard formulation is the
+paper's expert and runs every solve to the end of its budget (about 1 solve in 1000 that the test stops would
+have converged). ``obstacles="fallback"`` switches it on for its hard solves (:data:`INFEASIBILITY_TEST`).
 """
+
+INFEASIBILITY_TEST = SolverConfig().infeasible_multiplier
+"""The infeasibility threshold (``SolverConfig.infeasible_multiplier``) of the ``"fallback"`` formulation's hard
+solves, where it is on unless the expert's solver sets a lower one: a hard solve that the test stops hands the
+step to the soft game after a few dozen iterations instead of the whole budget (``docs/solver.md``)."""
 
 
 @dataclass
@@ -93,6 +106,7 @@ class ExpertStats:
         soft_violations: Of those, steps whose plan has a positive obstacle slack (the hard game had no nearby
             solution; the plan is the least-violation one).
         deadline_hits: Steps whose solves ran out of the deadline.
+        infeasible: Solves stopped by the solver's infeasibility test (status ``INFEASIBLE``; among ``failures``).
         step_times: Wall time of every control step, all its solves together [s].
         penalty_ratios: :attr:`~experts.game.solve.GameSolution.penalty_ratio` of every converged soft solve.
         estimates: The ``(α̂, β̂)`` each step played with (``adapt=True``; empty otherwise).
@@ -110,6 +124,7 @@ class ExpertStats:
     soft_steps: int = 0
     soft_violations: int = 0
     deadline_hits: int = 0
+    infeasible: int = 0
     step_times: list[float] = field(default_factory=list)
     penalty_ratios: list[float] = field(default_factory=list)
     estimates: list[tuple[float, float]] = field(default_factory=list)
@@ -121,6 +136,7 @@ class ExpertStats:
         self.residuals.append(solution.residual)
         self.warm.append(warm)
         self.failures += not solution.converged
+        self.infeasible += solution.status is MCPStatus.INFEASIBLE
         if solution.soft and solution.converged:
             self.penalty_ratios.append(solution.penalty_ratio)
 
@@ -219,6 +235,10 @@ class GNEExpert:
         if solver is not None and not isinstance(solver, SolverConfig):
             raise TypeError(f"solver must be a SolverConfig, got {type(solver).__name__}")
         self.solver = solver if solver is not None else EXPERT_SOLVER
+        self._hard_solver = self.solver
+        if obstacles == "fallback":
+            threshold = min(self.solver.infeasible_multiplier, INFEASIBILITY_TEST)
+            self._hard_solver = dataclasses.replace(self.solver, infeasible_multiplier=threshold)
         self._options(obstacles, obstacle_slack, deadline, adapt, estimator)
         spacing = (self.config.payload_length + self.config.band_tolerance) / segment_samples
         self._half_spacing2 = (0.5 * spacing) ** 2 if inflate else 0.0
@@ -420,7 +440,8 @@ class GNEExpert:
         solution = solve_game(
             situation.x0, situation.targets, obstacles, alpha, beta, config=self.config, horizon=self.horizon,
             segment_samples=self.segment_samples, warm_start=warm_start, max_obstacles=len(obstacles),
-            solver=self.solver, obstacle_slack=self.obstacle_slack if soft else None, time_limit=time_limit,
+            solver=self.solver if soft else self._hard_solver, obstacle_slack=self.obstacle_slack if soft else None,
+            time_limit=time_limit, second_order=None if self.obstacles == "fallback" else False,
         )  # fmt: skip
         self.stats.record(solution, warm_start is not None)
         return solution

@@ -54,6 +54,17 @@ def test_fallback_plays_hard_until_a_step_fails(hard_and_soft) -> None:
     assert fallback.fallbacks < hard_and_soft["hard"].stats.fallbacks
 
 
+def test_fallback_stops_infeasible_hard_solves_early_and_the_hard_expert_does_not(hard_and_soft) -> None:
+    fallback, hard = hard_and_soft["fallback"].stats, hard_and_soft["hard"].stats
+    assert fallback.infeasible > 0  # its hard solves met the infeasibility test ...
+    assert fallback.soft_violations > 0  # ... on steps the soft game then answered with slack
+    assert hard.infeasible == 0 and hard.failures > 0  # the paper's expert runs every failing solve to the end
+    # a failing hard solve of the paper's expert uses its whole budget; one stopped by the test far less
+    assert max(hard.iterations) == hard_and_soft["hard"].solver.max_iter
+    stopped = [i for i, r in zip(fallback.iterations, fallback.residuals, strict=True) if r > 1e-3]
+    assert stopped and np.median(stopped) < hard_and_soft["hard"].solver.max_iter / 2
+
+
 def test_a_deadline_bounds_the_step_and_falls_back_to_the_plan() -> None:
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
