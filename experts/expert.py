@@ -22,7 +22,7 @@ the expert applies the plan's next input and counts a deadline hit. A step witho
 first, one after an unrecovered step, or once the plan is used up) solves without the deadline, cold restarts
 included: returning no plan would leave the robot nothing to do. The default, ``deadline=None``, has none, so
 that the same seeds give the same results on any machine (:data:`REALTIME_DEADLINE` says why it is not the
-default).
+default). Solvers are built on first use, inside a step: :meth:`GNEExpert.build` builds them all beforehand.
 
 **Adaptive responsibility** (``adapt=True``, robot only): the expert estimates the human's weights from its
 observed accelerations (:mod:`experts.responsibility`) and plays the game with them instead of the nominal α, β
@@ -49,6 +49,7 @@ import numpy as np
 
 from experts.game import GameSolution, ObstacleSlack, build_game, solve_game
 from experts.game.model import check_count
+from experts.game.solve import prepare
 from experts.mcp import MCPStatus, SolverConfig
 from experts.responsibility import EstimatorConfig, ResponsibilityEstimator
 from hrc_env.config import TaskConfig, check_range
@@ -247,7 +248,7 @@ class GNEExpert:
         # (cached in memory and, for the compiled kernels, on disk); an episode keeps its M, so its warm start
         # always matches.
         for count in range(self.config.max_obstacles + 1):
-            for soft in {"hard": (False,), "soft": (True,), "fallback": (False, True)}[obstacles]:
+            for soft in self._formulations:
                 build_game(horizon, count, segment_samples, soft)
         self.stats = ExpertStats()
         self._a_max = self.config.a_max_array[:, None]
@@ -278,6 +279,23 @@ class GNEExpert:
             raise TypeError(f"estimator must be an EstimatorConfig, got {type(estimator).__name__}")
         self.adapt = adapt
         self.estimator = ResponsibilityEstimator(estimator if estimator is not None else EstimatorConfig())
+
+    @property
+    def _formulations(self) -> tuple[bool, ...]:
+        """The games this expert solves: ``False`` the hard one, ``True`` the soft one."""
+        return {"hard": (False,), "soft": (True,), "fallback": (False, True)}[self.obstacles]
+
+    def build(self) -> GNEExpert:
+        """Build (and compile, or load from the disk cache) every solver this expert can use; returns ``self``.
+
+        They are otherwise built on first use, inside a step: call it before a real-time loop or a timing. The
+        caches are per process, shared by every expert with the same options.
+        """
+        for count in range(self.config.max_obstacles + 1):
+            for soft in self._formulations:
+                key = build_game(self.horizon, count, self.segment_samples, soft).key
+                prepare(key, self.solver if soft else self._hard_solver, second_order=self.obstacles == "fallback")
+        return self
 
     # ------------------------------------------------------------------------------------------ protocol
     def reset(self) -> None:

@@ -20,8 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from experts.expert import EXPERT_SOLVER, OBSTACLE_FORMULATIONS
-from experts.game import build_game, game_solver
+from experts.expert import OBSTACLE_FORMULATIONS, GNEExpert
 from experts.reproduction.formulations import realtime, realtime_markdown
 from experts.reproduction.montecarlo import Condition, episode_config
 
@@ -37,9 +36,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None, help="also write the Markdown table here")
     args = parser.parse_args()
     config = episode_config()
-    for count in range(config.max_obstacles + 1):  # build and compile (or load) every solver before timing
-        for soft in (False, True):
-            game_solver(build_game(10, count, 10, soft).key, EXPERT_SOLVER)
+    for formulation in OBSTACLE_FORMULATIONS:  # build and compile (or load) every solver before timing
+        GNEExpert("robot", config=config, obstacles=formulation).build()
     conditions = [Condition(a, a, 1.0, f, d) for a in args.alphas for f in OBSTACLE_FORMULATIONS
                   for d in (None, args.deadline)]  # fmt: skip
     rows = realtime(conditions, args.runs, args.seed, config, args.max_steps)

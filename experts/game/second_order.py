@@ -109,6 +109,12 @@ def _evaluator(key: tuple[int, int, int, bool], player: int) -> tuple[Kernel, np
     return Kernel(fun, [z, p]), z, p, [fun.size_out(i) for i in range(fun.n_out())]
 
 
+def prepare(key: tuple[int, int, int, bool]) -> None:
+    """Build the check's kernels of structure ``key`` for both players (otherwise built on first use)."""
+    for player in (1, 2):
+        _evaluator(key, player)
+
+
 def _evaluate(key: tuple[int, int, int, bool], player: int, z: np.ndarray, p: np.ndarray) -> list[np.ndarray]:
     """The dense outputs of :func:`_functions` at ``(z, p)``."""
     kernel, z_in, p_in, shapes = _evaluator(key, player)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from experts.game.model import check_count, finite_array, obstacle_array
+from experts.game.second_order import prepare as prepare_second_order
 from experts.game.second_order import second_order as second_order_check
 from experts.game.slack import ObstacleSlack, multiplier_bound
 from experts.game.structure import GameStructure, build_game
@@ -117,6 +118,33 @@ def game_solver(key: tuple[int, int, int, bool], solver: SolverConfig | None = N
     return MCPSolver(build_game(*key).problem, solver)
 
 
+def _effective(solver: SolverConfig | None, soft: bool) -> SolverConfig | None:
+    """The solver configuration :func:`solve_game` runs.
+
+    The soft game is feasible by construction, so its solves run without the infeasibility test (its iterates can
+    show large multipliers on the way to a solution).
+    """
+    return dataclasses.replace(solver or SolverConfig(), infeasible_multiplier=math.inf) if soft else solver
+
+
+def prepare(key: tuple[int, int, int, bool], solver: SolverConfig | None = None, *, second_order: bool = True) -> None:
+    """Build (and compile, or load from the disk cache) what :func:`solve_game` uses for structure ``key``.
+
+    Everything is otherwise built on first use (a solver takes about a second to build, more to compile), which a
+    real-time loop should not pay for in a step; the caches are per process.
+
+    Args:
+        key: ``(N, K, n_p, soft)`` of :func:`build_game`.
+        solver: The ``solver`` argument the solves will get.
+        second_order: Also build the second-order check and the solver of its :data:`CURVATURE_RETRY`.
+    """
+    effective = _effective(solver, key[3])
+    game_solver(key, effective)
+    if second_order:
+        game_solver(key, dataclasses.replace(effective or SolverConfig(), **CURVATURE_RETRY))  # type: ignore[arg-type]
+        prepare_second_order(key)
+
+
 def _warm_start(warm_start: Any, structure: GameStructure) -> np.ndarray | None:
     if warm_start is None:
         return None
@@ -210,8 +238,7 @@ def solve_game(
     )
     z0 = _warm_start(warm_start, structure)
     start = structure.initial_guess(p) if z0 is None else z0
-    if obstacle_slack is not None:
-        solver = dataclasses.replace(solver or SolverConfig(), infeasible_multiplier=math.inf)
+    solver = _effective(solver, obstacle_slack is not None)
     result = game_solver(structure.key, solver).solve(p, start, warm=z0 is not None, time_limit=time_limit)
     solution = _solution(structure, p, result)
     if solution.converged and ((z0 is None) if second_order is None else bool(second_order)):

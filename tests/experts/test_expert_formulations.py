@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from experts.expert import GNEExpert
-from experts.game import solve_game
+from experts.game import game_solver, solve_game
+from experts.game.second_order import _evaluator
 from experts.reproduction.montecarlo import episode_config, run_seed
 from hrc_env import paper_scenario, payload_carry_v0
 from hrc_env.config import HUMAN
@@ -63,6 +66,22 @@ def test_fallback_stops_infeasible_hard_solves_early_and_the_hard_expert_does_no
     assert max(hard.iterations) == hard_and_soft["hard"].solver.max_iter
     stopped = [i for i, r in zip(fallback.iterations, fallback.residuals, strict=True) if r > 1e-3]
     assert stopped and np.median(stopped) < hard_and_soft["hard"].solver.max_iter / 2
+
+
+def test_build_prepares_every_solver_a_fallback_step_can_use() -> None:
+    config = dataclasses.replace(CONFIG, max_obstacles=1)
+    expert = GNEExpert("robot", config=config, obstacles="fallback")
+    assert expert.build() is expert
+    solvers, kernels = game_solver.cache_info().misses, _evaluator.cache_info().misses
+    human = VirtualTargetHuman(noise_std=CONFIG.a_max[HUMAN] / 5.0)
+    env = PayloadCarryRobotEnv(scenario=3, config=config, human=human, alpha=0.5, beta=0.5, max_cycles=40)
+    obs, _ = env.reset(seed=run_seed(0, 0.5, 1))
+    for _ in range(40):  # cold first step (checked), warm steps, hard solves stopped as infeasible, soft ones
+        obs, _, terminated, truncated, _ = env.step(expert.act(obs))
+        if terminated or truncated:
+            break
+    assert expert.stats.steps > 1
+    assert game_solver.cache_info().misses == solvers and _evaluator.cache_info().misses == kernels
 
 
 def test_a_deadline_bounds_the_step_and_falls_back_to_the_plan() -> None:
