@@ -76,3 +76,26 @@ def test_readme_rl_findings_quote_the_table():
     assert len(quoted) >= 4
     for number in quoted:
         assert re.search(rf"\| {re.escape(number)}( \(| \|)", table), number
+
+
+def _eval_rows(path: Path) -> list[dict[str, str]]:
+    """The rows of a PPO log (``log.csv``) that carry a deterministic evaluation."""
+    import csv
+
+    with path.open() as handle:
+        return [row for row in csv.DictReader(handle) if row["eval_goal_reached"] not in ("", "nan")]
+
+
+def test_rl_lever_table_matches_the_run_logs():
+    rows = _table((RL / "README.md").read_text(), "| run | success bonus | steps |")
+    assert set(rows) == {"noise4_bonus10", "noise4_bonus150"}
+    for name, cells in rows.items():
+        log = _eval_rows(RL / "levers" / f"{name}.csv")
+        first, last = log[0], log[-1]
+        assert cells[1] == f"{int(last['steps']) / 1e6:.2f} M", name
+        assert cells[2] == f"{float(first['eval_goal_reached']):.3f} → {float(last['eval_goal_reached']):.3f}", name
+        assert cells[3] == f"{float(first['eval_safe']):.3f} → {float(last['eval_safe']):.3f}", name
+        assert round(float(last["log_std"])) == -4, name  # the runs kept the small noise they started with
+    shipped = _eval_rows(RL / "bc_ppo" / "seed0.csv")[-1]
+    text = " ".join((RL / "README.md").read_text().split())
+    assert f"goal {float(shipped['eval_goal_reached']):.3f} and safe {float(shipped['eval_safe']):.3f}" in text
