@@ -63,9 +63,9 @@ REALTIME_DEADLINE = 0.02
 
 It is not the default, which keeps results independent of the machine. Measured on scenario 3
 (``results/bench_realtime.md``): with the soft game (``obstacles="soft"``) and this budget every ``act()`` took at
-most 20 ms, with no drop at α ≤ 0.3; with the hard game (and ``"fallback"``, whose slow hard solves end the step
-before the soft one starts) a failing warm solve uses up the budget, the plan is replayed on more steps, and the
-steps left without a plan solve unbounded (up to 96 ms)."""
+most 20 ms, with no drop at α ≤ 0.3; with the hard game a failing warm solve uses up the budget, the plan is
+replayed on more steps, and the steps left without a plan solve unbounded (up to 230 ms); ``"fallback"`` lies
+between them (its hard solves stop at the infeasibility test, steps of at most 22–50 ms)."""
 
 MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
 """Bounds of ``horizon`` and ``segment_samples``: the game's size grows with both (``N·(n_p + 1)`` rows per

@@ -34,6 +34,7 @@ import experts.expert as expert_module
 from experts.expert import GNEExpert
 from experts.game import build_game, game_solver, solve_game
 from experts.game.oracles import IPOPT_OPTIONS, MODEL_OUTPUTS, weighted_nlp
+from experts.game.solve import prepare
 from hrc_env import payload_carry_v0
 from hrc_env.rollout import rollout_parallel
 from hrc_env.scenarios import random_scenario
@@ -52,7 +53,7 @@ def cold_instance(seed: int, index: int) -> tuple[Any, float, float]:
 
 def robustness(instances: int, seed: int) -> dict[str, Any]:
     """Solve every instance cold; success rate, failures with their seeds, times and iterations."""
-    game_solver(build_game(10, 3, 10).key)  # build (and compile) before timing
+    prepare(build_game(10, 3, 10).key)  # build (and compile) the solver and the second-order safeguard before timing
     times, iterations, failures = [], [], []
     for index in range(instances):
         scenario, alpha, beta = cold_instance(seed, index)

@@ -117,7 +117,7 @@ def markdown(a: dict[str, Any], b: dict[str, Any], command: str) -> str:
     """The results page."""
     n = a["instances"]
     lines = [
-        f"Output of `{command}` (one process; the machine's other core was busy).",
+        f"Output of `{command}` (one process on a 2-core machine).",
         "",
         "## (a) Cold starts: the second-order check",
         "",
