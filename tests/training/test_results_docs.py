@@ -99,3 +99,24 @@ def test_rl_lever_table_matches_the_run_logs():
     shipped = _eval_rows(RL / "bc_ppo" / "seed0.csv")[-1]
     text = " ".join((RL / "README.md").read_text().split())
     assert f"goal {float(shipped['eval_goal_reached']):.3f} and safe {float(shipped['eval_safe']):.3f}" in text
+
+
+def test_rl_lever_held_out_table_matches_its_evaluation():
+    stored = json.loads((RL / "levers" / "evaluation.json").read_text())
+    assert stored["seeds"] == [1_000_000, 1_000_600]
+    text = (RL / "README.md").read_text()
+    rows = _table(text, "| controller | success [%] | goal [%] | mean distance error [m] |")
+    names = {"GNE expert": "expert", "noise4_bonus150": "noise4_bonus150"}
+    assert set(rows) == set(names)
+    for label, name in names.items():
+        s = stored["summary"][name]
+        assert rows[label] == [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}",
+                               f"{s['mean_distance_error']:.4f}"], label  # fmt: skip
+    paired = stored["paired_with_expert"]["noise4_bonus150"]
+    flat = " ".join(text.split())
+    for key in ("success", "reached_goal"):
+        ratio = stored["summary"]["noise4_bonus150"][key] / stored["summary"]["expert"][key]
+        assert f"{ratio:.2f}× the expert" in flat or f"{ratio:.2f}× its goal rate" in flat, key
+        assert f"({paired[key]['only_it']} / {paired[key]['only_expert']})" in flat or (
+            f"(only it / only the expert {paired[key]['only_it']} / {paired[key]['only_expert']})" in flat
+        ), key
