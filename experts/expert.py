@@ -289,7 +289,8 @@ class GNEExpert:
         """Build (and compile, or load from the disk cache) every solver this expert can use; returns ``self``.
 
         They are otherwise built on first use, inside a step: call it before a real-time loop or a timing. The
-        caches are per process, shared by every expert with the same options.
+        caches are per process, shared by every expert with the same options. The responsibility estimator's
+        sensitivity kernels (``adapt=True``) are still built at its first update.
         """
         for count in range(self.config.max_obstacles + 1):
             for soft in self._formulations:
