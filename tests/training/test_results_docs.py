@@ -88,7 +88,7 @@ def _eval_rows(path: Path) -> list[dict[str, str]]:
 
 def test_rl_lever_table_matches_the_run_logs():
     rows = _table((RL / "README.md").read_text(), "| run | success bonus | steps |")
-    assert set(rows) == {"noise4_bonus10", "noise4_bonus150", "noise4_bonus150_40m"}
+    assert set(rows) == {"noise4_bonus10", "noise4_bonus150", "noise4_bonus150_40m", "noise4_bonus300", "noise4_bc10"}
     for name, cells in rows.items():
         log = _eval_rows(RL / "levers" / f"{name}.csv")
         first, last = log[0], log[-1]
@@ -106,16 +106,17 @@ def test_rl_lever_held_out_table_matches_its_evaluation():
     assert stored["seeds"] == [1_000_000, 1_000_600]
     text = (RL / "README.md").read_text()
     rows = _table(text, "| controller | success [%] | goal [%] | mean distance error [m] |")
-    names = {"GNE expert": "expert", "noise4_bonus150": "noise4_bonus150", "noise4_bonus150_40m": "noise4_bonus150_40m"}
+    names = {"GNE expert": "expert", **{n: n for n in ("noise4_bonus150", "noise4_bonus150_40m", "noise4_bonus300",
+                                                       "noise4_bc10")}}  # fmt: skip
     assert set(rows) == set(names)
     for label, name in names.items():
         s = stored["summary"][name]
         assert rows[label] == [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}",
                                f"{s['mean_distance_error']:.4f}"], label  # fmt: skip
-    paired = stored["paired_with_expert"]["noise4_bonus150_40m"]
+    paired = stored["paired_with_expert"]["noise4_bonus300"]
     flat = " ".join(text.split())
     for key in ("success", "reached_goal"):
-        ratio = stored["summary"]["noise4_bonus150_40m"][key] / stored["summary"]["expert"][key]
+        ratio = stored["summary"]["noise4_bonus300"][key] / stored["summary"]["expert"][key]
         assert f"{ratio:.2f}× the expert" in flat or f"{ratio:.2f}× its goal rate" in flat, key
         assert f"({paired[key]['only_it']} / {paired[key]['only_expert']})" in flat or (
             f"(only it / only the expert {paired[key]['only_it']} / {paired[key]['only_expert']})" in flat
