@@ -76,6 +76,10 @@ class PPOConfig:
     """Stop a pass over the rollout once the approximate KL exceeds it; ``None`` never stops."""
     init_log_std: float = -1.0
     """Initial log standard deviation of the exploration noise, in [-10, 2]."""
+    final_log_std: float | None = None
+    """With a value in [-10, 2], the noise's log standard deviation is not learnt but follows a schedule, linear
+    in the update from ``init_log_std`` to this value (broad exploration first, then little of the noise that
+    destroys the goal's 5 cm precision, ``training.rl.noise``); ``None`` learns it."""
     critic_hidden: tuple[int, ...] = (256, 256)
     """Hidden widths of the critic MLP."""
     critic_warmup: int = 0
@@ -119,13 +123,18 @@ class PPOConfig:
             raise ValueError(f"bc_decay must be in (0, 1], got {self.bc_decay!r}")
         if not self.max_grad_norm > 0:
             raise ValueError(f"max_grad_norm must be in (0, inf), got {self.max_grad_norm!r}")
-        if self.target_kl is not None and not self.target_kl > 0:
-            raise ValueError(f"target_kl must be in (0, inf) or None, got {self.target_kl!r}")
+        self._check_optional()
         if (self.num_envs * self.rollout_steps) % self.minibatches:
             raise ValueError(
                 f"minibatches must divide num_envs·rollout_steps = {self.num_envs * self.rollout_steps}, "
                 f"got {self.minibatches}"
             )
+
+    def _check_optional(self) -> None:
+        if self.target_kl is not None and not self.target_kl > 0:
+            raise ValueError(f"target_kl must be in (0, inf) or None, got {self.target_kl!r}")
+        if self.final_log_std is not None and not -10.0 <= self.final_log_std <= 2.0:
+            raise ValueError(f"final_log_std must be in [-10.0, 2.0] or None, got {self.final_log_std!r}")
 
     @property
     def batch(self) -> int:
@@ -136,6 +145,13 @@ class PPOConfig:
     def updates(self) -> int:
         """Updates of the run."""
         return max(1, self.total_steps // self.batch)
+
+    def scheduled_log_std(self, update: int) -> float | None:
+        """The noise's log standard deviation during update ``update`` (0-based); ``None``: it is learnt."""
+        if self.final_log_std is None:
+            return None
+        fraction = min(update / max(self.updates - 1, 1), 1.0)
+        return self.init_log_std + (self.final_log_std - self.init_log_std) * fraction
 
 
 EVAL_KEYS = ("eval_goal_reached", "eval_safe", "eval_collision", "eval_dropped", "eval_return")
@@ -265,7 +281,7 @@ class PPO:
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.env = make_env()
-        self.log_std = nn.Parameter(torch.full((2,), config.init_log_std))
+        self.log_std = nn.Parameter(torch.full((2,), config.init_log_std), requires_grad=config.final_log_std is None)
         self.critic = Critic(actor.obs_dim, config.critic_hidden)
         params = [*actor.parameters(), self.log_std, *self.critic.parameters()]
         self.optimizer = torch.optim.Adam(params, lr=config.lr, eps=1e-5)
@@ -455,6 +471,10 @@ class PPO:
             if cfg.anneal_lr:
                 for group in self.optimizer.param_groups:
                     group["lr"] = cfg.lr * (1.0 - self.update / cfg.updates)
+            scheduled = cfg.scheduled_log_std(self.update)
+            if scheduled is not None:
+                with torch.no_grad():
+                    self.log_std.fill_(scheduled)
             self.actor.train()
             batch, episodes = self._rollout()
             stats = self._learn(batch)

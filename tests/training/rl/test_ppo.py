@@ -108,3 +108,17 @@ def test_critic_warmup_leaves_the_actor_alone(tmp_path):
     for p, q in zip(params(start), params(ppo.actor), strict=True):
         torch.testing.assert_close(p, q, rtol=0, atol=0)
     assert rows[-1]["value_loss"] > 0
+
+
+def test_a_noise_schedule_replaces_the_learnt_log_std(tmp_path):
+    config = PPOConfig(**{**TINY.__dict__, "init_log_std": -1.0, "final_log_std": -3.0, "entropy": 0.5})
+    assert [config.scheduled_log_std(k) for k in range(3)] == [-1.0, -2.0, -3.0]
+    assert TINY.scheduled_log_std(1) is None  # no schedule: learnt
+    _, rows = run(tmp_path, config)
+    # each update samples with its scheduled noise, which the entropy bonus cannot move
+    assert [r["log_std"] for r in rows] == pytest.approx([-1.0, -2.0, -3.0], abs=1e-6)
+    learnt = PPOConfig(**{**TINY.__dict__, "init_log_std": -1.0, "entropy": 0.5})
+    _, rows = run(tmp_path / "learnt", learnt)
+    assert rows[-1]["log_std"] > -1.0  # without a schedule the entropy bonus widens the noise
+    with pytest.raises(ValueError, match="final_log_std"):
+        PPOConfig(final_log_std=5.0)
