@@ -9,17 +9,23 @@ from typing import Any
 from experts.experiment.runner import RunnerConfig
 from training.cli.args import add_config, build
 from training.cli.dataset import add_runner
-from training.human import HumanDistillConfig, distill_human
+from training.human import HUMAN_NETWORK, HumanDistillConfig, distill_human
+from training.policy import PolicyConfig
 
 
 def add_arguments(parser: argparse.ArgumentParser, defaults: dict[str, Any]) -> None:
-    """The data, the output and the runner (the network and its training are the shipped recipe)."""
+    """The data, the output, the network (a plain MLP; the shipped recipe by default) and the runner."""
     add_config(parser, HumanDistillConfig, defaults=defaults)
+    network = {"hidden": HUMAN_NETWORK.hidden, "activation": HUMAN_NETWORK.activation, **defaults}
+    add_config(
+        parser.add_argument_group("network"), PolicyConfig, defaults=network, exclude=("exclude", "geometry", "encoder")
+    )  # the learned human's format is a plain MLP
     add_runner(parser, defaults)
 
 
 def run(args: argparse.Namespace) -> int:
     """Validate, then generate, train and write the network."""
-    result = distill_human(build(HumanDistillConfig, args), runner=build(RunnerConfig, args))
+    network = build(PolicyConfig, args, exclude=HUMAN_NETWORK.exclude)
+    result = distill_human(build(HumanDistillConfig, args), network=network, runner=build(RunnerConfig, args))
     print(json.dumps({"path": str(result.path), "samples": result.samples, "best_val_loss": result.best_val_loss}))
     return 0

@@ -1,0 +1,57 @@
+"""The learned human: distilled from the game human, written in the env's network format, and its CLI."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+import training.cli.distill_human as distill_cli
+from hrc_env.humans import LearnedHuman
+from hrc_env.observation import observation_size
+from training.bc import BCConfig
+from training.cli import main
+from training.episodes import EpisodeDistribution
+from training.human import HUMAN_NETWORK, HumanDistillConfig, distill_human
+from training.policy import PolicyConfig
+
+LEARNER = str(Path(__file__).resolve().parents[2] / "results" / "imitation" / "bc_mixed" / "policy.npz")
+
+
+def test_a_tiny_distillation_writes_a_human_the_env_can_load(tmp_path):
+    config = HumanDistillConfig(episodes=2, episodes_per_shard=1, learner=LEARNER, learner_fraction=0.5,
+                                out=str(tmp_path / "human.npz"), work_dir=str(tmp_path / "work"))  # fmt: skip
+    distribution = EpisodeDistribution(obstacles=(0, 1), humans=(("expert", 1.0),), max_steps=6)
+    network = PolicyConfig(hidden=(8, 8), exclude=HUMAN_NETWORK.exclude)
+    result = distill_human(config, distribution, network, BCConfig(epochs=2, val_fraction=0.25))
+    # every sample is a converged step of one of the two 6-step episodes
+    assert 0 < result.samples <= 12 and np.isfinite(result.best_val_loss)
+    human = LearnedHuman(result.path)
+    assert human.meta["samples"] == result.samples and human.meta["network"]["hidden"] == [8, 8]
+    assert [layer[0].shape for layer in human.layers] == [(8, observation_size(3)), (8, 8), (2, 8)]
+    obs = np.random.default_rng(0).normal(size=(5, observation_size(3)))
+    actions = human.act_batch(obs)
+    assert actions.shape == (5, 2) and np.all(np.isfinite(actions))
+    again = distill_human(config, distribution, network, BCConfig(epochs=2, val_fraction=0.25))  # resumes: no new data
+    assert again.samples == result.samples
+
+
+def test_the_cli_passes_the_network_options(monkeypatch, tmp_path):
+    seen = {}
+
+    def fake(config, network, runner):
+        seen.update(config=config, network=network)
+        return type("R", (), {"path": tmp_path / "h.npz", "samples": 0, "best_val_loss": 0.0})()
+
+    monkeypatch.setattr(distill_cli, "distill_human", fake)
+    assert main(["distill-human", "--hidden", "32", "16", "--activation", "relu", "--episodes", "3",
+                 "--learner", LEARNER, "--out", str(tmp_path / "h.npz"), "--backend", "serial"]) == 0  # fmt: skip
+    assert seen["network"] == PolicyConfig(hidden=(32, 16), activation="relu", exclude=HUMAN_NETWORK.exclude)
+    assert seen["config"].episodes == 3
+    main(["distill-human", "--learner", LEARNER, "--backend", "serial"])  # the shipped recipe by default
+    assert seen["network"] == HUMAN_NETWORK
+
+
+def test_the_cli_refuses_bad_options(capsys):
+    assert main(["distill-human", "--hidden", "0"]) == 2  # a user error: one line, exit code 2, nothing written
+    assert "hidden must be one or more widths in [1, 4096]" in capsys.readouterr().err
