@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from hrc_env.config import HUMAN, TaskConfig, check_finite, check_number, check_positive
-from hrc_env.networks import load_mlp, mlp_actions
+from hrc_env.networks import load_mlp, network_actions
 from hrc_env.observation import OWN_POSITION, OWN_TARGET, OWN_VELOCITY, TIME_LEFT, observation_size
 from hrc_env.protocol import Policy
 
@@ -348,7 +348,7 @@ class LearnedHuman(BatchHuman, HumanModel):
         self.noise_std = float(noise_std)
         self.path = Path(path) if path is not None else LEARNED_HUMAN
         self.layers, self.activation, header = load_mlp(self.path)
-        self.obs_dim = int(header["obs_dim"])
+        self.obs_dim, self.geometry = int(header["obs_dim"]), int(header["geometry"])
         self.meta = dict(header.get("meta", {}))
 
     def bind(self, num_envs: int, config: TaskConfig) -> None:
@@ -377,7 +377,7 @@ class LearnedHuman(BatchHuman, HumanModel):
         x = np.asarray(obs, dtype=np.float32)
         if x.ndim != 2 or x.shape[1] != self.obs_dim:
             raise ValueError(f"obs must have shape (B, {self.obs_dim}), got shape {x.shape}")
-        u = mlp_actions(self.layers, self.activation, x)
+        u = network_actions(self.layers, self.activation, self.geometry, x)
         if self.noise_std > 0:
             if rng is None:
                 raise RuntimeError("LearnedHuman with noise needs reset(rng, config) (or an rng) before act()")

@@ -163,9 +163,14 @@ def distill_human(
     """Generate the data, clone the game human and write the network (:func:`hrc_env.networks.save_mlp`)."""
     from training.deploy.numpy import numpy_policy
 
+    if network.is_set:
+        raise ValueError(f"network: the learned human is an MLP, so encoder must be empty, got {network.encoder!r}")
     demos = human_demonstrations(config, distribution, runner)
+    # one BC folder per architecture: a resumed run must not load another network's checkpoint
+    folder = "-".join(["mlp", "x".join(map(str, network.hidden)), network.activation, *network.exclude,
+                       *(["geometry"] if network.geometry else [])])  # fmt: skip
     result = train_bc(
-        demos, policy_config=network, config=bc, out_dir=config.work / "bc", resume=True,
+        demos, policy_config=network, config=bc, out_dir=config.work / "bc" / folder, resume=True,
         meta={"trained_by": "distill-human", "bc": asdict(bc)},
     )  # fmt: skip
     deployed = numpy_policy(result.policy)
@@ -178,5 +183,5 @@ def distill_human(
         "network": asdict(network),
         "code_version": result.policy.meta.get("code_version"),
     }
-    path = save_mlp(config.out, deployed.layers, deployed.activation, meta)
+    path = save_mlp(config.out, deployed.layers, deployed.activation, meta, geometry=deployed.geometry)
     return DistillResult(path, len(demos), result.best_loss, meta)

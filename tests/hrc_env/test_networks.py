@@ -7,7 +7,8 @@ import itertools
 import numpy as np
 import pytest
 
-from hrc_env.networks import check_layers, load_mlp, mlp_actions, save_mlp
+from hrc_env.networks import check_layers, load_mlp, mlp_actions, network_actions, save_mlp, segment_features
+from hrc_env.observation import N_FIXED
 
 
 def layers(seed: int = 0, sizes: tuple[int, ...] = (28, 16, 8, 2)) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -36,6 +37,7 @@ def test_round_trip_and_the_header(tmp_path):
     path = save_mlp(tmp_path / "net.npz", layers(), "tanh", {"what": "test"})
     loaded, activation, header = load_mlp(path)
     assert activation == "tanh" and header["obs_dim"] == 28 and header["meta"] == {"what": "test"}
+    assert header["geometry"] == 0
     for (w, b), (v, c) in zip(layers(), loaded, strict=True):
         np.testing.assert_array_equal(w, v)
         np.testing.assert_array_equal(b, c)
@@ -64,3 +66,28 @@ def test_layer_shapes_must_chain_into_two_outputs():
         check_layers([(np.zeros((3, 3)), np.zeros(3))], "tanh")
     with pytest.raises(ValueError, match="activation"):
         check_layers(layers(), "softmax")
+
+
+def test_the_geometry_features_of_a_payload_and_a_disc():
+    obs = np.zeros((1, 28))
+    obs[0, 4:6] = [3.0, 0.0]  # the partner 3 m ahead along x: the payload is the segment [0, 3] × {0}
+    obs[0, N_FIXED : N_FIXED + 4] = [1.0, 2.0, 0.5, 1.0]  # a disc of radius 0.5, 2 m off the segment's x = 1
+    obs[0, N_FIXED + 4 : N_FIXED + 8] = [9.0, 9.0, 1.0, 0.0]  # an absent slot
+    features = segment_features(obs, 3)[0]  # (clearance, t) per slot, then the unit vectors
+    np.testing.assert_allclose(features[[0, 3]], [1.5, 1.0 / 3.0], atol=1e-6)
+    np.testing.assert_allclose(features[6:8], [0.0, 1.0], atol=1e-6)
+    assert np.all(features[[1, 4, 8, 9]] == 0.0)  # the absent slot contributes nothing
+
+
+def test_a_network_with_geometry_appends_it_to_the_observation(tmp_path):
+    net = layers(sizes=(28 + 12, 16, 2))
+    path = save_mlp(tmp_path / "geo.npz", net, "tanh", geometry=3)
+    loaded, activation, header = load_mlp(path)
+    assert header["obs_dim"] == 28 and header["geometry"] == 3
+    x = np.random.default_rng(2).normal(0, 2, (7, 28)).astype(np.float32)
+    expected = mlp_actions(net, "tanh", np.concatenate([x, segment_features(x, 3)], axis=1).astype(np.float32))
+    np.testing.assert_allclose(network_actions(loaded, activation, 3, x), expected, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="geometry: 2 slots need an observation of 24 entries"):
+        save_mlp(tmp_path / "bad.npz", net, "tanh", geometry=2)
+    with pytest.raises(ValueError, match="geometry must be an integer"):
+        save_mlp(tmp_path / "bad.npz", layers(), "tanh", geometry=-1)

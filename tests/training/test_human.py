@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import training.cli.distill_human as distill_cli
 from hrc_env.humans import LearnedHuman
@@ -55,3 +56,22 @@ def test_the_cli_passes_the_network_options(monkeypatch, tmp_path):
 def test_the_cli_refuses_bad_options(capsys):
     assert main(["distill-human", "--hidden", "0"]) == 2  # a user error: one line, exit code 2, nothing written
     assert "hidden must be one or more widths in [1, 4096]" in capsys.readouterr().err
+
+
+def test_a_human_with_geometry_acts_as_its_cloned_network(tmp_path):
+    from training.deploy.numpy import numpy_policy
+    from training.policy import load_policy
+
+    config = HumanDistillConfig(episodes=1, episodes_per_shard=1, learner_fraction=0.0, out=str(tmp_path / "h.npz"),
+                                work_dir=str(tmp_path / "work"))  # fmt: skip
+    distribution = EpisodeDistribution(obstacles=(1, 1), humans=(("expert", 1.0),), max_steps=5)
+    network = PolicyConfig(hidden=(8,), exclude=HUMAN_NETWORK.exclude, geometry=True)
+    result = distill_human(config, distribution, network, BCConfig(epochs=2, val_fraction=0.25))
+    human = LearnedHuman(result.path)
+    assert human.geometry == 3 and human.meta["network"]["geometry"]
+    cloned = numpy_policy(load_policy(tmp_path / "work" / "bc" / "mlp-8-tanh-own_position-time_left-geometry"
+                                      / "policy.pt"))  # fmt: skip
+    obs = np.random.default_rng(0).normal(size=(6, observation_size(3))).astype(np.float32)
+    np.testing.assert_allclose(human.act_batch(obs), cloned.act_batch(obs), atol=1e-5)
+    with pytest.raises(ValueError, match="encoder must be empty"):
+        distill_human(config, distribution, PolicyConfig(encoder=(8,)), BCConfig(epochs=1))

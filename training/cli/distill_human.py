@@ -14,12 +14,12 @@ from training.policy import PolicyConfig
 
 
 def add_arguments(parser: argparse.ArgumentParser, defaults: dict[str, Any]) -> None:
-    """The data, the output, the network (a plain MLP; the shipped recipe by default) and the runner."""
+    """The data, the output, the network (an MLP; the shipped recipe by default) and the runner."""
     add_config(parser, HumanDistillConfig, defaults=defaults)
     network = {"hidden": HUMAN_NETWORK.hidden, "activation": HUMAN_NETWORK.activation, **defaults}
     add_config(
-        parser.add_argument_group("network"), PolicyConfig, defaults=network, exclude=("exclude", "geometry", "encoder")
-    )  # the learned human's format is a plain MLP
+        parser.add_argument_group("network"), PolicyConfig, defaults=network, exclude=("exclude", "encoder")
+    )  # the learned human's format is an MLP (with the geometry features or without)
     add_runner(parser, defaults)
 
 

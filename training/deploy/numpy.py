@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from experts.experiment import integrity
-from hrc_env.observation import PARTNER_POSITION
+from hrc_env.networks import segment_features
 from hrc_env.registration import ENV_ID
 from training.deploy import numpy_set
 from training.deploy.base import REWRITE, DeployedPolicy, check_meta, export_meta, squash
@@ -50,20 +50,6 @@ ACTIVATIONS: dict[str, Callable[[np.ndarray], Any]] = {
     "silu": _silu,
 }
 """In-place numpy versions of :data:`training.policy.ACTIVATIONS`."""
-
-
-def segment_features(obs: np.ndarray, n_obstacles: int) -> np.ndarray:
-    """Numpy twin of :func:`training.policy.segment_features` for ``(obs_dim,)`` or ``(B, obs_dim)``."""
-    p = obs[..., None, PARTNER_POSITION]
-    first = obs.shape[-1] - 4 * n_obstacles - 3
-    slots = obs[..., first : first + 4 * n_obstacles].reshape(*obs.shape[:-1], n_obstacles, 4)
-    centre, radius, present = slots[..., :2], slots[..., 2], slots[..., 3]
-    t = np.clip((centre * p).sum(-1) / ((p * p).sum(-1) + 1e-9), 0.0, 1.0)
-    offset = centre - t[..., None] * p
-    distance = np.sqrt((offset * offset).sum(-1) + 1e-9)
-    unit = offset / distance[..., None] * present[..., None]
-    flat = unit.reshape(*unit.shape[:-2], 2 * n_obstacles)
-    return np.concatenate([(distance - radius) * present, t * present, flat], axis=-1)
 
 
 class NumpyPolicy(DeployedPolicy):
