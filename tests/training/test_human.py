@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from hrc_env.observation import observation_size
 from training.bc import BCConfig
 from training.cli import main
 from training.episodes import EpisodeDistribution
-from training.human import HUMAN_NETWORK, HumanDistillConfig, distill_human
+from training.human import HUMAN_BC, HUMAN_NETWORK, HumanDistillConfig, distill_human
 from training.policy import PolicyConfig
 
 LEARNER = str(Path(__file__).resolve().parents[2] / "results" / "imitation" / "bc_mixed" / "policy.npz")
@@ -40,17 +41,20 @@ def test_a_tiny_distillation_writes_a_human_the_env_can_load(tmp_path):
 def test_the_cli_passes_the_network_options(monkeypatch, tmp_path):
     seen = {}
 
-    def fake(config, network, runner):
-        seen.update(config=config, network=network)
+    def fake(config, network, bc, runner):
+        seen.update(config=config, network=network, bc=bc)
         return type("R", (), {"path": tmp_path / "h.npz", "samples": 0, "best_val_loss": 0.0})()
 
     monkeypatch.setattr(distill_cli, "distill_human", fake)
-    assert main(["distill-human", "--hidden", "32", "16", "--activation", "relu", "--episodes", "3",
-                 "--learner", LEARNER, "--out", str(tmp_path / "h.npz"), "--backend", "serial"]) == 0  # fmt: skip
-    assert seen["network"] == PolicyConfig(hidden=(32, 16), activation="relu", exclude=HUMAN_NETWORK.exclude)
-    assert seen["config"].episodes == 3
+    assert main(["distill-human", "--hidden", "32", "16", "--activation", "relu", "--geometry", "--episodes", "3",
+                 "--bc-epochs", "7", "--bc-batch-size", "64", "--seed", "5", "--learner", LEARNER,
+                 "--out", str(tmp_path / "h.npz"), "--backend", "serial"]) == 0  # fmt: skip
+    assert seen["network"] == PolicyConfig(hidden=(32, 16), activation="relu", exclude=HUMAN_NETWORK.exclude,
+                                           geometry=True)  # fmt: skip
+    assert seen["bc"] == dataclasses.replace(HUMAN_BC, epochs=7, batch_size=64)  # --seed is the data's, not BC's
+    assert seen["config"].episodes == 3 and seen["config"].seed == 5
     main(["distill-human", "--learner", LEARNER, "--backend", "serial"])  # the shipped recipe by default
-    assert seen["network"] == HUMAN_NETWORK
+    assert seen["network"] == HUMAN_NETWORK and seen["bc"] == HUMAN_BC
 
 
 def test_the_cli_refuses_bad_options(capsys):
