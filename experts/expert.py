@@ -16,13 +16,15 @@ step reaches the soft game quickly, and its cold solves pass :func:`~experts.gam
 second-order check (a saddle of a player's problem is solved again). ``"hard"`` and ``"soft"`` run without them,
 as measured in the reproduction.
 
-**Deadline** (``deadline=``): every step that has a previous plan to fall back on returns within the wall-time
-budget. Its warm solves run within it (a solve that runs out of time ends the step's attempts); when it runs out
-the expert applies the plan's next input and counts a deadline hit. A step without such a plan (an episode's
-first, one after an unrecovered step, or once the plan is used up) solves without the deadline, cold restarts
-included: returning no plan would leave the robot nothing to do. The default, ``deadline=None``, has none, so
-that the same seeds give the same results on any machine (:data:`REALTIME_DEADLINE` says why it is not the
-default). Solvers are built on first use, inside a step: :meth:`GNEExpert.build` builds them all beforehand.
+**Deadline** (``deadline=``): every step returns within the wall-time budget (up to the solver's last
+iteration and the step's bookkeeping). Its solves run within it; a solve that runs out of time ends the step's
+attempts and counts a deadline hit. A step with a previous plan then applies the plan's next input (only its warm
+solves run: cold restarts are left to the steps without a plan). A step without one (an episode's first, one
+after an unrecovered or braking step, or once the plan is used up) brakes: it gives both players the input that
+stops them fastest within their acceleration limits, and the next step solves again. The default,
+``deadline=None``, has none, so that the same seeds give the same results on any machine
+(:data:`REALTIME_DEADLINE` says why it is not the default). Solvers are built on first use, inside a step:
+:meth:`GNEExpert.build` builds them all beforehand.
 
 **Adaptive responsibility** (``adapt=True``, robot only): the expert estimates the human's weights from its
 observed accelerations (:mod:`experts.responsibility`) and plays the game with them instead of the nominal α, β
@@ -61,11 +63,9 @@ OBSTACLE_FORMULATIONS = ("hard", "soft", "fallback")
 REALTIME_DEADLINE = 0.02
 """A real-time per-step budget [s], a fifth of the control period ``dt = 0.1`` (``GNEExpert(deadline=...)``).
 
-It is not the default, which keeps results independent of the machine. Measured on scenario 3
-(``results/bench_realtime.md``): with the soft game (``obstacles="soft"``) and this budget every ``act()`` took at
-most 20 ms, with no drop at α ≤ 0.3; with the hard game a failing warm solve uses up the budget, the plan is
-replayed on more steps, and the steps left without a plan solve unbounded (up to 230 ms); ``"fallback"`` lies
-between them (its hard solves stop at the infeasibility test, steps of at most 22–50 ms)."""
+It is not the default, which keeps results independent of the machine. ``results/bench_realtime.md`` measures
+each obstacle formulation with and without it on scenario 3: with it every ``act()`` returns within the budget
+(plus one solver iteration), and what differs between the formulations is how many steps replay a plan or brake."""
 
 MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
 """Bounds of ``horizon`` and ``segment_samples``: the game's size grows with both (``N·(n_p + 1)`` rows per
@@ -107,6 +107,7 @@ class ExpertStats:
         soft_violations: Of those, steps whose plan has a positive obstacle slack (the hard game had no nearby
             solution; the plan is the least-violation one).
         deadline_hits: Steps whose solves ran out of the deadline.
+        braked: Of those, steps without a previous plan: both players were given the braking input.
         infeasible: Solves stopped by the solver's infeasibility test (status ``INFEASIBLE``; among ``failures``).
         step_times: Wall time of every control step, all its solves together [s].
         penalty_ratios: :attr:`~experts.game.solve.GameSolution.penalty_ratio` of every converged soft solve.
@@ -125,6 +126,7 @@ class ExpertStats:
     soft_steps: int = 0
     soft_violations: int = 0
     deadline_hits: int = 0
+    braked: int = 0
     infeasible: int = 0
     step_times: list[float] = field(default_factory=list)
     penalty_ratios: list[float] = field(default_factory=list)
@@ -159,6 +161,7 @@ class ExpertStats:
             "soft_steps": self.soft_steps,
             "soft_violations": self.soft_violations,
             "deadline_hits": self.deadline_hits,
+            "braked": self.braked,
             "step_time_median": float(np.median(steps)),
             "step_time_p99": float(np.percentile(steps, 99)),
             "step_time_max": float(steps.max()),
@@ -193,8 +196,8 @@ class GNEExpert:
             learned copy penetrates it about half the time.
         obstacles: ``"hard"`` (the paper), ``"soft"`` or ``"fallback"`` (see the module docstring).
         obstacle_slack: Weights of the soft game (``None``: :class:`~experts.game.slack.ObstacleSlack()`).
-        deadline: Wall-time budget of a control step that has a previous plan [s], in ``(0, dt]``; ``None``: no
-            deadline (the results then depend only on the seeds, not on the machine's speed).
+        deadline: Wall-time budget of a control step [s], in ``(0, dt]``; ``None``: no deadline (the results
+            then depend only on the seeds, not on the machine's speed).
         adapt: Estimate the human's responsibility (α, β) online from its observed accelerations
             (:mod:`experts.responsibility`) and play the game with the estimate, starting from the nominal
             weights of the observation; only for ``players="robot"``.
@@ -360,7 +363,7 @@ class GNEExpert:
         self.stats.steps += 1
         if self.adapt:
             self._estimate(situation)
-        solution = self._answer(situation, start)
+        solution, late = self._answer(situation, start)
         self._played = solution if solution.converged else None
         if solution.converged:
             self.solution, self._plan_offset = solution, 0
@@ -372,6 +375,12 @@ class GNEExpert:
             self.stats.fallbacks += 1
             self._plan_offset += 1
             accelerations = self.solution.accelerations[:, self._plan_offset]
+        elif late:
+            # out of time with no plan: an unconverged iterate is no plan either, so stop both players as fast as
+            # the acceleration limits allow (the next step solves again, from scratch)
+            self.stats.braked += 1
+            self.solution, self._plan_offset = None, 0
+            accelerations = -situation.x0[:, 2:] / self.config.dt
         else:
             self.stats.unrecovered += 1
             self.solution, self._plan_offset = None, 0
@@ -393,11 +402,14 @@ class GNEExpert:
         self._weights = self.estimator.played
         self.stats.estimates.append(self.estimator.estimate)
 
-    def _answer(self, situation: Situation, start: float) -> GameSolution:
-        """The step's solves in order until one converges or the deadline passes; the last one is returned.
+    def _answer(self, situation: Situation, start: float) -> tuple[GameSolution, bool]:
+        """The step's solves in order until one converges or the deadline passes.
 
         Hard (or soft) warm start, then: ``"fallback"`` the soft game from the same warm start (directly, while
         the last plan needed slack), then a cold start of the step's last formulation.
+
+        Returns:
+            The last solve, and whether the step ran out of its deadline.
         """
         warm = None
         if self.solution is not None and self.solution.structure.n_obstacles == len(situation.obstacles):
@@ -410,14 +422,12 @@ class GNEExpert:
             attempts = [(True, True)] if stuck else [*attempts, (True, True)] if warm is not None else [(False, False)]
             soft = True
         attempts.append((soft, False))
-        # Without a plan to fall back on (an episode's first step, one after an unrecovered step, or once the plan
-        # is used up) there is nothing better to return than a solution, so the solves run unbounded: the robot
-        # plans before it moves. With one, only the warm attempts run, each with the time left; one that runs
-        # out of time ends the step (a slow solve is no reason to change formulation), and the cold restarts
-        # (about 5 ms each, far longer in the tail) are left to the unbounded steps.
-        budget = self.deadline if warm is not None and self._plan_offset + 1 < self.horizon else None
-        bounded = budget is not None
-        if bounded:
+        # Every attempt runs with the time left; one that runs out of time ends the step (a slow solve is no
+        # reason to change formulation). With a plan to fall back on only the warm attempts run: the cold
+        # restarts (about 5 ms each, far longer in the tail) are left to the steps without one (an episode's
+        # first, one after an unrecovered or braking step, or once the plan is used up).
+        budget = self.deadline
+        if budget is not None and warm is not None and self._plan_offset + 1 < self.horizon:
             attempts = [attempt for attempt in attempts if attempt[1]]
         for index, (use_soft, use_warm) in enumerate(attempts):
             limit = None
@@ -434,10 +444,10 @@ class GNEExpert:
             if solution.converged or solution.status is MCPStatus.TIME_LIMIT:
                 break
         if solution.converged:
-            return solution
-        if budget is not None and (solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= budget):
-            self.stats.deadline_hits += 1
-        return solution
+            return solution, False
+        late = budget is not None and (solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= budget)
+        self.stats.deadline_hits += late
+        return solution, late
 
     def _shifted(self, previous: GameSolution, soft: bool) -> np.ndarray:
         """The previous solution shifted one step, in the layout of the hard or soft structure."""

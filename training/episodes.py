@@ -282,9 +282,10 @@ class EpisodeRunner:
     def _solve(self, situation: Any) -> tuple[np.ndarray, int, int, float]:
         """The expert's robot action at ``situation``, with the step's status code, iterations and time."""
         stats = self.expert.stats
-        n0, cold0, fallback0, lost0 = len(stats.solve_times), stats.cold_restarts, stats.fallbacks, stats.unrecovered
+        n0, cold0, fallback0 = len(stats.solve_times), stats.cold_restarts, stats.fallbacks
+        lost0 = stats.unrecovered + stats.braked
         actions = self.expert.act_situation(situation)
-        if stats.unrecovered > lost0:
+        if stats.unrecovered + stats.braked > lost0:  # no plan: a failed iterate, or braking on a deadline
             status = STATUS["unrecovered"]
         elif stats.fallbacks > fallback0:
             status = STATUS["fallback"]

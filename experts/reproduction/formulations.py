@@ -110,18 +110,19 @@ def realtime(
     """Closed-loop scenario 3, serially in this process (nothing else of ours running): one row per condition.
 
     Each row pools every ``act()`` of its ``runs`` episodes: ``step_median``, ``step_p99`` and ``step_max`` [s],
-    ``unanswered`` (the share of steps that replayed a plan or applied a failed iterate), ``deadline_hits``,
+    ``unanswered`` (the share of steps that replayed a plan, braked or applied a failed iterate), ``deadline_hits``,
     ``drops`` and ``success`` (counts of runs). The episodes are those of the reproduction (same seeds).
     """
     out = []
     for condition in conditions:
-        times, results = [], []
+        times, results, braked = [], [], 0.0
         for run in range(runs):
             result = run_scenario3(condition, run, run_seed(seed, condition.alpha, run), config, max_steps)
             times.append(result["step_times"])
             results.append(run_row(result, config))
+            braked += result["solver"]["solver_braked"]
         steps = np.concatenate(times)
-        unanswered = sum(r["solver_fallbacks"] + r["solver_unrecovered"] for r in results)
+        unanswered = braked + sum(r["solver_fallbacks"] + r["solver_unrecovered"] for r in results)
         out.append({
             "alpha": condition.alpha, "obstacles": condition.obstacles, "deadline": condition.deadline, "runs": runs,
             "steps": int(steps.size), "step_median": float(np.median(steps)),

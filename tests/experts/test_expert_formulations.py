@@ -84,21 +84,43 @@ def test_build_prepares_every_solver_a_fallback_step_can_use() -> None:
     assert game_solver.cache_info().misses == solvers and _evaluator.cache_info().misses == kernels
 
 
-def test_a_deadline_bounds_the_step_and_falls_back_to_the_plan() -> None:
+def test_a_deadline_with_a_plan_replays_it() -> None:
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
-    expert = GNEExpert("both", deadline=1e-6)  # every solve with a plan to fall back on runs out of time
+    expert = GNEExpert("both")
+    obs, _ = env.reset(seed=0)
+    first = expert.act(obs["robot"])  # solved without a deadline: the expert has a plan
+    plan = expert.solution
+    assert plan is not None and plan.converged
+    expert.deadline = 1e-6  # from now on every solve runs out of time
+    obs, *_ = env.step({"human": first[0], "robot": first[1]})
+    for offset in range(1, expert.horizon):
+        actions = expert.act(obs["robot"])
+        assert np.allclose(actions, expert._normalize(plan.accelerations[:, offset]))  # the plan's next input
+        obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+    stats = expert.stats
+    assert stats.fallbacks == stats.deadline_hits == expert.horizon - 1 and stats.braked == stats.unrecovered == 0
+    assert stats.cold_restarts == 0  # with a plan to fall back on only the warm attempts run
+    braking = expert.act(obs["robot"])  # the plan is used up: no plan and no time, so both players brake
+    velocity = env.unwrapped.situation().x0[:, 2:]
+    assert np.abs(velocity).max() > 0.05  # moving, so braking is not the zero input
+    assert stats.braked == 1 and stats.deadline_hits == expert.horizon
+    assert np.allclose(braking, expert._normalize(-velocity / expert.config.dt))
+    assert expert.solution is None
+
+
+def test_a_deadline_without_a_plan_brakes() -> None:
+    scenario = paper_scenario(2)
+    env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=5)
+    expert = GNEExpert("both", deadline=1e-6)  # no step can finish a solve: none ever has a plan
     obs, _ = env.reset(seed=0)
     while env.agents:
         actions = expert.act(obs["robot"])
-        assert np.all(np.isfinite(actions))
+        assert np.allclose(actions, 0.0)  # both start at rest, and braking keeps them there
         obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
     stats = expert.stats
-    # the first step has no plan (it solves unbounded); then the plan is replayed until it runs out (that step is
-    # unrecovered: the timed-out iterate is applied), the next step has no plan again, and so on
-    assert stats.deadline_hits > 0 and stats.fallbacks > 0
-    assert stats.fallbacks <= stats.deadline_hits <= stats.fallbacks + stats.unrecovered
-    assert stats.summary()["deadline_hits"] == stats.deadline_hits
+    assert stats.steps == stats.braked == stats.deadline_hits == 5 and stats.unrecovered == stats.fallbacks == 0
+    assert stats.summary()["braked"] == 5
     assert GNEExpert("both").deadline is None  # the default: results depend only on the seeds
 
 
