@@ -324,7 +324,13 @@ class BatchPolicyHuman(BatchHuman):
 
 
 LEARNED_HUMAN = Path(__file__).resolve().parent / "data" / "learned_human.npz"
-"""The shipped network of :class:`LearnedHuman` (written by ``hrc distill-human``)."""
+"""The first shipped network of :class:`LearnedHuman` (model ``"learned"``, written by ``hrc distill-human``)."""
+LEARNED_HUMAN_V2 = Path(__file__).resolve().parent / "data" / "learned_human_v2.npz"
+"""The second shipped network (model ``"learned_v2"``): 4000 episodes of the game human, half of them beside a
+fine-tuned robot, cloned by a 256×256 network that also sees the payload–obstacle geometry
+(``hrc distill-human --episodes 4000 --learner results/rl/levers/noise4_bonus300.npz --hidden 256 256 --geometry
+--out hrc_env/data/learned_human_v2.npz``); how well each stands in for the game human:
+``results/human/fidelity.md``."""
 
 
 class LearnedHuman(BatchHuman, HumanModel):
@@ -431,7 +437,19 @@ class MixedHuman(BatchHuman):
         return out
 
 
-HUMAN_MODELS = {"virtual_target": VirtualTargetHuman, "goal_seeking": GoalSeekingHuman, "learned": LearnedHuman}
+class LearnedHumanV2(LearnedHuman):
+    """:class:`LearnedHuman` with the second shipped network, :data:`LEARNED_HUMAN_V2` (model ``"learned_v2"``).
+
+    Args:
+        noise_std: Acceleration noise per axis [m/s²], ``≥ 0``; 0 (the default) is deterministic.
+    """
+
+    def __init__(self, noise_std: float = 0.0) -> None:
+        super().__init__(LEARNED_HUMAN_V2, noise_std)
+
+
+HUMAN_MODELS = {"virtual_target": VirtualTargetHuman, "goal_seeking": GoalSeekingHuman, "learned": LearnedHuman,
+                "learned_v2": LearnedHumanV2}  # fmt: skip
 """Human models selectable by name."""
 
 

@@ -305,6 +305,7 @@ class EpisodeRunner:
         mix_rng: np.random.Generator | None = None,
         safety: SafetyFilter | None = None,
         record_human: bool = False,
+        human: HumanModel | None = None,
     ) -> EpisodeRecord:
         """Roll ``spec`` out; the robot is the expert (``robot=None``) or ``robot``.
 
@@ -318,11 +319,13 @@ class EpisodeRunner:
             safety: A :class:`~experts.safety.SafetyFilter` (without a wrapped controller) applied to every
                 executed robot action, the expert's included; its time counts in ``act_time``.
             record_human: Also record the human's observation at every step (``human_observations``).
+            human: Drive the human with this model instead of the episode's (``spec.human``), e.g. to compare a
+                learned human with the game human on the same episodes.
         """
         if beta_mix > 0 and mix_rng is None:
             raise ValueError("beta_mix > 0 needs mix_rng")
         env, core = self.env, self.env.unwrapped
-        core.human = self._human(spec.human)  # type: ignore[attr-defined]
+        core.human = human if human is not None else self._human(spec.human)  # type: ignore[attr-defined]
         self.expert.reset()
         self.expert.stats.clear()  # per-step numbers are recorded below; keep the lists short
         reset = getattr(robot, "reset", None)
@@ -331,7 +334,7 @@ class EpisodeRunner:
         if safety is not None:
             safety.reset()
         obs, _ = env.reset(seed=spec.seed, options=spec.options())
-        need_expert = robot is None or label or beta_mix > 0 or spec.human == "expert"
+        need_expert = robot is None or label or beta_mix > 0 or (human is None and spec.human == "expert")
         rows: list[tuple[Any, ...]] = []
         plan_of = getattr(self.expert, "plan", None)
         no_plan = np.full((2, int(getattr(self.expert, "horizon", 0)), 2), np.nan)

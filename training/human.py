@@ -185,3 +185,61 @@ def distill_human(
     }
     path = save_mlp(config.out, deployed.layers, deployed.activation, meta, geometry=deployed.geometry)
     return DistillResult(path, len(demos), result.best_loss, meta)
+
+
+# ============================================================================================ fidelity
+FIDELITY_DISTRIBUTION = EpisodeDistribution(obstacles=(0, 3), humans=(("expert", 1.0),))
+"""The episodes of :func:`partner_outcomes`: the data's distribution (0–3 obstacles, α ∈ [0.05, 0.5])."""
+FIDELITY_SEED = 8_000_000
+"""First episode seed of the fidelity measurement: a range apart from the data's and the evaluations'."""
+OUTCOMES = ("success", "reached_goal", "collided", "dropped")
+"""The episode outcomes :func:`partner_outcomes` counts."""
+
+
+def partner_outcomes(
+    humans: dict[str, Any],
+    robots: dict[str, Any],
+    seeds: range,
+    distribution: EpisodeDistribution = FIDELITY_DISTRIBUTION,
+) -> list[dict[str, Any]]:
+    """Every robot with every human on the same episodes: how well a learned human stands in for the game human.
+
+    A learned human is faithful when a robot does as well with it as with the game human; an RL robot trained
+    against it then learns to cooperate with a partner like the game human.
+
+    Args:
+        humans: Name → a :class:`~hrc_env.humans.HumanModel`, or ``None`` for the game human itself.
+        robots: Name → an ``act(obs)`` policy, or ``None`` for the game expert's robot.
+        seeds: The episodes (:meth:`EpisodeDistribution.draw`).
+        distribution: Where the episodes come from.
+
+    Returns:
+        One row per (robot, human): ``robot``, ``human``, ``episodes`` and the count of each of :data:`OUTCOMES`.
+    """
+    runner = shared_runner(distribution)
+    rows = []
+    for robot_name, robot in robots.items():
+        for human_name, human in humans.items():
+            counts = dict.fromkeys(OUTCOMES, 0)
+            for seed in seeds:
+                metrics = runner.run(distribution.draw(seed), robot, label=False, human=human).metrics
+                for key in OUTCOMES:
+                    counts[key] += int(metrics[key] > 0.5)
+            rows.append({"robot": robot_name, "human": human_name, "episodes": len(seeds), **counts})
+    return rows
+
+
+def fidelity_markdown(rows: list[dict[str, Any]]) -> str:
+    """The table of :func:`partner_outcomes`: rates in %, with each robot's rate relative to its game-human row."""
+    game = {r["robot"]: r for r in rows if r["human"] == "game"}
+    lines = ["| robot | human | episodes | success [%] | goal reached [%] | collision [%] | dropped [%] "
+             "| success / goal vs the game human |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        rates = [f"{100 * r[key] / r['episodes']:.1f}" for key in OUTCOMES]
+        reference = game.get(r["robot"])
+        ratio = "–"
+        if reference is not None and r["human"] != "game" and reference["success"] and reference["reached_goal"]:
+            ratio = (f"{r['success'] / reference['success']:.2f}× / "
+                     f"{r['reached_goal'] / reference['reached_goal']:.2f}×")  # fmt: skip
+        lines.append(f"| {r['robot']} | {r['human']} | {r['episodes']} | " + " | ".join(rates) + f" | {ratio} |")
+    return "\n".join(lines) + "\n"

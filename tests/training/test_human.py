@@ -5,16 +5,25 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 import training.cli.distill_human as distill_cli
-from hrc_env.humans import LearnedHuman
+from hrc_env.humans import GoalSeekingHuman, LearnedHuman, LearnedHumanV2
 from hrc_env.observation import observation_size
 from training.bc import BCConfig
 from training.cli import main
-from training.episodes import EpisodeDistribution
-from training.human import HUMAN_BC, HUMAN_NETWORK, HumanDistillConfig, distill_human
+from training.episodes import EpisodeDistribution, EpisodeRunner
+from training.human import (
+    FIDELITY_SEED,
+    HUMAN_BC,
+    HUMAN_NETWORK,
+    HumanDistillConfig,
+    distill_human,
+    fidelity_markdown,
+    partner_outcomes,
+)
 from training.policy import PolicyConfig
 
 LEARNER = str(Path(__file__).resolve().parents[2] / "results" / "imitation" / "bc_mixed" / "policy.npz")
@@ -79,3 +88,38 @@ def test_a_human_with_geometry_acts_as_its_cloned_network(tmp_path):
     np.testing.assert_allclose(human.act_batch(obs), cloned.act_batch(obs), atol=1e-5)
     with pytest.raises(ValueError, match="encoder must be empty"):
         distill_human(config, distribution, PolicyConfig(encoder=(8,)), BCConfig(epochs=1))
+
+
+class CountingHuman(GoalSeekingHuman):
+    """The goal seeker, counting its calls."""
+
+    calls = 0
+
+    def act(self, obs):
+        CountingHuman.calls += 1
+        return super().act(obs)
+
+
+def test_partner_outcomes_run_each_robot_with_each_human_on_the_same_episodes():
+    distribution = EpisodeDistribution(obstacles=(0, 1), humans=(("expert", 1.0),), max_steps=5)
+    seeds = range(FIDELITY_SEED, FIDELITY_SEED + 2)
+    rows = partner_outcomes({"game": None, "counting": CountingHuman()}, {"GNE expert": None}, seeds, distribution)
+    assert [(r["robot"], r["human"], r["episodes"]) for r in rows] == [("GNE expert", "game", 2),
+                                                                        ("GNE expert", "counting", 2)]  # fmt: skip
+    assert CountingHuman.calls == 10  # two episodes of five steps, driven by the given human
+    runner = EpisodeRunner(distribution)
+    direct = [runner.run(distribution.draw(s), label=False).metrics for s in seeds]  # the game human: the default
+    assert rows[0]["success"] == sum(m["success"] > 0.5 for m in direct)
+    assert rows[0]["reached_goal"] == sum(m["reached_goal"] > 0.5 for m in direct)
+    table = fidelity_markdown(rows)
+    assert table.count("\n") == 4 and "| GNE expert | counting | 2 |" in table
+
+
+def test_the_shipped_second_human_sees_the_geometry_and_drives_the_env():
+    human = LearnedHumanV2()
+    assert human.geometry == 3 and human.obs_dim == observation_size(3) and human.meta["network"]["geometry"]
+    env = gym.make("hrc_env/PayloadCarry-v1", human="learned_v2")
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = env.step(np.zeros(2))
+    assert np.all(np.isfinite(obs))
