@@ -272,6 +272,11 @@ class EpisodeRunner:
         self._expert_human = PolicyHuman(expert.policies()["human"])
         self.env = gym.make(ENV_ID, config=distribution.config, max_cycles=distribution.max_steps)
 
+    @property
+    def game_human(self) -> HumanModel:
+        """The game expert's human side (model ``"expert"``), sharing the runner's expert and its solves."""
+        return self._expert_human
+
     def _human(self, name: str) -> HumanModel:
         if name == "expert":
             return self._expert_human

@@ -8,7 +8,10 @@ whose human action is the human's first input of the equilibrium).
 Data: closed-loop episodes of :class:`~training.episodes.EpisodeDistribution` with the game human, in which the
 robot is the expert or, in a fraction ``learner_fraction`` of the episodes, a learned robot mixed with the
 expert (``beta_mix``: the probability per step of executing the expert's action), so the human also sees the
-states a learned robot leads it into. Only steps whose solve converged are labels. Generation runs in shards
+states a learned robot leads it into. With ``human`` (DAgger for the human, :class:`DaggerHuman`) a learned
+human drives the human instead, the game human taking over at random steps, so the data also holds the states a
+learned human drifts into, labelled with what the game human would do there. Only steps whose solve converged
+are labels. Generation runs in shards
 through :func:`experts.experiment.runner.run_jobs` (resumable, any backend, results independent of it).
 
 Training is behaviour cloning (:func:`training.bc.train_bc`) on the human's observations; the folded network
@@ -27,7 +30,7 @@ import numpy as np
 
 from experts.experiment.runner import Job, ResultStore, RunnerConfig, run_jobs
 from hrc_env.config import check_range
-from hrc_env.humans import LEARNED_HUMAN
+from hrc_env.humans import LEARNED_HUMAN, HumanModel, LearnedHuman
 from hrc_env.networks import save_mlp
 from hrc_env.registration import ENV_ID
 from training.bc import BCConfig, train_bc
@@ -57,6 +60,12 @@ class HumanDistillConfig:
     """The learned robot: a policy file (``.pt``, ``.ts``, ``.npz`` or ``.onnx``)."""
     beta_mix: float = 0.3
     """In learner episodes, the probability per step of executing the expert's robot action, in [0, 1]."""
+    human: str | None = None
+    """DAgger for the human: a learned human's network file (``hrc_env.networks``) that drives the human of every
+    episode at the steps it is not the game human's turn (``human_mix``); the labels stay the game human's
+    actions at the states visited. ``None``: the game human drives."""
+    human_mix: float = 0.5
+    """With ``human``, the probability per step of executing the game human's action instead, in [0, 1]."""
     out: str = str(LEARNED_HUMAN)
     """The network file to write (the shipped one by default)."""
     work_dir: str | None = None
@@ -70,6 +79,9 @@ class HumanDistillConfig:
                 raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
         check_range("learner_fraction", self.learner_fraction, 0.0, 1.0, closed=True)
         check_range("beta_mix", self.beta_mix, 0.0, 1.0, closed=True)
+        check_range("human_mix", self.human_mix, 0.0, 1.0, closed=True)
+        if self.human is not None and not Path(self.human).is_file():
+            raise FileNotFoundError(f"human: no network file at {self.human}")
         if self.learner_fraction > 0 and not Path(self.learner).is_file():
             raise FileNotFoundError(f"learner: no policy file at {self.learner}")
 
@@ -89,8 +101,46 @@ def _learner(path: str) -> Any:
     return load_controller(path, env_id=ENV_ID)
 
 
+class DaggerHuman(HumanModel):
+    """A learned human that the game human takes over at random steps, recording the game human's every action.
+
+    At each step the game human (which shares the runner's expert, so its action costs no extra solve) is asked
+    for its action, which becomes the label; with probability ``mix`` it is executed, otherwise the learned
+    human's is (DAgger, Ross et al. 2011, with the game human as the expert).
+
+    Args:
+        learned: The learned human.
+        game: The game human.
+        mix: Probability per step of executing the game human's action, in [0, 1].
+        rng: The generator of those draws.
+    """
+
+    def __init__(self, learned: HumanModel, game: HumanModel, mix: float, rng: np.random.Generator) -> None:
+        self.learned, self.game, self.mix, self.mix_rng = learned, game, mix, rng
+        self.labels: list[np.ndarray] = []
+
+    def reset(self, rng: np.random.Generator | None = None, config: Any = None) -> None:
+        """Start an episode: both humans, and no labels yet."""
+        super().reset(rng, config)
+        self.learned.reset(rng, config)
+        self.game.reset(rng, config)
+        self.labels = []
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The executed action; the game human's is appended to :attr:`labels`."""
+        label = np.asarray(self.game.act(obs), dtype=float)
+        self.labels.append(label)
+        return label if self.mix_rng.random() < self.mix else np.asarray(self.learned.act(obs), dtype=float)
+
+
 def human_shard(
-    distribution: EpisodeDistribution, seeds: range, learner: str, learner_fraction: float, beta_mix: float
+    distribution: EpisodeDistribution,
+    seeds: range,
+    learner: str,
+    learner_fraction: float,
+    beta_mix: float,
+    human: str | None = None,
+    human_mix: float = 0.5,
 ) -> dict[str, np.ndarray]:
     """Human observations, the game human's actions and their solver status for the episodes of ``seeds``."""
     runner = shared_runner(distribution)
@@ -100,10 +150,13 @@ def human_shard(
         rng = np.random.default_rng([seed, 1])
         robot = _learner(learner) if rng.random() < learner_fraction else None
         mix = beta_mix if robot is not None else 0.0
-        record = runner.run(spec, robot, label=True, beta_mix=mix, mix_rng=rng, record_human=True)
+        dagger = None
+        if human is not None:
+            dagger = DaggerHuman(LearnedHuman(human), runner.game_human, human_mix, np.random.default_rng([seed, 2]))
+        record = runner.run(spec, robot, label=True, beta_mix=mix, mix_rng=rng, record_human=True, human=dagger)
         assert record.human_observations is not None  # recorded on request
         rows["observations"].append(record.human_observations)
-        rows["actions"].append(record.human_actions)
+        rows["actions"].append(record.human_actions if dagger is None else np.asarray(dagger.labels, np.float32))
         rows["episodes"].append(np.full(record.steps, seed, dtype=np.int64))
         rows["status"].append(record.solver_status)
     return {key: np.concatenate(values) for key, values in rows.items()}
@@ -115,7 +168,8 @@ def human_demonstrations(
     """Generate (or resume) the data; only the game human's converged actions are labels."""
     jobs = [
         Job(f"shard{i:06d}", {"distribution": distribution, "seeds": seeds, "learner": config.learner,
-                              "learner_fraction": config.learner_fraction, "beta_mix": config.beta_mix})
+                              "learner_fraction": config.learner_fraction, "beta_mix": config.beta_mix,
+                              "human": config.human, "human_mix": config.human_mix})
         for i, seeds in enumerate(config.shards())
     ]  # fmt: skip
     store = ResultStore(config.work / "shards")

@@ -123,3 +123,20 @@ def test_the_shipped_second_human_sees_the_geometry_and_drives_the_env():
     for _ in range(3):
         obs, *_ = env.step(np.zeros(2))
     assert np.all(np.isfinite(obs))
+
+
+def test_dagger_for_the_human_labels_the_learned_humans_states_with_the_game_humans_actions():
+    from hrc_env.humans import LEARNED_HUMAN_V2
+    from training.human import human_shard
+
+    distribution = EpisodeDistribution(obstacles=(1, 1), humans=(("expert", 1.0),), max_steps=6)
+    seeds = range(FIDELITY_SEED, FIDELITY_SEED + 1)
+    game = human_shard(distribution, seeds, LEARNER, 0.0, 0.0)
+    taken_over = human_shard(distribution, seeds, LEARNER, 0.0, 0.0, human=str(LEARNED_HUMAN_V2), human_mix=1.0)
+    for key in ("observations", "actions"):  # the game human always executes: the plain data
+        np.testing.assert_allclose(taken_over[key], game[key], atol=1e-6)
+    learned = human_shard(distribution, seeds, LEARNER, 0.0, 0.0, human=str(LEARNED_HUMAN_V2), human_mix=0.0)
+    assert not np.allclose(learned["observations"], game["observations"], atol=1e-3)  # the learned human drove
+    executed = LearnedHumanV2().act_batch(learned["observations"])
+    assert not np.allclose(learned["actions"], executed, atol=1e-3)  # the labels are the game human's
+    assert np.all(np.hypot(*learned["actions"].T) <= 1.0 + 1e-6)
