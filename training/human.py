@@ -66,6 +66,9 @@ class HumanDistillConfig:
     actions at the states visited. ``None``: the game human drives."""
     human_mix: float = 0.5
     """With ``human``, the probability per step of executing the game human's action instead, in [0, 1]."""
+    aggregate: tuple[str, ...] = ()
+    """Work folders of earlier distillations whose data is added to this run's (DAgger's aggregation of every
+    iteration's data)."""
     out: str = str(LEARNED_HUMAN)
     """The network file to write (the shipped one by default)."""
     work_dir: str | None = None
@@ -82,6 +85,9 @@ class HumanDistillConfig:
         check_range("human_mix", self.human_mix, 0.0, 1.0, closed=True)
         if self.human is not None and not Path(self.human).is_file():
             raise FileNotFoundError(f"human: no network file at {self.human}")
+        for folder in self.aggregate:
+            if not any((Path(folder) / "shards").glob("*.pkl")):
+                raise FileNotFoundError(f"aggregate: no distillation data in {folder} (its shards/ folder is empty)")
         if self.learner_fraction > 0 and not Path(self.learner).is_file():
             raise FileNotFoundError(f"learner: no policy file at {self.learner}")
 
@@ -175,6 +181,9 @@ def human_demonstrations(
     store = ResultStore(config.work / "shards")
     results = run_jobs(human_shard, jobs, store, progress="game-human episodes", **(runner or RunnerConfig()).kwargs())
     parts = [results[key] for key in sorted(results)]
+    for folder in config.aggregate:
+        earlier = ResultStore(Path(folder) / "shards")
+        parts += [earlier.load(key) for key in earlier.finished()]
     data = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
     keep = data["status"] == STATUS["converged"]
     meta = {
@@ -183,6 +192,7 @@ def human_demonstrations(
         "seeds": [[config.seed, config.seed + config.episodes]],
         "alpha_range": list(distribution.alpha_range),
         "sources": ["game human (GNEExpert players='both')"],
+        "aggregated": list(config.aggregate),
     }
     return Demonstrations(
         data["observations"][keep], data["actions"][keep], data["episodes"][keep], data["status"][keep], meta

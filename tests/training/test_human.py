@@ -22,6 +22,7 @@ from training.human import (
     HumanDistillConfig,
     distill_human,
     fidelity_markdown,
+    human_demonstrations,
     partner_outcomes,
 )
 from training.policy import PolicyConfig
@@ -140,3 +141,17 @@ def test_dagger_for_the_human_labels_the_learned_humans_states_with_the_game_hum
     executed = LearnedHumanV2().act_batch(learned["observations"])
     assert not np.allclose(learned["actions"], executed, atol=1e-3)  # the labels are the game human's
     assert np.all(np.hypot(*learned["actions"].T) <= 1.0 + 1e-6)
+
+
+def test_aggregation_adds_an_earlier_runs_data(tmp_path):
+    distribution = EpisodeDistribution(obstacles=(0, 0), humans=(("expert", 1.0),), max_steps=4)
+    common = {"episodes_per_shard": 1, "learner": LEARNER, "learner_fraction": 0.0}
+    first = HumanDistillConfig(episodes=1, work_dir=str(tmp_path / "first"), **common)
+    alone = human_demonstrations(first, distribution)
+    second = HumanDistillConfig(episodes=1, seed=FIDELITY_SEED, work_dir=str(tmp_path / "second"),
+                                aggregate=(str(tmp_path / "first"),), **common)  # fmt: skip
+    both = human_demonstrations(second, distribution)
+    assert len(both) == 2 * len(alone) and both.meta["aggregated"] == [str(tmp_path / "first")]
+    np.testing.assert_array_equal(both.observations[len(alone) :], alone.observations)
+    with pytest.raises(FileNotFoundError, match="aggregate: no distillation data"):
+        HumanDistillConfig(aggregate=(str(tmp_path / "nothing"),), **common)
