@@ -121,3 +121,51 @@ def test_rl_lever_held_out_table_matches_its_evaluation():
         assert f"({paired[key]['only_it']} / {paired[key]['only_expert']})" in flat or (
             f"(only it / only the expert {paired[key]['only_it']} / {paired[key]['only_expert']})" in flat
         ), key
+
+
+def test_rl_partner_tables_match_their_logs_and_evaluation():
+    import csv
+
+    text = (RL / "README.md").read_text()
+    runs = _table(text, "| run | starts from | steps |")
+    assert set(runs) == {"h2_from_bcset", "h2_from_b300"}
+    for name, cells in runs.items():
+        log = _eval_rows(RL / "partner" / f"{name}.csv")
+        assert cells[1] == f"{int(log[-1]['steps']) / 1e6:.2f} M", name
+        assert cells[2] == f"{float(log[0]['eval_goal_reached']):.3f} → {float(log[-1]['eval_goal_reached']):.3f}"
+        assert cells[3] == f"{float(log[0]['eval_safe']):.3f} → {float(log[-1]['eval_safe']):.3f}", name
+    stored = json.loads((RL / "partner" / "evaluation.json").read_text())
+    with (RL / "partner" / "episodes.csv").open() as handle:
+        episodes = list(csv.DictReader(handle))
+    rows = _table(text, "| controller | success [%] | goal [%] | mean distance error [m] | game human")
+    names = {"GNE expert": "expert", "h2_from_bcset": "h2_from_bcset", "h2_from_b300": "h2_from_b300"}
+    assert set(rows) == set(names)
+    for label, name in names.items():
+        s = stored["summary"][name]
+        cells = [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}", f"{s['mean_distance_error']:.4f}"]
+        for human in ("expert", "virtual_target"):
+            mine = [e for e in episodes if e["controller"] == name and e["human"] == human]
+            rates = [100 * sum(float(e[k]) for e in mine) / len(mine) for k in ("success", "reached_goal")]
+            cells.append(f"{rates[0]:.1f} / {rates[1]:.1f}")
+        assert rows[label] == cells, label
+    flat = " ".join(text.split())
+    paired = stored["paired_with_expert"]["h2_from_bcset"]
+    assert f"(only it / only the expert {paired['success']['only_it']} / {paired['success']['only_expert']})" in flat
+    assert f"({paired['reached_goal']['only_it']} / {paired['reached_goal']['only_expert']})" in flat
+    for key in ("success", "reached_goal"):
+        ratio = stored["summary"]["h2_from_bcset"][key] / stored["summary"]["expert"][key]
+        assert f"{ratio:.2f}×" in flat, key
+
+
+def test_the_shipped_robot_is_the_run_the_results_name():
+    from training import load_pretrained
+
+    robot = load_pretrained("robot", env_id="hrc_env/PayloadCarry-v1")
+    log = _eval_rows(RL / "partner" / "h2_from_bcset.csv")
+    assert robot.meta["rl"]["update"] * robot.meta["rl"]["num_envs"] * robot.meta["rl"]["rollout_steps"] == int(
+        log[-1]["steps"]
+    )
+    assert robot.meta["rl_env"]["humans"] == [["virtual_target", 0.5], ["learned_v2", 0.5]]
+    assert robot.meta["rl_env"]["success_bonus"] == 300.0 and robot.meta["rl"]["init_log_std"] == -4.0
+    safe = load_pretrained("robot-safe", env_id="hrc_env/PayloadCarry-v1")
+    assert safe.meta["rl"]["steps"] == int(_eval_rows(RL / "bc_ppo" / "seed0.csv")[-1]["steps"])

@@ -15,10 +15,20 @@ from hrc_env.registration import ENV_ID
 HERE = Path(__file__).resolve().parent
 
 PRETRAINED: dict[str, tuple[str, str]] = {
-    "robot": ("robot.npz", "the robot's bare policy: BC of the GNE expert fine-tuned with PPO (results/rl/)"),
+    "robot": (
+        "robot.npz",
+        "the robot's bare policy closest to the GNE expert on both success and goal: the cloned "
+        "set network fine-tuned with PPO against the learned_v2 human (results/rl/, learned_v2_from_bc_set)",
+    ),
+    "robot-safe": (
+        "robot_safe.npz",
+        "the robot's safest bare policy, which seldom reaches the goal: BC fine-tuned "
+        "with PPO, the preset (results/rl/, bc_ppo_s0)",
+    ),
     "robot-bc": ("robot_bc.npz", "the robot's cloned policy, bc_mixed (results/imitation/)"),
 }
-"""Name → (file in this package, what it is)."""
+"""Name → (file in this package, what it is). ``"robot"`` is the bare network with the largest
+``min(success / expert's, goal / expert's)`` on the held-out episodes (``results/rl/README.md``)."""
 
 
 def load_pretrained(name: str = "robot", *, env_id: str = ENV_ID) -> Any:

@@ -34,20 +34,30 @@ def load_summary(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def merged(results: str | Path) -> dict[str, Any]:
-    """``evaluation.json`` with the ``+filter`` controllers of ``evaluation_filter.json`` (if present) added.
+EXTRA_EVALUATIONS = ("partner/evaluation.json",)
+"""Later evaluations (paths relative to the results folder) whose controllers other than the expert join the
+table: runs added after ``evaluation.json``, on its seeds and distribution."""
 
-    The filtered evaluation is a second ``hrc evaluate --safety-filter`` run on the same seeds and distribution
-    (checked), usually of a subset of the controllers.
+
+def merged(results: str | Path) -> dict[str, Any]:
+    """``evaluation.json`` plus the filtered controllers and those of :data:`EXTRA_EVALUATIONS`.
+
+    The ``+filter`` controllers come from ``evaluation_filter.json`` (if present), a second ``hrc evaluate
+    --safety-filter`` run on the same seeds and distribution (checked), usually of a subset of the controllers;
+    every extra evaluation is checked the same way, and adds all its controllers but the expert.
     """
     results = Path(results)
     data = load_summary(results / "evaluation.json")
-    if (results / "evaluation_filter.json").exists():
-        extra = load_summary(results / "evaluation_filter.json")
+    extras = [("evaluation_filter.json", lambda name: name.endswith("+filter"))]
+    extras += [(path, lambda name: name != "expert") for path in EXTRA_EVALUATIONS]
+    for path, keep in extras:
+        if not (results / path).exists():
+            continue
+        extra = load_summary(results / path)
         if (extra["seeds"], extra["distribution"]) != (data["seeds"], data["distribution"]):
-            raise ValueError("evaluation_filter.json is not on the seeds and distribution of evaluation.json")
+            raise ValueError(f"{path} is not on the seeds and distribution of evaluation.json")
         for key in ("summary", "paired_with_expert"):
-            data[key] = {**data[key], **{k: v for k, v in extra[key].items() if k.endswith("+filter")}}
+            data[key] = {**data[key], **{k: v for k, v in extra[key].items() if keep(k)}}
     return data
 
 
@@ -145,6 +155,8 @@ LABELS = {
     "sb3_sac": "SB3 SAC",
     "bc_ppo": "BC → PPO fine-tuning",
     "marl": "MARL, parameter-sharing SB3 PPO",
+    "h2_from_bcset": "BC → PPO, learned_v2 partner, bonus 300 (shipped)",
+    "h2_from_b300": "BC → PPO, bonus 300, then learned_v2 partner",
 }
 """Method → its label in the tables (``<method>+filter`` is labelled ``<label> + filter``)."""
 

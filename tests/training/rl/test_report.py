@@ -113,6 +113,19 @@ def test_the_filtered_evaluation_adds_its_filter_rows_only_on_the_same_episodes(
         report.merged(tmp_path)
 
 
+def test_a_later_evaluation_adds_its_runs_but_not_its_expert(tmp_path):
+    base = {"seeds": [0, 10], "distribution": {"obstacles": [0, 3]}, "paired_with_expert": {}}
+    (tmp_path / "evaluation.json").write_text(json.dumps({**base, "summary": {"expert": _summary(0.8, 0.5)}}))
+    (tmp_path / "partner").mkdir()
+    later = {**base, "summary": {"expert": _summary(0.7, 0.4), "h2_from_bcset": _summary(0.6, 0.4)}}
+    (tmp_path / "partner" / "evaluation.json").write_text(json.dumps(later))
+    summary = report.merged(tmp_path)["summary"]
+    assert summary["expert"]["success"] == 0.8 and summary["h2_from_bcset"]["success"] == 0.6
+    (tmp_path / "partner" / "evaluation.json").write_text(json.dumps({**later, "seeds": [5, 15]}))
+    with pytest.raises(ValueError, match="partner/evaluation.json is not on the seeds"):
+        report.merged(tmp_path)
+
+
 def test_the_page_has_the_run_with_more_slots_than_in_training(tmp_path):
     base = {"seeds": [0, 10], "paired_with_expert": {}}
     bare = {**base, "distribution": {"obstacles": [0, 3]}, "summary": {"expert": _summary(0.8, 0.5)}}
