@@ -5,7 +5,7 @@ human on the same episodes; ``results/human/fidelity.md`` and ``.json`` hold the
 
 Usage::
 
-    python scripts/human_fidelity.py [--episodes 100] [--policy NAME=PATH ...] [--out results/human]
+    python scripts/human_fidelity.py [--episodes 100] [--policy NAME=PATH ...] [--human NAME=PATH ...] [--out DIR]
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--policy", nargs="*", default=[], help="NAME=PATH of a robot policy")
+    parser.add_argument("--human", nargs="*", default=[], help="NAME=PATH of a further learned human's network")
     parser.add_argument("--out", type=Path, default=Path("results/human"))
     args = parser.parse_args()
     robots = {"GNE expert": None}
@@ -35,10 +36,14 @@ def main() -> None:
         name, _, path = item.partition("=")
         robots[name] = load_controller(path, env_id=ENV_ID)
     humans = {"game": None, "learned": LearnedHuman(), "learned_v2": LearnedHumanV2()}
+    for item in args.human:
+        name, _, path = item.partition("=")
+        humans[name] = LearnedHuman(path)
     seeds = range(FIDELITY_SEED, FIDELITY_SEED + args.episodes)
     rows = partner_outcomes(humans, robots, seeds)
-    command = " ".join(["python scripts/human_fidelity.py", f"--episodes {args.episodes}", *(
-        ["--policy", *args.policy] if args.policy else [])])  # fmt: skip
+    command = " ".join(["python scripts/human_fidelity.py", f"--episodes {args.episodes}",
+                        *(["--policy", *args.policy] if args.policy else []),
+                        *(["--human", *args.human] if args.human else [])])  # fmt: skip
     text = f"Output of `{command}` (seeds {seeds.start}–{seeds.stop - 1}).\n\n{fidelity_markdown(rows)}"
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
