@@ -169,3 +169,13 @@ def test_the_shipped_robot_is_the_run_the_results_name():
     assert robot.meta["rl_env"]["success_bonus"] == 300.0 and robot.meta["rl"]["init_log_std"] == -4.0
     safe = load_pretrained("robot-safe", env_id="hrc_env/PayloadCarry-v1")
     assert safe.meta["rl"]["steps"] == int(_eval_rows(RL / "bc_ppo" / "seed0.csv")[-1]["steps"])
+
+
+def test_the_fidelity_page_is_its_stored_rows():
+    from training.human import fidelity_markdown
+
+    stored = json.loads((ROOT / "results" / "human" / "fidelity.json").read_text())
+    text = (ROOT / "results" / "human" / "fidelity.md").read_text()
+    assert f"`{stored['command']}`" in text and fidelity_markdown(stored["rows"]) in text
+    humans = {row["human"] for row in stored["rows"]}
+    assert humans == {"game", "learned", "learned_v2"}  # the shipped humans, against the game human
