@@ -331,6 +331,12 @@ fine-tuned robot, cloned by a 256×256 network that also sees the payload–obst
 (``hrc distill-human --episodes 4000 --learner results/rl/levers/noise4_bonus300.npz --hidden 256 256 --geometry
 --out hrc_env/data/learned_human_v2.npz``); how well each stands in for the game human:
 ``results/human/fidelity.md``."""
+LEARNED_HUMAN_V3 = Path(__file__).resolve().parent / "data" / "learned_human_v3.npz"
+"""The third shipped network (model ``"learned_v3"``): DAgger for the human, 2000 episodes in which ``learned_v2``
+drives and the game human takes over half the steps and labels all of them, trained on them together with
+``learned_v2``'s data (``hrc distill-human --episodes 2000 --seed 7100000 --human hrc_env/data/learned_human_v2.npz
+--aggregate <learned_v2's work folder> --learner results/rl/levers/noise4_bonus300.npz --hidden 256 256
+--geometry --out hrc_env/data/learned_human_v3.npz``)."""
 
 
 class LearnedHuman(BatchHuman, HumanModel):
@@ -448,8 +454,19 @@ class LearnedHumanV2(LearnedHuman):
         super().__init__(LEARNED_HUMAN_V2, noise_std)
 
 
+class LearnedHumanV3(LearnedHuman):
+    """:class:`LearnedHuman` with the third shipped network, :data:`LEARNED_HUMAN_V3` (model ``"learned_v3"``).
+
+    Args:
+        noise_std: Acceleration noise per axis [m/s²], ``≥ 0``; 0 (the default) is deterministic.
+    """
+
+    def __init__(self, noise_std: float = 0.0) -> None:
+        super().__init__(LEARNED_HUMAN_V3, noise_std)
+
+
 HUMAN_MODELS = {"virtual_target": VirtualTargetHuman, "goal_seeking": GoalSeekingHuman, "learned": LearnedHuman,
-                "learned_v2": LearnedHumanV2}  # fmt: skip
+                "learned_v2": LearnedHumanV2, "learned_v3": LearnedHumanV3}  # fmt: skip
 """Human models selectable by name."""
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hrc_env.humans import LearnedHuman, LearnedHumanV2
+from hrc_env.humans import LearnedHuman, LearnedHumanV2, LearnedHumanV3
 from hrc_env.registration import ENV_ID
 from training.deploy import load_controller
 from training.human import FIDELITY_SEED, fidelity_markdown, partner_outcomes
@@ -35,7 +35,7 @@ def main() -> None:
     for item in args.policy:
         name, _, path = item.partition("=")
         robots[name] = load_controller(path, env_id=ENV_ID)
-    humans = {"game": None, "learned": LearnedHuman(), "learned_v2": LearnedHumanV2()}
+    humans = {"game": None, "learned": LearnedHuman(), "learned_v2": LearnedHumanV2(), "learned_v3": LearnedHumanV3()}
     for item in args.human:
         name, _, path = item.partition("=")
         humans[name] = LearnedHuman(path)

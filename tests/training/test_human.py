@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import training.cli.distill_human as distill_cli
-from hrc_env.humans import GoalSeekingHuman, LearnedHuman, LearnedHumanV2
+from hrc_env.humans import GoalSeekingHuman, LearnedHuman, LearnedHumanV2, LearnedHumanV3
 from hrc_env.observation import observation_size
 from training.bc import BCConfig
 from training.cli import main
@@ -116,14 +116,16 @@ def test_partner_outcomes_run_each_robot_with_each_human_on_the_same_episodes():
     assert table.count("\n") == 4 and "| GNE expert | counting | 2 |" in table
 
 
-def test_the_shipped_second_human_sees_the_geometry_and_drives_the_env():
-    human = LearnedHumanV2()
+@pytest.mark.parametrize(("name", "model"), [("learned_v2", LearnedHumanV2), ("learned_v3", LearnedHumanV3)])
+def test_the_shipped_geometry_humans_load_and_drive_the_env(name, model):
+    human = model()
     assert human.geometry == 3 and human.obs_dim == observation_size(3) and human.meta["network"]["geometry"]
-    env = gym.make("hrc_env/PayloadCarry-v1", human="learned_v2")
+    env = gym.make("hrc_env/PayloadCarry-v1", human=name)
     obs, _ = env.reset(seed=0)
     for _ in range(3):
         obs, *_ = env.step(np.zeros(2))
     assert np.all(np.isfinite(obs))
+    assert isinstance(env.unwrapped.human, model)
 
 
 def test_dagger_for_the_human_labels_the_learned_humans_states_with_the_game_humans_actions():

@@ -178,4 +178,4 @@ def test_the_fidelity_page_is_its_stored_rows():
     text = (ROOT / "results" / "human" / "fidelity.md").read_text()
     assert f"`{stored['command']}`" in text and fidelity_markdown(stored["rows"]) in text
     humans = {row["human"] for row in stored["rows"]}
-    assert humans == {"game", "learned", "learned_v2"}  # the shipped humans, against the game human
+    assert humans == {"game", "learned", "learned_v2", "learned_v3"}  # the shipped humans and the game human

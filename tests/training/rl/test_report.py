@@ -122,7 +122,7 @@ def test_a_later_evaluation_adds_its_runs_but_not_its_expert(tmp_path):
     summary = report.merged(tmp_path)["summary"]
     assert summary["expert"]["success"] == 0.8 and summary["h2_from_bcset"]["success"] == 0.6
     (tmp_path / "partner" / "evaluation.json").write_text(json.dumps({**later, "seeds": [5, 15]}))
-    with pytest.raises(ValueError, match="partner/evaluation.json is not on the seeds"):
+    with pytest.raises(ValueError, match=r"partner/evaluation\.json is not on the seeds"):
         report.merged(tmp_path)
 
 
