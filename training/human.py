@@ -168,6 +168,23 @@ def human_shard(
     return {key: np.concatenate(values) for key, values in rows.items()}
 
 
+def _claim(config: HumanDistillConfig, distribution: EpisodeDistribution) -> None:
+    """Record what the shards of ``config.work`` are made of, or refuse a work folder made of something else.
+
+    The shards are stored by index, so a folder must only ever be resumed with the settings that wrote it
+    (more episodes are fine: they add shards).
+    """
+    settings = {key: value for key, value in asdict(config).items() if key not in ("episodes", "aggregate", "out",
+                                                                                      "work_dir")}  # fmt: skip
+    settings["distribution"] = distribution.to_dict()
+    text = json.dumps(settings, sort_keys=True, default=str)
+    path = config.work / "data.json"
+    if path.exists() and path.read_text() != text:
+        raise ValueError(f"work_dir: {config.work} holds data made with other settings ({path}); use another work_dir")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+
+
 def human_demonstrations(
     config: HumanDistillConfig, distribution: EpisodeDistribution, runner: RunnerConfig | None = None
 ) -> Demonstrations:
@@ -178,6 +195,7 @@ def human_demonstrations(
                               "human": config.human, "human_mix": config.human_mix})
         for i, seeds in enumerate(config.shards())
     ]  # fmt: skip
+    _claim(config, distribution)
     store = ResultStore(config.work / "shards")
     results = run_jobs(human_shard, jobs, store, progress="game-human episodes", **(runner or RunnerConfig()).kwargs())
     parts = [results[key] for key in sorted(results)]

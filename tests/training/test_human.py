@@ -157,3 +157,13 @@ def test_aggregation_adds_an_earlier_runs_data(tmp_path):
     np.testing.assert_array_equal(both.observations[len(alone) :], alone.observations)
     with pytest.raises(FileNotFoundError, match="aggregate: no distillation data"):
         HumanDistillConfig(aggregate=(str(tmp_path / "nothing"),), **common)
+
+
+def test_a_work_folder_is_only_resumed_with_the_settings_that_made_it(tmp_path):
+    distribution = EpisodeDistribution(obstacles=(0, 0), humans=(("expert", 1.0),), max_steps=3)
+    common = {"episodes_per_shard": 1, "learner": LEARNER, "work_dir": str(tmp_path / "work")}
+    human_demonstrations(HumanDistillConfig(episodes=1, learner_fraction=0.0, **common), distribution)
+    more = human_demonstrations(HumanDistillConfig(episodes=2, learner_fraction=0.0, **common), distribution)
+    assert len(set(more.episodes.tolist())) == 2  # more episodes of the same settings resume and add shards
+    with pytest.raises(ValueError, match="holds data made with other settings"):
+        human_demonstrations(HumanDistillConfig(episodes=1, learner_fraction=1.0, **common), distribution)
