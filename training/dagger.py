@@ -23,22 +23,17 @@ import csv
 import json
 import math
 from dataclasses import asdict, dataclass, field, replace
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from experts.experiment.runner import Job, ResultStore, run_jobs
-from experts.safety import SafetyFilter, SafetyFilterConfig
+from experts.experiment.runner import RunnerConfig
+from experts.safety import SafetyFilterConfig
 from training.bc import BCConfig, train_bc
 from training.data import Demonstrations
-from training.dataset import (
-    DEFAULT_DATASET_ID,
-    shared_runner,
-)
-from training.episodes import EpisodeDistribution, EpisodeRecord
+from training.dataset import DEFAULT_DATASET_ID
+from training.episodes import EpisodeDistribution
 from training.evaluate import EXPERT, run_controllers, summarize
+from training.labels import LabelConfig, label_rollouts
 from training.policy import AnyPolicy, PolicyConfig, load_policy
 
 
@@ -126,41 +121,6 @@ class DaggerConfig:
         return range(start, start + self.episodes)
 
 
-@lru_cache(maxsize=4)
-def _learner(path: str) -> Any:
-    import torch
-
-    from training.deploy import load_controller
-
-    torch.set_num_threads(1)
-    return load_controller(path)
-
-
-def rollout_shard(
-    policy: str,
-    distribution: EpisodeDistribution,
-    seeds: range,
-    beta_mix: float,
-    safety: dict[str, Any] | None = None,
-) -> list[EpisodeRecord]:
-    """Learner rollouts with expert labels on ``seeds`` (the job of one shard), behind a filter of ``safety``."""
-    runner = shared_runner(distribution)
-    learner = _learner(policy)
-    shield = None if safety is None else SafetyFilter(None, SafetyFilterConfig(**safety), distribution.config)
-    return [
-        # The mixture generator depends on the seed only: the same episodes whatever the worker.
-        runner.run(
-            distribution.draw(seed),
-            learner,
-            label=True,
-            beta_mix=beta_mix,
-            mix_rng=np.random.default_rng([seed, 0xDA66E5]),
-            safety=shield,
-        )
-        for seed in seeds
-    ]
-
-
 def _evaluate(path: str, config: DaggerConfig, expert_dir: Path, here: Path, jobs: dict[str, Any]) -> dict[str, Any]:
     """Closed-loop metrics of the policy of one iteration and of the expert (computed once) on the validation seeds."""
     seeds = range(config.eval_seed, config.eval_seed + config.eval_episodes)
@@ -219,30 +179,11 @@ def run_dagger(
             assert policy is not None
             previous = str((out / f"iter{iteration - 1}" / "policy.ts").resolve())
             seeds = config.seeds(iteration)
-            blocks = [seeds[i : i + config.episodes_per_shard] for i in range(0, len(seeds), config.episodes_per_shard)]
-            work = [
-                Job(
-                    f"rollout{b:05d}",
-                    {
-                        "policy": previous,
-                        "distribution": config.distribution,
-                        "seeds": block,
-                        "beta_mix": config.mix(iteration),
-                        "safety": config.safety_filter.to_dict() if config.safety_filter else None,
-                    },
-                )
-                for b, block in enumerate(blocks)
-            ]
-            results = run_jobs(
-                rollout_shard,
-                work,
-                ResultStore(here / "rollouts"),
-                backend=backend,
-                workers=workers,
-                address=address,
-                progress=f"DAgger {iteration} rollouts" if progress else False,
-            )
-            records = [r for key in sorted(results) for r in results[key]]
+            labels = LabelConfig(previous, str(here), len(seeds), seeds.start, config.mix(iteration),
+                                 config.episodes_per_shard)  # fmt: skip
+            safety = config.safety_filter.to_dict() if config.safety_filter else None
+            runner = RunnerConfig(backend, workers, address)  # type: ignore[arg-type]  # checked by RunnerConfig
+            records = label_rollouts(labels, config.distribution, runner, safety, progress)
             meta = {"seeds": [[seeds.start, seeds.stop]], "sources": [f"dagger-iter{iteration}"]}
             data = data.concat(Demonstrations.from_records(records, meta).repeat(config.repeat))
         policy = _train(iteration, data, policy, here, config, policy_config, bc_config, init, progress)

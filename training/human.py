@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -36,8 +35,8 @@ from hrc_env.registration import ENV_ID
 from training.bc import BCConfig, train_bc
 from training.data import Demonstrations
 from training.dataset import default_work_dir, shared_runner
-from training.deploy import load_controller
 from training.episodes import STATUS, EpisodeDistribution
+from training.labels import cached_controller
 from training.policy import PolicyConfig
 
 DEFAULT_LEARNER = str(Path(__file__).resolve().parents[1] / "results" / "imitation" / "bc_mixed" / "policy.npz")
@@ -102,11 +101,6 @@ class HumanDistillConfig:
         return [seeds[i : i + n] for i in range(0, self.episodes, n)]
 
 
-@lru_cache(maxsize=2)
-def _learner(path: str) -> Any:
-    return load_controller(path, env_id=ENV_ID)
-
-
 class DaggerHuman(HumanModel):
     """A learned human that the game human takes over at random steps, recording the game human's every action.
 
@@ -154,7 +148,7 @@ def human_shard(
     for seed in seeds:
         spec = distribution.draw(seed)
         rng = np.random.default_rng([seed, 1])
-        robot = _learner(learner) if rng.random() < learner_fraction else None
+        robot = cached_controller(learner) if rng.random() < learner_fraction else None
         mix = beta_mix if robot is not None else 0.0
         dagger = None
         if human is not None:
@@ -177,12 +171,13 @@ def _claim(config: HumanDistillConfig, distribution: EpisodeDistribution) -> Non
     settings = {key: value for key, value in asdict(config).items() if key not in ("episodes", "aggregate", "out",
                                                                                       "work_dir")}  # fmt: skip
     settings["distribution"] = distribution.to_dict()
-    text = json.dumps(settings, sort_keys=True, default=str)
-    path = config.work / "data.json"
-    if path.exists() and path.read_text() != text:
-        raise ValueError(f"work_dir: {config.work} holds data made with other settings ({path}); use another work_dir")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
+    try:
+        ResultStore(config.work).claim(settings, "data.json")
+    except ValueError:
+        raise ValueError(
+            f"work_dir: {config.work} holds data made with other settings ({config.work / 'data.json'}); use another "
+            "work_dir"
+        ) from None
 
 
 def human_demonstrations(

@@ -22,6 +22,7 @@ called ``ray.init``, that Ray is used.
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import pickle
 import re
@@ -73,6 +74,25 @@ class ResultStore:
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
         remove_stale_temporaries(self.root)
+
+    def claim(self, settings: dict[str, Any], name: str = "settings.json") -> None:
+        """Record what the results of this store are made of, or refuse a store made of something else.
+
+        Results are stored by key, so a store must only be resumed with the settings that wrote it (more jobs
+        are fine: they add keys).
+
+        Args:
+            settings: A JSON-serialisable description of the jobs (values that JSON lacks become strings).
+            name: The file in the store's folder that holds it.
+
+        Raises:
+            ValueError: the store holds results made with other settings.
+        """
+        text = json.dumps(settings, sort_keys=True, default=str)
+        path = self.root / name
+        if path.exists() and path.read_text() != text:
+            raise ValueError(f"{self.root} holds results made with other settings ({path}); use another folder")
+        path.write_text(text)
 
     def path(self, key: str) -> Path:
         """Where the result of ``key`` lives."""

@@ -298,14 +298,14 @@ def test_dagger_refuses_labels_from_another_teacher(tiny_dataset, minari_root, t
 def test_dagger_rollouts_run_behind_the_filter_and_keep_the_experts_labels(monkeypatch):
     """``DaggerConfig.safety_filter`` reaches the rollouts; the labels stay the expert's, unfiltered."""
     from experts.safety import SafetyFilter, SafetyFilterConfig
-    from training import dagger
+    from training import labels
 
     class Reckless:  # pushes at the nearest obstacle: the filter must act
         def act(self, obs):
             toward = obs[13:15]
             return toward / max(float(np.linalg.norm(toward)), 1e-9)
 
-    monkeypatch.setattr(dagger, "_learner", lambda path: Reckless())
+    monkeypatch.setattr(labels, "cached_controller", lambda path: Reckless())
     distribution = EpisodeDistribution(obstacles=(1, 1), max_steps=15, humans=(("virtual_target", 1.0),))
     seen = []
     original = SafetyFilter.filter
@@ -317,8 +317,8 @@ def test_dagger_rollouts_run_behind_the_filter_and_keep_the_experts_labels(monke
 
     monkeypatch.setattr(SafetyFilter, "filter", spy)
     settings = SafetyFilterConfig().to_dict()
-    filtered = dagger.rollout_shard("unused", distribution, range(3, 5), 0.0, safety=settings)
-    bare = dagger.rollout_shard("unused", distribution, range(3, 5), 0.0)
+    filtered = labels.rollout_shard("unused", distribution, range(3, 5), 0.0, safety=settings)
+    bare = labels.rollout_shard("unused", distribution, range(3, 5), 0.0)
     assert len(seen) == sum(r.steps for r in filtered) and any(status != 0 for status in seen)
     # the executed actions differ from the learner's where the filter acted; the labels are the expert's
     assert any(not np.allclose(f.actions[: b.steps], b.actions[: f.steps]) for f, b in zip(filtered, bare, strict=True))

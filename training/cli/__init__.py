@@ -26,6 +26,7 @@ COMMANDS = {
     "dataset": "generate expert demonstrations as a Minari dataset",
     "train": "behaviour cloning of a torch policy",
     "dagger": "DAgger: aggregate expert labels on the learner's states and retrain",
+    "label": "roll out a controller and record the expert's action at every state it visits",
     "evaluate": "closed-loop evaluation of controllers against the expert on held-out seeds",
     "export": "write a policy checkpoint as ONNX, TorchScript or numpy",
     "ppo": "PPO on the native vector env, from scratch or fine-tuning a cloned network",

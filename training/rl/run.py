@@ -32,6 +32,11 @@ class PPORunConfig:
     """Minari dataset id or directory of expert demonstrations for the demonstration loss (``bc_coef``)."""
     root: str | None = None
     """Minari datasets directory; ``None`` is ``$MINARI_DATASETS_PATH``."""
+    labels: tuple[str, ...] = ()
+    """Folders of expert-labelled rollouts (``hrc label``, ``hrc dagger``) whose states join the demonstrations."""
+    labels_repeat: int = 1
+    """How many times each labelled rollout state is aggregated (its weight in the demonstration loss), in
+    [1, 1000]."""
     threads: int = 1
     """torch CPU threads, in [1, 256]."""
     resume: bool = True
@@ -40,6 +45,15 @@ class PPORunConfig:
     def __post_init__(self) -> None:
         if isinstance(self.threads, bool) or not isinstance(self.threads, int) or not 1 <= self.threads <= 256:
             raise ValueError(f"threads must be an integer in [1, 256], got {self.threads!r}")
+        if (
+            isinstance(self.labels_repeat, bool)
+            or not isinstance(self.labels_repeat, int)
+            or not 1 <= self.labels_repeat <= 1000
+        ):
+            raise ValueError(f"labels_repeat must be an integer in [1, 1000], got {self.labels_repeat!r}")
+        for folder in self.labels:
+            if not Path(folder).is_dir():
+                raise FileNotFoundError(f"labels: no folder {folder}")
         if self.init is not None and not Path(self.init).is_file():
             raise FileNotFoundError(f"init: no policy checkpoint at {self.init}")
 
@@ -62,12 +76,20 @@ def initial_actor(run: PPORunConfig, network: PolicyConfig, env: RLEnvConfig, se
 
 
 def demonstrations(run: PPORunConfig) -> Demonstrations | None:
-    """The expert-labelled states of ``run.dataset`` (``None`` without one)."""
-    if run.dataset is None:
-        return None
-    from training.data import load_demonstrations
+    """The expert-labelled states of ``run.dataset`` and ``run.labels`` (``None`` without either).
 
-    demos = load_demonstrations(run.dataset, root=run.root).filter("converged")
+    Only converged labels are kept: a fallback action is what the expert did, not what it would do.
+    """
+    from training.data import load_demonstrations
+    from training.labels import load_labels
+
+    parts = [] if run.dataset is None else [load_demonstrations(run.dataset, root=run.root).filter("converged")]
+    parts += [load_labels(folder).filter("converged").repeat(run.labels_repeat) for folder in run.labels]
+    if not parts:
+        return None
+    demos = parts[0]
+    for part in parts[1:]:
+        demos = demos.concat(part)
     return Demonstrations(demos.observations, demos.actions)
 
 

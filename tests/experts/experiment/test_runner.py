@@ -1,5 +1,6 @@
 """The job runner: determinism across backends and worker counts, resume without loss or duplication."""
 
+import json
 import signal
 import subprocess
 import sys
@@ -84,3 +85,13 @@ def test_bad_arguments(tmp_path):
         run_jobs(draw, jobs(1), ResultStore(tmp_path), backend="mpi", progress=False)
     with pytest.raises(ValueError, match="workers"):
         run_jobs(draw, jobs(1), ResultStore(tmp_path), workers=0, progress=False)
+
+
+def test_a_store_is_claimed_by_the_settings_that_wrote_it(tmp_path):
+    store = ResultStore(tmp_path)
+    store.claim({"seed": 1, "range": range(2)})
+    store.claim({"range": range(2), "seed": 1})  # the same settings, in another order: fine
+    assert json.loads((tmp_path / "settings.json").read_text()) == {"range": "range(0, 2)", "seed": 1}
+    with pytest.raises(ValueError, match="holds results made with other settings"):
+        ResultStore(tmp_path).claim({"seed": 2, "range": range(2)})
+    ResultStore(tmp_path).claim({"seed": 2}, name="other.json")  # another record is another claim
