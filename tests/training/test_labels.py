@@ -86,3 +86,12 @@ def test_the_cli_labels_a_tiny_budget(tmp_path, capsys):
             "--humans", "virtual_target=1", "--backend", "serial"]  # fmt: skip
     assert main(argv) == 0
     assert "1 episodes" in capsys.readouterr().out and len(load_labels(out)) > 0
+
+
+def test_hrc_ppo_takes_label_folders(tmp_path):
+    from training.cli import build_parser
+    from training.cli.args import build
+
+    argv = ["--labels", str(tmp_path), str(tmp_path), "--labels-repeat", "4"]
+    run = build(PPORunConfig, build_parser("ppo", argv).parse_args(argv))
+    assert run.labels == (str(tmp_path), str(tmp_path)) and run.labels_repeat == 4
