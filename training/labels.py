@@ -145,11 +145,47 @@ def load_labels(folder: str | Path) -> Demonstrations:
     Raises:
         FileNotFoundError: no shards under ``folder``.
     """
+    records = load_records(folder)
+    seeds = np.array([r.spec.seed for r in records])
+    return Demonstrations.from_records(records, {"seeds": [[int(seeds.min()), int(seeds.max()) + 1]],
+                                                 "sources": [str(folder)]})  # fmt: skip
+
+
+def load_records(folder: str | Path) -> list[EpisodeRecord]:
+    """The labelled episodes of every shard under ``folder``, in shard order.
+
+    Raises:
+        FileNotFoundError: no shards under ``folder``.
+    """
     root = Path(folder)
     paths = sorted(root.glob(f"**/{ROLLOUTS}/rollout*.pkl"))
     if not paths:
         raise FileNotFoundError(f"labels: no labelled rollouts under {root} (write them with `hrc label`)")
-    records = [r for path in paths for r in ResultStore(path.parent).load(path.stem)]
-    seeds = np.array([r.spec.seed for r in records])
-    return Demonstrations.from_records(records, {"seeds": [[int(seeds.min()), int(seeds.max()) + 1]],
-                                                 "sources": [str(root)]})  # fmt: skip
+    return [r for path in paths for r in ResultStore(path.parent).load(path.stem)]
+
+
+def outcomes(records: list[EpisodeRecord]) -> dict[str, float]:
+    """Closed-loop rates of the rolled-out controller and how far its actions were from the expert's labels.
+
+    Returns:
+        ``episodes``, ``success``, ``reached_goal``, ``collided``, ``dropped`` (fractions of the episodes) and
+        ``action_error`` / ``action_error_p90``: the mean and 90th percentile over the labelled steps of
+        ``‖a − a*‖`` (normalized actions, so 1 is a full ``a_max``), executed against labelled action.
+    """
+    errors = np.concatenate([np.linalg.norm(r.actions - r.expert_actions, axis=1) for r in records])
+    errors = errors[np.isfinite(errors)]
+    rates = {key: float(np.mean([r.metrics[key] for r in records])) for key in ("success", "reached_goal",
+                                                                                 "collided", "dropped")}  # fmt: skip
+    return {"episodes": float(len(records)), **rates, "action_error": float(errors.mean()),
+            "action_error_p90": float(np.percentile(errors, 90))}  # fmt: skip
+
+
+def outcomes_markdown(rows: dict[str, dict[str, float]]) -> str:
+    """The table of :func:`outcomes` per controller (rates in %, action errors in units of ``a_max``)."""
+    lines = ["| controller | episodes | success [%] | goal [%] | collided [%] | dropped [%] | ‖a − a*‖ mean / p90 |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for name, row in rows.items():
+        rates = " | ".join(f"{100 * row[key]:.1f}" for key in ("success", "reached_goal", "collided", "dropped"))
+        lines.append(f"| {name} | {row['episodes']:.0f} | {rates} | {row['action_error']:.3f} / "
+                     f"{row['action_error_p90']:.3f} |")  # fmt: skip
+    return "\n".join(lines) + "\n"

@@ -95,3 +95,19 @@ def test_hrc_ppo_takes_label_folders(tmp_path):
     argv = ["--labels", str(tmp_path), str(tmp_path), "--labels-repeat", "4"]
     run = build(PPORunConfig, build_parser("ppo", argv).parse_args(argv))
     assert run.labels == (str(tmp_path), str(tmp_path)) and run.labels_repeat == 4
+
+
+def test_outcomes_are_the_episodes_rates_and_the_distance_to_the_labels(tmp_path):
+    from training.labels import load_records, outcomes, outcomes_markdown
+
+    config = LabelConfig(POLICY, str(tmp_path / "labels"), episodes=2, seed=21, episodes_per_shard=1)
+    label_rollouts(config, SHORT, SERIAL, progress=False)
+    records = load_records(config.out)
+    row = outcomes(records)
+    assert row["episodes"] == 2 and row["success"] == np.mean([r.metrics["success"] for r in records])
+    gaps = np.concatenate([np.linalg.norm(r.actions - r.expert_actions, axis=1) for r in records])
+    gaps = gaps[np.isfinite(gaps)]
+    assert gaps.size > 0 and row["action_error"] == pytest.approx(gaps.mean())
+    assert row["action_error_p90"] == pytest.approx(np.percentile(gaps, 90))
+    line = outcomes_markdown({"net": row}).splitlines()[2]
+    assert line.startswith("| net | 2 | ") and f"{row['action_error']:.3f} / {row['action_error_p90']:.3f}" in line

@@ -25,16 +25,12 @@ def add_arguments(parser: argparse.ArgumentParser, defaults: dict[str, Any]) -> 
 
 def run(args: argparse.Namespace) -> int:
     """Validate every config, then roll out (or resume) and print what was labelled."""
-    import numpy as np
-
-    from training.labels import label_rollouts, load_labels
+    from training.labels import label_rollouts, load_labels, outcomes
 
     config, distribution, runner = build(LabelConfig, args), build_distribution(args), build(RunnerConfig, args)
     safety = build(SafetyFilterConfig, args, prefix=FILTER_PREFIX).to_dict() if args.safety_filter else None
     records = label_rollouts(config, distribution, runner, safety)
-    demos = load_labels(config.out)
-    success = np.mean([r.metrics["success"] for r in records])
-    goal = np.mean([r.metrics["reached_goal"] for r in records])
-    print(f"{len(records)} episodes (success {success:.1%}, goal {goal:.1%}), {len(demos)} labelled states -> "
-          f"{config.out}")  # fmt: skip
+    summary, states = outcomes(records), len(load_labels(config.out))
+    print(f"{len(records)} episodes (success {summary['success']:.1%}, goal {summary['reached_goal']:.1%}, "
+          f"mean ‖a − a*‖ {summary['action_error']:.3f}), {states} labelled states -> {config.out}")  # fmt: skip
     return 0
