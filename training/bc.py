@@ -464,9 +464,16 @@ class TrainConfig:
     """Continue an interrupted run from ``out/last.pt`` (it ends exactly as an uninterrupted one would)."""
     threads: int = 1
     """torch CPU threads, in [1, 256]; 1 is faster for a small MLP than contended intra-op threads."""
+    labels: tuple[str, ...] = ()
+    """Folders of expert-labelled rollouts (``hrc label``, ``hrc dagger``) whose states join the demonstrations."""
+    labels_repeat: int = 1
+    """How many times each labelled rollout state is aggregated (its weight in the loss), in [1, 1000]."""
 
     def __post_init__(self) -> None:
         _integer("threads", self.threads, 1, 256)
+        from training.labels import check_labels
+
+        check_labels(self.labels, self.labels_repeat)
 
 
 PRESETS: dict[str, dict[str, Any]] = {

@@ -103,6 +103,31 @@ def rollout_shard(
     ]
 
 
+def check_labels(folders: tuple[str, ...], repeat: int) -> None:
+    """Validate the ``labels`` and ``labels_repeat`` fields of a training config.
+
+    Raises:
+        ValueError: ``repeat`` is not an integer in [1, 1000].
+        FileNotFoundError: a folder does not exist.
+    """
+    if isinstance(repeat, bool) or not isinstance(repeat, int) or not 1 <= repeat <= 1000:
+        raise ValueError(f"labels_repeat must be an integer in [1, 1000], got {repeat!r}")
+    for folder in folders:
+        if not Path(folder).is_dir():
+            raise FileNotFoundError(f"labels: no folder {folder}")
+
+
+def with_labels(demos: Demonstrations | None, folders: tuple[str, ...], repeat: int) -> Demonstrations | None:
+    """``demos`` with the labelled states of ``folders``, each repeated ``repeat`` times (``None``: neither)."""
+    parts = ([] if demos is None else [demos]) + [load_labels(folder).repeat(repeat) for folder in folders]
+    if not parts:
+        return None
+    out = parts[0]
+    for part in parts[1:]:
+        out = out.concat(part)
+    return out
+
+
 def label_rollouts(
     config: LabelConfig,
     distribution: EpisodeDistribution,

@@ -111,3 +111,18 @@ def test_outcomes_are_the_episodes_rates_and_the_distance_to_the_labels(tmp_path
     assert row["action_error_p90"] == pytest.approx(np.percentile(gaps, 90))
     line = outcomes_markdown({"net": row}).splitlines()[2]
     assert line.startswith("| net | 2 | ") and f"{row['action_error']:.3f} / {row['action_error_p90']:.3f}" in line
+
+
+def test_hrc_train_adds_label_folders(tmp_path):
+    from training.bc import TrainConfig
+    from training.labels import with_labels
+
+    config = LabelConfig(POLICY, str(tmp_path / "labels"), episodes=1, seed=31)
+    label_rollouts(config, SHORT, SERIAL, progress=False)
+    labelled = load_labels(config.out)
+    both = with_labels(labelled, (config.out,), 2)
+    assert both is not None and len(both) == 3 * len(labelled)
+    assert with_labels(None, (), 1) is None
+    assert TrainConfig(labels=(config.out,), labels_repeat=5).labels_repeat == 5
+    with pytest.raises(ValueError, match="labels_repeat must be"):
+        TrainConfig(labels_repeat=1001)

@@ -32,10 +32,12 @@ def run(args: argparse.Namespace) -> int:
 
     from training.bc import train_bc
     from training.data import load_demonstrations
+    from training.labels import with_labels
 
     job, policy_config, config = build(TrainConfig, args), build(PolicyConfig, args), build(BCConfig, args)
     torch.set_num_threads(job.threads)
-    demos = load_demonstrations(job.dataset, root=job.root)
+    demos = with_labels(load_demonstrations(job.dataset, root=job.root), job.labels, job.labels_repeat)
+    assert demos is not None  # a dataset is always given
     result = train_bc(
         demos,
         policy_config=policy_config,

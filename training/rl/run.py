@@ -15,6 +15,7 @@ import torch
 
 from hrc_env.observation import observation_size
 from hrc_env.registration import ENV_ID_V1
+from training.labels import check_labels, with_labels
 from training.policy import AnyPolicy, PolicyConfig, load_policy, make_policy
 from training.rl.envs import Curriculum, RLEnvConfig, make_vector_env
 from training.rl.ppo import PPO, Demonstrations, PPOConfig
@@ -45,15 +46,7 @@ class PPORunConfig:
     def __post_init__(self) -> None:
         if isinstance(self.threads, bool) or not isinstance(self.threads, int) or not 1 <= self.threads <= 256:
             raise ValueError(f"threads must be an integer in [1, 256], got {self.threads!r}")
-        if (
-            isinstance(self.labels_repeat, bool)
-            or not isinstance(self.labels_repeat, int)
-            or not 1 <= self.labels_repeat <= 1000
-        ):
-            raise ValueError(f"labels_repeat must be an integer in [1, 1000], got {self.labels_repeat!r}")
-        for folder in self.labels:
-            if not Path(folder).is_dir():
-                raise FileNotFoundError(f"labels: no folder {folder}")
+        check_labels(self.labels, self.labels_repeat)
         if self.init is not None and not Path(self.init).is_file():
             raise FileNotFoundError(f"init: no policy checkpoint at {self.init}")
 
@@ -81,15 +74,12 @@ def demonstrations(run: PPORunConfig) -> Demonstrations | None:
     Only converged labels are kept: a fallback action is what the expert did, not what it would do.
     """
     from training.data import load_demonstrations
-    from training.labels import load_labels
 
-    parts = [] if run.dataset is None else [load_demonstrations(run.dataset, root=run.root).filter("converged")]
-    parts += [load_labels(folder).filter("converged").repeat(run.labels_repeat) for folder in run.labels]
-    if not parts:
+    dataset = None if run.dataset is None else load_demonstrations(run.dataset, root=run.root)
+    demos = with_labels(dataset, run.labels, run.labels_repeat)
+    if demos is None:
         return None
-    demos = parts[0]
-    for part in parts[1:]:
-        demos = demos.concat(part)
+    demos = demos.filter("converged")
     return Demonstrations(demos.observations, demos.actions)
 
 
