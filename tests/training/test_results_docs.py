@@ -179,3 +179,43 @@ def test_the_fidelity_page_is_its_stored_rows():
     assert f"`{stored['command']}`" in text and fidelity_markdown(stored["rows"]) in text
     humans = {row["human"] for row in stored["rows"]}
     assert humans == {"game", "learned", "learned_v2", "learned_v3"}  # the shipped humans and the game human
+
+
+def test_the_label_tables_are_their_files():
+    import csv
+
+    text = (RL / "README.md").read_text()
+    stored = json.loads((RL / "labels" / "outcomes.json").read_text())
+    outcomes = (RL / "labels" / "outcomes.md").read_text()
+    from training.labels import outcomes_markdown
+
+    assert outcomes.endswith(outcomes_markdown(stored["rows"])) and outcomes_markdown(stored["rows"]) in text
+    runs = _table(text, "| run | starts from | labels | steps |")
+    assert set(runs) == {"h2_labels_x3", "h2_labels_x8", "bc_labels_ppo", "bc_big_labels_ppo"}
+    for name, cells in runs.items():
+        log = _eval_rows(RL / "labels" / f"{name}.csv")
+        assert cells[2] == f"{int(log[-1]['steps']) / 1e6:.2f} M", name
+        assert cells[3] == f"{float(log[0]['eval_goal_reached']):.3f} → {float(log[-1]['eval_goal_reached']):.3f}"
+        assert cells[4] == f"{float(log[0]['eval_safe']):.3f} → {float(log[-1]['eval_safe']):.3f}", name
+    evaluation = json.loads((RL / "labels" / "evaluation.json").read_text())
+    partner = json.loads((RL / "partner" / "evaluation.json").read_text())
+    assert (evaluation["seeds"], evaluation["distribution"]) == (partner["seeds"], partner["distribution"])
+    with (RL / "labels" / "episodes.csv").open() as handle:
+        episodes = list(csv.DictReader(handle))
+    rows = _table(text[text.index("## Expert labels") :], "| controller | success [%] | goal [%] | mean distance")
+    names = {"GNE expert": "expert", "bc_labels_ppo": "bc_labels_ppo", "bc_big_labels_ppo": "bc_big_labels_ppo"}
+    assert set(rows) == set(names)
+    for label, name in names.items():
+        s = evaluation["summary"][name]
+        cells = [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}", f"{s['mean_distance_error']:.4f}"]
+        for human in ("expert", "virtual_target"):
+            mine = [e for e in episodes if e["controller"] == name and e["human"] == human]
+            rates = [100 * sum(float(e[k]) for e in mine) / len(mine) for k in ("success", "reached_goal")]
+            cells.append(f"{rates[0]:.1f} / {rates[1]:.1f}")
+        assert rows[label] == cells, label
+    flat = " ".join(text.split())
+    big = evaluation["summary"]["bc_big_labels_ppo"]
+    ratios = [big[k] / evaluation["summary"]["expert"][k] for k in ("success", "reached_goal")]
+    assert f"({ratios[0]:.2f}× the expert's success and {ratios[1]:.2f}× its goal" in flat
+    bc = stored["rows"]["bc_labels"]
+    assert f"{bc['action_error']:.3f} of the expert's" in flat and f"collides in {100 * bc['collided']:.0f} %" in flat
