@@ -219,3 +219,29 @@ def test_the_label_tables_are_their_files():
     assert f"({ratios[0]:.2f}× the expert's success and {ratios[1]:.2f}× its goal" in flat
     bc = stored["rows"]["bc_labels"]
     assert f"{bc['action_error']:.3f} of the expert's" in flat and f"collides in {100 * bc['collided']:.0f} %" in flat
+
+
+def test_the_annealed_scratch_run_is_its_log():
+    log = _eval_rows(RL / "levers" / "scratch_anneal.csv")
+    flat = " ".join((RL / "README.md").read_text().split())
+    assert f"{int(log[-1]['steps']) / 1e6:.0f} M steps" in flat and float(log[-1]["log_std"]) == -4.0
+    goal, safe = float(log[-1]["eval_goal_reached"]), float(log[-1]["eval_safe"])
+    assert f"end at goal {goal:.3f} and safe {safe:.3f}" in flat
+
+
+def test_the_seeds_of_the_shipped_recipe_are_their_evaluation():
+    stored = json.loads((RL / "partner" / "seeds.json").read_text())
+    partner = json.loads((RL / "partner" / "evaluation.json").read_text())
+    summary = stored["summary"]
+    timing = ("time_per_action", "time_per_action_max")  # wall times: the machine's, not the episodes'
+    again, before = summary["h2_s0"], partner["summary"]["h2_from_bcset"]
+    assert {k: v for k, v in again.items() if k not in timing} == {k: v for k, v in before.items() if k not in timing}
+    flat = " ".join((RL / "README.md").read_text().split())
+    for seed in (1, 2):
+        s = summary[f"h2_s{seed}"]
+        assert f"{100 * s['success']:.1f} % / {100 * s['reached_goal']:.1f} %" in flat
+        assert len(_eval_rows(RL / "partner" / f"h2_s{seed}.csv")) > 0
+    means = [sum(summary[f"h2_s{k}"][key] for k in range(3)) / 3 for key in ("success", "reached_goal")]
+    expert = summary["expert"]
+    assert f"{100 * means[0]:.1f} % / {100 * means[1]:.1f} %, {means[0] / expert['success']:.2f}×" in flat
+    assert f"{means[1] / expert['reached_goal']:.2f}× its goal rate" in flat

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -34,9 +35,13 @@ def load_summary(path: str | Path) -> dict[str, Any]:
     return data
 
 
-EXTRA_EVALUATIONS = ("partner/evaluation.json",)
-"""Later evaluations (paths relative to the results folder) whose controllers other than the expert join the
-table: runs added after ``evaluation.json``, on its seeds and distribution."""
+EXTRA_EVALUATIONS: dict[str, tuple[str, ...] | None] = {
+    "partner/evaluation.json": ("h2_from_b300",),
+    "partner/seeds.json": None,
+}
+"""Later evaluations (paths relative to the results folder) whose controllers join the table, with the names that
+join (``None``: all but the expert): runs added after ``evaluation.json``, on its seeds and distribution. The
+shipped run's seed 0 is in both partner evaluations; the table takes it from its three seeds."""
 
 
 def merged(results: str | Path) -> dict[str, Any]:
@@ -49,7 +54,7 @@ def merged(results: str | Path) -> dict[str, Any]:
     results = Path(results)
     data = load_summary(results / "evaluation.json")
     extras = [("evaluation_filter.json", lambda name: name.endswith("+filter"))]
-    extras += [(path, lambda name: name != "expert") for path in EXTRA_EVALUATIONS]
+    extras += [(path, _taking(names)) for path, names in EXTRA_EVALUATIONS.items()]
     for path, keep in extras:
         if not (results / path).exists():
             continue
@@ -59,6 +64,11 @@ def merged(results: str | Path) -> dict[str, Any]:
         for key in ("summary", "paired_with_expert"):
             data[key] = {**data[key], **{k: v for k, v in extra[key].items() if keep(k)}}
     return data
+
+
+def _taking(names: tuple[str, ...] | None) -> Callable[[str], bool]:
+    """Which controllers of an extra evaluation join: ``names``, or all but the expert."""
+    return (lambda name: name != "expert") if names is None else (lambda name: name in names)
 
 
 def group(names: list[str]) -> dict[str, list[str]]:
@@ -155,6 +165,7 @@ LABELS = {
     "sb3_sac": "SB3 SAC",
     "bc_ppo": "BC → PPO fine-tuning",
     "marl": "MARL, parameter-sharing SB3 PPO",
+    "h2": "BC → PPO, learned_v2 partner, bonus 300 (seed 0 ships)",
     "h2_from_bcset": "BC → PPO, learned_v2 partner, bonus 300 (shipped)",
     "h2_from_b300": "BC → PPO, bonus 300, then learned_v2 partner",
 }

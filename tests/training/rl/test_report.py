@@ -117,10 +117,18 @@ def test_a_later_evaluation_adds_its_runs_but_not_its_expert(tmp_path):
     base = {"seeds": [0, 10], "distribution": {"obstacles": [0, 3]}, "paired_with_expert": {}}
     (tmp_path / "evaluation.json").write_text(json.dumps({**base, "summary": {"expert": _summary(0.8, 0.5)}}))
     (tmp_path / "partner").mkdir()
-    later = {**base, "summary": {"expert": _summary(0.7, 0.4), "h2_from_bcset": _summary(0.6, 0.4)}}
+    later = {**base, "summary": {"expert": _summary(0.7, 0.4), "h2_from_b300": _summary(0.6, 0.4),
+                                 "h2_from_bcset": _summary(0.6, 0.4)}}  # fmt: skip
     (tmp_path / "partner" / "evaluation.json").write_text(json.dumps(later))
+    seeds = {
+        **base,
+        "summary": {"expert": _summary(0.7, 0.4), "h2_s0": _summary(0.6, 0.4), "h2_s1": _summary(0.5, 0.3)},
+    }
+    (tmp_path / "partner" / "seeds.json").write_text(json.dumps(seeds))
     summary = report.merged(tmp_path)["summary"]
-    assert summary["expert"]["success"] == 0.8 and summary["h2_from_bcset"]["success"] == 0.6
+    assert summary["expert"]["success"] == 0.8 and summary["h2_from_b300"]["success"] == 0.6
+    # the listed controllers of the partner evaluation, and every run of the seeds (its seed 0 not twice)
+    assert set(summary) == {"expert", "h2_from_b300", "h2_s0", "h2_s1"}
     (tmp_path / "partner" / "evaluation.json").write_text(json.dumps({**later, "seeds": [5, 15]}))
     with pytest.raises(ValueError, match=r"partner/evaluation\.json is not on the seeds"):
         report.merged(tmp_path)
