@@ -7,7 +7,9 @@ its seed pair. Success = natural-residual ∞-norm ≤ 1e-6.
 
 (b) Speed: the receding-horizon expert (``GNEExpert("both")``) drives both players of scenario ``--scenario``
 at ``--alpha``. Every step's game (parameters, warm start) is recorded; after the run each recorded game is
-re-solved ``--repeats`` times with the MCP solver from the same warm start, and the weighted-sum NLP
+re-solved ``--repeats`` times with the MCP solver from the same warm start, once with its sparse LU
+(``experts.mcp.lu``, the default) and once with CasADi's code-generated sparse QR (``linear_solver="qr"``), and the
+weighted-sum NLP
 (``experts.game.oracles.weighted_nlp``, valid since β = α) is solved by IPOPT from the same state, warm-started
 the same way: its own previous solution shifted by one step, primal and dual
 (``warm_start_init_point``). Times are wall-clock medians over the repeats.
@@ -15,11 +17,13 @@ the same way: its own previous solution shifted by one step, primal and dual
 Usage::
 
     python scripts/bench_expert.py [--instances 1024] [--seed 0] [--scenario 2] [--alpha 0.05] [--skip-cold]
+        [--linear-solver lu]   # the cold table with another linear solver (qr: CasADi's sparse QR)
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -35,6 +39,7 @@ from experts.expert import GNEExpert
 from experts.game import build_game, game_solver, solve_game
 from experts.game.oracles import IPOPT_OPTIONS, MODEL_OUTPUTS, weighted_nlp
 from experts.game.solve import prepare
+from experts.mcp import MCPSolver, SolverConfig
 from hrc_env import payload_carry_v0
 from hrc_env.rollout import rollout_parallel
 from hrc_env.scenarios import random_scenario
@@ -51,14 +56,21 @@ def cold_instance(seed: int, index: int) -> tuple[Any, float, float]:
     return scenario, float(alpha), float(beta)
 
 
-def robustness(instances: int, seed: int) -> dict[str, Any]:
+def robustness(instances: int, seed: int, linear_solver: str = "lu") -> dict[str, Any]:
     """Solve every instance cold; success rate, failures with their seeds, times and iterations."""
-    prepare(build_game(10, 3, 10).key)  # build (and compile) the solver and the second-order safeguard before timing
+    config = SolverConfig(linear_solver=linear_solver)
+    prepare(build_game(10, 3, 10).key, config)  # build (and compile) the solver and the second-order check first
     times, iterations, failures = [], [], []
     for index in range(instances):
         scenario, alpha, beta = cold_instance(seed, index)
         solution = solve_game(
-            scenario.initial_state(), scenario.targets(3.0), scenario.obstacles, alpha, beta, max_obstacles=3
+            scenario.initial_state(),
+            scenario.targets(3.0),
+            scenario.obstacles,
+            alpha,
+            beta,
+            max_obstacles=3,
+            solver=config,
         )
         times.append(solution.solve_time)
         iterations.append(solution.iterations)
@@ -116,6 +128,7 @@ def speed(records: list[dict[str, Any]], alpha: float, repeats: int) -> dict[str
     """Re-solve each recorded warm step with the MCP solver and IPOPT (same states, same kind of warm start)."""
     structure = records[0]["solution"].structure  # the expert sizes the game to the obstacles present
     solver = game_solver(structure.key)
+    qr = MCPSolver(solver.problem, dataclasses.replace(solver.config, linear_solver="qr"))
     reference = weighted_nlp(*structure.key)
     ipopt = _warm_ipopt(structure)
     N = structure.horizon
@@ -126,7 +139,7 @@ def speed(records: list[dict[str, Any]], alpha: float, repeats: int) -> dict[str
     samples = structure.segment_samples + 1
     dual_blocks = [(0, N, 4), (4 * N, N, 4), *[(8 * N + j * N, N, 1) for j in range(4)], (12 * N, N, 2)]
     dual_blocks += [(14 * N + j * N * samples, N, samples) for j in range(structure.n_obstacles)]
-    mcp_times, ipopt_times, mcp_iterations, ipopt_iterations, cold_times = [], [], [], [], []
+    mcp_times, qr_times, ipopt_times, mcp_iterations, ipopt_iterations, cold_times = [], [], [], [], [], []
     w_prev = lam_prev = None
     for record in records:
         p = record["p"]
@@ -134,11 +147,12 @@ def speed(records: list[dict[str, Any]], alpha: float, repeats: int) -> dict[str
             w_prev = lam_prev = None
             cold_times.append(record["solution"].solve_time)
         else:
-            best = np.inf
-            for _ in range(repeats):
-                result = solver.solve(p, record["warm"], warm=True)
-                best = min(best, result.solve_time) if result.converged else best
-            mcp_times.append(best)
+            for times, mcp in ((mcp_times, solver), (qr_times, qr)):
+                best = np.inf
+                for _ in range(repeats):
+                    result = mcp.solve(p, record["warm"], warm=True)
+                    best = min(best, result.solve_time) if result.converged else best
+                times.append(best)
             mcp_iterations.append(result.iterations)
         if w_prev is None:
             w0, lam0 = structure.initial_guess(p)[: structure.n_primal], np.zeros(n_g)
@@ -158,7 +172,8 @@ def speed(records: list[dict[str, Any]], alpha: float, repeats: int) -> dict[str
         w_prev = structure.shift(np.r_[w_sol, np.zeros(structure.n - structure.n_primal)], 0.1)[: structure.n_primal]
         lam_prev = lam_sol
     return {
-        "mcp": np.array(mcp_times), "ipopt": np.array(ipopt_times), "mcp_iterations": np.array(mcp_iterations),
+        "mcp": np.array(mcp_times), "qr": np.array(qr_times), "ipopt": np.array(ipopt_times),
+        "mcp_iterations": np.array(mcp_iterations),
         "ipopt_iterations": np.array(ipopt_iterations), "cold": np.array(cold_times),
     }  # fmt: skip
 
@@ -190,7 +205,7 @@ def robustness_table(result: dict[str, Any]) -> str:
 
 def speed_table(result: dict[str, np.ndarray], scenario: int, alpha: float) -> str:
     """Markdown table of (b)."""
-    mcp, ipopt = result["mcp"], result["ipopt"]
+    mcp, qr, ipopt = result["mcp"], result["qr"], result["ipopt"]
     lines = [
         f"Scenario {scenario}, α = β = {alpha}: {mcp.size} warm steps (cold solves: {result['cold'].size}, "
         f"median {_ms(result['cold'], 50)} ms)",
@@ -199,11 +214,14 @@ def speed_table(result: dict[str, np.ndarray], scenario: int, alpha: float) -> s
         "|---|---|---|---|---|---|",
         f"| MCP (auto, warm) | {_ms(mcp, 50)} | {_ms(mcp, 95)} | {_ms(mcp, 99)} | {_ms(mcp, 100)} "
         f"| {np.median(result['mcp_iterations']):.0f} |",
+        f"| MCP with CasADi's sparse QR (warm) | {_ms(qr, 50)} | {_ms(qr, 95)} | {_ms(qr, 99)} | {_ms(qr, 100)} "
+        f"| {np.median(result['mcp_iterations']):.0f} |",
         f"| IPOPT weighted NLP (warm) | {_ms(ipopt, 50)} | {_ms(ipopt, 95)} | {_ms(ipopt, 99)} | {_ms(ipopt, 100)} "
         f"| {np.median(result['ipopt_iterations']):.0f} |",
         "",
         f"Median ratio IPOPT / MCP: {np.median(ipopt) / np.median(mcp):.1f}×; per-step ratio median "
-        f"{np.median(ipopt / mcp):.1f}×.",
+        f"{np.median(ipopt / mcp):.1f}×. Median ratio QR / LU: {np.median(qr) / np.median(mcp):.2f}×; per-step "
+        f"ratio median {np.median(qr / mcp):.2f}×.",
     ]
     return "\n".join(lines)
 
@@ -218,10 +236,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--skip-cold", action="store_true")
     parser.add_argument("--skip-speed", action="store_true")
+    parser.add_argument("--linear-solver", default="lu", help="linear solver of the cold table (lu or qr)")
     args = parser.parse_args()
     if not args.skip_cold:
-        print("## Cold-start robustness\n")
-        print(robustness_table(robustness(args.instances, args.seed)))
+        print(f"## Cold-start robustness (linear solver: {args.linear_solver})\n")
+        print(robustness_table(robustness(args.instances, args.seed, args.linear_solver)))
     if not args.skip_speed:
         records, metrics, stats = record_closed_loop(args.scenario, args.alpha)
         print("\n## Closed-loop warm-start speed\n")

@@ -8,6 +8,7 @@ parameters, and every solve returns an :class:`MCPResult` with a status, never a
 * :mod:`experts.mcp.solver`: :class:`MCPSolver` and its method selection;
 * :mod:`experts.mcp.interior`: the primal-dual interior point and the min-map Newton polish;
 * :mod:`experts.mcp.semismooth`: semismooth Newton on the penalised Fischer–Burmeister function;
+* :mod:`experts.mcp.lu`: the sparse LU of the Newton systems (refactorised while its pivots hold);
 * :mod:`experts.mcp.kernels`: compiled CasADi kernels with zero-copy calls and an on-disk cache.
 """
 

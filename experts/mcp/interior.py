@@ -35,6 +35,7 @@ the box and ``e_i`` elsewhere, lands on the solution to round-off. It removes th
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass
 
@@ -42,6 +43,7 @@ import casadi as ca
 import numpy as np
 
 from experts.mcp.kernels import Kernel
+from experts.mcp.lu import make_solver, plugin_function
 
 TAU = 0.995
 """Fraction-to-the-boundary parameter."""
@@ -72,18 +74,19 @@ def _fraction_to_boundary(value: ca.MX, change: ca.MX, mask: ca.DM) -> ca.MX:
     return ca.fmin(1.0, ca.mmin(mask * ratio + (1 - mask)))
 
 
-def build_interior_functions(problem: object, stationarity: np.ndarray, solver: str) -> dict[str, ca.Function]:
-    """The interior-point step and the min-map polish step as CasADi Functions (compiled with the rest).
+def build_interior_functions(problem: object, stationarity: np.ndarray, plugin: str | None) -> dict[str, ca.Function]:
+    """The interior-point system and update and the min-map polish step as CasADi Functions.
 
     Args:
         problem: The :class:`experts.mcp.solver.MCPProblem`.
         stationarity: ``(n,)`` mask of the rows that receive the proximal shift ``δ_w``.
-        solver: CasADi linear-solver plugin for the unsymmetric systems.
+        plugin: CasADi linear-solver plugin for the Newton system (``ip_system_linsol``), or ``None`` if
+            :class:`experts.mcp.lu.SparseLU` solves it.
 
     Returns:
-        ``ip_step(z, w_l, w_u, p, μ, δ_w) → (z⁺, w_l⁺, w_u⁺, relaxed residual ∞-norm, natural residual, α_y, α_w,
+        ``ip_system(z, w_l, w_u, p, μ, δ_w) → (matrix, right-hand side, relaxed residual ∞-norm, natural residual,
         largest inequality multiplier, largest violation of an inequality row)`` (the residuals at the *current*
-        point, so one call per iteration) and
+        point), ``ip_update(z, w_l, w_u, μ, Δz) → (z⁺, w_l⁺, w_u⁺)`` and
         ``polish(z, p, shift) → (z⁺, natural residual at z)``.
     """
     z, p, F = problem.z, problem.p, problem.F  # type: ignore[attr-defined]
@@ -101,7 +104,8 @@ def build_interior_functions(problem: object, stationarity: np.ndarray, solver: 
     yl = mL * (zm - ca.DM(np.where(sets.lower, lo, 0.0))) + (1 - mL)
     yu = mU * (ca.DM(np.where(sets.upper, up, 0.0)) - zm) + (1 - mU)
     diagonal = mL * wl / yl + mU * wu / yu + SHIFT + prox * ca.DM(stationarity.astype(float))
-    dz = ca.solve(Jm + ca.diag(diagonal), -Fm + mL * mu / yl - mU * mu / yu, solver)
+    matrix, rhs = Jm + ca.diag(diagonal), -Fm + mL * mu / yl - mU * mu / yu
+    dz = ca.MX.sym("dz", n)
     dwl = mL * (mu / yl - wl - wl / yl * dz)
     dwu = mU * (mu / yu - wu + wu / yu * dz)
     a_y = ca.fmin(_fraction_to_boundary(yl, dz, mL), _fraction_to_boundary(yu, -dz, mU))
@@ -115,11 +119,12 @@ def build_interior_functions(problem: object, stationarity: np.ndarray, solver: 
     rows = np.flatnonzero(sets.lower & ~sets.upper & sets.multiplier).tolist()
     largest = ca.mmax(zm[rows]) if rows else ca.MX(0)
     violation = ca.mmax(ca.fmax(-F_true[rows], 0)) if rows else ca.MX(0)
-    ip_step = ca.Function(
-        "mcp_ip_step",
+    ip_system = ca.Function(
+        "mcp_ip_system",
         [zm, wl, wu, pm, mu, prox],
-        [z_next, wl + a_w * dwl, wu + a_w * dwu, ca.mmax(ca.fabs(relaxed)), natural, a_y, a_w, largest, violation],
+        [matrix, rhs, ca.mmax(ca.fabs(relaxed)), natural, largest, violation],
     )
+    ip_update = ca.Function("mcp_ip_update", [zm, wl, wu, mu, dz], [z_next, wl + a_w * dwl, wu + a_w * dwu])
     # Min-map Newton: rows whose z − F lies strictly inside the box follow ∇F, the others pin z to the bound.
     shifted = zm - F_true
     inside: ca.MX = ca.MX.ones(n)
@@ -138,7 +143,10 @@ def build_interior_functions(problem: object, stationarity: np.ndarray, solver: 
     augmented = ca.blockcat([[ca.MX.eye(n), H], [H.T, -shift * ca.diag(column_scale)]])
     step = ca.solve(augmented, ca.vertcat(-(zm - projected), ca.MX(n, 1)), "ldl")[n:]
     polish = ca.Function("mcp_polish", [zm, pm, shift], [ca.fmin(ca.fmax(zm + step, ca.DM(lo)), ca.DM(up)), natural])
-    return {"ip_step": ip_step, "polish": polish}
+    funs = {"ip_system": ip_system, "ip_update": ip_update, "polish": polish}
+    if plugin is not None:
+        funs["ip_system_linsol"] = plugin_function("mcp_ip_linsol", ip_system.sparsity_out(0), plugin)
+    return funs
 
 
 def _natural(z: ca.MX, F: ca.MX, lo: np.ndarray, up: np.ndarray) -> ca.MX:
@@ -174,6 +182,7 @@ class InteriorPoint:
         z: The solver's iterate buffer (read and written in place).
         p: The parameter buffer.
         residual: A kernel ``F(z)`` bound to ``z`` (``p``), to initialise the slacks.
+        library: The compiled :class:`experts.mcp.lu.SparseLU`, or ``None`` for the CasADi plugin.
     """
 
     def __init__(
@@ -185,6 +194,7 @@ class InteriorPoint:
         z: np.ndarray,
         p: np.ndarray,
         residual: Kernel,
+        library: ctypes.CDLL | None = None,
     ) -> None:
         n = len(lower)
         self.sets, self.z, self._residual = sets, z, residual
@@ -193,7 +203,10 @@ class InteriorPoint:
         self._fixed_value = np.where(sets.fixed, lower, 0.0)
         self._wl, self._wu = np.zeros(n), np.zeros(n)
         self._mu, self._prox = np.zeros(1), np.zeros(1)
-        self._step = Kernel(funs["ip_step"], [z, self._wl, self._wu, p, self._mu, self._prox])
+        self._system = Kernel(funs["ip_system"], [z, self._wl, self._wu, p, self._mu, self._prox])
+        self._dz = np.zeros(n)
+        self.linear = make_solver("ip_system", funs, self._system.out[0], self._dz, library)
+        self._update = Kernel(funs["ip_update"], [z, self._wl, self._wu, self._mu, self._dz])
         self.best = np.zeros(n)
         self.infeasible = False
         """Whether the last :meth:`run` stopped at the local-infeasibility test."""
@@ -229,7 +242,7 @@ class InteriorPoint:
             Multipliers diverging at an infeasible point are how an interior point sees that the constraints
             have no point nearby; the thresholds are measured in ``docs/solver.md``.
         """
-        z, out = self.z, self._step.out
+        z, out = self.z, self._system.out
         self.infeasible = False
         if not resume:
             self.initialise(settings.push, settings.mu0)
@@ -238,9 +251,9 @@ class InteriorPoint:
         for _ in range(settings.max_iter):
             iterations += 1
             counters.newton += 1  # type: ignore[attr-defined]
-            if not self._step():
+            if not self._system():
                 break
-            relaxed, natural = float(out[3][0]), float(out[4][0])
+            relaxed, natural = float(out[2][0]), float(out[3][0])
             if not (math.isfinite(relaxed) and math.isfinite(natural)) or relaxed > settings.diverged:
                 break
             if natural < best:
@@ -248,23 +261,33 @@ class InteriorPoint:
                 self.best[:] = z
             if natural <= settings.switch:
                 return True, iterations, best
-            if out[7][0] >= settings.infeasible_multiplier and out[8][0] >= settings.infeasible_violation:
+            if out[4][0] >= settings.infeasible_multiplier and out[5][0] >= settings.infeasible_violation:
                 self.infeasible = True
                 break
             if relaxed <= settings.kappa * self._mu[0] and self._mu[0] > settings.mu_min:
                 mu = float(self._mu[0])
                 self._mu[0] = max(settings.mu_min, min(0.2 * mu, mu**1.5))
                 continue
-            if not (np.all(np.isfinite(out[0])) and np.all(np.isfinite(out[1])) and np.all(np.isfinite(out[2]))):
+            if not self._advance(counters):
                 break
-            if counters.expired():  # type: ignore[attr-defined]
-                break
-            z[:] = out[0]
-            self._wl[:] = out[1]
-            self._wu[:] = out[2]
         if math.isfinite(best):
             z[:] = self.best
         return False, iterations, best
+
+    def _advance(self, counters: object) -> bool:
+        """Solve for ``Δz`` at the point of the last system and take the step; ``False`` if the run must stop."""
+        step = self._update.out
+        self._dz[:] = self._system.out[1]
+        if not self.linear.solve() or not self._update():
+            return False
+        if not (np.all(np.isfinite(step[0])) and np.all(np.isfinite(step[1])) and np.all(np.isfinite(step[2]))):
+            return False
+        if counters.expired():  # type: ignore[attr-defined]
+            return False
+        self.z[:] = step[0]
+        self._wl[:] = step[1]
+        self._wu[:] = step[2]
+        return True
 
 
 class Polisher:

@@ -51,11 +51,38 @@ def _default_cache_dir() -> Path:
     return Path(os.environ.get("HRC_MCP_CACHE") or Path.home() / ".cache" / "hrc_game" / "mcp")
 
 
-def compile_kernels(funs: dict[str, ca.Function], cache_dir: str | None) -> dict[str, ca.Function] | None:
-    """C code of all kernels in one shared library, cached by the hash of the source; ``None`` on failure."""
+def shared_library(source: str, cache_dir: str | None) -> Path | None:
+    """Compile C ``source`` with gcc into a shared library cached by the hash of the source; ``None`` on failure.
+
+    Args:
+        source: The C source.
+        cache_dir: Directory of the libraries; ``None`` uses ``$HRC_MCP_CACHE`` or ``~/.cache/hrc_game/mcp``.
+    """
     gcc = shutil.which("gcc")
     if gcc is None:
         return None
+    key = hashlib.sha256((source + " ".join(_CFLAGS) + getattr(ca, "__version__", "")).encode()).hexdigest()[:20]
+    directory = Path(cache_dir) if cache_dir else _default_cache_dir()
+    library = directory / f"mcp_{key}.so"
+    if library.exists():
+        return library
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        # Compile to a private name and rename: concurrent processes never load a half-written file.
+        partial = directory / f"mcp_{key}.{os.getpid()}.so"
+        with tempfile.TemporaryDirectory() as tmp:
+            c_file = Path(tmp, "mcp_kernels.c")
+            c_file.write_text(source)
+            command = [gcc, *_CFLAGS, str(c_file), "-o", str(partial), "-lm"]
+            subprocess.run(command, check=True, capture_output=True)
+        os.replace(partial, library)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return library
+
+
+def compile_kernels(funs: dict[str, ca.Function], cache_dir: str | None) -> dict[str, ca.Function] | None:
+    """C code of all kernels in one shared library (:func:`shared_library`); ``None`` on failure."""
     try:
         with tempfile.TemporaryDirectory() as tmp:
             generator = ca.CodeGenerator("mcp_kernels.c", {"with_header": False})
@@ -63,19 +90,9 @@ def compile_kernels(funs: dict[str, ca.Function], cache_dir: str | None) -> dict
                 generator.add(fun)
             generator.generate(tmp + os.sep)
             source = Path(tmp, "mcp_kernels.c").read_text()
-        key = hashlib.sha256((source + " ".join(_CFLAGS) + getattr(ca, "__version__", "")).encode()).hexdigest()[:20]
-        directory = Path(cache_dir) if cache_dir else _default_cache_dir()
-        library = directory / f"mcp_{key}.so"
-        if not library.exists():
-            directory.mkdir(parents=True, exist_ok=True)
-            # Compile to a private name and rename: concurrent processes never load a half-written file.
-            partial = directory / f"mcp_{key}.{os.getpid()}.so"
-            with tempfile.TemporaryDirectory() as tmp:
-                c_file = Path(tmp, "mcp_kernels.c")
-                c_file.write_text(source)
-                command = [gcc, *_CFLAGS, str(c_file), "-o", str(partial), "-lm"]
-                subprocess.run(command, check=True, capture_output=True)
-            os.replace(partial, library)
+        library = shared_library(source, cache_dir)
+        if library is None:
+            return None
         return {name: ca.external(fun.name(), str(library)) for name, fun in funs.items()}
-    except (OSError, RuntimeError, subprocess.SubprocessError):
+    except (OSError, RuntimeError):
         return None

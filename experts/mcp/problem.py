@@ -89,7 +89,7 @@ class MCPProblem:
 
 
 # ============================================================================================ configuration & result
-_LINEAR_SOLVERS = ("qr", "csparse", "lapacklu", "lapackqr", "mumps")
+_LINEAR_SOLVERS = ("lu", "qr", "csparse", "lapacklu", "lapackqr", "mumps")
 METHODS = ("auto", "semismooth", "interior")
 
 
@@ -114,8 +114,10 @@ class SolverConfig:
             ``[0, 1)``; it regularises duplicated constraint rows (non-normalised GNE multipliers).
         lm_min: Least Levenberg–Marquardt damping of the fallback step, in ``(0, lm_max]``.
         lm_max: Largest Levenberg–Marquardt damping, in ``[lm_min, inf)``.
-        linear_solver: CasADi plugin for the (unsymmetric) Newton systems; the built-in sparse ``qr``
-            measured fastest here (55 µs for n = 410 against 2.9 ms for ``csparse``) and is code-generated.
+        linear_solver: Solver of the (unsymmetric) Newton systems of the semismooth and interior-point methods:
+            ``"lu"``, the project's sparse LU with refactorisation (:mod:`experts.mcp.lu`; it needs ``codegen``
+            and gcc, and falls back to ``"qr"`` without them), or a CasADi plugin: ``"qr"`` (CasADi's
+            code-generated sparse QR), ``"csparse"``, ``"lapacklu"``, ``"lapackqr"``, ``"mumps"``.
         codegen: Compile the iteration functions to C with gcc (cached on disk); falls back to the
             interpreted CasADi functions if compilation fails.
         cache_dir: Directory of compiled code; ``None`` uses ``$HRC_MCP_CACHE`` or ``~/.cache/hrc_game/mcp``.
@@ -163,7 +165,7 @@ class SolverConfig:
     regularization: float = 1e-4
     lm_min: float = 1e-10
     lm_max: float = 1e-1
-    linear_solver: str = "qr"
+    linear_solver: str = "lu"
     codegen: bool = True
     cache_dir: str | None = None
     method: str = "auto"

@@ -13,7 +13,8 @@ two-sided boxes (Billups) and ``Φ_i = F_i`` to free rows. Its merit ``ψ = ½�
 differentiable with ``∇ψ = Hᵀ Φ`` for any ``H = D_a + D_b ∇F ∈ ∂Φ`` (De Luca, Facchinei & Kanzow,
 Math. Program. 75, 1996).
 
-**Iteration.** Each iteration solves ``(H + δ I_B) d = −Φ`` — one sparse QR of a fixed pattern;
+**Iteration.** Each iteration solves ``(H + δ I_B) d = −Φ`` — one sparse LU of a fixed pattern
+(:mod:`experts.mcp.lu`);
 ``δ = reg·min(1, ‖Φ‖)`` on the bounded rows ``B`` only regularises duplicated constraint rows of
 non-normalised GNE multipliers — and takes a non-monotone Armijo step
 ``ψ(z + t d) ≤ max_{j<M} ψ_{k−j} + σ t ∇ψᵀd`` (Grippo, Lampariello & Lucidi, SIAM J. Numer. Anal. 1986).
@@ -26,6 +27,7 @@ convergence is quadratic; a warm start at a solution stops at iteration 0.
 
 from __future__ import annotations
 
+import ctypes
 import math
 from typing import Any
 
@@ -33,6 +35,7 @@ import casadi as ca
 import numpy as np
 
 from experts.mcp.kernels import Kernel
+from experts.mcp.lu import make_solver, plugin_function
 from experts.mcp.problem import Counters, MCPProblem, MCPStatus, SolverConfig
 
 
@@ -92,10 +95,12 @@ def _natural_residual(problem: MCPProblem) -> ca.SX:
 
 
 # ============================================================================================ kernels
-def build_semismooth_functions(problem: MCPProblem, config: SolverConfig) -> dict[str, ca.Function]:
-    """The four kernels: merit (with the natural residual), Newton step, Levenberg–Marquardt step, merit gradient.
+def build_semismooth_functions(problem: MCPProblem, config: SolverConfig, plugin: str | None) -> dict[str, ca.Function]:
+    """The kernels: merit (with the natural residual), Newton system, Levenberg–Marquardt step, merit gradient.
 
-    Each direction kernel returns ``(d, ∇ψᵀd, ‖d‖)``; ``merit(z, p) → (ψ, natural residual)``.
+    ``newton_system(z, p, δ) → (H + δI_B, Φ, ∇ψ)``; with a CasADi linear-solver ``plugin`` also
+    ``newton_system_linsol(A, b) → A⁻¹b`` (else :class:`experts.mcp.lu.SparseLU` solves it). The other direction
+    kernels return ``(d, ∇ψᵀd, ‖d‖)``; ``merit(z, p) → (ψ, natural residual)``.
     """
     z, p, n = problem.z, problem.p, problem.n
     phi, da, db = reformulate(problem, config.penalty)
@@ -108,18 +113,22 @@ def build_semismooth_functions(problem: MCPProblem, config: SolverConfig) -> dic
     # Tikhonov-type shift δ on the bounded rows only (Da ≥ 0 there): it breaks the rank deficiency of
     # duplicated constraint rows (non-normalised GNE multipliers) and vanishes as δ ~ ‖Φ‖ → 0.
     bounded = ca.DM(np.isfinite(problem.lower) | np.isfinite(problem.upper)).T
-    d_newton = -ca.solve(H_m + ca.diag(mu * bounded), phi_m, config.linear_solver)
+    newton_matrix = H_m + ca.diag(mu * bounded)
     # min ‖Φ + H d‖² + μ‖d‖² through the quasi-definite augmented system [I H; Hᵀ −μI] [r; d] = [−Φ; 0]:
     # LDLᵀ of a quasi-definite matrix is stable for any symmetric ordering (Vanderbei 1995).
     column_scale = ca.fmax(ca.sum1(H_m * H_m).T, 1e-12)
     augmented = ca.blockcat([[ca.MX.eye(n), H_m], [H_m.T, -mu * ca.diag(column_scale)]])
     d_lm = ca.solve(augmented, ca.vertcat(-phi_m, ca.MX(n, 1)), "ldl")[n:]
-    return {
+    funs = {
         "merit": ca.Function("mcp_merit", [z, p], [0.5 * ca.sumsqr(phi), _natural_residual(problem)]),
-        "newton": ca.Function("mcp_newton", [zm, pm, mu], [d_newton, ca.dot(grad, d_newton), ca.norm_2(d_newton)]),
+        "newton_system": ca.Function("mcp_newton_system", [zm, pm, mu], [newton_matrix, phi_m, grad]),
         "lm": ca.Function("mcp_lm", [zm, pm, mu], [d_lm, ca.dot(grad, d_lm), ca.norm_2(d_lm)]),
         "gradient": ca.Function("mcp_gradient", [zm, pm], [-grad, -ca.sumsqr(grad), ca.norm_2(grad)]),
     }
+    if plugin is not None:
+        sparsity = funs["newton_system"].sparsity_out(0)
+        funs["newton_system_linsol"] = plugin_function("mcp_newton_linsol", sparsity, plugin)
+    return funs
 
 
 # ============================================================================================ the loop
@@ -133,6 +142,7 @@ class SemismoothNewton:
         p: The parameter buffer.
         trial: The solver's trial buffer.
         merit: The solver's merit kernel bound to ``trial`` (outputs ψ and the natural residual).
+        library: The compiled :class:`experts.mcp.lu.SparseLU`, or ``None`` for the CasADi plugin.
     """
 
     def __init__(
@@ -143,10 +153,13 @@ class SemismoothNewton:
         p: np.ndarray,
         trial: np.ndarray,
         merit: Kernel,
+        library: ctypes.CDLL | None = None,
     ) -> None:
         self.config, self.z, self.trial, self._merit = config, z, trial, merit
         self._mu, self._delta = np.zeros(1), np.zeros(1)
-        self._newton = Kernel(funs["newton"], [z, p, self._delta])
+        self._system = Kernel(funs["newton_system"], [z, p, self._delta])
+        self._direction = np.zeros(len(z))
+        self.linear = make_solver("newton_system", funs, self._system.out[0], self._direction, library)
         self._lm = Kernel(funs["lm"], [z, p, self._mu])
         self._gradient = Kernel(funs["gradient"], [z, p])
 
@@ -191,17 +204,30 @@ class SemismoothNewton:
         counters.newton += 1
         norm_phi = math.sqrt(2.0 * psi)
         self._delta[0] = self.config.regularization * min(1.0, norm_phi)
-        if self._try(self._newton, reference, counters):
+        if self._try(self._newton_direction(), reference, counters):
             return True
         counters.fallback += 1
         self._mu[0] = min(max(norm_phi, self.config.lm_min), self.config.lm_max)
-        return self._try(self._lm, reference, counters) or self._try(self._gradient, reference, counters)
+        return self._try(_outputs(self._lm), reference, counters) or self._try(
+            _outputs(self._gradient), reference, counters
+        )
 
-    def _try(self, kernel: Kernel, reference: float, counters: Counters) -> bool:
-        """Evaluate a direction kernel; if it is a descent direction, run the Armijo search along it."""
-        if not kernel():
+    def _newton_direction(self) -> tuple[np.ndarray, float, float] | None:
+        """``d = −(H + δI_B)⁻¹Φ`` with ``(d, ∇ψᵀd, ‖d‖)``; ``None`` if the system or its solve fails."""
+        if not self._system():
+            return None
+        d = self._direction
+        d[:] = self._system.out[1]
+        if not self.linear.solve():
+            return None
+        np.negative(d, out=d)
+        return d, float(np.dot(self._system.out[2], d)), float(np.sqrt(np.dot(d, d)))
+
+    def _try(self, candidate: tuple[np.ndarray, float, float] | None, reference: float, counters: Counters) -> bool:
+        """If ``candidate = (d, ∇ψᵀd, ‖d‖)`` is a descent direction, run the Armijo search along it."""
+        if candidate is None:
             return False
-        direction, slope, norm = kernel.out[0], float(kernel.out[1][0]), float(kernel.out[2][0])
+        direction, slope, norm = candidate
         if not (math.isfinite(slope) and math.isfinite(norm)) or norm == 0.0:
             return False
         if slope > -self.config.descent_rho * norm**2.1:
@@ -221,3 +247,10 @@ class SemismoothNewton:
                 return True
             step *= opts.backtrack
         return False
+
+
+def _outputs(kernel: Kernel) -> tuple[np.ndarray, float, float] | None:
+    """A direction kernel's ``(d, ∇ψᵀd, ‖d‖)``; ``None`` if it fails."""
+    if not kernel():
+        return None
+    return kernel.out[0], float(kernel.out[1][0]), float(kernel.out[2][0])

@@ -28,6 +28,7 @@ import numpy as np
 
 from experts.mcp.interior import InteriorConfig, InteriorPoint, InteriorSets, Polisher, build_interior_functions
 from experts.mcp.kernels import Kernel, compile_kernels
+from experts.mcp.lu import load_library
 from experts.mcp.problem import METHODS, Counters, MCPProblem, MCPResult, MCPStatus, RowKind, SolverConfig
 from experts.mcp.semismooth import SemismoothNewton, build_semismooth_functions
 
@@ -73,19 +74,27 @@ class MCPSolver:
         n = problem.n
         self._z, self._trial = np.zeros(n), np.zeros(n)
         self._p = np.zeros(problem.n_param)
-        funs = build_semismooth_functions(problem, self.config)
-        funs["report"] = ca.Function("mcp_report", [problem.z, problem.p], [problem.F])
+        use_lu = self.config.linear_solver == "lu" and self.config.codegen
+        library = load_library(self.config.cache_dir) if use_lu else None
+        fallback = "qr" if self.config.linear_solver == "lu" else self.config.linear_solver
+        plugin = None if library is not None else fallback
+        funs = build_semismooth_functions(problem, self.config, plugin)
+        funs["report"] = _report_function(problem)
         sets = InteriorSets.of(problem.lower, problem.upper, problem.n_primal)
-        funs.update(
-            build_interior_functions(problem, problem.row_kind == RowKind.STATIONARITY, self.config.linear_solver)
-        )
+        funs.update(build_interior_functions(problem, problem.row_kind == RowKind.STATIONARITY, plugin))
         compiled = compile_kernels(funs, self.config.cache_dir) if self.config.codegen else None
         self.compiled = compiled is not None
         funs = compiled or funs
         self._merit = Kernel(funs["merit"], [self._trial, self._p])
         self._report = Kernel(funs["report"], [self._z, self._p])
-        self._semismooth_newton = SemismoothNewton(funs, self.config, self._z, self._p, self._trial, self._merit)
-        self._interior = InteriorPoint(funs, sets, problem.lower, problem.upper, self._z, self._p, self._report)
+        self._semismooth_newton = SemismoothNewton(
+            funs, self.config, self._z, self._p, self._trial, self._merit, library
+        )
+        self._interior = InteriorPoint(
+            funs, sets, problem.lower, problem.upper, self._z, self._p, self._report, library
+        )
+        self.linear_solver = "lu" if library is not None else plugin
+        """The linear solver in use: ``"lu"`` (:class:`experts.mcp.lu.SparseLU`) or a CasADi plugin name."""
         self._polisher = Polisher(funs, self._z, self._p, self._trial, self._merit, self.config.polish_shift)
         self._settings = InteriorConfig(
             max_iter=self.config.ip_max_iter, switch=self.config.ip_switch, mu0=self.config.ip_mu0,
@@ -93,6 +102,7 @@ class MCPSolver:
             infeasible_violation=self.config.infeasible_violation,
         )  # fmt: skip
         self._default_z0 = np.clip(0.0, problem.lower, problem.upper)
+        self._residuals = _Residuals(problem)
         self._start = np.zeros(n)
         self.build_time = time.perf_counter() - start
 
@@ -125,6 +135,9 @@ class MCPSolver:
         self._start[:] = self._default_z0 if z0 is None else _as_vector("z0", z0, self.problem.n)
         warm = z0 is not None if warm is None else bool(warm)
         counters = Counters(deadline=math.inf if time_limit is None else start + float(time_limit))
+        # a solve depends on its inputs only: no pivot order carries over from an earlier solve
+        self._semismooth_newton.linear.reset()
+        self._interior.linear.reset()
         opts = self.config
         interior = [("interior", proximal) for proximal in (opts.ip_proximal, *opts.ip_retry)]
         if opts.method == "semismooth":
@@ -223,15 +236,22 @@ class MCPSolver:
 
     def _finish(self, status: MCPStatus, iterations: int, counters: Counters, start: float) -> MCPResult:
         problem, z = self.problem, self._z
+        projected = False
         if status is MCPStatus.CONVERGED:
             # The FB iterate may sit 1e-12 outside the box; keep the projection if it is still converged.
-            self._trial[:] = np.clip(z, problem.lower, problem.upper)
-            if self._merit() and self._merit.out[1][0] <= self.config.tol:
+            np.clip(z, problem.lower, problem.upper, out=self._trial)
+            projected = self._merit() and self._merit.out[1][0] <= self.config.tol
+            if projected:
                 z[:] = self._trial
-        self._trial[:] = z
-        self._merit()
+        if not projected:
+            self._trial[:] = z
+            self._merit()
         self._report()
-        stationarity, feasibility, complementarity = _residuals(problem, z, self._report.out[0])
+        out = self._report.out
+        if math.isfinite(out[4][0]):
+            stationarity, feasibility, complementarity = float(out[1][0]), float(out[2][0]), float(out[3][0])
+        else:  # NaN propagates (the compiled fmax would drop it)
+            stationarity, feasibility, complementarity = self._residuals(z, out[0])
         z_out = z.copy()
         z_out.setflags(write=False)
         return MCPResult(
@@ -251,20 +271,69 @@ class MCPSolver:
         )
 
 
-def _residuals(problem: MCPProblem, z: np.ndarray, F: np.ndarray) -> tuple[float, float, float]:
-    """Stationarity, feasibility and complementarity ∞-norms (see :class:`MCPResult`); NaN propagates."""
-    lo, up, kinds = problem.lower, problem.upper, problem.row_kind
-    comp, has_lo, has_up = kinds == RowKind.COMPLEMENTARITY, np.isfinite(lo), np.isfinite(up)
-    with np.errstate(invalid="ignore"):
-        feasibility = [np.abs(F[kinds == RowKind.EQUALITY]), lo - z, z - up]
-        feasibility += [-F[comp & has_lo & ~has_up], F[comp & has_up & ~has_lo]]
-        overlap_lo = np.minimum(np.maximum(z - lo, 0.0), np.maximum(F, 0.0))[comp & has_lo]
-        overlap_up = np.minimum(np.maximum(up - z, 0.0), np.maximum(-F, 0.0))[comp & has_up]
-    return (
-        _max0(np.abs(F[kinds == RowKind.STATIONARITY])),
-        _max0(np.concatenate(feasibility)),
-        _max0(np.concatenate([overlap_lo, overlap_up])),
+def _report_function(problem: MCPProblem) -> ca.Function:
+    """``report(z, p) → (F, stationarity, feasibility, complementarity, Σz + ΣF)`` (see :class:`MCPResult`).
+
+    The last output is finite iff ``z`` and ``F`` are, i.e. iff the compiled norms (whose ``fmax`` drops NaN)
+    are exact.
+    """
+    z, F, index = problem.z, problem.F, _Residuals(problem)
+    lo, up = ca.DM(problem.lower), ca.DM(problem.upper)
+
+    def largest(*parts: ca.SX) -> ca.SX:
+        return ca.mmax(ca.vertcat(ca.SX(0.0), *parts))
+
+    has_lo, has_up = np.flatnonzero(np.isfinite(problem.lower)), np.flatnonzero(np.isfinite(problem.upper))
+    lower, upper = index.comp_lower, index.comp_upper
+    stationarity = largest(ca.fabs(F[index.stationarity.tolist()]))
+    feasibility = largest(
+        ca.fabs(F[index.equality.tolist()]),
+        lo[has_lo.tolist()] - z[has_lo.tolist()],
+        z[has_up.tolist()] - up[has_up.tolist()],
+        -F[index.lower_only.tolist()],
+        F[index.upper_only.tolist()],
     )
+    complementarity = largest(
+        ca.fmin(ca.fmax(z[lower.tolist()] - lo[lower.tolist()], 0), ca.fmax(F[lower.tolist()], 0)),
+        ca.fmin(ca.fmax(up[upper.tolist()] - z[upper.tolist()], 0), ca.fmax(-F[upper.tolist()], 0)),
+    )
+    check = ca.sum1(z) + ca.sum1(F)
+    return ca.Function("mcp_report", [z, problem.p], [F, stationarity, feasibility, complementarity, check])
+
+
+class _Residuals:
+    """Stationarity, feasibility and complementarity ∞-norms (see :class:`MCPResult`); NaN propagates.
+
+    The row index sets of the problem are computed once.
+    """
+
+    def __init__(self, problem: MCPProblem) -> None:
+        lo, up, kinds = problem.lower, problem.upper, problem.row_kind
+        comp, has_lo, has_up = kinds == RowKind.COMPLEMENTARITY, np.isfinite(lo), np.isfinite(up)
+        self.lo, self.up = lo, up
+        self.stationarity = np.flatnonzero(kinds == RowKind.STATIONARITY)
+        self.equality = np.flatnonzero(kinds == RowKind.EQUALITY)
+        self.lower_only = np.flatnonzero(comp & has_lo & ~has_up)
+        self.upper_only = np.flatnonzero(comp & has_up & ~has_lo)
+        self.comp_lower, self.comp_upper = np.flatnonzero(comp & has_lo), np.flatnonzero(comp & has_up)
+
+    def __call__(self, z: np.ndarray, F: np.ndarray) -> tuple[float, float, float]:
+        """The three ∞-norms at ``z`` with ``F = F(z)``."""
+        lo, up = self.lo, self.up
+        lower, upper = self.comp_lower, self.comp_upper
+        with np.errstate(invalid="ignore"):
+            feasibility = (
+                _max0(np.abs(F[self.equality])),
+                _max0(lo - z),
+                _max0(z - up),
+                _max0(-F[self.lower_only]),
+                _max0(F[self.upper_only]),
+            )
+            complementarity = (
+                _max0(np.minimum(np.maximum(z[lower] - lo[lower], 0.0), np.maximum(F[lower], 0.0))),
+                _max0(np.minimum(np.maximum(up[upper] - z[upper], 0.0), np.maximum(-F[upper], 0.0))),
+            )
+        return _max0(np.abs(F[self.stationarity])), _max0(np.array(feasibility)), _max0(np.array(complementarity))
 
 
 def _max0(values: np.ndarray) -> float:

@@ -331,7 +331,7 @@ def test_compiled_kernels_are_cached_and_agree(tmp_path) -> None:  # type: ignor
     compiled = MCPSolver(ncp(josephy), options)
     assert compiled.compiled
     libraries = sorted(tmp_path.glob("*.so"))
-    assert len(libraries) == 1
+    assert len(libraries) == 2 and compiled.linear_solver == "lu"  # the kernels and the sparse LU
     again = MCPSolver(ncp(josephy), options)  # same source hash: loads, does not recompile
     assert sorted(tmp_path.glob("*.so")) == libraries and again.compiled
     a = compiled.solve([0.0], z0=np.ones(4))
