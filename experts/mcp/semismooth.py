@@ -98,7 +98,9 @@ def _natural_residual(problem: MCPProblem) -> ca.SX:
 def build_semismooth_functions(problem: MCPProblem, config: SolverConfig, plugin: str | None) -> dict[str, ca.Function]:
     """The kernels: merit (with the natural residual), Newton system, Levenberg–Marquardt step, merit gradient.
 
-    ``newton_system(z, p, δ) → (H + δI_B, Φ, ∇ψ)``; with a CasADi linear-solver ``plugin`` also
+    ``newton_system(z, p, reg) → (H + δI_B, Φ, ∇ψ, ψ, natural residual)`` with ``δ = reg·min(1, ‖Φ‖)``, so that one
+    evaluation at an accepted trial point serves both its merit test and the next Newton system; with a CasADi
+    linear-solver ``plugin`` also
     ``newton_system_linsol(A, b) → A⁻¹b`` (else :class:`experts.mcp.lu.SparseLU` solves it). The other direction
     kernels return ``(d, ∇ψᵀd, ‖d‖)``; ``merit(z, p) → (ψ, natural residual)``.
     """
@@ -112,16 +114,20 @@ def build_semismooth_functions(problem: MCPProblem, config: SolverConfig, plugin
     grad = ca.mtimes(H_m.T, phi_m)
     # Tikhonov-type shift δ on the bounded rows only (Da ≥ 0 there): it breaks the rank deficiency of
     # duplicated constraint rows (non-normalised GNE multipliers) and vanishes as δ ~ ‖Φ‖ → 0.
-    bounded = ca.DM(np.isfinite(problem.lower) | np.isfinite(problem.upper)).T
-    newton_matrix = H_m + ca.diag(mu * bounded)
+    bounded = np.flatnonzero(np.isfinite(problem.lower) | np.isfinite(problem.upper))
+    reg = ca.SX.sym("reg")
+    shift = ca.SX(n, 1)
+    shift[bounded.tolist()] = reg * ca.fmin(1.0, ca.norm_2(phi))
+    psi, natural = 0.5 * ca.sumsqr(phi), _natural_residual(problem)
+    outputs = [H + ca.diag(shift), phi, ca.mtimes(H.T, phi), psi, natural]
     # min ‖Φ + H d‖² + μ‖d‖² through the quasi-definite augmented system [I H; Hᵀ −μI] [r; d] = [−Φ; 0]:
     # LDLᵀ of a quasi-definite matrix is stable for any symmetric ordering (Vanderbei 1995).
     column_scale = ca.fmax(ca.sum1(H_m * H_m).T, 1e-12)
     augmented = ca.blockcat([[ca.MX.eye(n), H_m], [H_m.T, -mu * ca.diag(column_scale)]])
     d_lm = ca.solve(augmented, ca.vertcat(-phi_m, ca.MX(n, 1)), "ldl")[n:]
     funs = {
-        "merit": ca.Function("mcp_merit", [z, p], [0.5 * ca.sumsqr(phi), _natural_residual(problem)]),
-        "newton_system": ca.Function("mcp_newton_system", [zm, pm, mu], [newton_matrix, phi_m, grad]),
+        "merit": ca.Function("mcp_merit", [z, p], [psi, natural]),
+        "newton_system": ca.Function("mcp_newton_system", [z, p, reg], outputs),
         "lm": ca.Function("mcp_lm", [zm, pm, mu], [d_lm, ca.dot(grad, d_lm), ca.norm_2(d_lm)]),
         "gradient": ca.Function("mcp_gradient", [zm, pm], [-grad, -ca.sumsqr(grad), ca.norm_2(grad)]),
     }
@@ -141,7 +147,8 @@ class SemismoothNewton:
         z: The solver's iterate buffer (read and written in place).
         p: The parameter buffer.
         trial: The solver's trial buffer.
-        merit: The solver's merit kernel bound to ``trial`` (outputs ψ and the natural residual).
+        merit: The solver's merit kernel bound to ``trial`` (outputs ψ and the natural residual), for the
+            shorter steps of the line search.
         library: The compiled :class:`experts.mcp.lu.SparseLU`, or ``None`` for the CasADi plugin.
     """
 
@@ -156,15 +163,16 @@ class SemismoothNewton:
         library: ctypes.CDLL | None = None,
     ) -> None:
         self.config, self.z, self.trial, self._merit = config, z, trial, merit
-        self._mu, self._delta = np.zeros(1), np.zeros(1)
-        self._system = Kernel(funs["newton_system"], [z, p, self._delta])
+        self._mu, self._reg = np.zeros(1), np.array([config.regularization])
+        self._system = Kernel(funs["newton_system"], [z, p, self._reg])
+        self._current = False  # whether the system's outputs are those of the current z
         self._direction = np.zeros(len(z))
         self.linear = make_solver("newton_system", funs, self._system.out[0], self._direction, library)
         self._lm = Kernel(funs["lm"], [z, p, self._mu])
         self._gradient = Kernel(funs["gradient"], [z, p])
 
     def run(self, counters: Counters, max_iter: int) -> tuple[MCPStatus, int]:
-        """Iterate from ``z`` (``trial`` must hold the same point); leaves the last iterate in ``z``.
+        """Iterate from ``z``; leaves the last iterate in ``z``.
 
         Args:
             counters: The solve's counters (``history`` carries the non-monotone reference across calls).
@@ -173,11 +181,12 @@ class SemismoothNewton:
         Returns:
             ``(status, iterations)``.
         """
-        opts = self.config
+        opts, out = self.config, self._system.out
         counters.fevals += 1
-        if not self._merit() or not np.isfinite(self._merit.out[0][0]):
+        self._current = self._system()
+        if not self._current or not np.isfinite(out[3][0]):
             return MCPStatus.NUMERICAL_ERROR, 0
-        psi, residual = float(self._merit.out[0][0]), float(self._merit.out[1][0])
+        psi, residual = float(out[3][0]), float(out[4][0])
         history = counters.history
         history.append(psi)
         best, best_iteration = psi, 0
@@ -192,30 +201,31 @@ class SemismoothNewton:
                 return MCPStatus.STALLED, iteration
             if counters.expired():
                 return MCPStatus.TIME_LIMIT, iteration
-            if not self._step(max(history[-opts.memory :]), psi, counters):
+            accepted = self._step(max(history[-opts.memory :]), psi, counters)
+            if accepted is None:
                 return MCPStatus.LINE_SEARCH_FAILED, iteration + 1
-            self.z[:] = self.trial
-            psi, residual = float(self._merit.out[0][0]), float(self._merit.out[1][0])
+            psi, residual = accepted
             history.append(psi)
         return MCPStatus.MAX_ITERATIONS, max_iter
 
-    def _step(self, reference: float, psi: float, counters: Counters) -> bool:
-        """One globalised step into ``self.trial``: Newton, else Levenberg–Marquardt, else gradient."""
+    def _step(self, reference: float, psi: float, counters: Counters) -> tuple[float, float] | None:
+        """One globalised step of ``z``: Newton, else Levenberg–Marquardt, else gradient; the new ``(ψ, residual)``."""
         counters.newton += 1
-        norm_phi = math.sqrt(2.0 * psi)
-        self._delta[0] = self.config.regularization * min(1.0, norm_phi)
-        if self._try(self._newton_direction(), reference, counters):
-            return True
+        accepted = self._try(self._newton_direction(), reference, counters)
+        if accepted is not None:
+            return accepted
         counters.fallback += 1
-        self._mu[0] = min(max(norm_phi, self.config.lm_min), self.config.lm_max)
+        self._mu[0] = min(max(math.sqrt(2.0 * psi), self.config.lm_min), self.config.lm_max)
         return self._try(_outputs(self._lm), reference, counters) or self._try(
             _outputs(self._gradient), reference, counters
         )
 
     def _newton_direction(self) -> tuple[np.ndarray, float, float] | None:
         """``d = −(H + δI_B)⁻¹Φ`` with ``(d, ∇ψᵀd, ‖d‖)``; ``None`` if the system or its solve fails."""
-        if not self._system():
-            return None
+        if not self._current:
+            self._current = self._system()
+            if not self._current:
+                return None
         d = self._direction
         d[:] = self._system.out[1]
         if not self.linear.solve():
@@ -223,30 +233,48 @@ class SemismoothNewton:
         np.negative(d, out=d)
         return d, float(np.dot(self._system.out[2], d)), float(np.sqrt(np.dot(d, d)))
 
-    def _try(self, candidate: tuple[np.ndarray, float, float] | None, reference: float, counters: Counters) -> bool:
+    def _try(
+        self, candidate: tuple[np.ndarray, float, float] | None, reference: float, counters: Counters
+    ) -> tuple[float, float] | None:
         """If ``candidate = (d, ∇ψᵀd, ‖d‖)`` is a descent direction, run the Armijo search along it."""
         if candidate is None:
-            return False
+            return None
         direction, slope, norm = candidate
         if not (math.isfinite(slope) and math.isfinite(norm)) or norm == 0.0:
-            return False
+            return None
         if slope > -self.config.descent_rho * norm**2.1:
-            return False
+            return None
         return self._line_search(direction, slope, reference, counters)
 
-    def _line_search(self, direction: np.ndarray, slope: float, reference: float, counters: Counters) -> bool:
-        """Non-monotone Armijo backtracking from ``z`` along ``direction``; the accepted point is left in ``trial``."""
-        opts, trial, psi_out = self.config, self.trial, self._merit.out[0]
-        step = 1.0
-        for _ in range(opts.max_backtracks):
+    def _line_search(
+        self, direction: np.ndarray, slope: float, reference: float, counters: Counters
+    ) -> tuple[float, float] | None:
+        """Non-monotone Armijo backtracking of ``z`` along ``direction``; the accepted point's ``(ψ, residual)``.
+
+        The unit step is tested with the Newton system at the trial point (its ψ and residual are outputs), which
+        the next iteration then reuses when the step is accepted, as it is near a solution; shorter steps only
+        evaluate the merit. NaN compares False and is backtracked like an insufficient decrease.
+        """
+        opts, z, trial, out = self.config, self.z, self.trial, self._system.out
+        trial[:] = z
+        z += direction
+        counters.fevals += 1
+        self._current = self._system()
+        if self._current and out[3][0] <= reference + opts.armijo * slope:
+            return float(out[3][0]), float(out[4][0])
+        z[:] = trial
+        self._current = False
+        merit = self._merit.out
+        step = opts.backtrack
+        for _ in range(opts.max_backtracks - 1):
             np.multiply(direction, step, out=trial)
-            trial += self.z
+            trial += z
             counters.fevals += 1
-            # NaN merit compares False and is backtracked like an insufficient decrease.
-            if self._merit() and psi_out[0] <= reference + opts.armijo * step * slope:
-                return True
+            if self._merit() and merit[0][0] <= reference + opts.armijo * step * slope:
+                z[:] = trial
+                return float(merit[0][0]), float(merit[1][0])
             step *= opts.backtrack
-        return False
+        return None
 
 
 def _outputs(kernel: Kernel) -> tuple[np.ndarray, float, float] | None:
