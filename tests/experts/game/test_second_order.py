@@ -70,7 +70,7 @@ def _cold_instance(index: int) -> tuple:
 
 @pytest.mark.parametrize("index", [61, 344])
 def test_the_safeguard_replaces_a_cold_saddle_by_a_local_equilibrium(index: int) -> None:
-    """Two of the 11 cold instances (of 1024) whose default solve ends at a saddle of the robot's problem."""
+    """Two of the 12 cold instances (of 1024) whose default solve ends at a saddle of the robot's problem."""
     plain = solve_game(*_cold_instance(index), max_obstacles=3, second_order=False)
     assert plain.converged and plain.local_equilibrium is None
     check = second_order(plain)
