@@ -440,7 +440,8 @@ class GNEExpert:
             if index and not use_warm:
                 self.stats.cold_restarts += 1
             shifted = None if not use_warm or warm is None else self._shifted(warm, use_soft)
-            solution = self._solve(situation, shifted, soft=use_soft, time_limit=limit)
+            pivots = None if shifted is None else warm.pivots  # type: ignore[union-attr]  # the LU's, carried along
+            solution = self._solve(situation, shifted, soft=use_soft, time_limit=limit, pivots=pivots)
             if solution.converged or solution.status is MCPStatus.TIME_LIMIT:
                 break
         if solution.converged:
@@ -458,7 +459,13 @@ class GNEExpert:
         return target.embed(z, previous.structure)
 
     def _solve(
-        self, situation: Situation, warm_start: Any, *, soft: bool = False, time_limit: float | None = None
+        self,
+        situation: Situation,
+        warm_start: Any,
+        *,
+        soft: bool = False,
+        time_limit: float | None = None,
+        pivots: Any = None,
     ) -> GameSolution:
         alpha = situation.alpha if self.alpha is None else self.alpha
         beta = situation.beta if self.beta is None else self.beta
@@ -470,7 +477,7 @@ class GNEExpert:
             situation.x0, situation.targets, obstacles, alpha, beta, config=self.config, horizon=self.horizon,
             segment_samples=self.segment_samples, warm_start=warm_start, max_obstacles=len(obstacles),
             solver=self.solver if soft else self._hard_solver, obstacle_slack=self.obstacle_slack if soft else None,
-            time_limit=time_limit, second_order=None if self.obstacles == "fallback" else False,
+            time_limit=time_limit, second_order=None if self.obstacles == "fallback" else False, pivots=pivots,
         )  # fmt: skip
         self.stats.record(solution, warm_start is not None)
         return solution

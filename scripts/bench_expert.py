@@ -7,7 +7,8 @@ its seed pair. Success = natural-residual ∞-norm ≤ 1e-6.
 
 (b) Speed: the receding-horizon expert (``GNEExpert("both")``) drives both players of scenario ``--scenario``
 at ``--alpha``. Every step's game (parameters, warm start) is recorded; after the run each recorded game is
-re-solved ``--repeats`` times with the MCP solver from the same warm start, once with its sparse LU
+re-solved ``--repeats`` times with the MCP solver from the same warm start (and, as the expert does, the pivot
+order of the previous step's solve), once with its sparse LU
 (``experts.mcp.lu``, the default) and once with CasADi's code-generated sparse QR (``linear_solver="qr"``), and the
 weighted-sum NLP
 (``experts.game.oracles.weighted_nlp``, valid since β = α) is solved by IPOPT from the same state, warm-started
@@ -141,6 +142,7 @@ def speed(records: list[dict[str, Any]], alpha: float, repeats: int) -> dict[str
     dual_blocks += [(14 * N + j * N * samples, N, samples) for j in range(structure.n_obstacles)]
     mcp_times, qr_times, ipopt_times, mcp_iterations, ipopt_iterations, cold_times = [], [], [], [], [], []
     w_prev = lam_prev = None
+    pivots = None  # the expert hands each solve's pivot order to the next step's
     for record in records:
         p = record["p"]
         if record["warm"] is None:
@@ -150,7 +152,7 @@ def speed(records: list[dict[str, Any]], alpha: float, repeats: int) -> dict[str
             for times, mcp in ((mcp_times, solver), (qr_times, qr)):
                 best = np.inf
                 for _ in range(repeats):
-                    result = mcp.solve(p, record["warm"], warm=True)
+                    result = mcp.solve(p, record["warm"], warm=True, pivots=pivots)
                     best = min(best, result.solve_time) if result.converged else best
                 times.append(best)
             mcp_iterations.append(result.iterations)
@@ -168,6 +170,7 @@ def speed(records: list[dict[str, Any]], alpha: float, repeats: int) -> dict[str
         if record["warm"] is not None:
             ipopt_times.append(min(elapsed))
             ipopt_iterations.append(stats["iter_count"])
+        pivots = record["solution"].pivots
         w_sol, lam_sol = np.asarray(out["x"]).ravel(), np.asarray(out["lam_g"]).ravel()
         w_prev = structure.shift(np.r_[w_sol, np.zeros(structure.n - structure.n_primal)], 0.1)[: structure.n_primal]
         lam_prev = lam_sol

@@ -3,7 +3,9 @@
 The matrices are the semismooth Newton matrices ``H + δI_B`` of the payload game (``experts.mcp.semismooth``):
 
 - **closed loop:** scenario 2 at α = β = 0.05 driven by ``GNEExpert("both")`` (n = 380); for every warm step the
-  matrix at the warm start and the matrix at the step's solution;
+  matrix at the warm start and the matrix at the step's solution (the first and the last system of a solve);
+- **closed loop, across steps:** the same run; the matrix at the previous step's solution and the matrix at this
+  step's warm start (the pivot order the expert hands from one solve to the next);
 - **random:** ``--instances`` cold instances of ``scripts/bench_expert.py`` with three obstacle slots (n = 600);
   the matrix at the solution and the matrix at the solution of the same instance with α and β raised by 0.01
   (solved warm from the first).
@@ -126,15 +128,23 @@ def measure(systems: Systems, pairs: list[tuple[np.ndarray, ...]], repeats: int)
             "fill": int(np.median(fills)), "residual": residual}  # fmt: skip
 
 
-def closed_loop_pairs(systems: Systems, records: list[dict[str, Any]]) -> list[tuple[np.ndarray, ...]]:
-    """(matrix at the warm start, matrix at the solution) of every warm step."""
+def closed_loop_pairs(
+    systems: Systems, records: list[dict[str, Any]], *, across: bool = False
+) -> list[tuple[np.ndarray, ...]]:
+    """(matrix at the warm start, matrix at the solution) of every warm step.
+
+    With ``across``: (matrix at the previous step's solution, matrix at this step's warm start).
+    """
     pairs = []
-    for record in records:
+    for previous, record in zip([None, *records[:-1]], records, strict=True):
         if record["warm"] is None:
             continue
-        first, _ = systems.matrix(np.asarray(record["warm"]), record["p"])
-        second, _ = systems.matrix(record["solution"].z, record["p"])
-        pairs.append((first, second))
+        warm, _ = systems.matrix(np.asarray(record["warm"]), record["p"])
+        if across:
+            last, _ = systems.matrix(previous["solution"].z, previous["p"])  # type: ignore[index]
+            pairs.append((last, warm))
+        else:
+            pairs.append((warm, systems.matrix(record["solution"].z, record["p"])[0]))
     return pairs
 
 
@@ -180,6 +190,11 @@ def main() -> None:
     rows = []
     for name, key, pairs_of in (
         ("closed loop, scenario 2", records[0]["solution"].structure.key, lambda s: closed_loop_pairs(s, records)),
+        (
+            "closed loop, across steps",
+            records[0]["solution"].structure.key,
+            lambda s: closed_loop_pairs(s, records, across=True),
+        ),
         ("random instances, 3 obstacle slots", build_game(10, 3, 10).key, lambda s: random_pairs(s, args.instances)),
     ):
         systems = Systems(key)

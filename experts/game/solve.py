@@ -54,6 +54,8 @@ class GameSolution:
         local_equilibrium: Whether both players' reduced Hessians are positive definite at the solution, each
             plan a strict local best response (:func:`experts.game.second_order.second_order`); ``None`` when
             :func:`solve_game` did not check it.
+        pivots: The pivot order of the solver's sparse LU at the end of the solve
+            (:attr:`experts.mcp.MCPResult.pivots`), for :func:`solve_game`'s ``pivots`` of the next step.
     """
 
     positions: np.ndarray
@@ -74,6 +76,7 @@ class GameSolution:
     parameters: np.ndarray
     structure: GameStructure
     local_equilibrium: bool | None = None
+    pivots: Any = None
 
     @property
     def soft(self) -> bool:
@@ -177,6 +180,7 @@ def solve_game(
     obstacle_slack: ObstacleSlack | None = None,
     time_limit: float | None = None,
     second_order: bool | None = None,
+    pivots: Any = None,
     **overrides: Any,
 ) -> GameSolution:
     """Solve the non-normalized GNE of the payload game from a measured state.
@@ -215,6 +219,9 @@ def solve_game(
             with :data:`CURVATURE_RETRY` and keep the retry if it is a local equilibrium. ``None`` (default)
             checks cold starts only (``warm_start=None``; no warm closed-loop solve has failed the check, and it
             costs about 3 ms, several warm solves); ``True`` checks every solve, ``False`` none.
+        pivots: The :attr:`GameSolution.pivots` of the previous step (with its shifted solution as
+            ``warm_start``): the first Newton system reuses its pivot order, which saves about a factorisation
+            per solve. An input of the solve like the warm start; ``None`` factorises afresh.
         **overrides: Single values overriding ``config`` (``dt``, ``payload_length``, ``band_tolerance``,
             ``lambda_a``, ``lambda_s``, ``v_max``, ``a_max``; see :meth:`GameStructure.parameters`).
 
@@ -239,7 +246,9 @@ def solve_game(
     z0 = _warm_start(warm_start, structure)
     start = structure.initial_guess(p) if z0 is None else z0
     solver = _effective(solver, obstacle_slack is not None)
-    result = game_solver(structure.key, solver).solve(p, start, warm=z0 is not None, time_limit=time_limit)
+    result = game_solver(structure.key, solver).solve(
+        p, start, warm=z0 is not None, time_limit=time_limit, pivots=pivots
+    )
     solution = _solution(structure, p, result)
     if solution.converged and ((z0 is None) if second_order is None else bool(second_order)):
         solution = _safeguard(solution, start, solver, time_limit)
@@ -264,6 +273,7 @@ def _solution(structure: GameStructure, p: np.ndarray, result: Any) -> GameSolut
         complementarity=result.complementarity,
         parameters=p,
         structure=structure,
+        pivots=result.pivots,
     )
 
 

@@ -17,7 +17,9 @@ iteration. :class:`SparseLU` exploits that:
   with refinement: Li & Demmel, SC 1998; Skeel, Math. Comp. 35, 1980); otherwise the matrix is factorised afresh.
 
 :meth:`SparseLU.reset` forgets the pivots. :class:`experts.mcp.solver.MCPSolver` calls it at the start of every
-solve, so that a solve's result depends only on its inputs and never on the solves before it in the process.
+solve, so that a solve's result depends only on its inputs and never on the solves before it in the process. A
+caller that solves a sequence of nearby problems (the receding-horizon expert) can hand the pivot order of one solve
+to the next explicitly (:meth:`SparseLU.pivots`, :meth:`SparseLU.load`): it is then one of the solve's inputs.
 
 On the payload game (scenario 2, n = 380, 2116 nonzeros, 5.1·10³ in ``L + U``) a refactorisation with its solve
 takes about a third of the time of CasADi's code-generated sparse QR and a factorisation about as long
@@ -28,6 +30,8 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import hashlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -64,6 +68,19 @@ class _Factors(ctypes.Structure):
         ("n_refactor", ctypes.c_int),
         ("n_refine", ctypes.c_int),
     ]
+
+
+@dataclass(frozen=True, eq=False)
+class Pivots:
+    """The pivot order and the factor patterns of a :class:`SparseLU` (what a refactorisation reuses).
+
+    Attributes:
+        pattern: SHA-1 of the matrix pattern and column order they belong to.
+        arrays: ``pinv, Lp, Li, Up, Ui`` (read-only copies).
+    """
+
+    pattern: str
+    arrays: tuple[np.ndarray, ...]
 
 
 @functools.lru_cache(maxsize=8)
@@ -145,6 +162,8 @@ class SparseLU:
             self._bind(name, self._arrays[name])
         self._bind("Ax", values)
         self._values = values  # the struct holds a raw pointer: keep the array alive
+        arrays = self._arrays
+        self.pattern = hashlib.sha1(b"".join(arrays[k].tobytes() for k in ("Ap", "Ai", "q"))).hexdigest()
         self._grow(4 * sparsity.nnz() + 2 * n)
         self._pointer = ctypes.byref(self._factors)
         self._rhs_address = rhs.ctypes.data
@@ -173,6 +192,34 @@ class SparseLU:
     def reset(self) -> None:
         """Forget the pivot order: the next :meth:`solve` factorises afresh."""
         self._factors.valid = 0
+
+    def pivots(self) -> Pivots | None:
+        """A copy of the current pivot order and patterns; ``None`` without a factorisation."""
+        f, a = self._factors, self._arrays
+        if not f.valid:
+            return None
+        arrays = (a["pinv"].copy(), a["Lp"].copy(), a["Li"][: f.lnz].copy(), a["Up"].copy(), a["Ui"][: f.unz].copy())
+        for array in arrays:
+            array.setflags(write=False)
+        return Pivots(self.pattern, arrays)
+
+    def load(self, pivots: Pivots) -> bool:
+        """Start the next :meth:`solve` from ``pivots`` (a refactorisation).
+
+        Returns:
+            ``False`` (and a reset) if they belong to another pattern.
+        """
+        pinv, Lp, Li, Up, Ui = pivots.arrays
+        if pivots.pattern != self.pattern:
+            self.reset()
+            return False
+        if max(len(Li), len(Ui)) + self.n > self._factors.cap:
+            self._grow(2 * (max(len(Li), len(Ui)) + self.n))
+        a, f = self._arrays, self._factors
+        a["pinv"][:], a["Lp"][:], a["Up"][:] = pinv, Lp, Up
+        a["Li"][: len(Li)], a["Ui"][: len(Ui)] = Li, Ui
+        f.lnz, f.unz, f.valid = len(Li), len(Ui), 1
+        return True
 
     @property
     def counts(self) -> dict[str, int]:

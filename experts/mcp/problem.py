@@ -11,6 +11,7 @@ import enum
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -278,6 +279,9 @@ class MCPResult:
         n_newton: Newton-system evaluations (``F``, Jacobian and one sparse factorisation each).
         n_fallback: Iterations that used the Levenberg–Marquardt or gradient fallback.
         solve_time: Wall time of :meth:`experts.mcp.solver.MCPSolver.solve` [s].
+        pivots: The pivot order of the semismooth Newton systems' sparse LU at the end of the solve
+            (:class:`experts.mcp.lu.Pivots`), for the ``pivots`` argument of the next solve of a nearby problem;
+            ``None`` without the LU or a factorisation.
     """
 
     status: MCPStatus
@@ -293,6 +297,7 @@ class MCPResult:
     n_newton: int
     n_fallback: int
     solve_time: float
+    pivots: Any = None
 
     @property
     def converged(self) -> bool:

@@ -28,7 +28,7 @@ import numpy as np
 
 from experts.mcp.interior import InteriorConfig, InteriorPoint, InteriorSets, Polisher, build_interior_functions
 from experts.mcp.kernels import Kernel, compile_kernels
-from experts.mcp.lu import load_library
+from experts.mcp.lu import SparseLU, load_library
 from experts.mcp.problem import METHODS, Counters, MCPProblem, MCPResult, MCPStatus, RowKind, SolverConfig
 from experts.mcp.semismooth import SemismoothNewton, build_semismooth_functions
 
@@ -107,7 +107,9 @@ class MCPSolver:
         self.build_time = time.perf_counter() - start
 
     # ------------------------------------------------------------------------------------------ public
-    def solve(self, p: Any, z0: Any = None, *, warm: bool | None = None, time_limit: float | None = None) -> MCPResult:
+    def solve(
+        self, p: Any, z0: Any = None, *, warm: bool | None = None, time_limit: float | None = None, pivots: Any = None
+    ) -> MCPResult:
         """Solve the MCP at parameters ``p`` from ``z0``; never raises on failure (see ``status``).
 
         Args:
@@ -118,6 +120,10 @@ class MCPSolver:
             time_limit: Wall-time budget [s] in ``(0, inf)``; past it every method stops at its next iteration
                 and the solve returns :attr:`MCPStatus.TIME_LIMIT` with its best iterate (unless it converged).
                 ``None``: no limit (the result then depends only on ``p`` and ``z0``, not on the machine's speed).
+            pivots: The :attr:`MCPResult.pivots` of an earlier solve of a nearby problem (the previous step of a
+                receding horizon): the first Newton system refactorises with them instead of factorising afresh,
+                which saves most of its cost. They are then an input of the solve like ``z0`` (its result depends
+                on them at round-off level); ``None`` (or pivots of another problem) factorises afresh.
 
         Returns:
             The result; ``result.converged`` tells whether the natural residual is ≤ ``tol``.
@@ -135,9 +141,11 @@ class MCPSolver:
         self._start[:] = self._default_z0 if z0 is None else _as_vector("z0", z0, self.problem.n)
         warm = z0 is not None if warm is None else bool(warm)
         counters = Counters(deadline=math.inf if time_limit is None else start + float(time_limit))
-        # a solve depends on its inputs only: no pivot order carries over from an earlier solve
+        # a solve depends on its inputs only: no pivot order carries over from an earlier solve unless given
         self._semismooth_newton.linear.reset()
         self._interior.linear.reset()
+        if pivots is not None and isinstance(self._semismooth_newton.linear, SparseLU):
+            self._semismooth_newton.linear.load(pivots)
         opts = self.config
         interior = [("interior", proximal) for proximal in (opts.ip_proximal, *opts.ip_retry)]
         if opts.method == "semismooth":
@@ -254,6 +262,8 @@ class MCPSolver:
             stationarity, feasibility, complementarity = self._residuals(z, out[0])
         z_out = z.copy()
         z_out.setflags(write=False)
+        linear = self._semismooth_newton.linear
+        pivots = linear.pivots() if isinstance(linear, SparseLU) else None
         return MCPResult(
             status=status,
             z=z_out,
@@ -268,6 +278,7 @@ class MCPSolver:
             n_newton=counters.newton,
             n_fallback=counters.fallback,
             solve_time=time.perf_counter() - start,
+            pivots=pivots,
         )
 
 

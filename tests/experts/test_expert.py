@@ -1,5 +1,7 @@
 """The receding-horizon expert: protocol, plug-in points, fallbacks, and closed-loop acceptance."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -85,6 +87,27 @@ def test_policies_share_one_solve_per_step():
     expert = GNEExpert("both")
     rollout_parallel(env, expert.policies(), seed=0)
     assert expert.stats.steps == 5 and len(expert.stats.solve_times) == 5
+
+
+def test_warm_steps_start_from_the_previous_solves_pivots(monkeypatch):
+    """Each warm step hands the sparse LU's pivot order of the previous solve to the next (its first system then
+    refactorises instead of factorising afresh)."""
+    import experts.expert as expert_module
+
+    calls = []
+    original = expert_module.solve_game
+
+    def recording(*args, **kwargs):
+        solution = original(*args, **kwargs)
+        calls.append((kwargs.get("warm_start") is not None, kwargs.get("pivots"), solution.pivots))
+        return solution
+
+    monkeypatch.setattr(expert_module, "solve_game", recording)
+    env = payload_carry_v0.parallel_env(scenario=2, alpha=0.05, max_cycles=6)
+    rollout_parallel(env, GNEExpert("both").policies(), seed=0)
+    assert len(calls) == 6 and not calls[0][0] and calls[0][1] is None
+    for (_, _, previous), (warm, pivots, _) in itertools.pairwise(calls):
+        assert warm and pivots is previous is not None
 
 
 def test_label_from_state_matches_the_closed_loop_action():

@@ -164,3 +164,30 @@ def test_the_plugin_fallback_solves_the_same_system() -> None:
     plugin = PluginSolver(plugin_function("test_linsol", pattern, "qr"), values, plugin_rhs)
     assert plugin.solve()
     np.testing.assert_allclose(plugin_rhs, rhs, rtol=1e-9, atol=1e-12)
+
+
+def test_pivots_carry_over_to_another_solver_of_the_same_pattern() -> None:
+    rng = np.random.default_rng(7)
+    matrix = kkt_like(rng)
+    lu, _, rhs, pattern = bound(matrix)
+    rhs[:] = 1.0
+    assert lu.solve()
+    pivots = lu.pivots()
+    assert pivots is not None and all(not array.flags.writeable for array in pivots.arrays)
+    other, other_values, other_rhs, _ = bound(matrix * (1.0 + 1e-3 * rng.standard_normal(matrix.shape)))
+    assert other.load(pivots)
+    b = rng.standard_normal(matrix.shape[0])
+    other_rhs[:] = b
+    assert other.solve()
+    assert other.counts["factor"] == 0 and other.counts["refactor"] == 1  # no factorisation of its own
+    np.testing.assert_allclose(systems_matrix(other_values, pattern) @ other_rhs, b, atol=1e-11 * np.abs(b).max())
+    # pivots of another pattern are refused, and the next solve factorises
+    small, _, small_rhs, _ = bound(kkt_like(rng, 10, 5))
+    assert not small.load(pivots)
+    small_rhs[:] = 1.0
+    assert small.solve() and small.counts["factor"] == 1
+
+
+def systems_matrix(values: np.ndarray, pattern: ca.Sparsity) -> np.ndarray:
+    """The dense matrix of ``values`` in ``pattern``."""
+    return np.asarray(ca.DM(pattern, values).full())

@@ -235,6 +235,29 @@ def test_parametric_resolve_reuses_the_build() -> None:
         previous = result.z
 
 
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
+def test_pivots_of_a_previous_solve_are_an_input_like_the_warm_start(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """A solve handed the pivots of an earlier one refactorises from them; with the same inputs it repeats exactly."""
+    rng = np.random.default_rng(8)
+    M = rng.uniform(-1.0, 1.0, (12, 12))
+    np.fill_diagonal(M, np.abs(M).sum(axis=1) + 0.5)
+    solver = MCPSolver(lcp(M), SolverConfig(cache_dir=str(tmp_path), method="semismooth"))
+    assert solver.linear_solver == "lu"
+    q1, _ = constructed_lcp(rng, M, 2)
+    q2, z2 = constructed_lcp(rng, M, 2)
+    first = solver.solve(q1, z0=np.zeros(12))
+    assert_solution(first)
+    assert first.pivots is not None
+    carried = solver.solve(q2, z0=first.z, pivots=first.pivots)
+    assert_solution(carried)
+    np.testing.assert_allclose(carried.z, z2, atol=1e-6)
+    solver.solve(q1, z0=np.ones(12))  # an unrelated solve in between changes nothing
+    again = solver.solve(q2, z0=first.z, pivots=first.pivots)
+    assert np.array_equal(again.z, carried.z) and again.iterations == carried.iterations
+    fresh = solver.solve(q2, z0=first.z)  # without them: a factorisation, the same solution
+    np.testing.assert_allclose(fresh.z, carried.z, atol=1e-8)
+
+
 # ----------------------------------------------------------------------------------------- failures
 def test_infeasible_lcp_returns_a_status() -> None:
     """``z ≥ 0, −z − 1 ≥ 0`` has no solution."""
