@@ -221,6 +221,42 @@ def test_the_label_tables_are_their_files():
     assert f"{bc['action_error']:.3f} of the expert's" in flat and f"collides in {100 * bc['collided']:.0f} %" in flat
 
 
+def test_the_margin_label_table_is_its_evaluation():
+    import csv
+
+    from experts.experiment.stats import mcnemar_exact
+
+    text = (RL / "README.md").read_text()
+    evaluation = json.loads((RL / "labels" / "margin.json").read_text())
+    partner = json.loads((RL / "partner" / "evaluation.json").read_text())
+    assert (evaluation["seeds"], evaluation["distribution"]) == (partner["seeds"], partner["distribution"])
+    with (RL / "labels" / "margin_episodes.csv").open() as handle:
+        episodes = list(csv.DictReader(handle))
+    success = {}
+    for e in episodes:
+        success.setdefault(e["controller"], {})[int(e["seed"])] = float(e["success"]) > 0.5
+    seeds = sorted(success["h2_from_bcset"])
+    rows = _table(text[text.index("### Labels from an expert with an obstacle margin") :], "| controller | margin [m]")
+    names = {"GNE expert": "expert", "h2_from_bcset": "h2_from_bcset", "m05_r3": "m05_r3", "m10_r3": "m10_r3",
+             "m10_r3_s1": "m10_r3_s1"}  # fmt: skip
+    assert set(rows) == set(names)
+    for label, name in names.items():
+        s = evaluation["summary"][name]
+        cells = [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}"]
+        for human in ("expert", "virtual_target"):
+            mine = [e for e in episodes if e["controller"] == name and e["human"] == human]
+            rates = [100 * sum(float(e[k]) for e in mine) / len(mine) for k in ("success", "reached_goal")]
+            cells.append(f"{rates[0]:.1f} / {rates[1]:.1f}")
+        if name not in ("expert", "h2_from_bcset"):
+            test = mcnemar_exact([success[name][k] for k in seeds], [success["h2_from_bcset"][k] for k in seeds])
+            cells.append(f"{test.only_first} / {test.only_second} (p = {test.p_value:.3f})")
+        else:
+            cells.append("–")
+        assert rows[label][2:] == cells, label
+    ratio = evaluation["summary"]["m10_r3"]["success"] / evaluation["summary"]["expert"]["success"]
+    assert f"{ratio:.2f}× the expert's success" in " ".join(text.split())
+
+
 def test_the_annealed_scratch_run_is_its_log():
     log = _eval_rows(RL / "levers" / "scratch_anneal.csv")
     flat = " ".join((RL / "README.md").read_text().split())
