@@ -109,10 +109,19 @@ def _evaluator(key: tuple[int, int, int, bool], player: int) -> tuple[Kernel, np
     return Kernel(fun, [z, p]), z, p, [fun.size_out(i) for i in range(fun.n_out())]
 
 
+@functools.lru_cache(maxsize=64)
+def _residual(key: tuple[int, int, int, bool]) -> tuple[Kernel, np.ndarray, np.ndarray]:
+    """``F(z; p)`` of structure ``key`` bound to preallocated inputs (a DM round trip costs ~0.15 ms)."""
+    fun = build_game(*key).residual_function
+    z, p = np.zeros(fun.nnz_in(0)), np.zeros(fun.nnz_in(1))
+    return Kernel(fun, [z, p]), z, p
+
+
 def prepare(key: tuple[int, int, int, bool]) -> None:
     """Build the check's kernels of structure ``key`` for both players (otherwise built on first use)."""
     for player in (1, 2):
         _evaluator(key, player)
+    _residual(key)
 
 
 def _evaluate(key: tuple[int, int, int, bool], player: int, z: np.ndarray, p: np.ndarray) -> list[np.ndarray]:
@@ -128,7 +137,7 @@ def _null_space(A: np.ndarray, n: int) -> np.ndarray:
     """An orthonormal basis of ``{d ∈ ℝⁿ : A d = 0}`` by a column-pivoted QR of ``Aᵀ`` (cheaper than an SVD)."""
     if A.shape[0] == 0:
         return np.eye(n)
-    q, r, _ = scipy.linalg.qr(A.T, mode="full", pivoting=True)
+    q, r, _ = scipy.linalg.qr(A.T, mode="full", pivoting=True, check_finite=False)
     diagonal = np.abs(np.diag(r))
     rank = int(np.sum(diagonal > 1e-10 * max(1.0, diagonal.max(initial=0.0))))
     return q[:, rank:]
@@ -146,7 +155,11 @@ def second_order(solution: GameSolution, tolerance: float = 1e-8, active: float 
     z, p = np.asarray(solution.z), solution.parameters
     lay = s.z_layout
     sigma = np.concatenate([lay.get(z, "band").ravel(), lay.get(z, "obstacle").ravel()])
-    F = s.residual_vector(z, p)
+    kernel, z_in, p_in = _residual(s.key)
+    z_in[:], p_in[:] = z, p
+    if not kernel():
+        raise FloatingPointError("the residual kernel failed to evaluate")
+    F = kernel.out[0]
     eigenvalues, dimensions = [], []
     for player in (1, 2):
         hessian, dh, dg_own, dg, _, _ = _evaluate(s.key, player, z, p)
