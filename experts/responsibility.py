@@ -100,8 +100,8 @@ class _Sensitivity:
     reformulation (:mod:`experts.mcp.semismooth`) has the rows ``λ∇F_i`` on basic bounded variables, ``λe_i`` on
     variables at their bound and ``∇F_i`` on free ones, so ``H dz = −D_b ∂F/∂θ`` is exactly the implicit-function
     system of the module docstring (the variables at their bound get ``dz_i = 0``). It is factorised by CasADi's
-    sparse QR inside compiled code, like a Newton step. θ = (α, β) enters through the row weights: ``w_1 = α`` on
-    the band rows and β on the obstacle rows, ``w_2 = 1 − w_1``.
+    sparse QR inside compiled code, at about the cost of a Newton step. θ = (α, β) enters through the row weights:
+    ``w_1 = α`` on the band rows and β on the obstacle rows, ``w_2 = 1 − w_1``.
     """
 
     def __init__(self, structure: GameStructure) -> None:

@@ -19,8 +19,9 @@ import casadi as ca
 import numpy as np
 
 _CFLAGS = ("-O1", "-fPIC", "-shared")
-# -O1: on the scenario-2 closed-loop warm solves -O2 and -O3 were only 1.07× and 1.06× faster (the sparse QR's
-# indirect indexing does not vectorise) for 1.6× and 2.2× the compile time of the first solve.
+# -O1: on the scenario-2 closed-loop warm solves with CasADi's QR, -O2 and -O3 were only 1.07× and 1.06× faster (the
+# sparse QR's indirect indexing does not vectorise) for 1.6× and 2.2× the compile time of the first solve; the sparse
+# LU's factorisation and refactorisation ran within 6 % of -O1 at -O2 and -O3 as well.
 
 
 class Kernel:
