@@ -11,10 +11,12 @@ iteration. :class:`SparseLU` exploits that:
   Comput. 9(5), 1988), after ``cs_lu`` of CSparse (Davis, *Direct Methods for Sparse Linear Systems*, SIAM 2006);
   the diagonal is kept as the pivot if it is within ``pivot_tol`` of the column's largest entry.
 - **Refactorisation.** The next system reuses the pivot order and the patterns of the last factorisation (KLU's
-  ``klu_refactor``), which skips the depth-first searches and the pivot search. It is accepted if no pivot falls
-  below ``static_tol`` times its column's largest candidate and the solution's normwise backward error
-  ``‖b − Ad‖∞ / (‖A‖∞‖d‖∞ + ‖b‖∞)`` is ``≤ accept`` after at most one step of iterative refinement (static pivoting
-  with refinement: Li & Demmel, SC 1998; Skeel, Math. Comp. 35, 1980); otherwise the matrix is factorised afresh.
+  ``klu_refactor``), which skips the depth-first searches and the pivot search. If every pivot still passes the
+  factorisation's threshold (``pivot_tol`` times its column's largest candidate), the result is a threshold-pivoting
+  LU of the new matrix, as stable as a factorisation, and is used as it is. If some pivot only passes ``static_tol``,
+  it is used if the solution's normwise backward error ``‖b − Ad‖∞ / (‖A‖∞‖d‖∞ + ‖b‖∞)`` is ``≤ accept`` after at
+  most one step of iterative refinement (static pivoting with refinement: Li & Demmel, SC 1998; Skeel, Math. Comp.
+  35, 1980). Otherwise, or if a pivot fails ``static_tol``, the matrix is factorised afresh.
 
 :meth:`SparseLU.reset` forgets the pivots. :class:`experts.mcp.solver.MCPSolver` calls it at the start of every
 solve, so that a solve's result depends only on its inputs and never on the solves before it in the process. A
@@ -115,9 +117,9 @@ class SparseLU:
         pivot_tol: Factorisation: the diagonal stays the pivot of its column if ``|x_k| ≥ pivot_tol·max_i |x_i|``
             over the column's candidates, in ``(0, 1]`` (``1``: plain partial pivoting).
         static_tol: Refactorisation: a pivot below ``static_tol`` times its column's largest candidate is
-            rejected, in ``[0, pivot_tol]``.
-        accept: Normwise backward error above which a solve takes one step of iterative refinement, and above
-            which a refactorised solve is rejected after it, in ``(0, 1)``.
+            rejected, in ``[0, pivot_tol]``; one below ``pivot_tol`` puts the solve to the backward-error test.
+        accept: Normwise backward error above which a factorised (or weakly pivoted refactorised) solve takes one
+            step of iterative refinement, and above which the latter is rejected after it, in ``(0, 1)``.
 
     Raises:
         ValueError: The pattern is not square, or the arrays do not match it.

@@ -3,9 +3,11 @@
  * Factorisation: left-looking LU with threshold partial pivoting (Gilbert & Peierls, SIAM J. Sci. Stat. Comput.
  * 9(5), 1988), written after cs_lu of CSparse (Davis, "Direct Methods for Sparse Linear Systems", SIAM 2006).
  * Refactorisation: the numeric LU with the pivot order and the patterns of the last factorisation (as KLU's
- * klu_refactor), accepted if no pivot falls below static_tol times its column's largest candidate and the solution's
- * normwise backward error is at most `accept`, after at most one step of iterative refinement (static pivoting
- * with refinement, Li & Demmel 1998); otherwise the matrix is factorised afresh.
+ * klu_refactor). If every pivot still passes the factorisation's threshold (pivot_tol times its column's largest
+ * candidate) the refactorisation is a threshold-pivoting LU of the new matrix and is used as it is. If some pivot
+ * lies between static_tol and pivot_tol of its column, it is used only if the solution's normwise backward error is
+ * at most `accept` after at most one step of iterative refinement (static pivoting with refinement, Li & Demmel
+ * 1998). Otherwise the matrix is factorised afresh.
  */
 #include <math.h>
 
@@ -135,13 +137,14 @@ static int factor(lu_t *f) {
     return 0;
 }
 
-/* Numeric refactorisation with the last pivot order and patterns. Returns 0, or 1 if a pivot is rejected. */
+/* Numeric refactorisation with the last pivot order and patterns. Returns 0 if every pivot passes pivot_tol,
+ * 2 if some pivot only passes static_tol, and 1 if a pivot is rejected. */
 static int refactor(lu_t *f) {
     const int n = f->n, *Ap = f->Ap, *Ai = f->Ai, *Lp = f->Lp, *Li = f->Li, *Up = f->Up, *Ui = f->Ui;
     const int *pinv = f->pinv, *q = f->q;
     const double *Ax = f->Ax;
     double *Lx = f->Lx, *Ux = f->Ux, *x = f->x;
-    int k, p, pl;
+    int k, p, pl, weak = 0;
     f->n_refactor++;
     for (k = 0; k < n; k++) {
         int col = q[k], uend = Up[k + 1] - 1, lend = Lp[k + 1];
@@ -167,13 +170,14 @@ static int refactor(lu_t *f) {
             f->valid = 0;
             return 1;
         }
+        weak |= fabs(pivot) < f->pivot_tol * a;
         for (pl = Lp[k] + 1; pl < lend; pl++) {
             int i = Li[pl];
             Lx[pl] = x[i] / pivot;
             x[i] = 0.0;
         }
     }
-    return 0;
+    return weak ? 2 : 0;
 }
 
 /* b <- (LU)^{-1} b in the original ordering. */
@@ -244,9 +248,18 @@ static double solve_refined(lu_t *f, double *b) {
 int lu_solve(lu_t *f, double *b) {
     int i, status;
     for (i = 0; i < f->n; i++) f->b0[i] = b[i];
-    if (f->valid && refactor(f) == 0) {
-        if (solve_refined(f, b) <= f->accept) return 0;
-        for (i = 0; i < f->n; i++) b[i] = f->b0[i];
+    if (f->valid) {
+        status = refactor(f);
+        if (status == 0) { /* a threshold-pivoting LU of the new matrix, like a factorisation */
+            lu_apply(f, b);
+            for (i = 0; i < f->n; i++)
+                if (!isfinite(b[i])) return 1;
+            return 0;
+        }
+        if (status == 2) {
+            if (solve_refined(f, b) <= f->accept) return 0;
+            for (i = 0; i < f->n; i++) b[i] = f->b0[i];
+        }
     }
     status = factor(f);
     if (status != 0) return status;
