@@ -238,7 +238,7 @@ def test_the_margin_label_table_is_its_evaluation():
     seeds = sorted(success["h2_from_bcset"])
     rows = _table(text[text.index("### Labels from an expert with an obstacle margin") :], "| controller | margin [m]")
     names = {"GNE expert": "expert", "h2_from_bcset": "h2_from_bcset", "m05_r3": "m05_r3", "m10_r3": "m10_r3",
-             "m10_r3_s1": "m10_r3_s1"}  # fmt: skip
+             "m10_r3_s1": "m10_r3_s1", "m10_r3_s2": "m10_r3_s2", "m10_r3_s3": "m10_r3_s3"}  # fmt: skip
     assert set(rows) == set(names)
     for label, name in names.items():
         s = evaluation["summary"][name]
@@ -253,8 +253,14 @@ def test_the_margin_label_table_is_its_evaluation():
         else:
             cells.append("–")
         assert rows[label][2:] == cells, label
-    ratio = evaluation["summary"]["m10_r3"]["success"] / evaluation["summary"]["expert"]["success"]
-    assert f"{ratio:.2f}× the expert's success" in " ".join(text.split())
+    summary, flat = evaluation["summary"], " ".join(text.split())
+    ratio = summary["m10_r3"]["success"] / summary["expert"]["success"]
+    assert f"{ratio:.2f}× the expert's success" in flat
+    runs = [summary[name] for name in ("m10_r3", "m10_r3_s1", "m10_r3_s2", "m10_r3_s3")]
+    means = [sum(run[key] for run in runs) / len(runs) for key in ("success", "reached_goal")]
+    expert = [summary["expert"][key] for key in ("success", "reached_goal")]
+    assert f"reaches {100 * means[0]:.1f} % / {100 * means[1]:.1f} %, {means[0] / expert[0]:.2f}× the expert's" in flat
+    assert f"and {means[1] / expert[1]:.2f}× its goal rate" in flat
 
 
 def test_the_annealed_scratch_run_is_its_log():
