@@ -102,6 +102,14 @@ class GameStructure:
         """``(N, K, n_p, soft_obstacles)``, what the structure depends on (the arguments of :func:`build_game`)."""
         return self.horizon, self.n_obstacles, self.segment_samples, self.soft_obstacles
 
+    def __reduce__(self) -> tuple[Any, tuple[int, int, int, bool]]:
+        """Pickle as its key: unpickling calls :func:`build_game`, which returns the cached structure.
+
+        CasADi's symbols cannot be pickled, and a structure is a function of its key. A solution or an expert
+        that refers to it can then be pickled, e.g. in a training checkpoint.
+        """
+        return build_game, self.key
+
     @property
     def n(self) -> int:
         """Number of MCP variables."""

@@ -2,7 +2,9 @@
 
 An RL run trains on :class:`hrc_env.envs.vector.PayloadCarryVectorEnv` (``SAME_STEP`` autoreset) with a mix of
 batched humans (:class:`hrc_env.humans.MixedHuman`): the paper's noisy virtual-target follower, which never
-negotiates, and the learned human, the game expert's human side at network speed. The evaluation of
+negotiates, the learned humans, copies of the game expert's human side at network speed, and the game human
+itself (``"game"``, :class:`experts.game_human.GameHuman`: one game solve per step, milliseconds instead of
+microseconds, so it gets a small block of the batch). The evaluation of
 :mod:`training.evaluate` then runs the policy against the game human itself and the virtual-target human, on
 held-out seeds.
 
@@ -24,6 +26,8 @@ from hrc_env.envs.vector import PayloadCarryVectorEnv
 from hrc_env.humans import HUMAN_MODELS, MixedHuman
 from hrc_env.scenarios import ScenarioSampler
 
+TRAINING_HUMANS = (*HUMAN_MODELS, "game")
+"""The human models a run can train with: the batched ones by name, and the game human."""
 FULL_TRAVEL, NEAR_TRAVEL = (4.0, 10.0), (2.0, 4.0)
 """The human's start-to-target distance [m] of the full distribution and of the curriculum's first stage."""
 
@@ -33,7 +37,8 @@ class RLEnvConfig:
     """The episodes an RL run trains on."""
 
     humans: tuple[tuple[str, float], ...] = (("virtual_target", 0.5), ("learned", 0.5))
-    """Mix of batched human models (names of ``hrc_env.humans.HUMAN_MODELS``) and their shares of the batch."""
+    """Mix of batched human models (names of ``hrc_env.humans.HUMAN_MODELS``, or ``"game"`` for the game human)
+    and their shares of the batch."""
     obstacles: int = 3
     """Largest obstacle count, in [0, 3]: counts are uniform in [0, obstacles]."""
     alpha: tuple[float, float] = (0.05, 0.5)
@@ -52,10 +57,10 @@ class RLEnvConfig:
 
     def __post_init__(self) -> None:
         if not self.humans:
-            raise ValueError(f"humans must name at least one model of {sorted(HUMAN_MODELS)}")
+            raise ValueError(f"humans must name at least one model of {sorted(TRAINING_HUMANS)}")
         for name, weight in self.humans:
-            if name not in HUMAN_MODELS:
-                raise ValueError(f"humans: model must be one of {sorted(HUMAN_MODELS)}, got {name!r}")
+            if name not in TRAINING_HUMANS:
+                raise ValueError(f"humans: model must be one of {sorted(TRAINING_HUMANS)}, got {name!r}")
             if not (math.isfinite(weight) and weight >= 0):
                 raise ValueError(f"humans: weight of {name!r} must be in [0, inf), got {weight!r}")
         if isinstance(self.obstacles, bool) or not isinstance(self.obstacles, int) or not 0 <= self.obstacles <= 3:
@@ -98,11 +103,20 @@ def make_vector_env(config: RLEnvConfig, num_envs: int, steps: int = 0) -> Paylo
     return PayloadCarryVectorEnv(
         num_envs=num_envs,
         scenario=config.sampler(steps),
-        human=MixedHuman([(name, weight) for name, weight in config.humans]),
+        human=MixedHuman([(_human(name), weight) for name, weight in config.humans]),
         alpha=config.alpha,
         reward=config.reward,
         autoreset_mode=AutoresetMode.SAME_STEP,
     )
+
+
+def _human(name: str) -> Any:
+    """A batched human of :data:`TRAINING_HUMANS` (a name, or the game human built here)."""
+    if name == "game":
+        from experts.game_human import GameHuman
+
+        return GameHuman()
+    return name
 
 
 class Curriculum:

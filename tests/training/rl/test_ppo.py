@@ -122,3 +122,29 @@ def test_a_noise_schedule_replaces_the_learnt_log_std(tmp_path):
     assert rows[-1]["log_std"] > -1.0  # without a schedule the entropy bonus widens the noise
     with pytest.raises(ValueError, match="final_log_std"):
         PPOConfig(final_log_std=5.0)
+
+
+def test_a_run_beside_the_game_human_resumes_exactly(tmp_path):
+    """The game human's experts carry warm starts: the checkpoint keeps them, so a resumed run is the same run."""
+    env = RLEnvConfig(humans=(("game", 1.0), ("virtual_target", 1.0)), obstacles=1)
+    config = PPOConfig(**{**TINY.__dict__, "num_envs": 4, "rollout_steps": 8, "total_steps": 4 * 8 * 3})
+    vector = make_vector_env(env, 4)
+    assert type(vector.human.models[0]).__name__ == "GameHuman"
+
+    def trainer(out):
+        return PPO(lambda: make_vector_env(env, 4), config, actor(), out, None, Curriculum(env))
+
+    straight = trainer(tmp_path / "straight")
+    straight.train()
+    first = trainer(tmp_path / "resumed")
+    first.train(max_updates=1)
+    again = trainer(tmp_path / "resumed")
+    assert again.resume() and again.update == 1
+    again.train()
+    for p, q in zip(params(straight.actor), params(again.actor), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_an_unknown_training_human_names_the_choices():
+    with pytest.raises(ValueError, match="'game'"):
+        RLEnvConfig(humans=(("gme", 1.0),))
