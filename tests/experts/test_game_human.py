@@ -72,6 +72,45 @@ def test_a_pickled_env_with_the_game_human_continues_identically():
         np.testing.assert_array_equal(got[1], want[1])
 
 
+def _rollout(human, steps, env=None, start=0):
+    if env is None:
+        env = PayloadCarryVectorEnv(4, human=human, scenario=3)
+        env.reset(seed=11)
+    return env, [env.step(np.full((4, 2), 0.2 * np.sin(0.4 * step)))[:2] for step in range(start, start + steps)]
+
+
+def test_worker_processes_give_the_same_episodes_and_keep_their_state_through_pickling_and_resizing():
+    """The games are deterministic, so where they are solved must not matter; the workers own the warm starts."""
+    serial, want = _rollout(GameHuman(), 16)
+    human = GameHuman(workers=2)
+    env, got = _rollout(human, 8)
+    assert len(human._processes) == 2 and [len(b.experts) for b in human.blocks] == [2, 2]
+    copy = pickle.loads(pickle.dumps(env))  # fetched from the workers; the copy starts its own
+    human.set_workers(3)  # re-split mid-episode, state kept
+    _, rest = _rollout(None, 8, env, start=8)
+    _, copy_rest = _rollout(None, 8, copy, start=8)
+    for (o, r), (o2, r2) in zip(want, got + rest, strict=True):
+        np.testing.assert_array_equal(o, o2)
+        np.testing.assert_array_equal(r, r2)
+    for (o, _), (o2, _) in zip(want[8:], copy_rest, strict=True):
+        np.testing.assert_array_equal(o, o2)
+    assert human.stats() == serial.human.stats() and len(human._processes) == 3
+    human.close()
+    assert human._processes == [] and human.stats() == serial.human.stats()  # still usable in this process
+    copy.human.close()
+
+
+def test_an_error_in_a_worker_is_raised_in_the_parent():
+    human = GameHuman(workers=2)
+    env = PayloadCarryVectorEnv(2, human=human, scenario=1)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"obs must have shape \(28,\)"):
+        human.act_batch(np.zeros((2, 5)), np.random.default_rng(0))
+    _, _, _, _, info = env.step(np.zeros((2, 2)))  # the workers still answer
+    assert np.all(np.abs(info["human_action"]).sum(axis=1) > 0)
+    human.close()
+
+
 def test_a_game_structure_pickles_as_its_cached_self():
     structure = build_game(10, 2, 10)
     assert pickle.loads(pickle.dumps(structure)) is structure
@@ -80,6 +119,9 @@ def test_a_game_structure_pickles_as_its_cached_self():
 def test_bad_input_is_named():
     with pytest.raises(ValueError, match="players"):
         GameHuman(players="robot")
+    for workers in (-1, 257, 1.5, True):
+        with pytest.raises(ValueError, match=r"workers must be an integer in \[0, 256\]"):
+            GameHuman(workers=workers)
     human = GameHuman()
     PayloadCarryVectorEnv(2, human=human, scenario=1)
     with pytest.raises(ValueError, match="obs must hold 2"):

@@ -98,25 +98,37 @@ class RLEnvConfig:
         return ScenarioSampler(travel=(low, high), max_count=count, config=config)
 
 
-def make_vector_env(config: RLEnvConfig, num_envs: int, steps: int = 0) -> PayloadCarryVectorEnv:
-    """The vector env of ``config`` (``SAME_STEP`` autoreset), at the curriculum stage of ``steps``."""
+def make_vector_env(config: RLEnvConfig, num_envs: int, steps: int = 0, game_workers: int = 0) -> PayloadCarryVectorEnv:
+    """The vector env of ``config`` (``SAME_STEP`` autoreset), at the curriculum stage of ``steps``.
+
+    ``game_workers`` processes solve the game human's games (:class:`experts.game_human.GameHuman`), if the mix
+    has it; the episodes do not depend on it.
+    """
     return PayloadCarryVectorEnv(
         num_envs=num_envs,
         scenario=config.sampler(steps),
-        human=MixedHuman([(_human(name), weight) for name, weight in config.humans]),
+        human=MixedHuman([(_human(name, game_workers), weight) for name, weight in config.humans]),
         alpha=config.alpha,
         reward=config.reward,
         autoreset_mode=AutoresetMode.SAME_STEP,
     )
 
 
-def _human(name: str) -> Any:
+def _human(name: str, game_workers: int) -> Any:
     """A batched human of :data:`TRAINING_HUMANS` (a name, or the game human built here)."""
     if name == "game":
         from experts.game_human import GameHuman
 
-        return GameHuman()
+        return GameHuman(workers=game_workers)
     return name
+
+
+def set_game_workers(env: PayloadCarryVectorEnv, workers: int) -> None:
+    """Give the game human of ``env`` (e.g. a resumed run's, unpickled from its checkpoint) ``workers`` processes."""
+    human = env.human
+    for model in getattr(human, "models", [human]):
+        if callable(getattr(model, "set_workers", None)):
+            model.set_workers(workers)
 
 
 class Curriculum:

@@ -17,7 +17,7 @@ from hrc_env.observation import observation_size
 from hrc_env.registration import ENV_ID_V1
 from training.labels import check_labels, with_labels
 from training.policy import AnyPolicy, PolicyConfig, load_policy, make_policy
-from training.rl.envs import Curriculum, RLEnvConfig, make_vector_env
+from training.rl.envs import Curriculum, RLEnvConfig, make_vector_env, set_game_workers
 from training.rl.ppo import PPO, Demonstrations, PPOConfig
 
 
@@ -40,12 +40,18 @@ class PPORunConfig:
     [1, 1000]."""
     threads: int = 1
     """torch CPU threads, in [1, 256]."""
+    game_workers: int = 0
+    """Processes that solve the game human's games (``--humans game=…``), in [0, 256]; 0 solves them in the
+    training process. The run does not depend on it, so a resumed run may change it."""
     resume: bool = True
     """Continue from ``out/last.pt`` if it exists."""
 
     def __post_init__(self) -> None:
         if isinstance(self.threads, bool) or not isinstance(self.threads, int) or not 1 <= self.threads <= 256:
             raise ValueError(f"threads must be an integer in [1, 256], got {self.threads!r}")
+        workers = self.game_workers
+        if isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= 256:
+            raise ValueError(f"game_workers must be an integer in [0, 256], got {workers!r}")
         check_labels(self.labels, self.labels_repeat)
         if self.init is not None and not Path(self.init).is_file():
             raise FileNotFoundError(f"init: no policy checkpoint at {self.init}")
@@ -91,8 +97,10 @@ def ppo(run: PPORunConfig, config: PPOConfig, env: RLEnvConfig, network: PolicyC
                             "alpha": list(env.alpha), "curriculum_steps": env.curriculum_steps,
                             "success_bonus": env.reward.success_bonus, "shaping_gamma": env.reward.gamma}  # fmt: skip
     full = replace(env, curriculum_steps=0)  # the evaluation's episodes: the full distribution
-    trainer = PPO(lambda: make_vector_env(env, config.num_envs), config, actor, run.out, demonstrations(run),
-                  Curriculum(env), lambda n: make_vector_env(full, n))  # fmt: skip
-    if run.resume:
-        trainer.resume()
+    workers = run.game_workers
+    trainer = PPO(lambda: make_vector_env(env, config.num_envs, game_workers=workers), config, actor, run.out,
+                  demonstrations(run), Curriculum(env),
+                  lambda n: make_vector_env(full, n, game_workers=workers))  # fmt: skip
+    if run.resume and trainer.resume():
+        set_game_workers(trainer.env, workers)  # the checkpoint's env had its own
     return trainer.train()

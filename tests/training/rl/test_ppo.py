@@ -11,7 +11,7 @@ import torch
 from hrc_env.observation import observation_size
 from training.deploy import load_controller
 from training.policy import PolicyConfig, make_policy
-from training.rl.envs import Curriculum, RLEnvConfig, make_vector_env
+from training.rl.envs import Curriculum, RLEnvConfig, make_vector_env, set_game_workers
 from training.rl.ppo import PPO, Demonstrations, PPOConfig
 
 ENV = RLEnvConfig(humans=(("goal_seeking", 1.0), ("virtual_target", 1.0)), curriculum_steps=400)
@@ -131,15 +131,17 @@ def test_a_run_beside_the_game_human_resumes_exactly(tmp_path):
     vector = make_vector_env(env, 4)
     assert type(vector.human.models[0]).__name__ == "GameHuman"
 
-    def trainer(out):
-        return PPO(lambda: make_vector_env(env, 4), config, actor(), out, None, Curriculum(env))
+    def trainer(out, workers=0):
+        return PPO(lambda: make_vector_env(env, 4, game_workers=workers), config, actor(), out, None, Curriculum(env))
 
     straight = trainer(tmp_path / "straight")
     straight.train()
-    first = trainer(tmp_path / "resumed")
+    first = trainer(tmp_path / "resumed", workers=2)  # solved in two worker processes, then resumed without
     first.train(max_updates=1)
+    first.env.human.models[0].close()
     again = trainer(tmp_path / "resumed")
     assert again.resume() and again.update == 1
+    set_game_workers(again.env, 0)
     again.train()
     for p, q in zip(params(straight.actor), params(again.actor), strict=True):
         torch.testing.assert_close(p, q, rtol=0, atol=0)
