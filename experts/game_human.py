@@ -9,14 +9,19 @@ when its episode restarts. It costs one game solve per sub-environment and step 
 microseconds for a learned human), so a training mix gives it a small block of the batch
 (:class:`hrc_env.humans.MixedHuman`), and ``workers`` spreads the solves over processes.
 
-Without a deadline (the default) the human's actions depend only on the observations, whatever the number of
-workers, so a run is as reproducible as with the other models. The experts, warm starts included, pickle with
-the env (training checkpoints), from the workers too.
+Without a deadline (the default) each sub-environment's human actions depend only on its own observations
+since its episode began (the warm starts carry the previous steps), whatever the number of workers, so a run is
+as reproducible as with the other models. The experts, warm starts included, pickle with the env (training
+checkpoints), from the workers too. The workers are started with ``spawn``, which re-imports the main module:
+a script that uses them needs the ``if __name__ == "__main__":`` guard (console scripts and pytest have it).
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
+import signal
+import traceback
 from typing import Any
 
 import numpy as np
@@ -73,6 +78,7 @@ class HumanBlock:
 
 def _serve(connection: Any, block: HumanBlock) -> None:
     """A worker process: apply ``(method, argument)`` requests to its block until the pipe closes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops the workers
     while True:
         try:
             method, argument = connection.recv()
@@ -86,7 +92,8 @@ def _serve(connection: Any, block: HumanBlock) -> None:
             else:
                 result = getattr(block, method)(*argument)
             connection.send((True, result))
-        except Exception as error:  # the parent re-raises it
+        except Exception as error:  # the parent re-raises it, with the worker's traceback as a note
+            error.add_note(f"in the game-human worker:\n{traceback.format_exc()}")
             connection.send((False, error))
 
 
@@ -111,6 +118,7 @@ class GameHuman(BatchHuman):
         self._edges = np.zeros(1, dtype=int)
         self._pipes: list[Any] = []
         self._processes: list[Any] = []
+        self._parallel = self._failed = False
 
     # ------------------------------------------------------------------------------------------ protocol
     def bind(self, num_envs: int, config: TaskConfig) -> None:
@@ -118,7 +126,10 @@ class GameHuman(BatchHuman):
         from experts.expert import GNEExpert
 
         super().bind(num_envs, config)
-        self.close()
+        if self._failed:
+            self._failed = False
+        else:
+            self.close()
         experts = [GNEExpert("human", config=config, **self.expert_options) for _ in range(num_envs)]
         self._split(experts, dict.fromkeys(COUNTS, 0))
 
@@ -129,6 +140,8 @@ class GameHuman(BatchHuman):
         """
         if isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= 256:
             raise ValueError(f"workers must be an integer in [0, 256], got {workers!r}")
+        if self._failed:
+            raise RuntimeError("the game human's workers failed, and their state with them: bind it again")
         blocks = self._gather()
         self.close()
         totals = {key: sum(block.totals[key] for block in blocks) for key in COUNTS}
@@ -136,8 +149,9 @@ class GameHuman(BatchHuman):
         self._split([expert for block in blocks for expert in block.experts], totals)
 
     def _split(self, experts: list[Any], totals: dict[str, int]) -> None:
-        """Cut ``experts`` into one contiguous block per worker (one block without workers)."""
-        parts = max(1, min(self.workers, len(experts)))
+        """Cut ``experts`` into one contiguous block per worker; one block, solved here, if there are none."""
+        self._parallel = min(self.workers, len(experts)) > 0
+        parts = min(self.workers, len(experts)) if self._parallel else 1
         self._edges = np.linspace(0, len(experts), parts + 1).round().astype(int)
         self.blocks = [HumanBlock(experts[a:b]) for a, b in self._slices()]
         self.blocks[0].totals = totals
@@ -153,7 +167,11 @@ class GameHuman(BatchHuman):
         return np.concatenate(self._call("act", [(obs[a:b],) for a, b in self._slices()]))
 
     def stats(self) -> dict[str, int]:
-        """Control steps, solves and steps without a converged solve, summed over every expert and episode."""
+        """The :data:`COUNTS` summed over every expert and episode.
+
+        They are the control steps, the solves, the solves that did not converge, the steps that replayed the
+        previous plan and the steps without any plan.
+        """
         totals = dict.fromkeys(COUNTS, 0)
         for part in self._call("stats", [() for _ in self._slices()]):
             for key in COUNTS:
@@ -162,7 +180,7 @@ class GameHuman(BatchHuman):
 
     @property
     def experts(self) -> list[Any]:
-        """Every sub-environment's expert, in order (fetched from the workers if there are any)."""
+        """Every sub-environment's expert, in order (with workers: copies fetched from them, which they replace)."""
         return [expert for block in self._gather() for expert in block.experts]
 
     # ------------------------------------------------------------------------------------------ workers
@@ -171,23 +189,34 @@ class GameHuman(BatchHuman):
 
     def _call(self, method: str, arguments: list[tuple[Any, ...]]) -> list[Any]:
         """``method`` of every block with its arguments: in this process, or on every worker at once."""
-        if self.workers == 0:
+        if self._failed:
+            raise RuntimeError("the game human's workers failed, and their state with them: bind it again")
+        if not self._parallel:
             return [getattr(block, method)(*args) for block, args in zip(self.blocks, arguments, strict=True)]
         self._start()
-        for pipe, args in zip(self._pipes, arguments, strict=True):
-            pipe.send((method, args))
-        results = [self._receive(k) for k in range(len(self._pipes))]  # all, so that no reply is left in a pipe
+        try:
+            for pipe, args in zip(self._pipes, arguments, strict=True):
+                pipe.send((method, args))
+            results = [pipe.recv() for pipe in self._pipes]  # every reply, so that none is left in a pipe
+        except BaseException as error:  # a dead worker, or an interrupt between a request and its reply
+            codes = [process.exitcode for process in self._processes]
+            self._stop()
+            if isinstance(error, EOFError | OSError):
+                raise RuntimeError(f"a game-human worker stopped (exit codes {codes}): {error!r}") from error
+            raise
         for ok, value in results:
             if not ok:
                 raise value
         return [value for _, value in results]
 
-    def _receive(self, k: int) -> tuple[bool, Any]:
-        try:
-            return self._pipes[k].recv()
-        except (EOFError, OSError) as error:
-            code = self._processes[k].exitcode
-            return False, RuntimeError(f"game-human worker {k} stopped (exit code {code}): {error!r}")
+    def _stop(self) -> None:
+        """End every worker at once, without its state (after a failure: the blocks here are stale)."""
+        for pipe, process in zip(self._pipes, self._processes, strict=True):
+            pipe.close()
+            process.terminate()
+            process.join(timeout=5)
+        self._pipes, self._processes = [], []
+        self._failed = True  # the blocks here are stale: every call fails until bind
 
     def _start(self) -> None:
         """Start the workers on the current blocks (lazily: a bound or unpickled human owns its experts)."""
@@ -212,12 +241,18 @@ class GameHuman(BatchHuman):
         """Stop the workers (the blocks they held are fetched first, so the human stays usable)."""
         if not self._processes:
             return
-        self._gather()
-        for pipe, process in zip(self._pipes, self._processes, strict=True):
-            pipe.send(("close", ()))
-            process.join(timeout=10)
-            pipe.close()
-        self._pipes, self._processes = [], []
+        try:
+            self._gather()
+        finally:
+            for pipe, process in zip(self._pipes, self._processes, strict=True):
+                with contextlib.suppress(OSError):  # already gone
+                    pipe.send(("close", ()))
+                process.join(timeout=10)
+                if process.is_alive():
+                    process.terminate()
+                    process.join(timeout=5)
+                pipe.close()
+            self._pipes, self._processes = [], []
 
     def __getstate__(self) -> dict[str, Any]:
         """The options and the blocks' experts (from the workers), without the processes."""

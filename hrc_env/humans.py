@@ -126,6 +126,9 @@ class BatchHuman:
         """``(B, 2)`` normalized accelerations for the ``(B, n_obs)`` human observations ``obs``."""
         raise NotImplementedError
 
+    def close(self) -> None:
+        """Release what the model holds beyond memory (e.g. worker processes); the vector env's ``close`` calls it."""
+
 
 @dataclass
 class GoalSeekingHuman(BatchHuman, HumanModel):
@@ -433,6 +436,11 @@ class MixedHuman(BatchHuman):
         """Forward each model its block of the mask."""
         for model, block in zip(self.models, self.blocks, strict=True):
             model.reset_batch(mask[block])
+
+    def close(self) -> None:
+        """Close every model."""
+        for model in self.models:
+            model.close()
 
     def act_batch(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Each block's actions from its model."""

@@ -103,6 +103,10 @@ class PayloadCarryVectorEnv(BatchedEnvMixin, VectorEnv):
         info = self.episodes.info(ROBOT, None if mask is self.episodes.all else mask)
         return np.ascontiguousarray(obs[ROBOT].T), info
 
+    def close_extras(self, **kwargs: Any) -> None:
+        """Close the human model (e.g. the game human's worker processes)."""
+        self.human.close()
+
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Apply each robot's normalized acceleration; the human models act on their observations."""
         if not self.episodes.started:

@@ -104,11 +104,39 @@ def test_an_error_in_a_worker_is_raised_in_the_parent():
     human = GameHuman(workers=2)
     env = PayloadCarryVectorEnv(2, human=human, scenario=1)
     env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"obs must have shape \(28,\)"):
+    with pytest.raises(ValueError, match=r"obs must have shape \(28,\)") as raised:
         human.act_batch(np.zeros((2, 5)), np.random.default_rng(0))
+    assert "in the game-human worker" in "".join(raised.value.__notes__)  # with the worker's traceback
     _, _, _, _, info = env.step(np.zeros((2, 2)))  # the workers still answer
     assert np.all(np.abs(info["human_action"]).sum(axis=1) > 0)
     human.close()
+
+
+def test_a_dead_worker_is_an_error_that_stops_the_others_and_a_new_bind_recovers():
+    human = GameHuman(workers=2)
+    env = PayloadCarryVectorEnv(2, human=human, scenario=1)
+    env.reset(seed=0)
+    first, second = human._processes
+    first.kill()
+    first.join()
+    with pytest.raises(RuntimeError, match="game-human worker stopped"):
+        env.step(np.zeros((2, 2)))
+    assert human._processes == [] and not second.is_alive()
+    with pytest.raises(RuntimeError, match="bind it again"):
+        env.step(np.zeros((2, 2)))
+    human.bind(2, env.config)
+    env.reset(seed=0)
+    env.step(np.zeros((2, 2)))
+    env.close()  # the vector env closes its human: the workers end
+    assert human._processes == []
+
+
+def test_a_block_without_sub_envs_starts_no_worker():
+    human = GameHuman(workers=2)
+    env = PayloadCarryVectorEnv(2, human=MixedHuman([(human, 0.01), ("virtual_target", 1.0)]), scenario=1)
+    env.reset(seed=0)
+    env.step(np.zeros((2, 2)))
+    assert human.num_envs == 0 and human._processes == [] and human.stats()["steps"] == 0
 
 
 def test_a_game_structure_pickles_as_its_cached_self():

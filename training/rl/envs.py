@@ -104,6 +104,8 @@ def make_vector_env(config: RLEnvConfig, num_envs: int, steps: int = 0, game_wor
     ``game_workers`` processes solve the game human's games (:class:`experts.game_human.GameHuman`), if the mix
     has it; the episodes do not depend on it.
     """
+    if isinstance(game_workers, bool) or not isinstance(game_workers, int) or not 0 <= game_workers <= 256:
+        raise ValueError(f"game_workers must be an integer in [0, 256], got {game_workers!r}")
     return PayloadCarryVectorEnv(
         num_envs=num_envs,
         scenario=config.sampler(steps),

@@ -328,6 +328,7 @@ class PPO:
         self.scaler, self.update, self.bc_coef = state.scaler, state.update, state.bc_coef
         torch.set_rng_state(state.torch_rng)
         self.rng.bit_generator.state = state.numpy_rng
+        self.env.close()  # the fresh env of the constructor
         self.env, self.obs, self._returns = pickle.loads(state.env), state.obs, state.returns
         self._normalised = True
         return True
@@ -437,6 +438,13 @@ class PPO:
         env = self.make_eval_env(cfg.eval_envs) if self.make_eval_env is not None else None
         if env is None:
             return {}
+        try:
+            return self._evaluate(env)
+        finally:
+            env.close()  # e.g. the game human's worker processes
+
+    def _evaluate(self, env: Any) -> dict[str, float]:
+        cfg = self.config
         obs, _ = env.reset(seed=10**9 + cfg.seed)
         returns, open_ = np.zeros(cfg.eval_envs), np.ones(cfg.eval_envs, dtype=bool)
         outcomes: dict[str, np.ndarray] = {k: np.zeros(cfg.eval_envs) for k in ("goal_reached", "safe", "collision",
