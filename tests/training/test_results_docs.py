@@ -287,3 +287,75 @@ def test_the_seeds_of_the_shipped_recipe_are_their_evaluation():
     expert = summary["expert"]
     assert f"{100 * means[0]:.1f} % / {100 * means[1]:.1f} %, {means[0] / expert['success']:.2f}×" in flat
     assert f"{means[1] / expert['reached_goal']:.2f}× its goal rate" in flat
+
+
+def test_the_game_partner_tables_are_their_logs_and_evaluation():
+    import csv
+    import statistics
+
+    from experts.experiment.stats import mcnemar_exact
+
+    text = (RL / "README.md").read_text()
+    section = text[text.index("## The game human as the training partner") :]
+    runs = _table(section, "| run | partners")
+    assert set(runs) == set(GAME_RUNS)
+    speeds = {}
+    for name, cells in runs.items():
+        with (RL / "game" / f"{name}.csv").open() as handle:
+            log = list(csv.DictReader(handle))
+        evaluated = [row for row in log if row["eval_goal_reached"] not in ("", "nan")]
+        speeds[name] = statistics.median(float(row["fps"]) for row in log)
+        assert cells[0] == GAME_RUNS[name], name
+        assert cells[1] == f"{int(log[-1]['steps']) / 1e6:.2f} M" and cells[2] == f"{speeds[name]:,.0f}", name
+        for cell, key in zip(cells[3:], ("eval_goal_reached", "eval_safe"), strict=True):
+            assert cell == f"{float(evaluated[0][key]):.3f} → {float(evaluated[-1][key]):.3f}", name
+    stored = json.loads((RL / "game" / "evaluation.json").read_text())
+    partner = json.loads((RL / "partner" / "evaluation.json").read_text())
+    assert (stored["seeds"], stored["distribution"]) == (partner["seeds"], partner["distribution"])
+    with (RL / "game" / "episodes.csv").open() as handle:
+        episodes = list(csv.DictReader(handle))
+    with (RL / "partner" / "episodes.csv").open() as handle:
+        h2 = [e for e in csv.DictReader(handle) if e["controller"] == "h2_from_bcset"]
+    reference = {key: {int(e["seed"]): float(e[key]) > 0.5 for e in h2} for key in ("success", "reached_goal")}
+    rows = _table(section, "| controller | success [%]")
+    labels = {"GNE expert": "expert", "h2_from_bcset (the start)": "h2_from_bcset", **{n: n for n in GAME_RUNS}}
+    assert set(rows) == set(labels)
+    for label, name in labels.items():
+        mine = h2 if name == "h2_from_bcset" else [e for e in episodes if e["controller"] == name]
+        summary = (partner if name == "h2_from_bcset" else stored)["summary"][name]
+        cells = [f"{100 * summary['success']:.1f}", f"{100 * summary['reached_goal']:.1f}"]
+        for human in ("expert", "virtual_target"):
+            half = [e for e in mine if e["human"] == human]
+            cells.append(" / ".join(f"{100 * sum(float(e[k]) for e in half) / len(half):.1f}"
+                                    for k in ("success", "reached_goal")))  # fmt: skip
+        if name in GAME_RUNS:
+            by_seed = {int(e["seed"]): e for e in mine}
+            for key, ref in reference.items():
+                seeds = sorted(ref)
+                test = mcnemar_exact([float(by_seed[k][key]) > 0.5 for k in seeds], [ref[k] for k in seeds])
+                p = f"{test.p_value:.3f}" if test.p_value >= 1e-3 else f"{test.p_value:.1e}"
+                cells.append(f"{test.only_first} / {test.only_second} (p = {p})")
+        else:
+            cells += ["–", "–"]
+        assert rows[label] == cells, label
+    flat = " ".join(section.split())
+    ratios = sorted(speeds["ctrl25"] / speeds[name] for name in GAME_RUNS if name != "ctrl25")
+    assert f"{ratios[0]:.0f}–{ratios[-1]:.0f} times slower" in flat
+
+    def span(values):
+        return f"{min(values):.1f}–{max(values):.1f}"
+
+    overall = [[float(rows[n][k]) for n in GAME_RUNS] for k in (0, 1)]
+    game_half = [[float(rows[n][2].split(" / ")[k]) for n in GAME_RUNS] for k in (0, 1)]
+    assert f"at {span(overall[0])} % success and {span(overall[1])} % goal" in flat
+    assert f"game human at {span(game_half[0])} % and {span(game_half[1])} %" in flat
+    start = 100 * partner["summary"]["h2_from_bcset"]["reached_goal"]
+    assert f"lose {span([start - g for g in overall[1]])} points of goal rate" in flat
+
+
+GAME_RUNS = {
+    "game25": "game 0.25, learned_v2 0.25, virtual_target 0.5",
+    "game50": "game 0.5, virtual_target 0.5",
+    "ctrl25": "learned_v2 0.5, virtual_target 0.5",
+}
+"""The runs of the game-partner section and their ``--humans`` mixes."""
