@@ -11,6 +11,11 @@ with ``L_i = J_i − μ_iᵀ h_i − λ_iᵀ g_i − (w_i ⊙ σ)ᵀ g``: the dy
 positive multiplier and the slack bounds with a positive dual. Weakly active rows (zero multiplier) are left
 free, which makes the test stronger than needed, never weaker. A positive least eigenvalue for both players
 means the solution is a local generalized Nash equilibrium (each plan a strict local best response).
+
+The dynamics rows ``h_i`` are linear in the plan, so ``Z = Z₀N``: ``Z₀`` spans the null space of ``∂h_i`` (an SVD
+kept while ``∂h_i`` is unchanged, i.e. for a fixed ``dt``) and ``N`` that of the other active rows times ``Z₀``, a
+matrix with ``dim Z₀`` columns instead of the plan's. Both bases are orthonormal, so the eigenvalues equal those
+of any orthonormal basis of the same null space.
 """
 
 from __future__ import annotations
@@ -21,7 +26,6 @@ from typing import Protocol
 
 import casadi as ca
 import numpy as np
-import scipy.linalg
 
 from experts.game.model import MODEL_OUTPUTS
 from experts.game.structure import GameStructure, build_game
@@ -81,7 +85,7 @@ def _own(structure: GameStructure, player: int) -> tuple[np.ndarray, np.ndarray]
 
 @functools.lru_cache(maxsize=64)
 def _functions(key: tuple[int, int, int, bool], player: int) -> ca.Function:
-    """``(z, p) → (∇²L_i, ∂h_i, ∂g_i, ∂g, g_i, g)`` with respect to player ``player``'s own variables."""
+    """``(z, p) → (∇²L_i, ∂h_i, ∂g_i, ∂g)`` with respect to player ``player``'s own variables, sparse."""
     s = build_game(*key)
     z, p = s.problem.z, s.problem.p
     w = z[: s.n_primal]
@@ -97,16 +101,53 @@ def _functions(key: tuple[int, int, int, bool], player: int) -> ca.Function:
                   - ca.dot(weights * sigma, model["g"]))  # fmt: skip
     hessian = ca.hessian(lagrangian, y)[0]
     outputs = [hessian, ca.jacobian(model[f"h{player}"], y), ca.jacobian(model[f"g{player}"], y),
-               ca.jacobian(model["g"], y), model[f"g{player}"], model["g"]]  # fmt: skip
-    return ca.Function(f"second_order_{player}", [z, p], [ca.densify(o) for o in outputs])
+               ca.jacobian(model["g"], y)]  # fmt: skip
+    return ca.Function(f"second_order_{player}", [z, p], outputs)
+
+
+class _Evaluator:
+    """:func:`_functions` of one player bound to preallocated inputs, its sparse outputs scattered into dense arrays.
+
+    The scatter writes only the nonzeros (their positions are fixed), so a call costs the kernel and a few
+    microseconds, not the ~20 000 zeros of a densified constraint Jacobian. The null-space basis of the dynamics
+    rows, which are linear in the plan, is kept for as long as their Jacobian is unchanged.
+    """
+
+    def __init__(self, key: tuple[int, int, int, bool], player: int) -> None:
+        fun = _functions(key, player)
+        self.z, self.p = np.zeros(fun.nnz_in(0)), np.zeros(fun.nnz_in(1))
+        self.kernel = Kernel(fun, [self.z, self.p])
+        self.dense = [np.zeros(fun.size_out(i)) for i in range(fun.n_out())]
+        self._flat = []
+        for i, dense in enumerate(self.dense):
+            sparsity = fun.sparsity_out(i)
+            rows, cols = np.asarray(sparsity.row()), np.asarray(sparsity.get_col())
+            self._flat.append(rows * dense.shape[1] + cols)
+        structure = build_game(*key)
+        own, bounded = _own(structure, player)
+        self.own, self.bounded = own, np.flatnonzero(bounded)
+        self._dynamics: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __call__(self, z: np.ndarray, p: np.ndarray) -> list[np.ndarray]:
+        """The dense ``(∇²L_i, ∂h_i, ∂g_i, ∂g)`` at ``(z, p)`` (views of buffers the next call overwrites)."""
+        self.z[:], self.p[:] = z, p
+        if not self.kernel():
+            raise FloatingPointError("the second-order kernel failed to evaluate")
+        for dense, flat, values in zip(self.dense, self._flat, self.kernel.out, strict=True):
+            dense.ravel()[flat] = values
+        return self.dense
+
+    def dynamics_basis(self, dh: np.ndarray) -> np.ndarray:
+        """An orthonormal basis of the null space of the dynamics Jacobian ``dh`` (reused while it is unchanged)."""
+        if self._dynamics is None or not np.array_equal(self._dynamics[0], dh):
+            self._dynamics = (dh.copy(), _null_space(dh, dh.shape[1]))
+        return self._dynamics[1]
 
 
 @functools.lru_cache(maxsize=64)
-def _evaluator(key: tuple[int, int, int, bool], player: int) -> tuple[Kernel, np.ndarray, np.ndarray, list]:
-    """:func:`_functions` bound to preallocated inputs (no DM conversion per call) and its output shapes."""
-    fun = _functions(key, player)
-    z, p = np.zeros(fun.nnz_in(0)), np.zeros(fun.nnz_in(1))
-    return Kernel(fun, [z, p]), z, p, [fun.size_out(i) for i in range(fun.n_out())]
+def _evaluator(key: tuple[int, int, int, bool], player: int) -> _Evaluator:
+    """The :class:`_Evaluator` of structure ``key`` and player ``player`` (built once)."""
+    return _Evaluator(key, player)
 
 
 @functools.lru_cache(maxsize=64)
@@ -124,23 +165,13 @@ def prepare(key: tuple[int, int, int, bool]) -> None:
     _residual(key)
 
 
-def _evaluate(key: tuple[int, int, int, bool], player: int, z: np.ndarray, p: np.ndarray) -> list[np.ndarray]:
-    """The dense outputs of :func:`_functions` at ``(z, p)``."""
-    kernel, z_in, p_in, shapes = _evaluator(key, player)
-    z_in[:], p_in[:] = z, p
-    if not kernel():
-        raise FloatingPointError("the second-order kernel failed to evaluate")
-    return [out.reshape(shape, order="F").copy() for out, shape in zip(kernel.out, shapes, strict=True)]
-
-
 def _null_space(A: np.ndarray, n: int) -> np.ndarray:
-    """An orthonormal basis of ``{d ∈ ℝⁿ : A d = 0}`` by a column-pivoted QR of ``Aᵀ`` (cheaper than an SVD)."""
+    """An orthonormal basis of ``{d ∈ ℝⁿ : A d = 0}`` from the SVD of ``A`` (rank: σ > 10⁻¹⁰·max(1, σ_max))."""
     if A.shape[0] == 0:
         return np.eye(n)
-    q, r, _ = scipy.linalg.qr(A.T, mode="full", pivoting=True, check_finite=False)
-    diagonal = np.abs(np.diag(r))
-    rank = int(np.sum(diagonal > 1e-10 * max(1.0, diagonal.max(initial=0.0))))
-    return q[:, rank:]
+    _, singular, vt = np.linalg.svd(A, full_matrices=True)
+    rank = int(np.sum(singular > 1e-10 * max(1.0, singular.max(initial=0.0))))
+    return vt[rank:].T
 
 
 def second_order(solution: GameSolution, tolerance: float = 1e-8, active: float = 1e-7) -> SecondOrderResult:
@@ -162,20 +193,23 @@ def second_order(solution: GameSolution, tolerance: float = 1e-8, active: float 
     F = kernel.out[0]
     eigenvalues, dimensions = [], []
     for player in (1, 2):
-        hessian, dh, dg_own, dg, _, _ = _evaluate(s.key, player, z, p)
+        evaluator = _evaluator(s.key, player)
+        hessian, dh, dg_own, dg = evaluator(z, p)
         lam = lay.get(z, f"lam{player}").ravel()
         weights = p[s.p_layout.slice(f"w{player}")]
-        rows = [dh, dg_own[lam > active], dg[weights * sigma > active]]
-        own, bounded = _own(s, player)
+        # the plans that satisfy the (linear) dynamics are Z₀u; the other active rows then act on u
+        dynamics = evaluator.dynamics_basis(dh)
+        bounded = evaluator.bounded
         # a slack at its bound with a positive dual (∂L_2/∂s > 0) is fixed: its unit row joins the active set
-        fixed = np.flatnonzero(bounded & (z[own] <= active) & (F[own] > active))
-        unit = np.zeros((fixed.size, own.size))
-        unit[np.arange(fixed.size), fixed] = 1.0
-        basis = _null_space(np.vstack([*rows, unit]), own.size)
-        dimensions.append(basis.shape[1])
-        if basis.shape[1] == 0:
+        fixed = bounded[(z[evaluator.own[bounded]] <= active) & (F[evaluator.own[bounded]] > active)]
+        rows = np.vstack([dg_own[lam > active], dg[weights * sigma > active], np.eye(len(evaluator.own))[fixed]])
+        reduced_rows = rows @ dynamics
+        inner = _null_space(reduced_rows, dynamics.shape[1])
+        dimensions.append(inner.shape[1])
+        if inner.shape[1] == 0:
             eigenvalues.append(float("inf"))
             continue
+        basis = dynamics @ inner
         reduced = basis.T @ hessian @ basis
         eigenvalues.append(float(np.linalg.eigvalsh(0.5 * (reduced + reduced.T)).min()))
     return SecondOrderResult((eigenvalues[0], eigenvalues[1]), (dimensions[0], dimensions[1]), tolerance)

@@ -218,7 +218,7 @@ def solve_game(
             (:attr:`GameSolution.local_equilibrium`) and, if it is a saddle of a player's problem, solve again
             with :data:`CURVATURE_RETRY` and keep the retry if it is a local equilibrium. ``None`` (default)
             checks cold starts only (``warm_start=None``; no warm closed-loop solve has failed the check, and it
-            costs about 1 ms, two warm solves); ``True`` checks every solve, ``False`` none.
+            costs about 0.45 ms, a warm solve); ``True`` checks every solve, ``False`` none.
         pivots: The :attr:`GameSolution.pivots` of the previous step (with its shifted solution as
             ``warm_start``): the first Newton system reuses its pivot order, which saves about a factorisation
             per solve. An input of the solve like the warm start; ``None`` factorises afresh.
