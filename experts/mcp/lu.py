@@ -9,7 +9,9 @@ iteration. :class:`SparseLU` exploits that:
   1987).
 - **Factorisation.** Left-looking LU with threshold partial pivoting (Gilbert & Peierls, SIAM J. Sci. Stat.
   Comput. 9(5), 1988), after ``cs_lu`` of CSparse (Davis, *Direct Methods for Sparse Linear Systems*, SIAM 2006);
-  the diagonal is kept as the pivot if it is within ``pivot_tol`` of the column's largest entry.
+  the diagonal is kept as the pivot if it is within ``pivot_tol`` of the column's largest entry. An entry that is
+  numerically zero (the rows of inactive constraints keep their pattern but only their diagonal) updates nothing,
+  so its column operation is skipped, in the triangular solves as well; the result is bitwise the same.
 - **Refactorisation.** The next system reuses the pivot order and the patterns of the last factorisation (KLU's
   ``klu_refactor``), which skips the depth-first searches and the pivot search. If every pivot still passes the
   factorisation's threshold (``pivot_tol`` times its column's largest candidate), the result is a threshold-pivoting

@@ -93,6 +93,7 @@ static int factor(lu_t *f) {
             double xj;
             if (J < 0) continue;
             xj = x[j];
+            if (xj == 0.0) continue;
             for (p = Lp[J] + 1, end = Lp[J + 1]; p < end; p++) x[Li[p]] -= Lx[p] * xj;
         }
         for (p = top; p < n; p++) {
@@ -156,6 +157,7 @@ static int refactor(lu_t *f) {
             double xj = x[j];
             Ux[p] = xj;
             x[j] = 0.0;
+            if (xj == 0.0) continue; /* a numerical zero (e.g. the row of an inactive constraint) updates nothing */
             for (pl = Lp[j] + 1; pl < Lp[j + 1]; pl++) x[Li[pl]] -= Lx[pl] * xj;
         }
         pivot = x[k];
@@ -189,11 +191,13 @@ static void lu_apply(lu_t *f, double *b) {
     for (i = 0; i < n; i++) x[f->pinv[i]] = b[i];
     for (j = 0; j < n; j++) {
         double xj = x[j];
+        if (xj == 0.0) continue;
         for (p = Lp[j] + 1; p < Lp[j + 1]; p++) x[Li[p]] -= Lx[p] * xj;
     }
     for (j = n - 1; j >= 0; j--) {
         double xj = x[j] / Ux[Up[j + 1] - 1];
         x[j] = xj;
+        if (xj == 0.0) continue;
         for (p = Up[j]; p < Up[j + 1] - 1; p++) x[Ui[p]] -= Ux[p] * xj;
     }
     for (j = 0; j < n; j++) {

@@ -113,6 +113,33 @@ def test_grows_its_factors_beyond_the_initial_capacity() -> None:
     np.testing.assert_allclose(matrix @ rhs, b, atol=1e-10 * np.abs(b).max())
 
 
+def test_explicit_zeros_in_the_pattern_are_exact_in_factorisation_and_refactorisation() -> None:
+    """Rows of inactive constraints keep their pattern but only their diagonal is nonzero: the eliminations skip
+    the zeros, and the solutions must still be those of the dense matrix, with NaN still propagating."""
+    rng = np.random.default_rng(7)
+    matrix = kkt_like(rng, 30, 20)
+    full = ca.sparsify(ca.DM(matrix)).sparsity() + ca.Sparsity.diag(50)
+    values, rhs = np.zeros(full.nnz()), np.zeros(50)
+    library = load_library()
+    assert library is not None
+    lu = SparseLU(full, values, rhs, library)
+    for step in range(3):
+        inactive = rng.choice(np.arange(30, 50), 8, replace=False)  # unit rows, their off-diagonals zero
+        current = matrix + 0.01 * step * np.where(matrix != 0.0, rng.standard_normal(matrix.shape), 0.0)
+        current[inactive, :] = 0.0
+        current[inactive, inactive] = 1.0
+        set_values(values, full, current)
+        b = rng.standard_normal(50)
+        b[rng.choice(50, 10, replace=False)] = 0.0  # zeros in the right-hand side as well
+        rhs[:] = b
+        assert lu.solve()
+        np.testing.assert_allclose(rhs, np.linalg.solve(current, b), rtol=1e-9, atol=1e-12)
+    assert lu.counts["refactor"] >= 1
+    values[np.flatnonzero(values)[5]] = np.nan
+    rhs[:] = 1.0
+    assert not lu.solve()
+
+
 @pytest.mark.parametrize("kind", ["structural", "numerical", "nan"])
 def test_singular_or_nan_matrices_fail_with_false(kind: str) -> None:
     rng = np.random.default_rng(4)
