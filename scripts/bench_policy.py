@@ -34,6 +34,7 @@ import torch
 
 from experts.safety import SafetyFilter
 from hrc_env.observation import N_FIXED, OBSTACLE_FIELDS, obstacle_count
+from training.deploy.native import native_policy
 from training.deploy.numpy import numpy_policy
 from training.deploy.torchscript import TorchPolicy, script
 from training.episodes import EpisodeDistribution, EpisodeRunner
@@ -191,6 +192,11 @@ def main() -> None:
         ("speed-up of TorchScript `act(obs)` over the expert (median)", f"{median / act:.0f}×"),
         ("speed-up of TorchScript `act(obs)` over the expert (mean)", f"{mean / act:.0f}×"),
         ("speed-up of numpy `act(obs)` over the expert (median)", f"{median / numpy_act:.0f}×"),
+        *(
+            [("speed-up of C `act(obs)` over the expert (median)", f"{median / latency['native_act']:.0f}×")]
+            if latency["native_act"]
+            else []
+        ),
         ("speed-up of numpy `act(obs)` + safety filter over the expert (median)", f"{median / numpy_filtered:.0f}×"),
         ("speed-up of numpy `act(obs)` + safety filter over the expert (mean)", f"{mean / numpy_filtered:.0f}×"),
         (
@@ -230,8 +236,19 @@ def latency_rows(
             seconds = per_obs(numpy_wrapper.act, subset, args.calls, args.repeats)
             label = f"numpy export `act(obs)`, the {len(subset)} observations with {count} obstacle(s) present"
             rows.append((label, f"{1e6 * seconds:.1f} µs"))
+    native_act = None
+    if policy.config.is_set:
+        try:
+            native = native_policy(numpy_wrapper)
+        except RuntimeError:  # no gcc: the C export is left out
+            native = None
+        if native is not None:
+            native_act = per_obs(native.act, singles, args.calls, args.repeats)
+            rows.append(
+                ("C export `act(obs)` (`policy.c`, gcc, float32, through ctypes)", f"{1e6 * native_act:.1f} µs")
+            )
     rows += onnx_rows(policy, singles, args)
-    return rows, {"act": act, "numpy_act": numpy_act, "forward": forward}
+    return rows, {"act": act, "numpy_act": numpy_act, "forward": forward, "native_act": native_act}
 
 
 def batch_rows(

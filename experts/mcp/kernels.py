@@ -52,17 +52,18 @@ def _default_cache_dir() -> Path:
     return Path(os.environ.get("HRC_MCP_CACHE") or Path.home() / ".cache" / "hrc_game" / "mcp")
 
 
-def shared_library(source: str, cache_dir: str | None) -> Path | None:
+def shared_library(source: str, cache_dir: str | None, flags: tuple[str, ...] = _CFLAGS) -> Path | None:
     """Compile C ``source`` with gcc into a shared library cached by the hash of the source; ``None`` on failure.
 
     Args:
         source: The C source.
         cache_dir: Directory of the libraries; ``None`` uses ``$HRC_MCP_CACHE`` or ``~/.cache/hrc_game/mcp``.
+        flags: The compiler flags (part of the cache key).
     """
     gcc = shutil.which("gcc")
     if gcc is None:
         return None
-    key = hashlib.sha256((source + " ".join(_CFLAGS) + getattr(ca, "__version__", "")).encode()).hexdigest()[:20]
+    key = hashlib.sha256((source + " ".join(flags) + getattr(ca, "__version__", "")).encode()).hexdigest()[:20]
     directory = Path(cache_dir) if cache_dir else _default_cache_dir()
     library = directory / f"mcp_{key}.so"
     if library.exists():
@@ -74,7 +75,7 @@ def shared_library(source: str, cache_dir: str | None) -> Path | None:
         with tempfile.TemporaryDirectory() as tmp:
             c_file = Path(tmp, "mcp_kernels.c")
             c_file.write_text(source)
-            command = [gcc, *_CFLAGS, str(c_file), "-o", str(partial), "-lm"]
+            command = [gcc, *flags, str(c_file), "-o", str(partial), "-lm"]
             subprocess.run(command, check=True, capture_output=True)
         os.replace(partial, library)
     except (OSError, subprocess.SubprocessError):

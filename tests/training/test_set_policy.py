@@ -140,15 +140,16 @@ def with_absent_and_shuffled_slots(obs: np.ndarray, seed: int = 0) -> np.ndarray
     return out[rng.permutation(len(out))]  # mixed slot counts: the batch path sorts them
 
 
-@pytest.mark.parametrize(
-    "config",
-    [
-        CONFIG,
-        PolicyConfig(hidden=(24,), encoder=(16, 8), activation="elu"),
-        PolicyConfig(hidden=(16, 16), encoder=(8,), activation="silu"),
-        PolicyConfig(hidden=(16, 16, 16), encoder=(12,), activation="relu", exclude=("time_left",)),
-    ],
-)
+RUNTIME_CONFIGS = [
+    CONFIG,
+    PolicyConfig(hidden=(24,), encoder=(16, 8), activation="elu"),
+    PolicyConfig(hidden=(16, 16), encoder=(8,), activation="silu"),
+    PolicyConfig(hidden=(16, 16, 16), encoder=(12,), activation="relu", exclude=("time_left",)),
+]
+"""Architectures every runtime is checked on: several encoder depths, every activation, an excluded feature."""
+
+
+@pytest.mark.parametrize("config", RUNTIME_CONFIGS)
 @pytest.mark.parametrize("margin", [0.0, 0.1])
 def test_the_numpy_single_and_batch_paths_agree_with_torch(config, margin):
     """``act`` (Python-float geometry) and ``act_batch`` (sorted by slot count, feature-major), K = 0, 3, 5."""

@@ -5,7 +5,9 @@ policy's metadata, which every loader checks (env id and version, observation si
 
 * TorchScript ``.ts`` (:mod:`training.deploy.torchscript`): C++ ``torch::jit::load``, or Python;
 * numpy ``.npz`` (:mod:`training.deploy.numpy`): no torch at all, the fastest for one observation;
-* ONNX ``.onnx`` (:mod:`training.deploy.onnx`, optional): any ONNX runtime.
+* ONNX ``.onnx`` (:mod:`training.deploy.onnx`, optional): any ONNX runtime;
+* C ``.c`` and ``.h`` (:mod:`training.deploy.native`, set policies): a self-contained controller with the
+  weights built in, for a robot's own code; :func:`training.deploy.native.native_policy` compiles it for Python.
 
 :func:`load_controller` reads any of them (or a ``.pt`` checkpoint) into an ``act(obs)`` controller;
 :func:`export` writes them from a checkpoint (``hrc export``); :func:`save_deployment` writes the checkpoint
@@ -21,8 +23,10 @@ from typing import Any, Literal
 
 from hrc_env.registration import ENV_ID
 
-FORMATS = ("onnx", "ts", "npz")
-"""Export formats of :func:`export` (their file suffixes)."""
+FORMATS = ("onnx", "ts", "npz", "c")
+"""Export formats of :func:`export` (their file suffixes); ``c`` takes set policies only."""
+DEFAULT_FORMATS = ("onnx", "ts", "npz")
+"""What ``hrc export`` writes unless told (every policy has these)."""
 
 
 @dataclass(frozen=True)
@@ -32,9 +36,9 @@ class ExportConfig:
     policy: str
     """The policy checkpoint (``.pt``)."""
     out: str
-    """Output folder for ``policy.onnx``, ``policy.ts`` and ``policy.npz``."""
-    formats: tuple[Literal["onnx", "ts", "npz"], ...] = FORMATS  # type: ignore[assignment]
-    """The formats to write."""
+    """Output folder for ``policy.onnx``, ``policy.ts``, ``policy.npz`` (and ``policy.c`` with ``policy.h``)."""
+    formats: tuple[Literal["onnx", "ts", "npz", "c"], ...] = DEFAULT_FORMATS  # type: ignore[assignment]
+    """The formats to write (``c``: set policies only)."""
 
     def __post_init__(self) -> None:
         if not self.formats or set(self.formats) - set(FORMATS):
@@ -110,8 +114,13 @@ def save_deployment(policy: Any, directory: str | Path) -> Path:
     return path
 
 
-def export(policy_path: str | Path, out: str | Path, formats: tuple[str, ...] = FORMATS) -> dict[str, Path]:
-    """Write the exports ``formats`` (names in :data:`FORMATS`) of checkpoint ``policy_path`` into ``out``."""
+def export(policy_path: str | Path, out: str | Path, formats: tuple[str, ...] = DEFAULT_FORMATS) -> dict[str, Path]:
+    """Write the exports ``formats`` (names in :data:`FORMATS`) of checkpoint ``policy_path`` into ``out``.
+
+    Raises:
+        ValueError: an unknown format, or ``c`` for a policy that is not a set policy.
+    """
+    from training.deploy.native import export_c
     from training.deploy.numpy import export_numpy
     from training.deploy.onnx import export_onnx
     from training.deploy.torchscript import export_torchscript
@@ -122,5 +131,5 @@ def export(policy_path: str | Path, out: str | Path, formats: tuple[str, ...] = 
         raise ValueError(f"formats must be one or more of {FORMATS}, got {list(formats)}")
     policy = load_policy(policy_path)
     out = Path(out)
-    writers = {"onnx": export_onnx, "ts": export_torchscript, "npz": export_numpy}
+    writers = {"onnx": export_onnx, "ts": export_torchscript, "npz": export_numpy, "c": export_c}
     return {f: writers[f](policy, out / f"policy.{f}") for f in formats}
