@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 
@@ -29,3 +30,15 @@ def test_loading_a_shipped_policy_imports_no_torch():
     code = "import sys, training; training.load_pretrained('robot').act([0.0] * 28); print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
+def test_the_c_backend_acts_as_the_numpy_one_and_refuses_an_mlp():
+    obs = np.zeros(28)
+    obs[4], obs[13:17] = 1.0, (0.5, 0.2, 0.3, 1.0)  # the partner 1 m away, one obstacle near the payload
+    fast = load_pretrained("robot", backend="c")
+    np.testing.assert_allclose(fast.act(obs), load_pretrained("robot").act(obs), atol=2e-6)
+    with pytest.raises(ValueError, match="set policy"):
+        load_pretrained("robot-bc", backend="c")
+    with pytest.raises(ValueError, match="backend must be"):
+        load_pretrained("robot", backend="cuda")

@@ -31,18 +31,28 @@ PRETRAINED: dict[str, tuple[str, str]] = {
 ``min(success / expert's, goal / expert's)`` on the held-out episodes (``results/rl/README.md``)."""
 
 
-def load_pretrained(name: str = "robot", *, env_id: str = ENV_ID) -> Any:
+def load_pretrained(name: str = "robot", *, env_id: str = ENV_ID, backend: str = "numpy") -> Any:
     """The shipped policy ``name`` behind ``act(obs)`` (and ``act_batch``), without torch.
 
     Args:
         name: A key of :data:`PRETRAINED`.
         env_id: The env it will act in (checked against the policy's observation layout).
+        backend: ``"numpy"`` (the export as it ships) or ``"c"``: the set policies compiled with gcc
+            (:mod:`training.deploy.native`), about twice as fast for one observation.
 
     Raises:
-        ValueError: an unknown name.
+        ValueError: an unknown name or backend, or ``"c"`` for a policy that is not a set policy.
+        RuntimeError: ``"c"`` without gcc.
     """
     from training.deploy import load_controller
 
     if name not in PRETRAINED:
         raise ValueError(f"name must be one of {sorted(PRETRAINED)}, got {name!r}")
-    return load_controller(HERE / PRETRAINED[name][0], env_id=env_id)
+    if backend not in ("numpy", "c"):
+        raise ValueError(f"backend must be 'numpy' or 'c', got {backend!r}")
+    controller = load_controller(HERE / PRETRAINED[name][0], env_id=env_id)
+    if backend == "c":
+        from training.deploy.native import native_policy
+
+        return native_policy(controller)
+    return controller
