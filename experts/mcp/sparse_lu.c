@@ -9,9 +9,9 @@
  * at most `accept` after at most one step of iterative refinement (static pivoting with refinement, Li & Demmel
  * 1998). Otherwise the matrix is factorised afresh.
  */
-#include <math.h>
-
+#include <float.h>
 #include <limits.h>
+#include <math.h>
 
 typedef struct {
     int n, cap;              /* order; capacity of Li/Lx and Ui/Ux */
@@ -165,7 +165,7 @@ static int refactor(lu_t *f) {
         Ux[uend] = pivot;
         for (pl = Lp[k] + 1; pl < lend; pl++) {
             double t = fabs(x[Li[pl]]);
-            if (!(t <= a)) a = t;
+            if (!(t <= a) && a == a) a = t; /* a NaN, once seen, stays */
         }
         if (!(fabs(pivot) > 0.0) || !isfinite(a) || fabs(pivot) < f->static_tol * a) {
             for (p = 0; p < n; p++) x[p] = 0.0;
@@ -218,14 +218,14 @@ static double backward_error(lu_t *f, const double *x) {
     }
     for (j = 0; j < n; j++) {
         double xj = x[j];
-        if (!(fabs(xj) <= xnorm)) xnorm = fabs(xj);
+        if (!(fabs(xj) <= xnorm) && xnorm == xnorm) xnorm = fabs(xj);
         for (p = Ap[j]; p < Ap[j + 1]; p++) {
             r[Ai[p]] -= Ax[p] * xj;
             rowsum[Ai[p]] += fabs(Ax[p]);
         }
     }
     for (i = 0; i < n; i++) {
-        if (!(fabs(r[i]) <= rnorm)) rnorm = fabs(r[i]);
+        if (!(fabs(r[i]) <= rnorm) && rnorm == rnorm) rnorm = fabs(r[i]);
         if (rowsum[i] > anorm) anorm = rowsum[i];
         if (fabs(f->b0[i]) > bnorm) bnorm = fabs(f->b0[i]);
         rowsum[i] = 0.0;
@@ -251,6 +251,10 @@ static double solve_refined(lu_t *f, double *b) {
  * Returns 0 (solved), 1 (singular or not finite) or 2 (capacity of the factors too small). */
 int lu_solve(lu_t *f, double *b) {
     int i, status;
+    /* A matrix with a NaN or an infinity fails here: the eliminations skip exact zeros, so such an entry could
+     * otherwise meet only zeros (NaN * 0 is never formed) and leave a finite, meaningless solution. */
+    for (i = 0; i < f->Ap[f->n]; i++)
+        if (!(fabs(f->Ax[i]) <= DBL_MAX)) return 1;
     for (i = 0; i < f->n; i++) f->b0[i] = b[i];
     if (f->valid) {
         status = refactor(f);

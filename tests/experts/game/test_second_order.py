@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import casadi as ca
 import numpy as np
 import pytest
 import scipy.linalg
@@ -94,23 +95,20 @@ def test_only_cold_solves_are_checked_by_default() -> None:
 
 
 def _reference_min_eigenvalue(solution, player: int, active: float = 1e-7) -> tuple[float, int]:
-    """The least reduced eigenvalue from the null space of the whole active stack (dynamics included) by SVD."""
-    from experts.game.second_order import _evaluator, _residual
+    """The least reduced eigenvalue from the null space of the whole active stack (dynamics included) by SVD,
+    with the derivatives from CasADi's own evaluation (not the check's buffers)."""
+    from experts.game.second_order import _functions, _own
 
     s = solution.structure
     z, p = np.asarray(solution.z), solution.parameters
     lay = s.z_layout
-    kernel, z_in, p_in = _residual(s.key)
-    z_in[:], p_in[:] = z, p
-    assert kernel()
-    F = kernel.out[0].copy()
-    evaluator = _evaluator(s.key, player)
-    hessian, dh, dg_own, dg = (a.copy() for a in evaluator(z, p))
+    F = s.residual_vector(z, p)
+    hessian, dh, dg_own, dg = (np.array(ca.DM(out).full()) for out in _functions(s.key, player)(z, p))
     sigma = np.concatenate([lay.get(z, "band").ravel(), lay.get(z, "obstacle").ravel()])
     lam = lay.get(z, f"lam{player}").ravel()
     weights = p[s.p_layout.slice(f"w{player}")]
-    own = evaluator.own
-    fixed = [i for i in evaluator.bounded if z[own[i]] <= active and F[own[i]] > active]
+    own, bounded = _own(s, player)
+    fixed = [i for i in np.flatnonzero(bounded) if z[own[i]] <= active and F[own[i]] > active]
     stack = np.vstack([dh, dg_own[lam > active], dg[weights * sigma > active], np.eye(len(own))[fixed]])
     basis = scipy.linalg.null_space(stack, rcond=1e-10)
     if basis.shape[1] == 0:
@@ -118,13 +116,16 @@ def _reference_min_eigenvalue(solution, player: int, active: float = 1e-7) -> tu
     return float(np.linalg.eigvalsh(basis.T @ hessian @ basis).min()), basis.shape[1]
 
 
-def test_the_check_equals_a_reference_on_the_whole_active_stack() -> None:
-    """The check eliminates the linear dynamics first; on cold solves it must give the null space and the least
-    eigenvalue of a plain SVD of all active rows at once."""
+@pytest.mark.parametrize("dt", [0.1, 0.05, 0.2])
+def test_the_check_equals_a_reference_on_the_whole_active_stack(dt: float) -> None:
+    """The check eliminates the linear dynamics first, with a basis it keeps while dt is unchanged; on cold solves
+    it must give the null space and the least eigenvalue of a plain SVD of all active rows at once, also when dt
+    changes from one solve to the next under the same structure."""
     for index in range(0, 40, 3):
-        solution = solve_game(*_cold_instance(index), max_obstacles=3, second_order=False)
-        result = second_order(solution)
-        for player in (1, 2):
-            eigenvalue, dimension = _reference_min_eigenvalue(solution, player)
-            assert result.null_dimension[player - 1] == dimension
-            assert abs(result.min_eigenvalue[player - 1] - eigenvalue) <= 1e-9 * max(1.0, abs(eigenvalue))
+        for step in (dt, 0.1):  # alternate: the kept basis must follow dt
+            solution = solve_game(*_cold_instance(index), max_obstacles=3, second_order=False, dt=step)
+            result = second_order(solution)
+            for player in (1, 2):
+                eigenvalue, dimension = _reference_min_eigenvalue(solution, player)
+                assert result.null_dimension[player - 1] == dimension
+                assert abs(result.min_eigenvalue[player - 1] - eigenvalue) <= 1e-9 * max(1.0, abs(eigenvalue))

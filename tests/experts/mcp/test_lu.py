@@ -115,18 +115,19 @@ def test_grows_its_factors_beyond_the_initial_capacity() -> None:
 
 def test_explicit_zeros_in_the_pattern_are_exact_in_factorisation_and_refactorisation() -> None:
     """Rows of inactive constraints keep their pattern but only their diagonal is nonzero: the eliminations skip
-    the zeros, and the solutions must still be those of the dense matrix, with NaN still propagating."""
-    rng = np.random.default_rng(7)
+    the zeros. Rows turn inactive from one matrix to the next (entries become exact zeros) while the pivots hold
+    (accepted refactorisations), and every solution must be the dense one's."""
+    rng = np.random.default_rng(0)
     matrix = kkt_like(rng, 30, 20)
     full = ca.sparsify(ca.DM(matrix)).sparsity() + ca.Sparsity.diag(50)
     values, rhs = np.zeros(full.nnz()), np.zeros(50)
     library = load_library()
     assert library is not None
     lu = SparseLU(full, values, rhs, library)
-    for step in range(3):
-        inactive = rng.choice(np.arange(30, 50), 8, replace=False)  # unit rows, their off-diagonals zero
-        current = matrix + 0.01 * step * np.where(matrix != 0.0, rng.standard_normal(matrix.shape), 0.0)
-        current[inactive, :] = 0.0
+    candidates = rng.permutation(np.arange(30, 50))
+    for inactive in (candidates[:0], candidates[:3], candidates[:6], candidates[:9]):
+        current = matrix.copy()
+        current[inactive, :] = 0.0  # unit rows
         current[inactive, inactive] = 1.0
         set_values(values, full, current)
         b = rng.standard_normal(50)
@@ -134,10 +135,28 @@ def test_explicit_zeros_in_the_pattern_are_exact_in_factorisation_and_refactoris
         rhs[:] = b
         assert lu.solve()
         np.testing.assert_allclose(rhs, np.linalg.solve(current, b), rtol=1e-9, atol=1e-12)
-    assert lu.counts["refactor"] >= 1
-    values[np.flatnonzero(values)[5]] = np.nan
-    rhs[:] = 1.0
+    assert lu.counts["factor"] == 1 and lu.counts["refactor"] == 3  # the refactorisations were used
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+@pytest.mark.parametrize("refactorise", [False, True])
+def test_a_non_finite_entry_fails_even_where_it_meets_only_zeros(bad: float, refactorise: bool) -> None:
+    """In an upper-triangular matrix the entry above the diagonal multiplies a zero of the solution: the
+    eliminations never form NaN from it, so the solver must refuse the matrix itself."""
+    matrix = np.array([[1.0, 2.0], [0.0, 1.0]])
+    lu, values, rhs, pattern = bound(matrix)
+    rhs[:] = (5.0, 0.0)
+    assert lu.solve() and np.allclose(rhs, (5.0, 0.0))
+    if not refactorise:
+        lu.reset()
+    matrix[0, 1] = bad
+    set_values(values, pattern, matrix)
+    rhs[:] = (5.0, 0.0)
     assert not lu.solve()
+    matrix[0, 1] = 2.0
+    set_values(values, pattern, matrix)
+    rhs[:] = (5.0, 1.0)
+    assert lu.solve() and np.allclose(rhs, (3.0, 1.0))  # a finite matrix solves again
 
 
 @pytest.mark.parametrize("kind", ["structural", "numerical", "nan"])

@@ -22,6 +22,7 @@ from training.cli import main as hrc
 from training.deploy import export
 from training.deploy.native import CFLAGS, NativeSetPolicy, c_source, export_c, native_policy
 from training.deploy.numpy import numpy_policy
+from training.deploy.numpy_set import NumpySetPolicy
 from training.policy import PolicyConfig, make_policy, save_policy
 from training.pretrained import HERE, PRETRAINED
 
@@ -93,9 +94,9 @@ def test_the_source_is_standalone_c99_and_an_mlp_is_refused(tmp_path):
 
 def test_a_compiled_policy_pickles_and_export_writes_the_c_format(tmp_path):
     policy = trained_like(1)
-    native = native_policy(policy, cache_dir=str(tmp_path))
+    native = NativeSetPolicy(numpy_policy(policy), cache_dir=str(tmp_path), flags=(*CFLAGS, "-DHRC_NO_CLONES"))
     copy = pickle.loads(pickle.dumps(native))
-    assert isinstance(copy, NativeSetPolicy)
+    assert isinstance(copy, NativeSetPolicy) and (copy.cache_dir, copy.flags) == (native.cache_dir, native.flags)
     obs = observations(3)
     np.testing.assert_array_equal(copy.act_batch(obs), native.act_batch(obs))
     checkpoint = save_policy(policy, tmp_path / "policy.pt")
@@ -123,9 +124,28 @@ def test_hrc_export_formats_c_writes_the_controller_and_its_header(tmp_path, cap
 
 def test_the_vector_clones_compute_the_same_bits_as_the_baseline_build(tmp_path):
     """The kernels are cloned for AVX-512 and AVX2 and picked at load time; none reassociates a sum or fuses a
-    multiply-add, so the baseline x86-64 build gives the same actions bit for bit."""
+    multiply-add, so every clone this machine can run gives the baseline x86-64 build's actions bit for bit."""
     deployed = numpy_policy(trained_like(6))
-    fast = NativeSetPolicy(deployed, cache_dir=str(tmp_path))
-    baseline = NativeSetPolicy(deployed, cache_dir=str(tmp_path), flags=(*CFLAGS, "-DHRC_NO_CLONES"))
     obs = with_absent_and_shuffled_slots(observations(3, episodes=6))
-    np.testing.assert_array_equal(fast.act_batch(obs), baseline.act_batch(obs))
+    baseline = NativeSetPolicy(deployed, cache_dir=str(tmp_path), flags=(*CFLAGS, "-DHRC_NO_CLONES"))
+    expected = baseline.act_batch(obs)
+    for targets in (None, '"avx2","default"'):  # the default set (the best clone here), then AVX2 at most
+        flags = CFLAGS if targets is None else (*CFLAGS, f"-DHRC_CLONE_TARGETS={targets}")
+        np.testing.assert_array_equal(NativeSetPolicy(deployed, cache_dir=str(tmp_path), flags=flags).act_batch(obs),
+                                      expected)  # fmt: skip
+
+
+def test_layers_that_do_not_chain_or_are_not_finite_are_refused():
+    """The generated C indexes by the layer sizes: a mismatch must fail at generation, not read past an array."""
+    deployed = numpy_policy(trained_like(7))
+    head = list(deployed.head)
+    w, b = head[1]
+    head[1] = (w[:, : w.shape[1] // 2], b)
+    broken = NumpySetPolicy.__new__(NumpySetPolicy)
+    broken.__dict__.update(deployed.__dict__, head=head)
+    with pytest.raises(ValueError, match="head layer 1 takes"):
+        c_source(broken)
+    encoder = [(np.where(np.arange(w.size).reshape(w.shape) == 0, np.inf, w), b) for w, b in deployed.encoder]
+    broken.__dict__.update(deployed.__dict__, encoder=encoder)
+    with pytest.raises(ValueError, match="encoder layer 0: weights must be finite"):
+        c_source(broken)
