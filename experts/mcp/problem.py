@@ -130,6 +130,10 @@ class SolverConfig:
         ip_proximal: Proximal shift ``δ_w ≥ 0`` on the stationarity rows of the interior-point matrix.
         ip_mu0: Initial barrier parameter ``μ₀ > 0`` (also the centring of the initial multipliers).
         ip_switch: Natural residual at which the interior point hands over to the polish, in ``(0, 1)``.
+        ip_handover_iter: If the polish fails after the interior point reached ``ip_switch``, this many
+            semismooth iterations from its iterate come first (``0``: none), in ``[0, 10⁵]``; only if they do not
+            converge does the interior point resume to the tolerance. Near a solution the semismooth method
+            usually needs one or two, where the resumed interior point often runs its whole ``ip_max_iter``.
         polish_steps: Min-map Newton polish steps after a phase ends near a solution, in ``[0, 100]``.
         polish_from: Largest natural residual from which a failed semismooth solve is polished, in ``(0, inf)``.
         polish_shift: Levenberg–Marquardt damping of the polish, relative to the natural residual, in ``(0, inf)``.
@@ -175,6 +179,7 @@ class SolverConfig:
     ip_retry: tuple[float, ...] = (1.0, 3.0)
     ip_mu0: float = 0.1
     ip_switch: float = 1e-5
+    ip_handover_iter: int = 5
     polish_steps: int = 5
     polish_from: float = 1e-3
     polish_shift: float = 1e-2
@@ -196,6 +201,7 @@ class SolverConfig:
             raise ValueError(f"ip_retry must be a tuple of proximal shifts in [0, inf), got {self.ip_retry!r}")
         _check_open("ip_mu0", self.ip_mu0, 0.0, math.inf)
         _check_open("ip_switch", self.ip_switch, 0.0, 1.0)
+        _check_int("ip_handover_iter", self.ip_handover_iter, 0, 100_000)
         _check_int("polish_steps", self.polish_steps, 0, 100)
         _check_open("polish_from", self.polish_from, 0.0, math.inf)
         _check_open("polish_shift", self.polish_shift, 0.0, math.inf)

@@ -51,8 +51,10 @@ class MCPSolver:
     :mod:`experts.mcp.interior` (Nocedal & Wright ch. 19; Facchinei & Pang ch. 11; MixedComplementarityProblems.jl):
     regularised Newton steps on ``[F − w; y∘w − μ] = 0`` with fraction-to-the-boundary, one compiled kernel and
     one sparse QR of a fixed pattern per iteration, handed at natural residual ``ip_switch`` to a min-map Newton
-    polish (Levenberg–Marquardt damped, so dependent active constraints do not blow it up); if the polish fails
-    the interior point resumes to ``0.1·tol``, then semismooth Newton starts from its best iterate; a failed
+    polish (Levenberg–Marquardt damped, so dependent active constraints do not blow it up); if the polish fails,
+    ``ip_handover_iter`` semismooth iterations from the interior point's iterate come first, and only if they do
+    not converge does the interior point resume to ``0.1·tol``, then semismooth Newton starts from its best
+    iterate; a failed
     attempt is retried with the larger proximal shifts ``ip_retry``. ``"auto"`` (the default) runs the interior
     point first for cold starts (after a short semismooth attempt, ``cold_semismooth_iter``) and semismooth
     Newton first for warm starts (``solve(..., warm=True)``; capped by ``warm_semismooth_iter``), each falling
@@ -190,8 +192,9 @@ class MCPSolver:
     def _interior_point(self, counters: Counters, proximal: float, budget: int) -> tuple[MCPStatus, int]:
         """The interior-point method from ``z``, then the polish.
 
-        If the polish fails the interior point resumes to the tolerance, then semismooth Newton starts from its
-        best iterate.
+        If the polish fails, a few semismooth iterations from the interior point's iterate
+        (``ip_handover_iter``) come first; if they do not converge, the interior point resumes to the tolerance,
+        then semismooth Newton starts from its best iterate.
         """
         opts = self.config
         settings = dataclasses.replace(self._settings, proximal=proximal, max_iter=min(self._settings.max_iter, budget))
@@ -204,6 +207,11 @@ class MCPSolver:
             status, iterations = self._polish(status, iterations, counters)
             if status is MCPStatus.CONVERGED:
                 return status, iterations
+        if reached and iterations < budget and opts.ip_handover_iter:
+            handed, used = self._handover(counters, min(opts.ip_handover_iter, budget - iterations))
+            iterations += used
+            if handed:
+                return MCPStatus.CONVERGED, iterations
         if reached and iterations < budget:
             settings = dataclasses.replace(
                 settings, switch=0.1 * opts.tol, max_iter=min(settings.max_iter, budget - iterations)
@@ -217,6 +225,19 @@ class MCPSolver:
         self._trial[:] = self._z
         status, used = self._semismooth(counters, budget - iterations)
         return status, iterations + used
+
+    def _handover(self, counters: Counters, max_iter: int) -> tuple[bool, int]:
+        """A few semismooth iterations from the interior point's iterate; whether they converged.
+
+        If they do not, ``z`` is put back, so that the interior point resumes from its own state.
+        """
+        saved = self._z.copy()
+        self._trial[:] = self._z
+        status, used = self._semismooth_newton.run(counters, max_iter)
+        if status is MCPStatus.CONVERGED:
+            return True, used
+        self._z[:] = saved
+        return False, used
 
     def _interior_outcome(self, best: float, counters: Counters) -> MCPStatus | None:
         """The status an interior-point run ends the phase with (``None``: the phase goes on)."""

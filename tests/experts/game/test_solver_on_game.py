@@ -149,3 +149,22 @@ def test_time_limit_must_be_positive_and_finite(bad: object, game_solvers: dict[
     _, p = _cold_game(1)
     with pytest.raises(ValueError, match="time_limit must be in \\(0, inf\\)"):
         game_solvers["auto"].solve(p, time_limit=bad)  # type: ignore[arg-type]
+
+
+def test_a_failed_polish_hands_over_to_semismooth_newton_before_the_interior_point_resumes(
+    game_solvers: dict[str, MCPSolver],
+) -> None:
+    """Instance 19: the interior point reaches ``ip_switch`` and the polish fails. Five semismooth iterations from
+    its iterate then finish, where the resumed interior point runs its whole budget; both end at the same
+    equilibrium."""
+    structure, p = _cold_game(19)
+    z0 = structure.initial_guess(p)  # type: ignore[attr-defined]
+    problem = structure.problem  # type: ignore[attr-defined]
+    resumed = MCPSolver(problem, SolverConfig(codegen=False, ip_handover_iter=0)).solve(p, z0, warm=False)
+    handed = game_solvers["auto"].solve(p, z0, warm=False)
+    assert_solution(resumed)
+    assert_solution(handed)
+    assert handed.iterations + 100 <= resumed.iterations
+    np.testing.assert_allclose(handed.primal, resumed.primal, atol=1e-5)
+    with pytest.raises(ValueError, match="ip_handover_iter"):
+        SolverConfig(ip_handover_iter=-1)
