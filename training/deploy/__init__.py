@@ -4,12 +4,14 @@ Three formats share the deployable (folded) network of :meth:`training.policy.ML
 policy's metadata, which every loader checks (env id and version, observation size):
 
 * TorchScript ``.ts`` (:mod:`training.deploy.torchscript`): C++ ``torch::jit::load``, or Python;
-* numpy ``.npz`` (:mod:`training.deploy.numpy`): no torch at all, the fastest for one observation;
-* ONNX ``.onnx`` (:mod:`training.deploy.onnx`, optional): any ONNX runtime;
-* C ``.c`` and ``.h`` (:mod:`training.deploy.native`, set policies): a self-contained controller with the
-  weights built in, for a robot's own code; :func:`training.deploy.native.native_policy` compiles it for Python.
+* numpy ``.npz`` (:mod:`training.deploy.numpy`): no torch at all;
+* ONNX ``.onnx`` (:mod:`training.deploy.onnx`, optional): any ONNX runtime.
 
-:func:`load_controller` reads any of them (or a ``.pt`` checkpoint) into an ``act(obs)`` controller;
+A set policy also exports as C (``.c`` and ``.h``, :mod:`training.deploy.native`): a self-contained controller
+with the weights built in, for a robot's own code, and the fastest for one observation;
+:func:`training.deploy.native.native_policy` compiles it for Python from the numpy export.
+
+:func:`load_controller` reads any of the three (or a ``.pt`` checkpoint) into an ``act(obs)`` controller;
 :func:`export` writes them from a checkpoint (``hrc export``); :func:`save_deployment` writes the checkpoint
 with its TorchScript and numpy exports, as training does. The runtimes share :mod:`training.deploy.base`.
 Importing this package imports no runtime: the numpy one works without torch.
