@@ -237,16 +237,13 @@ def latency_rows(
             label = f"numpy export `act(obs)`, the {len(subset)} observations with {count} obstacle(s) present"
             rows.append((label, f"{1e6 * seconds:.1f} µs"))
     native_act = None
-    if policy.config.is_set:
-        try:
-            native = native_policy(numpy_wrapper)
-        except RuntimeError:  # no gcc: the C export is left out
-            native = None
-        if native is not None:
-            native_act = per_obs(native.act, singles, args.calls, args.repeats)
-            rows.append(
-                ("C export `act(obs)` (`policy.c`, gcc, float32, through ctypes)", f"{1e6 * native_act:.1f} µs")
-            )
+    try:
+        native = native_policy(numpy_wrapper)
+    except RuntimeError:  # no gcc: the C export is left out
+        native = None
+    if native is not None:
+        native_act = per_obs(native.act, singles, args.calls, args.repeats)
+        rows.append(("C export `act(obs)` (`policy.c`, gcc, float32, through ctypes)", f"{1e6 * native_act:.1f} µs"))
     rows += onnx_rows(policy, singles, args)
     return rows, {"act": act, "numpy_act": numpy_act, "forward": forward, "native_act": native_act}
 

@@ -33,12 +33,11 @@ def test_loading_a_shipped_policy_imports_no_torch():
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
-def test_the_c_backend_acts_as_the_numpy_one_and_refuses_an_mlp():
+@pytest.mark.parametrize("name", sorted(PRETRAINED))
+def test_the_c_backend_acts_as_the_numpy_one(name):
     obs = np.zeros(28)
     obs[4], obs[13:17] = 1.0, (0.5, 0.2, 0.3, 1.0)  # the partner 1 m away, one obstacle near the payload
-    fast = load_pretrained("robot", backend="c")
-    np.testing.assert_allclose(fast.act(obs), load_pretrained("robot").act(obs), atol=2e-6)
-    with pytest.raises(ValueError, match="set policy"):
-        load_pretrained("robot-bc", backend="c")
+    fast = load_pretrained(name, backend="c")
+    np.testing.assert_allclose(fast.act(obs), load_pretrained(name).act(obs), atol=2e-6)
     with pytest.raises(ValueError, match="backend must be"):
         load_pretrained("robot", backend="cuda")

@@ -7,7 +7,7 @@ policy's metadata, which every loader checks (env id and version, observation si
 * numpy ``.npz`` (:mod:`training.deploy.numpy`): no torch at all;
 * ONNX ``.onnx`` (:mod:`training.deploy.onnx`, optional): any ONNX runtime.
 
-A set policy also exports as C (``.c`` and ``.h``, :mod:`training.deploy.native`): a self-contained controller
+Every policy also exports as C (``.c`` and ``.h``, :mod:`training.deploy.native`): a self-contained controller
 with the weights built in, for a robot's own code, and the fastest for one observation;
 :func:`training.deploy.native.native_policy` compiles it for Python from the numpy export.
 
@@ -26,9 +26,9 @@ from typing import Any, Literal
 from hrc_env.registration import ENV_ID
 
 FORMATS = ("onnx", "ts", "npz", "c")
-"""Export formats of :func:`export` (their file suffixes); ``c`` takes set policies only."""
+"""Export formats of :func:`export` (their file suffixes)."""
 DEFAULT_FORMATS = ("onnx", "ts", "npz")
-"""What ``hrc export`` writes unless told (every policy has these)."""
+"""What ``hrc export`` writes unless told."""
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,7 @@ class ExportConfig:
     out: str
     """Output folder for ``policy.onnx``, ``policy.ts``, ``policy.npz`` (and ``policy.c`` with ``policy.h``)."""
     formats: tuple[Literal["onnx", "ts", "npz", "c"], ...] = DEFAULT_FORMATS  # type: ignore[assignment]
-    """The formats to write (``c``: set policies only)."""
+    """The formats to write."""
 
     def __post_init__(self) -> None:
         if not self.formats or set(self.formats) - set(FORMATS):
@@ -120,7 +120,7 @@ def export(policy_path: str | Path, out: str | Path, formats: tuple[str, ...] = 
     """Write the exports ``formats`` (names in :data:`FORMATS`) of checkpoint ``policy_path`` into ``out``.
 
     Raises:
-        ValueError: an unknown format, or ``c`` for a policy that is not a set policy.
+        ValueError: an unknown format.
     """
     from training.deploy.native import export_c
     from training.deploy.numpy import export_numpy

@@ -1,30 +1,35 @@
-"""The set policy as one self-contained C file: a controller with no runtime at all, and the fastest ``act(obs)``.
+"""A policy as one self-contained C file: a controller with no runtime at all, and the fastest ``act(obs)``.
 
-:func:`c_source` writes the network of a :class:`~training.deploy.numpy_set.NumpySetPolicy` (and so of any
-:class:`training.set_policy.SetPolicy`) as C99 with its weights as constant arrays and two functions,
+:func:`c_source` writes the network of a numpy runtime (:class:`~training.deploy.numpy_set.NumpySetPolicy` or
+:class:`~training.deploy.numpy.NumpyPolicy`, and so of any policy of :mod:`training.policy`) as C99 with its
+weights as constant arrays and two functions,
 
 .. code-block:: c
 
     int hrc_policy_act(const double *obs, int obs_dim, double *action);            /* one observation */
     int hrc_policy_act_batch(const double *obs, int n, int obs_dim, double *actions);  /* n, row-major */
 
-which return 0, or 1 if ``obs_dim`` is not ``16 + 4K``. The file needs only ``<math.h>``, so it compiles into
-a robot's own controller (``hrc export POLICY.pt OUT --formats c``). The computation is the torch module's
-(:class:`training.set_policy.SetPolicy`) in float32 with the squash in double: the context entries normalised,
-each present slot's features (relative centre, radius with the margin, presence, clearance to the payload
-segment, closest-point parameter, unit vector) through the shared encoder, the masked max- and mean-pool, the
-head and the radial squash; like the module it takes any number of obstacle slots K, and presence flags other
-than 0 and 1 weigh the pooling as the module's masks do. Slots with presence 0 are skipped (their masked terms
-are exact zeros and a max-pool candidate of −10⁹ that never wins).
+which return 0, or 1 for an ``obs_dim`` the network does not take. The file needs only ``<math.h>``, so it
+compiles into a robot's own controller (``hrc export POLICY.pt OUT --formats c``). The computation is the torch
+module's in float32 with the squash in double:
 
-For speed the first encoder layer is split into its slot and context columns (the context part is computed
-once per observation), every layer is an ``axpy`` over the transposed weights (vectorisable without
+* a set policy (:class:`training.set_policy.SetPolicy`): the context entries normalised, each present slot's
+  features (relative centre, radius with the margin, presence, clearance to the payload segment, closest-point
+  parameter, unit vector) through the shared encoder, the masked max- and mean-pool, the head and the radial
+  squash; like the module it takes any number of obstacle slots K, and presence flags other than 0 and 1 weigh
+  the pooling as the module's masks do. Slots with presence 0 are skipped (their masked terms are exact zeros
+  and a max-pool candidate of −10⁹ that never wins);
+* an MLP (:class:`training.policy.MLPPolicy`): its folded layers (normalisation and margin in the first), on
+  the observation and, if it was trained with them, the segment features of :func:`hrc_env.networks.segment_features`.
+
+For speed the set policy's first encoder layer is split into its slot and context columns (the context part is
+computed once per observation), every layer is an ``axpy`` over the transposed weights (vectorisable without
 reassociating sums, so the result does not depend on the compiler's choices), and with GCC on x86-64 Linux
 the layer and activation kernels are cloned for AVX-512 and AVX2 and chosen at load time (``target_clones``,
 which needs glibc's ifunc; elsewhere, or with ``-DHRC_NO_CLONES``, one baseline kernel); every clone computes the
 same bits, since none reassociates a sum or fuses a multiply-add (``-ffp-contract=off``).
 
-:class:`NativeSetPolicy` compiles the source with gcc (cached on disk by its hash, like the solver's kernels,
+:class:`NativePolicy` compiles the source with gcc (cached on disk by its hash, like the solver's kernels,
 :func:`experts.mcp.kernels.shared_library`) and calls it through ``ctypes`` behind the project's ``act(obs)``;
 ``scripts/bench_policy.py`` times it beside the numpy export and the expert, and
 ``tests/training/deploy/test_native.py`` checks it against the numpy export and torch.
@@ -41,6 +46,7 @@ import numpy as np
 
 from experts.mcp.kernels import shared_library
 from training.deploy.base import DeployedPolicy
+from training.deploy.numpy import NumpyPolicy, numpy_policy
 from training.deploy.numpy_set import NumpySetPolicy
 
 CFLAGS = ("-O3", "-ffp-contract=off", "-fPIC", "-shared")
@@ -55,7 +61,7 @@ ACTIVATIONS_C = {
 }
 """The C expression of each activation of :data:`hrc_env.networks.ACTIVATIONS` on a float ``v``."""
 
-_KERNEL = r"""
+_COMMON = r"""
 /* GCC's function multiversioning needs ifunc, i.e. glibc (<math.h> above defines __GLIBC__ there). */
 #if !defined(HRC_NO_CLONES) && defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__GLIBC__)
 #ifndef HRC_CLONE_TARGETS
@@ -115,10 +121,32 @@ HRC_CLONES static void activate(float *y, int n) {
     }
 }
 
-int hrc_policy_act(const double *obs, int obs_dim, double *action) {
+/* A stack of layers on x, an activation after every one but the last; returns the buffer of its output. */
+static const float *forward(const float *const *wt, const float *const *b, const int *out, int n, const float *x,
+                            int width, float hidden[2][MAX_WIDTH]) {
+    int l;
+    for (l = 0; l < n; l++) {
+        dense(wt[l], b[l], x, width, out[l], hidden[l % 2]);
+        if (l < n - 1) activate(hidden[l % 2], out[l]);
+        x = hidden[l % 2];
+        width = out[l];
+    }
+    return x;
+}
+
+/* The radial squash z·tanh(‖z‖)/‖z‖ of the two outputs, in double (inside the unit disc); returns 0. */
+static int squash(const float *z, double *action) {
+    const double zx = z[0], zy = z[1], r = sqrt(zx * zx + zy * zy + 1e-12), k = tanh(r) / r;
+    action[0] = zx * k;
+    action[1] = zy * k;
+    return 0;
+}
+
+"""
+
+_SET_ACT = r"""int hrc_policy_act(const double *obs, int obs_dim, double *action) {
     float ctx[N_CTX], base[W_ENC0], hidden[2][MAX_WIDTH], best[W_EMB], sum[W_EMB], head_in[N_HEAD_IN];
     float f[8];
-    double zx, zy, r, k;
     float px, py, pp, count = 0.0f;
     int K, shift, i, j, l;
     if (obs_dim < 16 || (obs_dim - 16) % 4 != 0) return 1;
@@ -184,26 +212,38 @@ int hrc_policy_act(const double *obs, int obs_dim, double *action) {
         head_in[N_CTX + W_EMB + i] = sum[i] / (count > 1.0f ? count : 1.0f);
     }
     head_in[N_HEAD_IN - 1] = count > 0.5f ? 1.0f : 0.0f;
-    {
-        const float *x = head_in;
-        int width = N_HEAD_IN;
-        for (l = 0; l < N_HEAD; l++) {
-            dense(HEAD_WT[l], HEAD_B[l], x, width, HEAD_OUT[l], hidden[l % 2]);
-            if (l < N_HEAD - 1) activate(hidden[l % 2], HEAD_OUT[l]);
-            x = hidden[l % 2];
-            width = HEAD_OUT[l];
-        }
-        zx = x[0];
-        zy = x[1];
-    }
-    r = sqrt(zx * zx + zy * zy + 1e-12);
-    k = tanh(r) / r;
-    action[0] = zx * k;
-    action[1] = zy * k;
-    return 0;
+    return squash(forward(HEAD_WT, HEAD_B, HEAD_OUT, N_HEAD, head_in, N_HEAD_IN, hidden), action);
 }
 
-int hrc_policy_act_batch(const double *obs, int n, int obs_dim, double *actions) {
+"""
+
+_MLP_ACT = r"""int hrc_policy_act(const double *obs, int obs_dim, double *action) {
+    float x[N_IN], hidden[2][MAX_WIDTH];
+    int i, j;
+    if (obs_dim != OBS_DIM) return 1;
+    for (i = 0; i < OBS_DIM; i++) x[i] = (float)obs[i];
+    if (N_GEOMETRY > 0) { /* segment_features: clearance, t, unit vector of every slot, zero if absent */
+        const float px = x[4], py = x[5], pp = px * px + py * py + 1e-9f;
+        for (j = 0; j < N_GEOMETRY; j++) {
+            const float *slot = x + OBS_DIM - 4 * N_GEOMETRY - 3 + 4 * j;
+            const float cx = slot[0], cy = slot[1], radius = slot[2], m = slot[3];
+            float t = (cx * px + cy * py) / pp, ox, oy, d;
+            t = t < 0.0f ? 0.0f : (t > 1.0f ? 1.0f : t);
+            ox = cx - t * px;
+            oy = cy - t * py;
+            d = sqrtf(ox * ox + oy * oy + 1e-9f);
+            x[OBS_DIM + j] = (d - radius) * m;
+            x[OBS_DIM + N_GEOMETRY + j] = t * m;
+            x[OBS_DIM + 2 * N_GEOMETRY + 2 * j] = ox / d * m;
+            x[OBS_DIM + 2 * N_GEOMETRY + 2 * j + 1] = oy / d * m;
+        }
+    }
+    return squash(forward(LAYER_WT, LAYER_B, LAYER_OUT, N_LAYERS, x, N_IN, hidden), action);
+}
+
+"""
+
+_BATCH = r"""int hrc_policy_act_batch(const double *obs, int n, int obs_dim, double *actions) {
     int i;
     for (i = 0; i < n; i++)
         if (hrc_policy_act(obs + (long)i * obs_dim, obs_dim, actions + 2 * i)) return 1;
@@ -224,23 +264,41 @@ def _ints(name: str, values: Any) -> str:
     return f"static const int {name}[{max(len(flat), 1)}] = {{{','.join(map(str, flat)) or '0'}}};"
 
 
-def c_source(policy: NumpySetPolicy) -> str:
+def c_source(policy: NumpySetPolicy | NumpyPolicy) -> str:
     """The C99 source of ``policy`` (see the module docstring); deterministic, so its hash names its build."""
-    if not isinstance(policy, NumpySetPolicy):
-        raise TypeError(f"policy must be a NumpySetPolicy (numpy_set_policy of a set policy), got {type(policy)}")
-    _check_layers(policy)
-    stats, encoder, head = policy.stats, policy.encoder, policy.head
-    w0 = encoder[0][0]
-    n_ctx = len(stats["index"])
-    widths = [w.shape[0] for w, _ in encoder] + [w.shape[0] for w, _ in head]
+    if not isinstance(policy, NumpySetPolicy | NumpyPolicy):
+        raise TypeError(f"policy must be a numpy runtime (numpy_policy of a policy), got {type(policy).__name__}")
+    if isinstance(policy, NumpySetPolicy):
+        parts, stats = [("encoder", policy.encoder), ("head", policy.head)], policy.stats
+    else:
+        parts, stats = [("layers", policy.layers)], {}
+    _check_layers(parts, stats)
     header = json.dumps({"meta": policy.meta, "activation": policy.activation}, sort_keys=True, default=str)
+    kind = "set policy" if isinstance(policy, NumpySetPolicy) else "MLP policy"
     lines = [
-        "/* Generated by training.deploy.native: a set policy of the hrc payload-carry task (see its docstring).",
+        f"/* Generated by training.deploy.native: a {kind} of the hrc payload-carry task (see its docstring).",
         " * Compile with -O3 -ffp-contract=off for the reference bits (no fused multiply-adds).",
         f" * {header.replace('*/', '* /')} */",
         "#include <math.h>",
+        f"#define ACTIVATION {ACTIVATIONS_C[policy.activation]}",
+    ]
+    if isinstance(policy, NumpyPolicy):
+        layers = policy.layers
+        lines += [
+            f"#define OBS_DIM {policy.obs_dim}",
+            f"#define N_GEOMETRY {policy.geometry}",
+            f"#define N_IN {layers[0][0].shape[1]}",
+            f"#define N_LAYERS {len(layers)}",
+            f"#define MAX_WIDTH {max(w.shape[0] for w, _ in layers)}",
+            *_layer_arrays("LAYER", layers),
+        ]
+        return "\n".join(lines) + "\n" + _COMMON + _MLP_ACT + _BATCH
+    encoder, head = policy.encoder, policy.head
+    w0 = encoder[0][0]
+    widths = [w.shape[0] for w, _ in encoder] + [w.shape[0] for w, _ in head]
+    lines += [
         f"#define TRAINED_DIM {policy.trained_dim}",
-        f"#define N_CTX {n_ctx}",
+        f"#define N_CTX {len(stats['index'])}",
         f"#define W_ENC0 {w0.shape[0]}",
         f"#define W_EMB {encoder[-1][0].shape[0]}",
         f"#define N_ENC {len(encoder)}",
@@ -248,7 +306,6 @@ def c_source(policy: NumpySetPolicy) -> str:
         f"#define N_HEAD_IN {head[0][0].shape[1]}",
         f"#define MAX_WIDTH {max(widths)}",
         f"#define MARGIN {float(np.float32(policy.margin))!r}f",
-        f"#define ACTIVATION {ACTIVATIONS_C[policy.activation]}",
         _ints("CTX_INDEX", stats["index"]),
         _floats("CTX_MEAN", stats["ctx_mean"]),
         _floats("CTX_STD", stats["ctx_std"]),
@@ -256,25 +313,32 @@ def c_source(policy: NumpySetPolicy) -> str:
         _floats("SLOT_STD", stats["slot_std"]),
         _floats("ENC0_SLOT", w0[:, :8].T),  # the first encoder layer, split into its slot and context columns
         _floats("ENC0_CTX", w0[:, 8:].T),
+        *_layer_arrays("ENC", encoder, first="ENC0_CTX"),
+        *_layer_arrays("HEAD", head),
     ]
-    for part, layers in (("ENC", encoder), ("HEAD", head)):
-        for i, (w, b) in enumerate(layers):
-            if not (part == "ENC" and i == 0):
-                lines.append(_floats(f"{part}{i}_WT", w.T))
-            lines.append(_floats(f"{part}{i}_B", b))
-        refs = ", ".join("ENC0_CTX" if part == "ENC" and i == 0 else f"{part}{i}_WT" for i in range(len(layers)))
-        biases = ", ".join(f"{part}{i}_B" for i in range(len(layers)))
-        lines += [
-            f"static const float *const {part}_WT[{len(layers)}] = {{{refs}}};",
-            f"static const float *const {part}_B[{len(layers)}] = {{{biases}}};",
-            _ints(f"{part}_OUT", [w.shape[0] for w, _ in layers]),
-        ]
-    return "\n".join(lines) + "\n" + _KERNEL
+    return "\n".join(lines) + "\n" + _COMMON + _SET_ACT + _BATCH
 
 
-def _check_layers(policy: NumpySetPolicy) -> None:
+def _layer_arrays(part: str, layers: list, first: str | None = None) -> list[str]:
+    """The transposed weights, biases and widths of ``layers`` (``first``: an array standing in for layer 0's)."""
+    lines = []
+    for i, (w, b) in enumerate(layers):
+        if not (i == 0 and first):
+            lines.append(_floats(f"{part}{i}_WT", w.T))
+        lines.append(_floats(f"{part}{i}_B", b))
+    refs = ", ".join(first if i == 0 and first else f"{part}{i}_WT" for i in range(len(layers)))
+    biases = ", ".join(f"{part}{i}_B" for i in range(len(layers)))
+    return [
+        *lines,
+        f"static const float *const {part}_WT[{len(layers)}] = {{{refs}}};",
+        f"static const float *const {part}_B[{len(layers)}] = {{{biases}}};",
+        _ints(f"{part}_OUT", [w.shape[0] for w, _ in layers]),
+    ]
+
+
+def _check_layers(parts: list, stats: dict[str, np.ndarray]) -> None:
     """``ValueError`` unless the layers chain and every weight and statistic is finite (the C checks no bounds)."""
-    for part, layers in (("encoder", policy.encoder), ("head", policy.head)):
+    for part, layers in parts:
         width = None
         for i, (w, b) in enumerate(layers):
             if b.shape != (w.shape[0],):
@@ -284,16 +348,16 @@ def _check_layers(policy: NumpySetPolicy) -> None:
             if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
                 raise ValueError(f"{part} layer {i}: weights must be finite")
             width = w.shape[0]
-    for name, values in policy.stats.items():
+    for name, values in stats.items():
         if not np.all(np.isfinite(np.asarray(values, float))):
             raise ValueError(f"stats[{name!r}] must be finite")
 
 
-C_HEADER = """/* The controller of a C export of an hrc set policy (training.deploy.native). */
+C_HEADER = """/* The controller of a C export of an hrc policy (training.deploy.native). */
 #ifndef HRC_POLICY_H
 #define HRC_POLICY_H
-/* The normalized action (2 entries, inside the unit disc) for a robot observation of obs_dim = 16 + 4K entries;
- * returns 0, or 1 if obs_dim is not of that form. */
+/* The normalized action (2 entries, inside the unit disc) for a robot observation of obs_dim entries (a set
+ * policy: any 16 + 4K; an MLP: the size it was trained on); returns 0, or 1 for another obs_dim. */
 int hrc_policy_act(const double *obs, int obs_dim, double *action);
 /* The same for n observations stored row after row; actions has 2n entries. */
 int hrc_policy_act_batch(const double *obs, int n, int obs_dim, double *actions);
@@ -302,10 +366,8 @@ int hrc_policy_act_batch(const double *obs, int n, int obs_dim, double *actions)
 
 
 def export_c(policy: Any, path: str | Path) -> Path:
-    """Write ``policy`` (a set policy or its :class:`NumpySetPolicy`) as ``path`` (``.c``) and its ``.h``."""
-    from training.deploy.numpy_set import numpy_set_policy
-
-    deployed = policy if isinstance(policy, NumpySetPolicy) else numpy_set_policy(_set_policy(policy))
+    """Write ``policy`` (a policy or its numpy runtime) as ``path`` (``.c``) and its ``.h``."""
+    deployed = policy if isinstance(policy, NumpySetPolicy | NumpyPolicy) else numpy_policy(policy)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(c_source(deployed))
@@ -313,21 +375,16 @@ def export_c(policy: Any, path: str | Path) -> Path:
     return path
 
 
-def _set_policy(policy: Any) -> Any:
-    if not getattr(getattr(policy, "config", None), "is_set", False):
-        raise ValueError("the C export takes a set policy (PolicyConfig(encoder=...)); export an MLP as numpy .npz")
-    return policy
-
-
-class NativeSetPolicy(DeployedPolicy):
-    """``act(obs)`` of a set policy compiled from :func:`c_source` (no torch, no numpy kernels per call).
+class NativePolicy(DeployedPolicy):
+    """``act(obs)`` of a policy compiled from :func:`c_source` (no torch, no numpy kernels per call).
 
     ``act`` writes into a buffer it reuses: one instance serves one thread at a time. A slot with presence 0 is
     skipped entirely, so non-finite values in an absent slot do not reach the action (as in the numpy export's
     batch path; torch propagates them).
 
     Args:
-        policy: The :class:`NumpySetPolicy` to compile (its metadata and margin carry over).
+        policy: The numpy runtime to compile (:class:`NumpySetPolicy` or :class:`NumpyPolicy`; its metadata and
+            margin carry over).
         cache_dir: Directory of the compiled library; ``None`` uses the solver's cache (``$HRC_MCP_CACHE`` or
             ``~/.cache/hrc_game/mcp``).
         flags: The gcc flags (``-DHRC_NO_CLONES`` builds the baseline x86-64 kernels only).
@@ -337,7 +394,9 @@ class NativeSetPolicy(DeployedPolicy):
         RuntimeError: gcc is not available or the build failed (use the numpy export instead).
     """
 
-    def __init__(self, policy: NumpySetPolicy, cache_dir: str | None = None, flags: tuple[str, ...] = CFLAGS) -> None:
+    def __init__(
+        self, policy: NumpySetPolicy | NumpyPolicy, cache_dir: str | None = None, flags: tuple[str, ...] = CFLAGS
+    ) -> None:
         self.source = c_source(policy)
         self.cache_dir, self.flags = cache_dir, tuple(flags)
         library = shared_library(self.source, cache_dir, self.flags)
@@ -350,7 +409,7 @@ class NativeSetPolicy(DeployedPolicy):
             except OSError:  # a damaged cached library
                 lib = None
         if lib is None:
-            raise RuntimeError("the C set policy needs gcc to build; use the numpy export (policy.npz) instead")
+            raise RuntimeError("the C policy needs gcc to build; use the numpy export (policy.npz) instead")
         self._lib = lib
         self._act = self._lib.hrc_policy_act
         self._act.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p]
@@ -361,7 +420,10 @@ class NativeSetPolicy(DeployedPolicy):
         self._out = np.zeros(2)
         self._out_address = self._out.ctypes.data
         self.policy = policy
-        super().__init__(policy.trained_dim, policy.meta, any_slots=True)
+        if isinstance(policy, NumpySetPolicy):
+            super().__init__(policy.trained_dim, policy.meta, any_slots=True)
+        else:
+            super().__init__(policy.obs_dim, policy.meta)
 
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
         # the library handle does not pickle: the copy loads it again (from the cache)
@@ -383,14 +445,12 @@ class NativeSetPolicy(DeployedPolicy):
         return out
 
 
-def native_policy(policy: Any, cache_dir: str | None = None) -> NativeSetPolicy:
-    """The compiled controller of a set policy, its numpy export or an exported ``.npz`` path."""
-    from training.deploy.numpy_set import numpy_set_policy
-
+def native_policy(policy: Any, cache_dir: str | None = None) -> NativePolicy:
+    """The compiled controller of a policy, of its numpy runtime, or of an exported ``.npz`` path."""
     if isinstance(policy, str | Path):
         from training.deploy.numpy import load_numpy
 
         policy = load_numpy(policy)
-    if not isinstance(policy, NumpySetPolicy):
-        policy = numpy_set_policy(_set_policy(policy))
-    return NativeSetPolicy(policy, cache_dir)
+    if not isinstance(policy, NumpySetPolicy | NumpyPolicy):
+        policy = numpy_policy(policy)
+    return NativePolicy(policy, cache_dir)

@@ -37,11 +37,11 @@ def load_pretrained(name: str = "robot", *, env_id: str = ENV_ID, backend: str =
     Args:
         name: A key of :data:`PRETRAINED`.
         env_id: The env it will act in (checked against the policy's observation layout).
-        backend: ``"numpy"`` (the export as it ships) or ``"c"``: the set policies compiled with gcc
+        backend: ``"numpy"`` (the export as it ships) or ``"c"``: compiled with gcc
             (:mod:`training.deploy.native`), about twice as fast for one observation.
 
     Raises:
-        ValueError: an unknown name or backend, or ``"c"`` for a policy that is not a set policy.
+        ValueError: an unknown name or backend.
         RuntimeError: ``"c"`` without gcc.
     """
     from training.deploy import load_controller

@@ -20,7 +20,7 @@ from tests.training.test_set_policy import (
 )
 from training.cli import main as hrc
 from training.deploy import export
-from training.deploy.native import CFLAGS, NativeSetPolicy, c_source, export_c, native_policy
+from training.deploy.native import CFLAGS, NativePolicy, c_source, export_c, native_policy
 from training.deploy.numpy import numpy_policy
 from training.deploy.numpy_set import NumpySetPolicy
 from training.policy import PolicyConfig, make_policy, save_policy
@@ -79,24 +79,41 @@ def test_bad_observations_are_refused_with_the_shape(tmp_path):
     assert native.act_batch(np.zeros((0, 28))).shape == (0, 2)
 
 
-def test_the_source_is_standalone_c99_and_an_mlp_is_refused(tmp_path):
+def test_the_source_is_standalone_c99(tmp_path):
     policy = trained_like(2)
     path = export_c(policy, tmp_path / "policy.c")
     assert path.with_suffix(".h").read_text().count("int hrc_policy_act") == 2
     # the file needs only <math.h>: it compiles on its own with every warning an error
-    subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-c", str(path), "-o",
-                    str(tmp_path / "policy.o")], check=True, capture_output=True)  # fmt: skip
-    assert path.read_text() == c_source(numpy_policy(policy))  # deterministic: its hash names the build
-    mlp = make_policy(observation_size(3), PolicyConfig(hidden=(8,)), META)
-    with pytest.raises(ValueError, match="set policy"):
-        export_c(mlp, tmp_path / "mlp.c")
+    for source in (path, export_c(make_policy(observation_size(3), PolicyConfig(hidden=(8,)), META), tmp_path / "m.c")):
+        subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-c", str(source), "-o",
+                        str(tmp_path / "policy.o")], check=True, capture_output=True)  # fmt: skip
+    assert path.read_text() == c_source(numpy_policy(policy))  # deterministic: its hash names its build
+
+
+@pytest.mark.parametrize("geometry", [False, True])
+@pytest.mark.parametrize("margin", [0.0, 0.1])
+@pytest.mark.parametrize("activation", ["tanh", "elu"])
+def test_an_mlp_acts_as_torch_and_refuses_another_observation_size(geometry, margin, activation, tmp_path):
+    """The folded MLP (normalisation and margin in its first layer), with and without the segment features."""
+    torch.manual_seed(8)
+    config = PolicyConfig(hidden=(40, 33), activation=activation, geometry=geometry)
+    policy = make_policy(observation_size(3), config, META, obstacle_margin=margin)
+    policy.set_normalization(observations())
+    native = native_policy(policy.eval(), cache_dir=str(tmp_path))
+    obs = with_absent_and_shuffled_slots(observations(3, episodes=4))
+    expected = policy(torch.as_tensor(obs)).detach().numpy()
+    batch = native.act_batch(obs)
+    np.testing.assert_allclose(batch, expected, atol=2e-6)
+    np.testing.assert_array_equal(np.array([native.act(o) for o in obs]), batch)
+    with pytest.raises(ValueError, match=r"\(32,\)"):
+        native.act(np.zeros(32))
 
 
 def test_a_compiled_policy_pickles_and_export_writes_the_c_format(tmp_path):
     policy = trained_like(1)
-    native = NativeSetPolicy(numpy_policy(policy), cache_dir=str(tmp_path), flags=(*CFLAGS, "-DHRC_NO_CLONES"))
+    native = NativePolicy(numpy_policy(policy), cache_dir=str(tmp_path), flags=(*CFLAGS, "-DHRC_NO_CLONES"))
     copy = pickle.loads(pickle.dumps(native))
-    assert isinstance(copy, NativeSetPolicy) and (copy.cache_dir, copy.flags) == (native.cache_dir, native.flags)
+    assert isinstance(copy, NativePolicy) and (copy.cache_dir, copy.flags) == (native.cache_dir, native.flags)
     obs = observations(3)
     np.testing.assert_array_equal(copy.act_batch(obs), native.act_batch(obs))
     checkpoint = save_policy(policy, tmp_path / "policy.pt")
@@ -127,11 +144,11 @@ def test_the_vector_clones_compute_the_same_bits_as_the_baseline_build(tmp_path)
     multiply-add, so every clone this machine can run gives the baseline x86-64 build's actions bit for bit."""
     deployed = numpy_policy(trained_like(6))
     obs = with_absent_and_shuffled_slots(observations(3, episodes=6))
-    baseline = NativeSetPolicy(deployed, cache_dir=str(tmp_path), flags=(*CFLAGS, "-DHRC_NO_CLONES"))
+    baseline = NativePolicy(deployed, cache_dir=str(tmp_path), flags=(*CFLAGS, "-DHRC_NO_CLONES"))
     expected = baseline.act_batch(obs)
     for targets in (None, '"avx2","default"'):  # the default set (the best clone here), then AVX2 at most
         flags = CFLAGS if targets is None else (*CFLAGS, f"-DHRC_CLONE_TARGETS={targets}")
-        np.testing.assert_array_equal(NativeSetPolicy(deployed, cache_dir=str(tmp_path), flags=flags).act_batch(obs),
+        np.testing.assert_array_equal(NativePolicy(deployed, cache_dir=str(tmp_path), flags=flags).act_batch(obs),
                                       expected)  # fmt: skip
 
 
