@@ -11,7 +11,9 @@ iteration. :class:`SparseLU` exploits that:
   Comput. 9(5), 1988), after ``cs_lu`` of CSparse (Davis, *Direct Methods for Sparse Linear Systems*, SIAM 2006);
   the diagonal is kept as the pivot if it is within ``pivot_tol`` of the column's largest entry. An entry that is
   numerically zero (the rows of inactive constraints keep their pattern but only their diagonal) updates nothing,
-  so its column operation is skipped, in the triangular solves as well; the result is bitwise the same.
+  so its column operation is skipped, in the triangular solves as well; the result is bitwise the same (up to
+  the sign of a zero). A matrix with a NaN or an infinity is refused before any elimination, since a skipped
+  operation could be the only one to meet it.
 - **Refactorisation.** The next system reuses the pivot order and the patterns of the last factorisation (KLU's
   ``klu_refactor``), which skips the depth-first searches and the pivot search. If every pivot still passes the
   factorisation's threshold (``pivot_tol`` times its column's largest candidate), the result is a threshold-pivoting
