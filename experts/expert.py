@@ -478,6 +478,7 @@ class GNEExpert:
             segment_samples=self.segment_samples, warm_start=warm_start, max_obstacles=len(obstacles),
             solver=self.solver if soft else self._hard_solver, obstacle_slack=self.obstacle_slack if soft else None,
             time_limit=time_limit, second_order=None if self.obstacles == "fallback" else False, pivots=pivots,
+            screen_obstacles=False,  # the full game: warm solves gain nothing from the screening (docs/solver.md)
         )  # fmt: skip
         self.stats.record(solution, warm_start is not None)
         return solution

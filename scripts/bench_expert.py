@@ -1,7 +1,9 @@
 """Benchmark of the game expert's MCP solver: cold-start robustness and closed-loop warm-start speed vs IPOPT.
 
 (a) Robustness: ``--instances`` random feasible scenarios (``hrc_env.scenarios.random_scenario``, 0–3
-obstacles, K = 3 slots), α and β uniform in [0.05, 0.95], each solved cold (``GameStructure.initial_guess``);
+obstacles, K = 3 slots), α and β uniform in [0.05, 0.95], each solved cold (``GameStructure.initial_guess``), with
+``solve_game``'s obstacle screening (the default: the game of the obstacles within reach) and, in the same run,
+without it (all three slots, the absent ones masked);
 instance ``i`` draws everything from ``numpy.random.default_rng([seed, i])``, so a failure is reproduced from
 its seed pair. Success = natural-residual ∞-norm ≤ 1e-6.
 
@@ -39,9 +41,11 @@ import experts.expert as expert_module
 from experts.expert import GNEExpert
 from experts.game import build_game, game_solver, solve_game
 from experts.game.oracles import IPOPT_OPTIONS, MODEL_OUTPUTS, weighted_nlp
+from experts.game.screening import relevant_obstacles
 from experts.game.solve import prepare
 from experts.mcp import MCPSolver, SolverConfig
 from hrc_env import payload_carry_v0
+from hrc_env.config import TaskConfig
 from hrc_env.rollout import rollout_parallel
 from hrc_env.scenarios import random_scenario
 
@@ -57,13 +61,20 @@ def cold_instance(seed: int, index: int) -> tuple[Any, float, float]:
     return scenario, float(alpha), float(beta)
 
 
-def robustness(instances: int, seed: int, linear_solver: str = "lu") -> dict[str, Any]:
-    """Solve every instance cold; success rate, failures with their seeds, times and iterations."""
+def robustness(instances: int, seed: int, linear_solver: str = "lu", screen: bool = True) -> dict[str, Any]:
+    """Solve every instance cold; success rate, failures with their seeds, times, iterations and solved slots.
+
+    ``screen``: ``solve_game``'s obstacle screening (the default); the slots solved are the obstacles it keeps.
+    """
     config = SolverConfig(linear_solver=linear_solver)
-    prepare(build_game(10, 3, 10).key, config)  # build (and compile) the solver and the second-order check first
-    times, iterations, failures = [], [], []
+    prepare(build_game(10, 3, 10).key, config)  # build (and compile) the solvers and the second-order checks first
+    times, iterations, failures, slots = [], [], [], []
+    task = TaskConfig()
     for index in range(instances):
         scenario, alpha, beta = cold_instance(seed, index)
+        x0, obstacles = scenario.initial_state(), np.asarray(scenario.obstacles).reshape(-1, 3)
+        kept = relevant_obstacles(x0, obstacles, task.dt, np.array(task.v_max), 10, 10)
+        slots.append(int(kept.sum()) if screen else 3)
         solution = solve_game(
             scenario.initial_state(),
             scenario.targets(3.0),
@@ -72,6 +83,7 @@ def robustness(instances: int, seed: int, linear_solver: str = "lu") -> dict[str
             beta,
             max_obstacles=3,
             solver=config,
+            screen_obstacles=screen,
         )
         times.append(solution.solve_time)
         iterations.append(solution.iterations)
@@ -80,7 +92,8 @@ def robustness(instances: int, seed: int, linear_solver: str = "lu") -> dict[str
                 {"seed": [seed, index], "obstacles": len(scenario.obstacles), "alpha": alpha, "beta": beta,
                  "status": solution.status.value, "residual": solution.residual}
             )  # fmt: skip
-    return {"instances": instances, "failures": failures, "times": np.array(times), "iterations": np.array(iterations)}
+    return {"instances": instances, "failures": failures, "times": np.array(times), "iterations": np.array(iterations),
+            "slots": np.array(slots)}  # fmt: skip
 
 
 # ============================================================================================ (b) speed
@@ -196,6 +209,12 @@ def robustness_table(result: dict[str, Any]) -> str:
         f"| {n} | {n - len(failures)} | {100 * (n - len(failures)) / n:.2f} % | {_ms(times, 50)} | {_ms(times, 95)} "
         f"| {_ms(times, 100)} | {np.median(its):.0f} / {np.percentile(its, 95):.0f} |",
     ]
+    slots = result["slots"]
+    if np.any(slots < 3):
+        lines += ["", "| slots solved | instances | time median [ms] | iterations median |", "|---|---|---|---|"]
+        for k in np.unique(slots):
+            m = slots == k
+            lines.append(f"| {k} | {int(m.sum())} | {_ms(times[m], 50)} | {np.median(its[m]):.0f} |")
     if failures:
         lines += ["", "| seed | obstacles | α | β | status | residual |", "|---|---|---|---|---|---|"]
         for f in failures:
@@ -244,6 +263,8 @@ def main() -> None:
     if not args.skip_cold:
         print(f"## Cold-start robustness (linear solver: {args.linear_solver})\n")
         print(robustness_table(robustness(args.instances, args.seed, args.linear_solver)))
+        print(f"\n## Cold-start robustness (linear solver: {args.linear_solver}), without the obstacle screening\n")
+        print(robustness_table(robustness(args.instances, args.seed, args.linear_solver, screen=False)))
     if not args.skip_speed:
         records, metrics, stats = record_closed_loop(args.scenario, args.alpha)
         print("\n## Closed-loop warm-start speed\n")

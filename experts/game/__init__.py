@@ -5,6 +5,7 @@
 * :mod:`experts.game.structure`: the KKT system of both players as an :class:`~experts.mcp.MCPProblem`,
   built once per ``(N, K, n_p)``;
 * :mod:`experts.game.slack`: the soft obstacle constraint (the robot's slack, an exact penalty);
+* :mod:`experts.game.screening`: the obstacles no plan of the horizon can reach, which a solve drops;
 * :mod:`experts.game.solve`: :func:`solve_game`, one equilibrium from a measured state;
 * :mod:`experts.game.oracles`: the two IPOPT references that verify the solver.
 """

@@ -1,7 +1,9 @@
 """Solving the payload game: one call from a measured state to an equilibrium (:func:`solve_game`).
 
 The structure of :mod:`experts.game.structure` and its :class:`~experts.mcp.MCPSolver` are built once per
-``(N, K, n_p)`` and cached; each call only packs the parameters, solves and unpacks the trajectories.
+``(N, K, n_p)`` and cached; each call only packs the parameters, solves and unpacks the trajectories. A call
+solves the game of the obstacles its plans can reach (:mod:`experts.game.screening`): the same solutions, on
+the structure with that many slots.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from experts.game import screening
 from experts.game.model import check_count, finite_array, obstacle_array
 from experts.game.second_order import prepare as prepare_second_order
 from experts.game.second_order import second_order as second_order_check
@@ -115,7 +118,7 @@ alone with a stronger proximal term. On 1024 random cold instances the default s
 robot's problem 11 times, and this retry found a local equilibrium in all 11 (``docs/solver.md``)."""
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=64)
 def game_solver(key: tuple[int, int, int, bool], solver: SolverConfig | None = None) -> MCPSolver:
     """The :class:`MCPSolver` of ``build_game(*key)``, built once per structure and solver configuration (cached)."""
     return MCPSolver(build_game(*key).problem, solver)
@@ -130,7 +133,13 @@ def _effective(solver: SolverConfig | None, soft: bool) -> SolverConfig | None:
     return dataclasses.replace(solver or SolverConfig(), infeasible_multiplier=math.inf) if soft else solver
 
 
-def prepare(key: tuple[int, int, int, bool], solver: SolverConfig | None = None, *, second_order: bool = True) -> None:
+def prepare(
+    key: tuple[int, int, int, bool],
+    solver: SolverConfig | None = None,
+    *,
+    second_order: bool = True,
+    fewer_slots: bool = True,
+) -> None:
     """Build (and compile, or load from the disk cache) what :func:`solve_game` uses for structure ``key``.
 
     Everything is otherwise built on first use (a solver takes about a second to build, more to compile), which a
@@ -140,12 +149,16 @@ def prepare(key: tuple[int, int, int, bool], solver: SolverConfig | None = None,
         key: ``(N, K, n_p, soft)`` of :func:`build_game`.
         solver: The ``solver`` argument the solves will get.
         second_order: Also build the second-order check and the solver of its :data:`CURVATURE_RETRY`.
+        fewer_slots: Also build the structures with ``0..K−1`` slots, which the obstacle screening of
+            :func:`solve_game` solves on.
     """
     effective = _effective(solver, key[3])
-    game_solver(key, effective)
-    if second_order:
-        game_solver(key, dataclasses.replace(effective or SolverConfig(), **CURVATURE_RETRY))  # type: ignore[arg-type]
-        prepare_second_order(key)
+    for slots in range(key[1] + 1) if fewer_slots else (key[1],):
+        sub = (key[0], slots, key[2], key[3])
+        game_solver(sub, effective)
+        if second_order:
+            game_solver(sub, dataclasses.replace(effective or SolverConfig(), **CURVATURE_RETRY))  # type: ignore[arg-type]
+            prepare_second_order(sub)
 
 
 def _warm_start(warm_start: Any, structure: GameStructure) -> np.ndarray | None:
@@ -181,6 +194,7 @@ def solve_game(
     time_limit: float | None = None,
     second_order: bool | None = None,
     pivots: Any = None,
+    screen_obstacles: bool = True,
     **overrides: Any,
 ) -> GameSolution:
     """Solve the non-normalized GNE of the payload game from a measured state.
@@ -222,6 +236,9 @@ def solve_game(
         pivots: The :attr:`GameSolution.pivots` of the previous step (with its shifted solution as
             ``warm_start``): the first Newton system reuses its pivot order, which saves about a factorisation
             per solve. An input of the solve like the warm start; ``None`` factorises afresh.
+        screen_obstacles: Solve the game without the obstacles (and padded slots) that no plan of the horizon
+            can reach (:mod:`experts.game.screening`), which has the same solutions, and return its solution in
+            the ``max_obstacles`` layout with zero multipliers for them. ``False`` solves every slot.
         **overrides: Single values overriding ``config`` (``dt``, ``payload_length``, ``band_tolerance``,
             ``lambda_a``, ``lambda_s``, ``v_max``, ``a_max``; see :meth:`GameStructure.parameters`).
 
@@ -244,27 +261,105 @@ def solve_game(
         x0, targets, obs, alpha, beta, config=config, weights=weights, obstacle_slack=obstacle_slack, **overrides
     )
     z0 = _warm_start(warm_start, structure)
-    start = structure.initial_guess(p) if z0 is None else z0
     solver = _effective(solver, obstacle_slack is not None)
-    result = game_solver(structure.key, solver).solve(
-        p, start, warm=z0 is not None, time_limit=time_limit, pivots=pivots
-    )
-    solution = _solution(structure, p, result)
-    if solution.converged and ((z0 is None) if second_order is None else bool(second_order)):
-        solution = _safeguard(solution, start, solver, time_limit)
+    check = (z0 is None) if second_order is None else bool(second_order)
+    solution, spent = None, 0.0
+    if screen_obstacles:
+        solution, spent = _screened(structure, p, len(obs), z0, solver, time_limit, check, pivots)
+    if solution is None:
+        remaining = None if time_limit is None else max(time_limit - spent, 1e-9)
+        solution = _solve_on(structure, p, z0, solver, remaining, check, pivots, spent)
     _warn_near_bound(solution, obstacle_slack)
     return solution
 
 
-def _solution(structure: GameStructure, p: np.ndarray, result: Any) -> GameSolution:
-    """The :class:`GameSolution` of an :class:`~experts.mcp.MCPResult`."""
+def _solve_on(
+    structure: GameStructure,
+    p: np.ndarray,
+    z0: np.ndarray | None,
+    solver: SolverConfig | None,
+    time_limit: float | None,
+    check: bool,
+    pivots: Any,
+    spent: float = 0.0,
+) -> GameSolution:
+    """One solve of ``structure`` at ``p`` (from ``z0`` or the initial guess), with the second-order safeguard.
+
+    ``spent`` [s] is added to the solution's ``solve_time`` (the screening before it).
+    """
+    start = structure.initial_guess(p) if z0 is None else z0
+    result = game_solver(structure.key, solver).solve(
+        p, start, warm=z0 is not None, time_limit=time_limit, pivots=pivots
+    )
+    solution = _solution(structure, p, result, spent)
+    if solution.converged and check:
+        solution = _safeguard(solution, start, solver, time_limit)
+    return solution
+
+
+def _screened(
+    structure: GameStructure,
+    p: np.ndarray,
+    present: int,
+    z0: np.ndarray | None,
+    solver: SolverConfig | None,
+    time_limit: float | None,
+    check: bool,
+    pivots: Any,
+) -> tuple[GameSolution | None, float]:
+    """The solve of the game without the obstacles no plan can reach (:mod:`experts.game.screening`).
+
+    Returns:
+        The solution embedded in ``structure``'s layout (its ``solve_time`` includes the screening), or
+        ``None`` when every slot is kept or the dropped rows do not hold at the smaller game's plan; then
+        ``structure`` itself is to be solved, and the second element is the time spent here [s].
+    """
+    if structure.n_obstacles == 0:
+        return None, 0.0
+    begin = time.perf_counter()
+    layout, N, n_p = structure.p_layout, structure.horizon, structure.segment_samples
+    x0, obstacles = layout.get(p, "x0"), layout.get(p, "obstacles")[:present]
+    dt, v_max = float(p[layout.slice("dt")][0]), layout.get(p, "v_max")
+    relevant = screening.relevant_obstacles(x0, obstacles, dt, v_max, N, n_p)
+    keep = np.flatnonzero(relevant)
+    if len(keep) == structure.n_obstacles:
+        return None, time.perf_counter() - begin
+    spent = time.perf_counter() - begin
+    small = build_game(N, len(keep), n_p, structure.soft_obstacles)
+    game_solver(small.key, solver)  # built (or loaded) outside the clock, as for the caller's structure
+    if check:
+        prepare_second_order(small.key)
+        game_solver(small.key, dataclasses.replace(solver or SolverConfig(), **CURVATURE_RETRY))  # type: ignore[arg-type]
+    # the clock counts what the screening adds, like the solve's own solve_time (not the unpacking of either)
+    begin = time.perf_counter()
+    p_small = screening.restrict_parameters(p, structure, small, keep)
+    z_small = None if z0 is None else screening.restrict(z0, structure, small, keep)
+    spent += time.perf_counter() - begin
+    limit = None if time_limit is None else max(time_limit - spent, 1e-9)
+    reduced = _solve_on(small, p_small, z_small, solver, limit, check, pivots)
+    begin = time.perf_counter()
+    if not screening.certified(reduced.positions, obstacles[~relevant], n_p):
+        return None, spent + reduced.solve_time + time.perf_counter() - begin
+    z = screening.embed(reduced.z, small, structure, keep)
+    z.setflags(write=False)
+    trajectories, multipliers = structure.trajectories(z, p), structure.multipliers(z)
+    spent += time.perf_counter() - begin
+    embedded = dataclasses.replace(
+        reduced, **trajectories, z=z, multipliers=multipliers, parameters=p, structure=structure,  # type: ignore[arg-type]
+        solve_time=reduced.solve_time + spent,
+    )  # fmt: skip
+    return embedded, 0.0
+
+
+def _solution(structure: GameStructure, p: np.ndarray, result: Any, spent: float = 0.0) -> GameSolution:
+    """The :class:`GameSolution` of an :class:`~experts.mcp.MCPResult` (``spent`` [s] added to its time)."""
     z = result.z
     return GameSolution(
         **structure.trajectories(z, p),  # type: ignore[arg-type]  # the four array fields
         converged=result.converged,
         residual=result.residual,
         iterations=result.iterations,
-        solve_time=result.solve_time,
+        solve_time=result.solve_time + spent,
         status=result.status,
         z=z,
         multipliers=structure.multipliers(z),

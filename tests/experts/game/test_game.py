@@ -28,7 +28,8 @@ plan ~3e-5 m from the exact equilibrium, more than the oracles' 1e-5 m."""
 TOL = 1e-9
 """The natural-residual tolerance of :data:`OPTIONS`."""
 SLOTS = 3
-"""Every random instance is padded to 3 obstacle slots: one structure, and the mask is exercised."""
+"""Every random instance is padded to 3 obstacle slots; the solutions are checked in that layout (the screened
+solve of :mod:`experts.game.screening` embeds its smaller game's solution in it)."""
 
 
 def _instance(seed: int, n_obstacles: int | None = None) -> dict:
@@ -339,10 +340,11 @@ def test_warm_start_from_a_solution_and_shift() -> None:
 
 def test_same_structure_reuses_the_compiled_problem_and_solver() -> None:
     inst = _instance(4, n_obstacles=1)
-    first = _solve(inst)
+    first = _solve(inst, screen_obstacles=False)
     builds, solvers = build_game.cache_info(), game_solver.cache_info()
     start = time.perf_counter()
-    second = _solve({**inst, "alpha": 0.42, "obstacles": inst["obstacles"][:0]})  # 0 of 3 slots used
+    # 0 of 3 slots used, solved on the padded structure itself (the mask)
+    second = _solve({**inst, "alpha": 0.42, "obstacles": inst["obstacles"][:0]}, screen_obstacles=False)
     elapsed = time.perf_counter() - start
     assert second.structure is first.structure is build_game(10, SLOTS, 10)
     assert game_solver(first.structure.key, OPTIONS) is game_solver(second.structure.key, OPTIONS)
@@ -353,13 +355,13 @@ def test_same_structure_reuses_the_compiled_problem_and_solver() -> None:
 
 def test_padding_obstacle_slots_does_not_change_the_equilibrium() -> None:
     inst = _instance(8, n_obstacles=1)
-    padded = _solve(inst)
+    masked = _solve(inst, screen_obstacles=False)  # the padded structure, its empty slots masked out
     exact = solve_game(inst["x0"], inst["targets"], inst["obstacles"], inst["alpha"], solver=OPTIONS)
-    _assert_kkt(padded)
+    _assert_kkt(masked)
     _assert_kkt(exact)
-    assert exact.structure.n_obstacles == 1 and padded.structure.n_obstacles == SLOTS
-    np.testing.assert_allclose(padded.positions, exact.positions, atol=1e-6)
-    np.testing.assert_allclose(padded.multipliers["obstacle"][1:], 0.0, atol=1e-12)
+    assert exact.structure.n_obstacles == 1 and masked.structure.n_obstacles == SLOTS
+    np.testing.assert_allclose(masked.positions, exact.positions, atol=1e-6)
+    np.testing.assert_allclose(masked.multipliers["obstacle"][1:], 0.0, atol=1e-12)
 
 
 def test_solution_exposes_the_contract() -> None:
