@@ -155,13 +155,18 @@ def sampled_clearance(x1: Any, x2: Any, center: Any, radius: Any, n_samples: int
         CasADi column of length ``n_p + 1``, or a numpy array with a trailing axis of that length.
     """
     (ax, ay), (bx, by) = _xy(x1), _xy(x2)
-    rows = []
-    for c in segment_parameters(n_samples):
-        point = (c * ax + (1.0 - c) * bx, c * ay + (1.0 - c) * by)
-        rows.append(squared_distance(point, center) - radius * radius)
     if is_symbolic(x1, x2, center, radius):
+        rows = []
+        for c in segment_parameters(n_samples):
+            point = (c * ax + (1.0 - c) * bx, c * ay + (1.0 - c) * by)
+            rows.append(squared_distance(point, center) - radius * radius)
         return ca.vertcat(*rows)
-    return np.stack(np.broadcast_arrays(*rows), axis=-1)
+    # numpy: the same operations in the same order, the samples along a new last axis
+    c = segment_parameters(n_samples)
+    qx, qy = _xy(center)
+    ax, ay, bx, by, qx, qy = (np.asarray(v, dtype=float)[..., None] for v in (ax, ay, bx, by, qx, qy))
+    dx, dy = (c * ax + (1.0 - c) * bx) - qx, (c * ay + (1.0 - c) * by) - qy
+    return dx * dx + dy * dy - np.asarray(radius * radius, dtype=float)[..., None]
 
 
 def segment_point_distance(x1: Any, x2: Any, point: Any) -> Any:

@@ -12,10 +12,10 @@ positive multiplier and the slack bounds with a positive dual. Weakly active row
 free, which makes the test stronger than needed, never weaker. A positive least eigenvalue for both players
 means the solution is a local generalized Nash equilibrium (each plan a strict local best response).
 
-The dynamics rows ``h_i`` are linear in the plan, so ``Z = Z₀N``: ``Z₀`` spans the null space of ``∂h_i`` (an SVD
-kept while ``∂h_i`` is unchanged, i.e. for a fixed ``dt``) and ``N`` that of the other active rows times ``Z₀``, a
-matrix with ``dim Z₀`` columns instead of the plan's. Both bases are orthonormal, so the eigenvalues equal those
-of any orthonormal basis of the same null space.
+The dynamics rows ``h_i`` are linear in the plan, so ``Z = Z₀N``: ``Z₀`` spans the null space of ``∂h_i`` (computed
+once and kept while ``∂h_i`` is unchanged, i.e. for a fixed ``dt``) and ``N`` that of the other active rows
+times ``Z₀``, a matrix with ``dim Z₀`` columns instead of the plan's. Both bases are orthonormal, so the
+eigenvalues equal those of any orthonormal basis of the same null space.
 """
 
 from __future__ import annotations
@@ -166,9 +166,21 @@ def prepare(key: tuple[int, int, int, bool]) -> None:
 
 
 def _null_space(A: np.ndarray, n: int) -> np.ndarray:
-    """An orthonormal basis of ``{d ∈ ℝⁿ : A d = 0}`` from the SVD of ``A`` (rank: σ > 10⁻¹⁰·max(1, σ_max))."""
-    if A.shape[0] == 0:
+    """An orthonormal basis of ``{d ∈ ℝⁿ : A d = 0}``.
+
+    When the QR factorisation ``Aᵀ = QR`` shows ``A`` of full row rank with room to spare (every ``|r_jj|`` above
+    10⁻⁶ of the largest), the trailing columns of ``Q``; otherwise the SVD of ``A``, with the rank
+    ``#{σ > 10⁻¹⁰·max(1, σ_max)}``. The QR is half the SVD's time on these sizes; either basis spans the same
+    space, so the reduced Hessian's eigenvalues do not depend on the choice.
+    """
+    m = A.shape[0]
+    if m == 0:
         return np.eye(n)
+    if m < n:
+        q, r = np.linalg.qr(A.T, mode="complete")
+        diagonal = np.abs(np.diagonal(r))
+        if diagonal.min() > 1e-6 * max(1.0, diagonal.max()):
+            return q[:, m:]
     _, singular, vt = np.linalg.svd(A, full_matrices=True)
     rank = int(np.sum(singular > 1e-10 * max(1.0, singular.max(initial=0.0))))
     return vt[rank:].T
@@ -202,8 +214,9 @@ def second_order(solution: GameSolution, tolerance: float = 1e-8, active: float 
         bounded = evaluator.bounded
         # a slack at its bound with a positive dual (∂L_2/∂s > 0) is fixed: its unit row joins the active set
         fixed = bounded[(z[evaluator.own[bounded]] <= active) & (F[evaluator.own[bounded]] > active)]
-        rows = np.vstack([dg_own[lam > active], dg[weights * sigma > active], np.eye(len(evaluator.own))[fixed]])
-        reduced_rows = rows @ dynamics
+        # a fixed variable's unit row times Z₀ is Z₀'s row
+        reduced_rows = np.vstack([dg_own[lam > active] @ dynamics, dg[weights * sigma > active] @ dynamics,
+                                  dynamics[fixed]])  # fmt: skip
         inner = _null_space(reduced_rows, dynamics.shape[1])
         dimensions.append(inner.shape[1])
         if inner.shape[1] == 0:

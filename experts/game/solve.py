@@ -342,11 +342,15 @@ def _screened(
         return None, spent + reduced.solve_time + time.perf_counter() - begin
     z = screening.embed(reduced.z, small, structure, keep)
     z.setflags(write=False)
-    trajectories, multipliers = structure.trajectories(z, p), structure.multipliers(z)
+    # the plan is the smaller game's; only the obstacle blocks gain the dropped slots (zeros)
+    obstacle = np.zeros((structure.n_obstacles, N, n_p + 1))
+    obstacle[keep] = reduced.multipliers["obstacle"]
+    slack = np.zeros((structure.n_obstacles, N))
+    slack[keep] = reduced.obstacle_slack
     spent += time.perf_counter() - begin
     embedded = dataclasses.replace(
-        reduced, **trajectories, z=z, multipliers=multipliers, parameters=p, structure=structure,  # type: ignore[arg-type]
-        solve_time=reduced.solve_time + spent,
+        reduced, z=z, multipliers={**reduced.multipliers, "obstacle": obstacle}, obstacle_slack=slack,
+        parameters=p, structure=structure, solve_time=reduced.solve_time + spent,
     )  # fmt: skip
     return embedded, 0.0
 

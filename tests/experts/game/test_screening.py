@@ -108,6 +108,11 @@ def _assert_solves_the_full_game(sol: object) -> None:
     for name in ("natural", "stationarity", "feasibility", "complementarity"):
         assert ours[name] <= TOL, (name, ours[name])
     assert abs(ours["natural"] - sol.residual) <= 1e-12
+    # the fields are the padded structure's own unpacking of z
+    for name, value in s.trajectories(sol.z, p).items():
+        np.testing.assert_array_equal(getattr(sol, name), value, err_msg=name)
+    for name, value in s.multipliers(sol.z).items():
+        np.testing.assert_array_equal(sol.multipliers[name], value, err_msg=name)
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -129,3 +129,22 @@ def test_the_check_equals_a_reference_on_the_whole_active_stack(dt: float) -> No
                 eigenvalue, dimension = _reference_min_eigenvalue(solution, player)
                 assert result.null_dimension[player - 1] == dimension
                 assert abs(result.min_eigenvalue[player - 1] - eigenvalue) <= 1e-9 * max(1.0, abs(eigenvalue))
+
+
+def test_the_null_space_takes_the_qr_when_the_rows_are_independent_and_the_svd_when_they_are_not() -> None:
+    from experts.game.second_order import _null_space
+
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((13, 30))
+    basis = _null_space(A, 30)
+    reference = scipy.linalg.null_space(A)
+    assert basis.shape == (30, 17)
+    np.testing.assert_allclose(basis.T @ basis, np.eye(17), atol=1e-12)
+    np.testing.assert_allclose(A @ basis, 0.0, atol=1e-12)
+    # the same space: the projectors agree
+    np.testing.assert_allclose(basis @ basis.T, reference @ reference.T, atol=1e-12)
+    # a repeated row (rank 13 of 14 rows): the QR's last pivot vanishes, the SVD finds the 17-dimensional space
+    repeated = np.vstack([A, A[4]])
+    basis = _null_space(repeated, 30)
+    assert basis.shape == (30, 17)
+    np.testing.assert_allclose(repeated @ basis, 0.0, atol=1e-12)
