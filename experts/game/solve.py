@@ -124,6 +124,24 @@ def game_solver(key: tuple[int, int, int, bool], solver: SolverConfig | None = N
     return MCPSolver(build_game(*key).problem, solver)
 
 
+@functools.lru_cache(maxsize=64)
+def cold_pivots(key: tuple[int, int, int, bool], solver: SolverConfig | None = None) -> Any:
+    """The pivot order a cold solve of structure ``key`` starts from (:meth:`MCPSolver.newton_pivots`).
+
+    They are those of the Newton matrix at :meth:`GameStructure.initial_guess` of one fixed instance: both players
+    at rest on the band, their targets 4 m ahead, the obstacles 2 m ahead in a row, α = ½. A cold start is
+    always of that kind (plans at rest, zero multipliers), so its first Newton system is refactorised with them
+    (about a factorisation saved per cold solve) rather than factorised. A function of the structure only, so a
+    cold solve still depends on its inputs alone. ``None`` without the sparse LU.
+    """
+    structure = build_game(*key)
+    d, K = TaskConfig().payload_length, key[1]
+    x0 = np.array([[0.0, 0.0, 0.0, 0.0], [d, 0.0, 0.0, 0.0]])
+    obstacles = [[d / 2 + 1.5 * (j - (K - 1) / 2), 2.0, 0.4] for j in range(K)]
+    p = structure.parameters(x0, x0[:, :2] + [0.0, 4.0], obstacles, 0.5)
+    return game_solver(key, solver).newton_pivots(p, structure.initial_guess(p))
+
+
 def _effective(solver: SolverConfig | None, soft: bool) -> SolverConfig | None:
     """The solver configuration :func:`solve_game` runs.
 
@@ -156,6 +174,7 @@ def prepare(
     for slots in range(key[1] + 1) if fewer_slots else (key[1],):
         sub = (key[0], slots, key[2], key[3])
         game_solver(sub, effective)
+        cold_pivots(sub, effective)
         if second_order:
             game_solver(sub, dataclasses.replace(effective or SolverConfig(), **CURVATURE_RETRY))  # type: ignore[arg-type]
             prepare_second_order(sub)
@@ -288,6 +307,8 @@ def _solve_on(
     ``spent`` [s] is added to the solution's ``solve_time`` (the screening before it).
     """
     start = structure.initial_guess(p) if z0 is None else z0
+    if z0 is None and pivots is None:
+        pivots = cold_pivots(structure.key, solver)
     result = game_solver(structure.key, solver).solve(
         p, start, warm=z0 is not None, time_limit=time_limit, pivots=pivots
     )
@@ -327,6 +348,8 @@ def _screened(
     spent = time.perf_counter() - begin
     small = build_game(N, len(keep), n_p, structure.soft_obstacles)
     game_solver(small.key, solver)  # built (or loaded) outside the clock, as for the caller's structure
+    if z0 is None and pivots is None:
+        cold_pivots(small.key, solver)
     if check:
         prepare_second_order(small.key)
         game_solver(small.key, dataclasses.replace(solver or SolverConfig(), **CURVATURE_RETRY))  # type: ignore[arg-type]

@@ -35,7 +35,7 @@ import casadi as ca
 import numpy as np
 
 from experts.mcp.kernels import Kernel
-from experts.mcp.lu import make_solver, plugin_function
+from experts.mcp.lu import SparseLU, make_solver, plugin_function
 from experts.mcp.problem import Counters, MCPProblem, MCPStatus, SolverConfig
 
 
@@ -207,6 +207,18 @@ class SemismoothNewton:
             psi, residual = accepted
             history.append(psi)
         return MCPStatus.MAX_ITERATIONS, max_iter
+
+    def factor_pivots(self) -> Any:
+        """The sparse LU's pivots of the Newton matrix at the current ``z`` (``None`` if it fails); then a reset."""
+        self.linear.reset()
+        self._current = False
+        pivots = None
+        if self._system():
+            self._direction[:] = self._system.out[1]
+            if self.linear.solve() and isinstance(self.linear, SparseLU):
+                pivots = self.linear.pivots()
+        self.linear.reset()
+        return pivots
 
     def _step(self, reference: float, psi: float, counters: Counters) -> tuple[float, float] | None:
         """One globalised step of ``z``: Newton, else Levenberg–Marquardt, else gradient; the new ``(ψ, residual)``."""

@@ -28,7 +28,7 @@ import numpy as np
 
 from experts.mcp.interior import InteriorConfig, InteriorPoint, InteriorSets, Polisher, build_interior_functions
 from experts.mcp.kernels import Kernel, compile_kernels
-from experts.mcp.lu import SparseLU, load_library
+from experts.mcp.lu import Pivots, SparseLU, load_library
 from experts.mcp.problem import METHODS, Counters, MCPProblem, MCPResult, MCPStatus, RowKind, SolverConfig
 from experts.mcp.semismooth import SemismoothNewton, build_semismooth_functions
 
@@ -180,6 +180,23 @@ class MCPSolver:
                 status = MCPStatus.TIME_LIMIT
                 break
         return self._finish(status, iterations, counters, start)
+
+    def newton_pivots(self, p: Any, z: Any) -> Pivots | None:
+        """The pivot order of the sparse LU of the semismooth Newton matrix at ``(p, z)``, for :meth:`solve`.
+
+        A solve that starts from them refactorises its first Newton system instead of factorising it (and
+        factorises afresh if a pivot no longer passes the threshold), so pivots taken at a typical start serve
+        every start of that kind. ``None`` without the sparse LU or if that matrix is singular.
+
+        Raises:
+            ValueError: ``p`` or ``z`` has the wrong size or is not finite.
+        """
+        linear = self._semismooth_newton.linear
+        if not isinstance(linear, SparseLU):
+            return None
+        self._p[:] = _as_vector("p", p, self.problem.n_param)
+        self._z[:] = _as_vector("z", z, self.problem.n)
+        return self._semismooth_newton.factor_pivots()
 
     # ------------------------------------------------------------------------------------------ internals
     def _semismooth(self, counters: Counters, max_iter: int) -> tuple[MCPStatus, int]:

@@ -121,6 +121,33 @@ def test_production_game_solver_is_compiled_and_converges_cold_and_warm() -> Non
         assert solution.complementarity <= 10 * TOL
 
 
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
+def test_cold_solves_refactorise_with_the_structures_cold_pivots() -> None:
+    """The pivots of a fixed cold start save the first factorisation of other cold starts, at the same solution."""
+    from experts.game import game_solver
+    from experts.game.solve import cold_pivots
+
+    solved = 0
+    for index in range(6):
+        structure, p = _cold_game(index)
+        solver = game_solver(structure.key)
+        pivots = cold_pivots(structure.key)
+        assert pivots is not None and pivots is cold_pivots(structure.key)  # computed once per structure
+        linear, start = solver._semismooth_newton.linear, structure.initial_guess(p)
+        before = linear.counts["factor"]
+        fresh = solver.solve(p, start)
+        between = linear.counts["factor"]
+        reused = solver.solve(p, start, pivots=pivots)
+        after = linear.counts["factor"]
+        assert fresh.converged and reused.converged
+        if fresh.iterations == reused.iterations <= 25:  # semismooth Newton alone: the first factorisation saved
+            assert after - between == between - before - 1, (index, before, between, after)
+            solved += 1
+        np.testing.assert_allclose(reused.z[: structure.n_primal], fresh.z[: structure.n_primal], atol=1e-7)
+    assert solved >= 3
+    assert cold_pivots(structure.key, SolverConfig(codegen=False)) is None  # no sparse LU without gcc builds
+
+
 @pytest.mark.slow
 def test_cold_robustness_on_200_random_games(game_solvers: dict[str, MCPSolver]) -> None:
     failures = []
