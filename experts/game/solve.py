@@ -115,7 +115,7 @@ CURVATURE_RETRY = {"method": "interior", "ip_proximal": 1.0}
 """The solver options of :func:`solve_game`'s second-order safeguard: a converged solution that fails the
 second-order check (a saddle of a player's problem) is solved again from the same start by the interior point
 alone with a stronger proximal term. On 1024 random cold instances the default solve ended at a saddle of the
-robot's problem 11 times, and this retry found a local equilibrium in all 11 (``docs/solver.md``)."""
+robot's problem 14 times, and this retry found a local equilibrium in all 14 (``docs/solver.md``)."""
 
 
 @functools.lru_cache(maxsize=64)
