@@ -118,10 +118,17 @@ alone with a stronger proximal term. On 1024 random cold instances the default s
 robot's problem 14 times, and this retry found a local equilibrium in all 14 (``docs/solver.md``)."""
 
 
-@functools.lru_cache(maxsize=64)
 def game_solver(key: tuple[int, int, int, bool], solver: SolverConfig | None = None) -> MCPSolver:
     """The :class:`MCPSolver` of ``build_game(*key)``, built once per structure and solver configuration (cached)."""
+    return _game_solver(tuple(key), solver)  # one cache entry whether ``solver`` is passed or defaulted
+
+
+@functools.lru_cache(maxsize=64)
+def _game_solver(key: tuple[int, int, int, bool], solver: SolverConfig | None) -> MCPSolver:
     return MCPSolver(build_game(*key).problem, solver)
+
+
+game_solver.cache_info = _game_solver.cache_info  # type: ignore[attr-defined]
 
 
 @functools.lru_cache(maxsize=64)

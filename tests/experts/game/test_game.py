@@ -350,7 +350,9 @@ def test_same_structure_reuses_the_compiled_problem_and_solver() -> None:
     assert game_solver(first.structure.key, OPTIONS) is game_solver(second.structure.key, OPTIONS)
     assert build_game.cache_info().misses == builds.misses
     assert game_solver.cache_info().misses == solvers.misses
+    assert game_solver(first.structure.key, OPTIONS) is game_solver(first.structure.key, solver=OPTIONS)
     assert elapsed < 0.5 and second.solve_time <= elapsed
+    assert game_solver(first.structure.key) is game_solver(first.structure.key, None)  # one entry either way
 
 
 def test_padding_obstacle_slots_does_not_change_the_equilibrium() -> None:

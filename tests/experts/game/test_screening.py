@@ -5,6 +5,8 @@ The solves use interpreted kernels and the 1e-9 tolerance of ``test_game`` (no g
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -197,3 +199,22 @@ def test_time_is_counted_and_structures_are_built_outside_the_clock() -> None:
     sol = _solve(inst)
     assert sol.structure is build_game(N, 3, N_P)
     assert 0 < sol.solve_time < 0.5
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
+def test_the_sparse_lus_pivots_cross_the_screened_structures() -> None:
+    """With compiled kernels (the sparse LU): pivots of one screened structure are refused by another, not misused."""
+    from experts.game import game_solver
+
+    inst = _instance(336, 1)
+    far = {**inst, "obstacles": np.vstack([inst["obstacles"], np.r_[inst["x0"][1, :2] + [9.0, 0.0], 0.5]])}
+    near = {**inst, "obstacles": np.vstack([inst["obstacles"], np.r_[inst["x0"][1, :2] + [4.0, 0.0], 0.5]])}
+    one = _solve(far, solver=None)  # solved on one slot
+    assert one.pivots is not None
+    two_solver = game_solver((N, 2, N_P, False))
+    factors = two_solver._semismooth_newton.linear.counts["factor"]
+    two = _solve(near, solver=None, warm_start=one.shifted(), pivots=one.pivots)  # two slots: the pivots do not fit
+    assert two.converged and two.structure.n_obstacles == 3
+    assert two_solver._semismooth_newton.linear.counts["factor"] > factors  # factorised afresh
+    again = _solve(near, solver=None, warm_start=two, pivots=two.pivots)
+    assert again.converged and again.iterations <= 2
