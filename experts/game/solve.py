@@ -241,8 +241,9 @@ def solve_game(
         segment_samples: ``n_p ≥ 1``.
         warm_start: A previous :class:`GameSolution` of the same structure, or a ``z`` (e.g.
             :meth:`GameSolution.shifted`); ``None`` uses :meth:`GameStructure.initial_guess`.
-        max_obstacles: Obstacle slots ``K ≥ M`` (pad so that varying obstacle counts share one structure);
-            ``None`` means ``M``.
+        max_obstacles: Obstacle slots ``K ≥ M`` of the solution's layout (pad so that solutions of varying obstacle
+            counts share one layout and warm-start each other); ``None`` means ``M``. With ``screen_obstacles`` the
+            solve itself runs on the game of the obstacles within reach.
         weights: Optional per-shared-row weights ``(w_1, w_2)`` overriding α, β.
         solver: Solver configuration (``None``: the defaults of :class:`experts.mcp.SolverConfig`). With the
             defaults a hard game whose constraints admit no point near the start stops early with status
