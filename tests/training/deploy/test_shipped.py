@@ -4,9 +4,11 @@
 scenarios 1–3, driven by ``bc_mixed`` with noise) and the actions each format's file gave on them, one ``act``
 call per observation, recorded from the files before they carried content hashes. The files were then written
 again from their ``.pt`` with the hashing writers; this test checks that the rewritten files still give those
-actions bit for bit, so the rewrite changed the files' metadata and nothing the policy does. (The references are
-CPU arithmetic of the machines the project runs on; single-observation calls keep them independent of the thread
-count.)
+actions, so the rewrite changed the files' metadata and nothing the policy does. The numpy and ONNX files give
+them bit for bit on any x86-64 CPU. torch picks its float32 kernels by the CPU's instruction set, so on another
+CPU than the recording one the ``.pt`` and ``.ts`` files differ from them by a few float32 ulps (up to 2.9e-7 seen
+on an AMD EPYC of the first generation): they are compared to :data:`TORCH_ATOL`, far below what any change of a
+weight moves. Single-observation calls keep the references independent of the thread count.
 """
 
 from pathlib import Path
@@ -19,6 +21,8 @@ from training.deploy import load_controller
 FOLDER = Path(__file__).resolve().parents[3] / "results" / "imitation"
 FORMATS = ("pt", "ts", "npz", "onnx")
 REFERENCE = "reference_actions.npz"
+TORCH_ATOL = 1e-6
+"""Tolerance of the torch formats' actions (in [-1, 1]): about 8 float32 ulps at 1."""
 
 
 def observations(count: int = 300, seed: int = 0) -> np.ndarray:
@@ -66,7 +70,11 @@ def test_the_shipped_files_act_exactly_as_recorded(name, suffix):
     with np.load(FOLDER / name / REFERENCE) as reference:
         obs, expected = reference["obs"], reference[suffix]
     assert obs.shape == (300, 28) and expected.shape == (300, 2)
-    np.testing.assert_array_equal(actions(FOLDER / name / f"policy.{suffix}", obs), expected)
+    got = actions(FOLDER / name / f"policy.{suffix}", obs)
+    if suffix in ("pt", "ts"):
+        np.testing.assert_allclose(got, expected, rtol=0.0, atol=TORCH_ATOL)
+    else:
+        np.testing.assert_array_equal(got, expected)
 
 
 if __name__ == "__main__":
