@@ -38,6 +38,7 @@ from pathlib import Path  # noqa: E402
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
+from experts.experiment.version import machine_label  # noqa: E402
 from hrc_env import TaskConfig, payload_carry_v0, payload_carry_v1  # noqa: E402
 from hrc_env.envs.robot import PayloadCarryRobotEnv  # noqa: E402
 from hrc_env.envs.v1 import PayloadCarryRobotEnvV1  # noqa: E402
@@ -201,7 +202,7 @@ def main() -> None:
         "",
         f"* Command: `OMP_NUM_THREADS=1 python scripts/bench_env.py --steps {args.steps} --batch {B} "
         f"--batches {args.batches} --resets {args.resets} --repeats {args.repeats}`",
-        f"* Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} logical CPUs, Python "
+        f"* Machine: {machine_label()}, Python "
         f"{platform.python_version()}, numpy {np.__version__}, gymnasium {gym.__version__}",
         f"* One core: {threads}; process CPU time / wall time over the run = {cpu / wall:.2f}",
         f"* Load average (1, 5, 15 min) at the end: {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}",

@@ -38,6 +38,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import experts.expert as expert_module
+from experts.experiment.version import machine_label
 from experts.expert import GNEExpert
 from experts.game import build_game, game_solver, solve_game
 from experts.game.oracles import IPOPT_OPTIONS, MODEL_OUTPUTS, weighted_nlp
@@ -260,6 +261,7 @@ def main() -> None:
     parser.add_argument("--skip-speed", action="store_true")
     parser.add_argument("--linear-solver", default="lu", help="linear solver of the cold table (lu or qr)")
     args = parser.parse_args()
+    print(f"Machine: {machine_label()}.\n")
     if not args.skip_cold:
         print(f"## Cold-start robustness (linear solver: {args.linear_solver})\n")
         print(robustness_table(robustness(args.instances, args.seed, args.linear_solver)))

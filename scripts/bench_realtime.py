@@ -14,12 +14,12 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import platform
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from experts.experiment.version import machine_label
 from experts.expert import OBSTACLE_FORMULATIONS, GNEExpert
 from experts.reproduction.formulations import realtime, realtime_markdown
 from experts.reproduction.montecarlo import Condition, episode_config
@@ -42,7 +42,7 @@ def main() -> None:
                   for d in (None, args.deadline)]  # fmt: skip
     rows = realtime(conditions, args.runs, args.seed, config, args.max_steps)
     text = (f"Closed-loop scenario 3, {args.runs} runs per cell, seed {args.seed}, one process on "
-            f"{platform.processor() or platform.machine()} (`python scripts/bench_realtime.py --runs {args.runs}`)."
+            f"{machine_label()} (`python scripts/bench_realtime.py --runs {args.runs}`)."
             f"\n\n{realtime_markdown(rows)}")  # fmt: skip
     print(text)
     if args.out is not None:

@@ -32,6 +32,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import experts.expert as expert_module
+from experts.experiment.version import machine_label
 from experts.game import ObstacleSlack, build_game, game_solver, solve_game
 from experts.game.second_order import second_order
 from experts.game.solve import CURVATURE_RETRY
@@ -117,7 +118,7 @@ def markdown(a: dict[str, Any], b: dict[str, Any], command: str) -> str:
     """The results page."""
     n = a["instances"]
     lines = [
-        f"Output of `{command}` (one process on a 2-core machine).",
+        f"Output of `{command}` (one process; machine: {machine_label()}).",
         "",
         "## (a) Cold starts: the second-order check",
         "",

@@ -1,13 +1,18 @@
-"""The code version recorded with every stored result: package version, git commit and a hash of the sources.
+"""Provenance of stored results: the code version and, for timings, the machine.
 
+The code version is the package version, the git commit and a hash of the sources.
 One definition for every artefact the project writes (reproduction manifests, datasets, checkpoints,
 evaluation stores), so a result can always be traced to the code that produced it. The git queries are
-read-only and fail soft: outside a checkout the commit is ``"unknown"``.
+read-only and fail soft: outside a checkout the commit is ``"unknown"``. Timings also depend on the CPU (the same
+code runs two to three times slower on some of the project's 2-core machines than on others), so every
+benchmark page names it (:func:`machine_label`).
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
+import platform
 import subprocess
 from collections.abc import Iterable
 from functools import lru_cache
@@ -77,3 +82,20 @@ def code_label() -> str:
     commit = info["commit"][:7] if info["commit"] != "unknown" else "unknown"
     dirty = "+dirty" if info["dirty_files"] else ""
     return f"hrc-game {info['package']} (git {commit}{dirty})"
+
+
+def cpu_model(cpuinfo: str | Path = "/proc/cpuinfo") -> str:
+    """The CPU's model name (Linux's ``/proc/cpuinfo``), else what :mod:`platform` knows, else ``"unknown CPU"``."""
+    try:
+        for line in Path(cpuinfo).read_text().splitlines():
+            key, sep, value = line.partition(":")
+            if sep and key.strip() == "model name" and value.strip():
+                return value.strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def machine_label() -> str:
+    """``"AMD EPYC, 2 logical CPUs, x86_64"``: the CPU model, the logical CPU count and the architecture."""
+    return f"{cpu_model()}, {os.cpu_count()} logical CPUs, {platform.machine()}"
