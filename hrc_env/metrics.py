@@ -137,6 +137,23 @@ def episode_metrics(
     return metrics
 
 
+def final_state(trajectory: Trajectory) -> dict[str, float]:
+    """Where an episode ended: each player's distance to its target [m] and speed [m/s] at the last state.
+
+    For telling the ways an episode can miss its goal apart (:mod:`training.outcomes`): a pair that stopped a few
+    centimetres short, one still on its way, one at rest far from its targets. Not part of
+    :func:`episode_metrics`, so that the environments' episode statistics stay as they are.
+    """
+    gaps = np.sqrt(dynamics.squared_distance(trajectory.positions[-1], trajectory.targets))
+    speeds = np.sqrt(dynamics.squared_norm(trajectory.velocities[-1]))
+    return {
+        "human_final_gap": float(gaps[0]),
+        "robot_final_gap": float(gaps[1]),
+        "human_final_speed": float(speeds[0]),
+        "robot_final_speed": float(speeds[1]),
+    }
+
+
 def save_trajectory(run: Trajectory, path: str | Path) -> Path:
     """Store a trajectory as a compressed ``.npz`` (arrays plus ``dt``, ``payload_length`` and ``label``)."""
     path = Path(path)

@@ -27,6 +27,7 @@ import numpy as np
 from experts.safety import SafetyFilter
 from hrc_env.config import TaskConfig, check_range
 from hrc_env.humans import GoalSeekingHuman, HumanModel, PolicyHuman, VirtualTargetHuman
+from hrc_env.metrics import final_state
 from hrc_env.protocol import Policy
 from hrc_env.registration import ENV_ID
 from hrc_env.scenarios import Scenario, ScenarioSampler, paper_scenario, random_scenario
@@ -219,7 +220,8 @@ class EpisodeRecord:
         solver_time: ``(T,)`` wall time of the step's solves [s].
         expert_executed: ``(T,)`` whether the executed action was the expert's.
         act_time: ``(T,)`` wall time of the robot controller per action [s] (the solve for the expert).
-        metrics: The run metrics (:func:`hrc_env.metrics.episode_metrics`) plus ``dropped`` and ``success``.
+        metrics: The run metrics (:func:`hrc_env.metrics.episode_metrics`), where the run ended
+            (:func:`hrc_env.metrics.final_state`), ``dropped`` and ``success``.
         expert_plans: ``(T, 2, N, 2)`` the expert's plan at each state (:meth:`experts.expert.GNEExpert.plan`:
             human and robot, the next ``N`` normalized inputs, the first being the label); NaN where the expert
             did not solve or had no plan; ``None`` for an expert without ``plan()``.
@@ -379,7 +381,8 @@ class EpisodeRunner:
                 )
             )
             done = terminated or truncated
-        record = self._record(spec, observations, rows, info["episode"])
+        ended = final_state(core.core.trajectory())  # type: ignore[attr-defined]
+        record = self._record(spec, observations, rows, {**info["episode"], **ended})
         if plan_of is not None:
             record.expert_plans = np.asarray(plans, dtype=np.float32)
         if record_human:

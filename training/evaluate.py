@@ -43,6 +43,7 @@ from experts.safety import SafetyFilter, SafetyFilterConfig
 from hrc_env.config import check_range
 from training.dataset import shared_runner
 from training.episodes import EpisodeDistribution
+from training.outcomes import has_final_state, outcome_counts, outcome_markdown
 
 EXPERT = "expert"
 BASELINE = "formation"
@@ -288,6 +289,7 @@ ROLLOUT_SOURCES = (
     "training/set_policy.py",
     "training/deploy",
     "training/evaluate.py",
+    "training/outcomes.py",
 )
 """The sources an evaluated episode runs through (packages or files, for
 :func:`experts.experiment.version.source_digest`); the training code (BC, DAgger, data loading) is left
@@ -522,6 +524,9 @@ def evaluate(
         "summary": summary,
         "paired_with_expert": paired,
     }
+    if all(has_final_state(r) for r in rows.values()):  # rows of an older job store may lack the final state
+        text += "\n\nHow the episodes ended, by human model (`training.outcomes`):\n\n" + outcome_markdown(rows)
+        result["outcomes"] = {name: outcome_counts(r, "human") for name, r in rows.items()}
     if config.scenario3:
         s3 = run_scenario3(
             controllers, config.scenario3_runs, config.scenario3_seed, out, beta=config.scenario3_beta,

@@ -150,6 +150,12 @@ def test_tiny_end_to_end(tmp_path, capsys):
         assert paired["only_expert"] == sum(m < t for m, t in zip(mine, theirs, strict=True))
         assert 0.0 < paired["p_value"] <= 1.0
     assert "exact McNemar" in text and "goal reached" in text
+    # how each episode ended, from the rows' final state, counted per controller and human model
+    for name in ("expert", "bc", "dagger"):
+        counted, mine = summary["outcomes"][name], [by[(name, s)] for s in ("1000000", "1000001")]
+        assert sum(sum(c.values()) for c in counted.values()) == 2 and set(counted) == {r["human"] for r in mine}
+        assert sum(c["goal"] for c in counted.values()) == sum(float(r["reached_goal"]) for r in mine)
+    assert "How the episodes ended" in text and "| stalled short |" in text
     # a margin sweep: every checkpoint once per margin, on the same episodes
     sweep = ["evaluate", "--episodes", "1", "--out", str(out / "sweep"), *common, *backend, "--policy"]
     checkpoint = f"d={out / 'dagger' / 'iter1' / 'policy.pt'}"
