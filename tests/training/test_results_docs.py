@@ -359,3 +359,36 @@ GAME_RUNS = {
     "ctrl25": "learned_v2 0.5, virtual_target 0.5",
 }
 """The runs of the game-partner section and their ``--humans`` mixes."""
+
+
+def test_the_outcome_section_is_its_stored_rows():
+    import csv
+
+    from training.outcomes import outcome, outcome_markdown
+
+    text = (RL / "README.md").read_text()
+    with (RL / "outcomes" / "episodes.csv").open() as handle:
+        episodes = list(csv.DictReader(handle))
+    stored = json.loads((RL / "outcomes" / "evaluation.json").read_text())
+    assert stored["seeds"] == [1_000_000, 1_000_600]
+    rows = {name: [e for e in episodes if e["controller"] == name] for name in ("expert", "h2_from_bcset")}
+    assert all(len(r) == 600 for r in rows.values())
+    assert outcome_markdown(rows) in text
+    for name, mine in rows.items():  # the rows are the evaluation's: its rates and its outcome counts
+        s = stored["summary"][name]
+        assert sum(float(e["reached_goal"]) for e in mine) == round(600 * s["reached_goal"])
+        assert sum(float(e["success"]) for e in mine) == round(600 * s["success"])
+        for human, counts in stored["outcomes"][name].items():
+            assert sum(outcome(e) == "goal" for e in mine if e["human"] == human) == counts["goal"]
+        assert f"{100 * s['success']:.1f} % / {100 * s['reached_goal']:.1f} %" in " ".join(text.split())
+    seeds = {(e["controller"], e["seed"]): e for e in episodes}
+    after = [outcome(seeds[("h2_from_bcset", e["seed"])]) for e in rows["expert"]
+             if e["human"] == "expert" and outcome(e) == "goal"]  # fmt: skip
+    flat = " ".join(text.split())
+    assert (f"Of the {len(after)} episodes the expert finishes there, `h2_from_bcset` finishes {after.count('goal')} "
+            f"and collides in {after.count('collision')}.") in flat  # fmt: skip
+    near, far = after.count("stalled short") + after.count("arriving"), after.count("stuck") + after.count("slow")
+    assert f"within 0.5 m of the goal in {near} ({after.count('stalled short')} of them at rest" in flat
+    assert f"farther away in {far}, and drops the payload in {after.count('drop')}." in flat
+    stuck = [e for e in rows["expert"] if outcome(e) == "stuck"]
+    assert f"({sum(e['n_obstacles'] == '3' for e in stuck)} of its {len(stuck)} such episodes)" in flat
