@@ -390,5 +390,10 @@ def test_the_outcome_section_is_its_stored_rows():
     near, far = after.count("stalled short") + after.count("arriving"), after.count("stuck") + after.count("slow")
     assert f"within 0.5 m of the goal in {near} ({after.count('stalled short')} of them at rest" in flat
     assert f"farther away in {far}, and drops the payload in {after.count('drop')}." in flat
+    goals = {name: sum(outcome(e) == "goal" for e in mine) for name, mine in rows.items()}
+    bound = goals["h2_from_bcset"] + near
+    assert (f"Were those {near} near-goal episodes finished too, the network would reach the goal in {bound} of "
+            f"the 600 episodes, {100 * bound / 600:.1f} %, {bound / goals['expert']:.2f}× the expert's "
+            f"{100 * goals['expert'] / 600:.1f} %") in flat  # fmt: skip
     stuck = [e for e in rows["expert"] if outcome(e) == "stuck"]
     assert f"({sum(e['n_obstacles'] == '3' for e in stuck)} of its {len(stuck)} such episodes)" in flat
