@@ -65,7 +65,10 @@ REALTIME_DEADLINE = 0.02
 
 It is not the default, which keeps results independent of the machine. ``results/bench_realtime.md`` measures
 each obstacle formulation with and without it on scenario 3: with it every ``act()`` returns within the budget
-(plus one solver iteration), and what differs between the formulations is how many steps replay a plan or brake."""
+(plus one solver iteration), and what differs between the formulations is how many steps replay a plan or brake.
+The budget must fit the machine: on a CPU two to three times slower (``results/bench_realtime_epyc.md``) 20 ms is
+too short for the soft game's steps with slack from α = 0.3 on, and the replayed plans end in drops
+(``python scripts/bench_realtime.py`` measures a machine's tail)."""
 
 MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
 """Bounds of ``horizon`` and ``segment_samples``: the game's size grows with both (``N·(n_p + 1)`` rows per

@@ -41,9 +41,12 @@ def main() -> None:
     conditions = [Condition(a, a, 1.0, f, d) for a in args.alphas for f in OBSTACLE_FORMULATIONS
                   for d in (None, args.deadline)]  # fmt: skip
     rows = realtime(conditions, args.runs, args.seed, config, args.max_steps)
+    alphas = " ".join(f"{a:g}" for a in args.alphas)
+    command = (f"python scripts/bench_realtime.py --runs {args.runs} --alphas {alphas} "
+               f"--deadline {args.deadline:g} --seed {args.seed}"
+               + ("" if args.max_steps is None else f" --max-steps {args.max_steps}"))  # fmt: skip
     text = (f"Closed-loop scenario 3, {args.runs} runs per cell, seed {args.seed}, one process on "
-            f"{machine_label()} (`python scripts/bench_realtime.py --runs {args.runs}`)."
-            f"\n\n{realtime_markdown(rows)}")  # fmt: skip
+            f"{machine_label()} (`{command}`).\n\n{realtime_markdown(rows)}")  # fmt: skip
     print(text)
     if args.out is not None:
         args.out.write_text(text)
