@@ -21,7 +21,11 @@ iteration and the step's bookkeeping). Its solves run within it; a solve that ru
 attempts and counts a deadline hit. A step with a previous plan then applies the plan's next input (only its warm
 solves run: cold restarts are left to the steps without a plan). A step without one (an episode's first, one
 after an unrecovered or braking step, or once the plan is used up) brakes: it gives both players the input that
-stops them fastest within their acceleration limits, and the next step solves again. The default,
+stops them fastest within their acceleration limits, and the next step solves again. The step after one that ran
+out of time starts its warm solves with the interior point (``solve_game(interior_first=True)``): from a warm start
+at least a step staler, the semismooth lead tends to creep, and its iterations would leave the interior point too
+little of the budget; on a slow CPU that cascade of replayed plans ended in drops
+(``results/bench_realtime.md``). The default,
 ``deadline=None``, has none, so that the same seeds give the same results on any machine
 (:data:`REALTIME_DEADLINE` says why it is not the default). Solvers are built on first use, inside a step:
 :meth:`GNEExpert.build` builds them all beforehand.
@@ -66,9 +70,7 @@ REALTIME_DEADLINE = 0.02
 It is not the default, which keeps results independent of the machine. ``results/bench_realtime.md`` measures
 each obstacle formulation with and without it on scenario 3: with it every ``act()`` returns within the budget
 (plus one solver iteration), and what differs between the formulations is how many steps replay a plan or brake.
-The budget must fit the machine: on a CPU two to three times slower (``results/bench_realtime_epyc.md``) 20 ms is
-too short for the soft game's steps with slack from α = 0.3 on, and the replayed plans end in drops
-(``python scripts/bench_realtime.py`` measures a machine's tail)."""
+The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's tail."""
 
 MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
 """Bounds of ``horizon`` and ``segment_samples``: the game's size grows with both (``N·(n_p + 1)`` rows per
@@ -311,6 +313,7 @@ class GNEExpert:
         self._plan_offset = 0
         self._last: tuple[Situation, np.ndarray] | None = None
         self._played: GameSolution | None = None  # the converged solve of the previous step (for the estimator)
+        self._late = False  # whether the previous step ran out of its deadline (its successor starts interior-first)
         self._weights: tuple[float, float] | None = None  # the (α, β) the game is played with when adapting
 
     @property
@@ -367,6 +370,7 @@ class GNEExpert:
         if self.adapt:
             self._estimate(situation)
         solution, late = self._answer(situation, start)
+        self._late = late
         self._played = solution if solution.converged else None
         if solution.converged:
             self.solution, self._plan_offset = solution, 0
@@ -482,6 +486,7 @@ class GNEExpert:
             solver=self.solver if soft else self._hard_solver, obstacle_slack=self.obstacle_slack if soft else None,
             time_limit=time_limit, second_order=None if self.obstacles == "fallback" else False, pivots=pivots,
             screen_obstacles=False,  # the full game: warm solves gain nothing from the screening (docs/solver.md)
+            interior_first=self._late and warm_start is not None,  # after a deadline hit (the module docstring)
         )  # fmt: skip
         self.stats.record(solution, warm_start is not None)
         return solution

@@ -221,6 +221,7 @@ def solve_game(
     second_order: bool | None = None,
     pivots: Any = None,
     screen_obstacles: bool = True,
+    interior_first: bool = False,
     **overrides: Any,
 ) -> GameSolution:
     """Solve the non-normalized GNE of the payload game from a measured state.
@@ -266,6 +267,8 @@ def solve_game(
         screen_obstacles: Solve the game without the obstacles (and padded slots) that no plan of the horizon
             can reach (:mod:`experts.game.screening`), which has the same solutions, and return its solution in
             the ``max_obstacles`` layout with zero multipliers for them. ``False`` solves every slot.
+        interior_first: Start with the interior point instead of the solver's semismooth lead
+            (:meth:`experts.mcp.MCPSolver.solve`), e.g. for a stale warm start under a time limit.
         **overrides: Single values overriding ``config`` (``dt``, ``payload_length``, ``band_tolerance``,
             ``lambda_a``, ``lambda_s``, ``v_max``, ``a_max``; see :meth:`GameStructure.parameters`).
 
@@ -292,10 +295,10 @@ def solve_game(
     check = (z0 is None) if second_order is None else bool(second_order)
     solution, spent = None, 0.0
     if screen_obstacles:
-        solution, spent = _screened(structure, p, len(obs), z0, solver, time_limit, check, pivots)
+        solution, spent = _screened(structure, p, len(obs), z0, solver, time_limit, check, pivots, interior_first)
     if solution is None:
         remaining = None if time_limit is None else max(time_limit - spent, 1e-9)
-        solution = _solve_on(structure, p, z0, solver, remaining, check, pivots, spent)
+        solution = _solve_on(structure, p, z0, solver, remaining, check, pivots, spent, interior_first)
     _warn_near_bound(solution, obstacle_slack)
     return solution
 
@@ -309,6 +312,7 @@ def _solve_on(
     check: bool,
     pivots: Any,
     spent: float = 0.0,
+    interior_first: bool = False,
 ) -> GameSolution:
     """One solve of ``structure`` at ``p`` (from ``z0`` or the initial guess), with the second-order safeguard.
 
@@ -318,7 +322,7 @@ def _solve_on(
     if z0 is None and pivots is None:
         pivots = cold_pivots(structure.key, solver)
     result = game_solver(structure.key, solver).solve(
-        p, start, warm=z0 is not None, time_limit=time_limit, pivots=pivots
+        p, start, warm=z0 is not None, time_limit=time_limit, pivots=pivots, interior_first=interior_first
     )
     solution = _solution(structure, p, result, spent)
     if solution.converged and check:
@@ -335,6 +339,7 @@ def _screened(
     time_limit: float | None,
     check: bool,
     pivots: Any,
+    interior_first: bool = False,
 ) -> tuple[GameSolution | None, float]:
     """The solve of the game without the obstacles no plan can reach (:mod:`experts.game.screening`).
 
@@ -367,7 +372,7 @@ def _screened(
     z_small = None if z0 is None else screening.restrict(z0, structure, small, keep)
     spent += time.perf_counter() - begin
     limit = None if time_limit is None else max(time_limit - spent, 1e-9)
-    reduced = _solve_on(small, p_small, z_small, solver, limit, check, pivots)
+    reduced = _solve_on(small, p_small, z_small, solver, limit, check, pivots, interior_first=interior_first)
     begin = time.perf_counter()
     if not screening.certified(reduced.positions, obstacles[~relevant], n_p):
         return None, spent + reduced.solve_time + time.perf_counter() - begin

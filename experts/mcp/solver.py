@@ -110,7 +110,14 @@ class MCPSolver:
 
     # ------------------------------------------------------------------------------------------ public
     def solve(
-        self, p: Any, z0: Any = None, *, warm: bool | None = None, time_limit: float | None = None, pivots: Any = None
+        self,
+        p: Any,
+        z0: Any = None,
+        *,
+        warm: bool | None = None,
+        time_limit: float | None = None,
+        pivots: Any = None,
+        interior_first: bool = False,
     ) -> MCPResult:
         """Solve the MCP at parameters ``p`` from ``z0``; never raises on failure (see ``status``).
 
@@ -126,6 +133,10 @@ class MCPSolver:
                 receding horizon): the first Newton system refactorises with them instead of factorising afresh,
                 which saves most of its cost. They are then an input of the solve like ``z0`` (its result depends
                 on them at round-off level); ``None`` (or pivots of another problem) factorises afresh.
+            interior_first: With ``method="auto"``, start with the interior point, skipping the capped semismooth
+                lead (warm or cold); semismooth Newton stays the last resort. For a start the semismooth method is
+                known to creep from (a stale warm start under a time limit), where the lead's iterations would only
+                shorten the interior point's budget. Ignored by the other methods.
 
         Returns:
             The result; ``result.converged`` tells whether the natural residual is ≤ ``tol``.
@@ -154,6 +165,8 @@ class MCPSolver:
             phases = [("semismooth", 0.0)]
         elif opts.method == "interior":
             phases = interior
+        elif interior_first:
+            phases = [*interior, ("semismooth", 0.0)]
         elif warm and opts.warm_semismooth_iter == 0:
             phases = [("semismooth", 0.0), *interior]
         else:

@@ -172,3 +172,43 @@ def test_an_unshifted_or_stale_warm_start_converges_with_the_default_options(alp
         history.append(expert.solution)
         obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
     assert len(history) > 50
+
+
+def test_the_step_after_a_deadline_hit_starts_interior_first(monkeypatch) -> None:
+    """Only the warm solves of the step right after one that ran out of time skip the semismooth lead."""
+    import experts.expert as expert_module
+
+    calls: list[tuple[bool, bool]] = []
+    original = expert_module.solve_game
+
+    def spy(*args, **kwargs):
+        calls.append((kwargs["warm_start"] is not None, kwargs["interior_first"]))
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(expert_module, "solve_game", spy)
+    scenario = paper_scenario(2)
+    env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
+    expert = GNEExpert("both", deadline=0.1)
+    obs, _ = env.reset(seed=0)
+
+    def step() -> list[tuple[bool, bool]]:
+        nonlocal obs
+        calls.clear()
+        actions = expert.act(obs["robot"])
+        obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+        return list(calls)
+
+    assert step() == [(False, False)]  # the first step: a cold solve within the budget
+    assert step() == [(True, False)]  # an answered step: its successor leads with semismooth Newton
+    expert.deadline = 1e-6
+    assert step() == [(True, False)] and expert.stats.deadline_hits == 1  # this one runs out of time
+    expert.deadline = 0.1
+    assert step() == [(True, True)]  # its successor starts with the interior point
+    assert expert.stats.deadline_hits == 1 and expert.solution is not None and expert.solution.converged
+    assert step() == [(True, False)]  # and the next one leads with semismooth Newton again
+    expert.deadline = 1e-6
+    step()
+    expert.reset()  # a new episode forgets the deadline hit
+    expert.deadline = 0.1
+    obs, _ = env.reset(seed=0)
+    assert step() == [(False, False)]

@@ -392,3 +392,29 @@ def test_auto_infeasible_problem_returns_a_status_within_the_iteration_budget() 
     result = MCPSolver(lcp(-np.eye(2)), options).solve([-1.0, -1.0])
     assert not result.converged and result.residual > 1e-3
     assert 20 < result.iterations <= 61  # several phases ran, within the total budget (+1 for a polish)
+
+
+def test_interior_first_skips_the_semismooth_lead(monkeypatch) -> None:
+    """``interior_first`` starts an ``auto`` solve, warm or cold, with the interior point; semismooth stays last."""
+    solver = MCPSolver(ncp(kojima_shindo), SolverConfig(codegen=False))
+    order: list[str] = []
+    for name in ("_semismooth", "_interior_point"):
+        original = getattr(solver, name)
+
+        def spy(*args, _original=original, _name=name, **kwargs):
+            order.append(_name)
+            return _original(*args, **kwargs)
+
+        monkeypatch.setattr(solver, name, spy)
+    plain = solver.solve([0.0], z0=np.ones(4), warm=True)
+    assert order[0] == "_semismooth"  # the default warm solve leads with semismooth Newton
+    for warm in (True, False):
+        order.clear()
+        result = solver.solve([0.0], z0=np.ones(4), warm=warm, interior_first=True)
+        assert_solution(result)
+        assert order[0] == "_interior_point", warm
+        np.testing.assert_allclose(result.z, plain.z, atol=1e-6)  # the same solution of this NCP
+    interior = MCPSolver(ncp(kojima_shindo), SolverConfig(codegen=False, method="interior"))
+    a = interior.solve([0.0], z0=np.ones(4), interior_first=True)
+    b = interior.solve([0.0], z0=np.ones(4))
+    assert np.array_equal(a.z, b.z) and a.iterations == b.iterations  # the other methods ignore it

@@ -31,22 +31,48 @@ def test_the_soft_and_adaptive_tables_are_quoted_whole() -> None:
     assert "succeeds in 70.0 % of the runs instead of 24.5 %" in readme and "| 0.5 | adaptive | 70.0" in PAGE
 
 
-def test_the_slow_cpu_budget_is_quoted_from_its_run() -> None:
-    """The deadline's failure on a slower CPU: REPRODUCTION.md and the README quote bench_realtime_epyc.md."""
-    text = (ROOT / "results" / "bench_realtime_epyc.md").read_text()
-    assert "AMD EPYC" in text.splitlines()[0] and "--runs 20 --alphas 0.05 0.1 0.3 0.5 --deadline 0.02" in text
+def _realtime() -> dict[tuple[str, str, str], list[str]]:
+    """The cells of results/bench_realtime.md by (α, formulation, deadline)."""
     cells = {}
-    for line in text.splitlines():
+    for line in (ROOT / "results" / "bench_realtime.md").read_text().splitlines():
         if line.startswith("| 0."):
             row = [c.strip() for c in line.strip("|").split("|")]
             cells[(row[0], row[1], row[2])] = row
-    soft = {alpha: cells[(alpha, "soft", "20 ms")] for alpha in ("0.3", "0.5")}
-    free = {alpha: cells[(alpha, "soft", "none")] for alpha in ("0.3", "0.5")}
+    return cells
+
+
+def _span(values: list[str], unit: str = "") -> str:
+    numbers = sorted(values, key=float)
+    return f"{numbers[0]}–{numbers[-1]}{unit}"
+
+
+def test_the_real_time_budget_is_quoted_from_its_run() -> None:
+    """REPRODUCTION.md and the README row quote results/bench_realtime.md (the budget's maxima, gaps and drops)."""
+    text = (ROOT / "results" / "bench_realtime.md").read_text()
+    assert "AMD EPYC" in text.splitlines()[0] and "--runs 20 --alphas 0.05 0.1 0.3 0.5 --deadline 0.02" in text
+    cells, alphas = _realtime(), ("0.05", "0.1", "0.3", "0.5")
+    soft = [cells[(a, "soft", "20 ms")] for a in alphas]
+    hard = [cells[(a, "hard", "20 ms")] for a in alphas]
+    fallback = [cells[(a, "fallback", "20 ms")] for a in alphas]
+    free_hard = [cells[(a, "hard", "none")] for a in alphas]
+    maxima = [r[5].split(" / ")[2] for r in soft + hard + fallback]
+    hard_maxima = [r[5].split(" / ")[2] for r in free_hard]
+    unanswered = [r[6].replace(" %", "") for r in soft]
     page = " ".join(PAGE.split())
-    assert f"{soft['0.3'][6].replace(' %', '')} % and {soft['0.5'][6].replace(' %', '')} % of the steps" in page
-    assert f"the payload drops in {soft['0.3'][8]} and {soft['0.5'][8]} of the 20 runs" in page
-    assert all(free[a][6] == "0.00 %" and free[a][8] == "0" for a in free)  # "answers every step and drops none"
+    assert f"took at most {_span(maxima, ' ms')}" in page and f"against {_span(hard_maxima, ' ms')}" in page
+    drops = [int(r[8]) for r in soft]
+    assert f"drops the payload in {sum(drops)} of 80 runs, both at α = 0.5" in page and drops[:3] == [0, 0, 0]
+    assert all(r[9] == cells[(r[0], "soft", "none")][9] for r in soft)  # "keeps the successes it has without one"
+    assert f"it leaves {_span(unanswered, ' %')} of the steps unanswered" in page
+    assert all(cells[(a, "soft", "none")][6] == "0.00 %" for a in alphas)  # "against none without the budget"
+    assert f"replays its plan on {_span([r[6].replace(' %', '') for r in hard], ' %')} of the steps" in page
+    assert f"drops {' / '.join(r[8] for r in hard)} times" in page
+    assert f"({' / '.join(r[8] for r in fallback)} drops)" in page
     readme = " ".join((ROOT / "README.md").read_text().split())
-    assert f"{soft['0.5'][8]} drops in 20 runs at α = 0.5, none without it" in readme
-    # the budget is harmless below α = 0.3 on that CPU and harmful from it on
-    assert cells[("0.1", "soft", "20 ms")][8] == "0" and int(soft["0.3"][8]) > 0
+    ratio = [float(h) / float(s) for h, s in zip(hard_maxima, [r[5].split(" / ")[2] for r in soft], strict=True)]
+    row = (
+        f"max {_span([r[5].split(' / ')[2] for r in soft], ' ms')}, {_span(unanswered, ' %')} of steps "
+        f"unanswered, {sum(drops)} drops in 80 runs | hard game, no deadline: max {_span(hard_maxima, ' ms')}, "
+        f"{_span([r[6].replace(' %', '') for r in free_hard], ' %')} | {min(ratio):.1f}–{max(ratio):.1f}× |"
+    )
+    assert row in readme
