@@ -68,8 +68,9 @@ REALTIME_DEADLINE = 0.02
 """A real-time per-step budget [s], a fifth of the control period ``dt = 0.1`` (``GNEExpert(deadline=...)``).
 
 It is not the default, which keeps results independent of the machine. ``results/bench_realtime.md`` measures
-each obstacle formulation with and without it on scenario 3: with it every ``act()`` returns within the budget
-(plus one solver iteration), and what differs between the formulations is how many steps replay a plan or brake.
+each obstacle formulation with and without it on scenario 3: with it every ``act()`` ends at about the budget at
+the latest (the solver stops before an iteration that would overrun it; the packing of the result and the
+machine's jitter remain), and what differs between the formulations is how many steps replay a plan or brake.
 The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's tail."""
 
 MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
@@ -442,7 +443,7 @@ class GNEExpert:
                 remaining = budget - (time.perf_counter() - start)
                 if index and remaining <= 0:
                     break
-                # the solver checks its clock once per iteration and then packs its result: keep 7.5 % in hand
+                # the solver stops before an iteration that would overrun, then packs its result: keep 7.5 % in hand
                 limit = max(remaining - 0.075 * budget, 1e-6)
             if index and not use_warm:
                 self.stats.cold_restarts += 1

@@ -326,7 +326,7 @@ class Counters:
     """Work counters of one solve, shared by all its methods (reported in :class:`MCPResult`).
 
     ``history`` holds the merit of every accepted semismooth iterate of the solve (the non-monotone reference);
-    ``deadline`` is the ``time.perf_counter()`` instant past which every method stops (``inf``: none).
+    ``deadline`` is the ``time.perf_counter()`` instant by which every method stops (``inf``: none).
     """
 
     fevals: int = 0
@@ -334,7 +334,20 @@ class Counters:
     fallback: int = 0
     history: list[float] = field(default_factory=list)
     deadline: float = math.inf
+    _last_check: float = field(default=-math.inf, repr=False)
+    _longest_gap: float = field(default=0.0, repr=False)
 
     def expired(self) -> bool:
-        """Whether the deadline has passed (one clock read; no read at all without a deadline)."""
-        return self.deadline != math.inf and time.perf_counter() > self.deadline
+        """Whether the work up to the next check would end past the deadline (no clock read without one).
+
+        The methods check once or twice per iteration. The longest time seen between two checks of this solve
+        predicts the next stretch, so a method stops before a stretch that would overrun the deadline instead
+        of after it (the overrun is then the packing of the result, not an iteration, on any machine).
+        """
+        if self.deadline == math.inf:
+            return False
+        now = time.perf_counter()
+        if self._last_check > -math.inf:
+            self._longest_gap = max(self._longest_gap, now - self._last_check)
+        self._last_check = now
+        return now + self._longest_gap > self.deadline

@@ -126,8 +126,10 @@ class MCPSolver:
             z0: Initial guess ``(n,)`` (e.g. the previous solution shifted); ``None`` uses ``clip(0, l, u)``.
             warm: Whether ``z0`` is a warm start (a nearby solution, primal and dual); it selects the first
                 method of ``method="auto"``. ``None`` means ``z0 is not None``.
-            time_limit: Wall-time budget [s] in ``(0, inf)``; past it every method stops at its next iteration
-                and the solve returns :attr:`MCPStatus.TIME_LIMIT` with its best iterate (unless it converged).
+            time_limit: Wall-time budget [s] in ``(0, inf)``; every method stops before an iteration that would
+                end past it (predicted from the longest stretch between its clock checks so far,
+                :meth:`experts.mcp.problem.Counters.expired`) and the solve returns :attr:`MCPStatus.TIME_LIMIT`
+                with its best iterate (unless it converged).
                 ``None``: no limit (the result then depends only on ``p`` and ``z0``, not on the machine's speed).
             pivots: The :attr:`MCPResult.pivots` of an earlier solve of a nearby problem (the previous step of a
                 receding horizon): the first Newton system refactorises with them instead of factorising afresh,

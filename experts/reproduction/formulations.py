@@ -142,7 +142,7 @@ def realtime_markdown(rows: Sequence[dict[str, Any]]) -> str:
     for r in rows:
         deadline = "none" if r["deadline"] is None else f"{1e3 * r['deadline']:g} ms"
         cells = (f"{r['alpha']:g}", r["obstacles"], deadline, str(r["runs"]), str(r["steps"]),
-                 f"{1e3 * r['step_median']:.2f} / {1e3 * r['step_p99']:.1f} / {1e3 * r['step_max']:.0f}",
+                 f"{1e3 * r['step_median']:.2f} / {1e3 * r['step_p99']:.1f} / {1e3 * r['step_max']:.1f}",
                  f"{100 * r['unanswered']:.2f} %", str(r["deadline_hits"]), str(r["drops"]),
                  f"{r['success']} / {r['runs']}")  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")

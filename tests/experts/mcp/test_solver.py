@@ -418,3 +418,19 @@ def test_interior_first_skips_the_semismooth_lead(monkeypatch) -> None:
     a = interior.solve([0.0], z0=np.ones(4), interior_first=True)
     b = interior.solve([0.0], z0=np.ones(4))
     assert np.array_equal(a.z, b.z) and a.iterations == b.iterations  # the other methods ignore it
+
+
+def test_the_deadline_check_stops_before_a_stretch_that_would_overrun(monkeypatch) -> None:
+    """``Counters.expired`` predicts the next stretch from the longest one seen (a fake clock, 1 s per check)."""
+    import experts.mcp.problem as problem_module
+    from experts.mcp.problem import Counters
+
+    clock = iter([0.0, 1.0, 2.0, 4.0, 5.0, 6.0, 7.0, 8.5])
+    monkeypatch.setattr(problem_module.time, "perf_counter", lambda: next(clock))
+    counters = Counters(deadline=8.0)
+    # the stretches are 1, 1, 2, 1, 1, 1 s: at t = 6 the longest seen (2 s) would end at 8, within the deadline;
+    # at t = 7 it would end at 9, past it, so the check says stop although the deadline itself is 1 s away
+    assert [counters.expired() for _ in range(6)] == [False] * 6
+    assert counters.expired()
+    assert not Counters().expired()  # no deadline: never expired, and no clock read (the fake clock has one left)
+    assert next(clock) == 8.5

@@ -62,8 +62,10 @@ def test_the_real_time_budget_is_quoted_from_its_run() -> None:
     assert f"took at most {_span(maxima, ' ms')}" in page and f"against {_span(hard_maxima, ' ms')}" in page
     drops = [int(r[8]) for r in soft]
     assert f"drops the payload in {sum(drops)} of 80 runs, both at α = 0.5" in page and drops[:3] == [0, 0, 0]
-    assert all(r[9] == cells[(r[0], "soft", "none")][9] for r in soft)  # "keeps the successes it has without one"
-    assert f"it leaves {_span(unanswered, ' %')} of the steps unanswered" in page
+    differ = [(r[0], r[9].split(" / ")[0], cells[(r[0], "soft", "none")][9].split(" / ")[0]) for r in soft
+              if r[9] != cells[(r[0], "soft", "none")][9]]  # fmt: skip
+    assert [f"except at α = {a} ({w} against {wo})" in page for a, w, wo in differ] == [True] * len(differ) == [True]
+    assert f"leaves {_span(unanswered, ' %')} of the steps unanswered" in page
     assert all(cells[(a, "soft", "none")][6] == "0.00 %" for a in alphas)  # "against none without the budget"
     assert f"replays its plan on {_span([r[6].replace(' %', '') for r in hard], ' %')} of the steps" in page
     assert f"drops {' / '.join(r[8] for r in hard)} times" in page
