@@ -177,10 +177,21 @@ def symlog_actions(actions: torch.Tensor, scale: float) -> torch.Tensor:
     return actions * (torch.log1p(norm / scale) / (norm * math.log1p(1.0 / scale)))
 
 
-def _error(config: BCConfig) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
-    """The per-sample loss ``(prediction, label) -> (n,)`` of :attr:`BCConfig.loss_space`."""
-    scale = config.loss_scale
-    if config.loss_space == "calibrated":
+def action_error(space_name: str, scale: float) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """The per-sample squared error ``(prediction, label) -> (n,)`` in the loss space ``space_name``.
+
+    Args:
+        space_name: One of :data:`LOSS_SPACES` (:attr:`BCConfig.loss_space` describes them).
+        scale: The symlog scale ``c`` in ``(0, 1]`` (:attr:`BCConfig.loss_scale`).
+
+    Raises:
+        ValueError: an unknown space or a scale outside ``(0, 1]``.
+    """
+    if space_name not in LOSS_SPACES:
+        raise ValueError(f"loss space must be one of {LOSS_SPACES}, got {space_name!r}")
+    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and 0 < scale <= 1):
+        raise ValueError(f"loss scale must be a number in (0, 1], got {scale!r}")
+    if space_name == "calibrated":
         # The symlog metric linearised at the prediction, held fixed (stop-gradient): ‖ΔT(a)‖ ≈ ‖Δa‖·T'(‖p‖).
         # A weight that depends on the input only (through p) keeps the conditional mean as the minimiser.
         slope = 1.0 / math.log1p(1.0 / scale)
@@ -190,9 +201,9 @@ def _error(config: BCConfig) -> Callable[[torch.Tensor, torch.Tensor], torch.Ten
             return ((prediction - label) ** 2).sum(dim=-1) * (1.0 + (slope / (scale + norm)) ** 2)
 
         return calibrated
-    if config.loss_space == "symlog":
+    if space_name == "symlog":
         space: Callable[[torch.Tensor], torch.Tensor] = lambda a: symlog_actions(a, scale)  # noqa: E731
-    elif config.loss_space == "mixed":  # ‖Δ(a, T(a))‖² = ‖Δa‖² + ‖ΔT(a)‖²
+    elif space_name == "mixed":  # ‖Δ(a, T(a))‖² = ‖Δa‖² + ‖ΔT(a)‖²
         space = lambda a: torch.cat([a, symlog_actions(a, scale)], dim=-1)  # noqa: E731
     else:
         return lambda prediction, label: ((prediction - label) ** 2).sum(dim=-1)
@@ -318,7 +329,7 @@ def train_bc(
         result.history, result.best_epoch, result.best_loss = state["history"], state["best_epoch"], state["best_loss"]
     logger = _Logger(out, config.tensorboard, append=start_epoch > 0)
     (x, y, w), (xv, yv, wv) = _tensors(train, val, config.action_weight, device)
-    error = _error(config)
+    error = action_error(config.loss_space, config.loss_scale)
     bar = tqdm(range(start_epoch, config.epochs), disable=not progress, desc="behaviour cloning", unit="epoch")
     try:
         for epoch in bar:

@@ -215,12 +215,12 @@ def test_symlog_loss_fits_the_small_labels_better():
 
 def test_mixed_loss_is_the_sum_of_both_and_keeps_the_large_labels():
     """``mixed`` = plain squared error + symlog squared error: small labels as symlog, large ones as MSE."""
-    from training.bc import _error
+    from training.bc import action_error
 
     pred, label = torch.tensor([[0.3, -0.2], [0.01, 0.0]]), torch.tensor([[0.5, 0.1], [0.02, 0.01]])
-    total = _error(BCConfig(loss_space="mixed", loss_scale=0.02))(pred, label)
+    total = action_error("mixed", 0.02)(pred, label)
     symlog = ((symlog_actions(pred, 0.02) - symlog_actions(label, 0.02)) ** 2).sum(-1)
-    assert torch.allclose(_error(BCConfig(loss_space="symlog", loss_scale=0.02))(pred, label), symlog, atol=1e-7)
+    assert torch.allclose(action_error("symlog", 0.02)(pred, label), symlog, atol=1e-7)
     assert torch.allclose(total, ((pred - label) ** 2).sum(-1) + symlog, atol=1e-7)
 
     rng = np.random.default_rng(2)
@@ -250,12 +250,12 @@ def test_calibrated_loss_weights_by_the_prediction_and_learns_the_conditional_me
     does not hold) pull the symlog and mixed losses below their conditional mean (Jensen: the map is concave
     in ‖a‖), so the network under-reacts; a weight that depends on the input only keeps the mean.
     """
-    from training.bc import _error
+    from training.bc import action_error
 
     scale = 0.02
     pred = torch.tensor([[0.3, -0.2], [0.01, 0.0]], requires_grad=True)
     label = torch.tensor([[0.5, 0.1], [0.02, 0.01]])
-    loss = _error(BCConfig(loss_space="calibrated", loss_scale=scale))(pred, label)
+    loss = action_error("calibrated", scale)(pred, label)
     norm = torch.linalg.vector_norm(pred.detach(), dim=-1)
     weight = 1.0 + (1.0 / (math.log1p(1.0 / scale) * (scale + norm))) ** 2
     assert torch.allclose(loss, weight * ((pred.detach() - label) ** 2).sum(-1), atol=1e-6)
@@ -277,3 +277,12 @@ def test_calibrated_loss_weights_by_the_prediction_and_learns_the_conditional_me
             ratio[space] = float(policy(torch.as_tensor(obs)).numpy()[:, 0].mean() / mean.mean())
     assert abs(ratio["calibrated"] - 1.0) < 0.06, ratio
     assert ratio["mixed"] < 0.95, ratio  # the bias the calibrated loss removes (0.91 here)
+
+
+@pytest.mark.parametrize(("space", "scale", "match"), [("huber", 0.02, "loss space"), ("mixed", 0.0, "loss scale"),
+                                                       ("mixed", float("nan"), "loss scale")])  # fmt: skip
+def test_a_bad_loss_space_or_scale_is_a_clear_error(space, scale, match):
+    from training.bc import action_error
+
+    with pytest.raises(ValueError, match=match):
+        action_error(space, scale)

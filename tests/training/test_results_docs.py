@@ -397,3 +397,14 @@ def test_the_outcome_section_is_its_stored_rows():
             f"{100 * goals['expert'] / 600:.1f} %") in flat  # fmt: skip
     stuck = [e for e in rows["expert"] if outcome(e) == "stuck"]
     assert f"({sum(e['n_obstacles'] == '3' for e in stuck)} of its {len(stuck)} such episodes)" in flat
+
+
+def test_the_mixed_demonstration_loss_run_is_its_log():
+    log = _eval_rows(RL / "levers" / "h2_mixed.csv")
+    first, last = log[0], log[-1]
+    text = " ".join((RL / "README.md").read_text().split())
+    assert f"{int(last['steps']) / 1e6:.2f} M steps of its recipe with that loss" in text
+    goal = f"goal {float(first['eval_goal_reached']):.3f} → {float(last['eval_goal_reached']):.3f}"
+    safe = f"safe {float(first['eval_safe']):.3f} → {float(last['eval_safe']):.3f}"
+    assert f"{goal}, {safe}" in text
+    assert float(last["eval_safe"]) < float(first["eval_safe"])  # the finding the page states

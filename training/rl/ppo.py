@@ -12,7 +12,9 @@ entropy bonus, gradient clipping and an early stop on the approximate KL diverge
 * **A demonstration loss** (Rajeswaran et al., *DAPG*, RSS 2018; PPO with a behaviour-cloning term): with
   ``bc_coef > 0`` every minibatch adds ``bc_coef·‖μ(s) − a*(s)‖²`` on a minibatch of expert-labelled states,
   decayed by ``bc_decay`` per update, so fine-tuning starts from the expert's behaviour and keeps it where the
-  reward does not say otherwise.
+  reward does not say otherwise. The squared error is taken in ``bc_loss_space``, as behaviour cloning's
+  (:func:`training.bc.action_error`): in the actions themselves, or with the symlog term that keeps the
+  expert's small actions near the goal.
 * **Reward scaling** by a running standard deviation of the discounted return (what SB3's ``VecNormalize``
   and CleanRL's ``NormalizeReward`` do), so the value targets stay O(1) whatever the reward's units.
 * **Truncation** bootstraps: an episode cut by the time limit adds ``γ·V(s_T)`` of its final observation (the
@@ -39,6 +41,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from training.bc import LOSS_SPACES, LossSpace, action_error
 from training.policy import AnyPolicy
 
 
@@ -91,6 +94,12 @@ class PPOConfig:
     """Factor of ``bc_coef`` per update, in (0, 1]."""
     bc_batch: int = 512
     """Expert-labelled states per minibatch of the demonstration loss, in [1, 10⁶]."""
+    bc_loss_space: LossSpace = "action"
+    """Where the demonstration loss takes its squared error, one of :data:`training.bc.LOSS_SPACES`:
+    ``"action"`` is plain MSE, which learns the expert's actions of about 0.01 near the goal as 0;
+    ``"mixed"`` adds the symlog term of behaviour cloning's default, which keeps them."""
+    bc_loss_scale: float = 0.02
+    """The symlog scale ``c`` of ``bc_loss_space``, in (0, 1]."""
     seed: int = 0
     """Seed of the env, the networks and the minibatch order, in [0, inf)."""
     checkpoint_every: int = 10
@@ -135,6 +144,10 @@ class PPOConfig:
             raise ValueError(f"target_kl must be in (0, inf) or None, got {self.target_kl!r}")
         if self.final_log_std is not None and not -10.0 <= self.final_log_std <= 2.0:
             raise ValueError(f"final_log_std must be in [-10.0, 2.0] or None, got {self.final_log_std!r}")
+        if self.bc_loss_space not in LOSS_SPACES:
+            raise ValueError(f"bc_loss_space must be one of {LOSS_SPACES}, got {self.bc_loss_space!r}")
+        if not (isinstance(self.bc_loss_scale, (int, float)) and 0.0 < self.bc_loss_scale <= 1.0):
+            raise ValueError(f"bc_loss_scale must be a number in (0, 1], got {self.bc_loss_scale!r}")
 
     @property
     def batch(self) -> int:
@@ -277,6 +290,7 @@ class PPO:
             raise ValueError("bc_coef > 0 needs demonstrations (expert-labelled states)")
         self.config, self.actor, self.out = config, actor, Path(out_dir)
         self.demos, self.on_update = demonstrations, on_update
+        self._bc_error = action_error(config.bc_loss_space, config.bc_loss_scale)
         self.make_eval_env = make_eval_env
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
@@ -408,7 +422,7 @@ class PPO:
                 elif self.bc_coef > 0 and self.demos is not None:
                     rows = self.rng.integers(0, len(self.demos.actions), cfg.bc_batch)
                     predicted = self.actor(torch.as_tensor(self.demos.observations[rows]))
-                    bc_loss = ((predicted - torch.as_tensor(self.demos.actions[rows])) ** 2).sum(-1).mean()
+                    bc_loss = self._bc_error(predicted, torch.as_tensor(self.demos.actions[rows])).mean()
                     loss = loss + self.bc_coef * bc_loss
                     stats["bc_loss"] += float(bc_loss.detach())
                 self.optimizer.zero_grad()

@@ -150,3 +150,27 @@ def test_a_run_beside_the_game_human_resumes_exactly(tmp_path):
 def test_an_unknown_training_human_names_the_choices():
     with pytest.raises(ValueError, match="'game'"):
         RLEnvConfig(humans=(("gme", 1.0),))
+
+
+@pytest.mark.parametrize(("field", "value"), [("bc_loss_space", "huber"), ("bc_loss_scale", 0.0),
+                                              ("bc_loss_scale", 1.5)])  # fmt: skip
+def test_a_bad_demonstration_loss_space_names_its_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        PPOConfig(**{**TINY.__dict__, field: value})
+
+
+def test_the_symlog_demonstration_loss_keeps_the_small_labels(tmp_path):
+    """Labels of about 0.01: in the mixed space the actor comes much closer to them than with plain MSE."""
+    env = make_vector_env(ENV, 8)
+    obs, _ = env.reset(seed=1)
+    demos = Demonstrations(np.repeat(obs, 8, axis=0), np.tile([[0.01, -0.005]], (64, 1)).astype(np.float32))
+    start = actor()(torch.as_tensor(demos.observations)).detach().numpy()
+    errors = {"start": np.linalg.norm(start - demos.actions, axis=1).mean() / np.linalg.norm(demos.actions[0])}
+    for space in ("action", "mixed"):
+        config = PPOConfig(**{**TINY.__dict__, "total_steps": 8 * 16 * 8, "bc_coef": 1.0, "lr": 3e-3,
+                              "anneal_lr": False, "bc_loss_space": space})  # fmt: skip
+        ppo, rows = run(tmp_path / space, config, demos)
+        predicted = ppo.actor(torch.as_tensor(demos.observations)).detach().numpy()
+        errors[space] = np.linalg.norm(predicted - demos.actions, axis=1).mean() / np.linalg.norm(demos.actions[0])
+        assert rows[-1]["bc_loss"] > 0
+    assert errors["mixed"] < 0.5 * errors["action"] < 0.5 * errors["start"], errors
