@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench_expert import cold_instance, record_closed_loop  # type: ignore[import-not-found]
 
+from experts.experiment.version import machine_label
 from experts.game import build_game, game_solver, solve_game
 from experts.mcp.kernels import Kernel, compile_kernels
 from experts.mcp.lu import PluginSolver, SparseLU, load_library
@@ -199,6 +200,7 @@ def main() -> None:
     ):
         systems = Systems(key)
         rows.append((name, systems.problem.n, measure(systems, pairs_of(systems), args.repeats)))
+    print(f"Machine: {machine_label()}.\n")
     print(table(rows))
 
 

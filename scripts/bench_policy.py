@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from experts.experiment.version import machine_label
 from experts.safety import SafetyFilter
 from hrc_env.observation import N_FIXED, OBSTACLE_FIELDS, obstacle_count
 from training.deploy.native import native_policy
@@ -177,6 +178,7 @@ def main() -> None:
     rows += batch_rows(scripted, numpy_wrapper, observations, args)
     counts = np.bincount(obstacles_present(observations))
     print(
+        f"Machine: {machine_label()}.\n"
         f"Policy {describe(policy)}, torch {torch.__version__}, load average {os.getloadavg()}\n"
         f"{len(observations)} closed-loop observations of {obstacle_count(observations.shape[1])} obstacle slots; "
         f"obstacles present: {', '.join(f'{n}: {c}' for n, c in enumerate(counts) if c)}\n"

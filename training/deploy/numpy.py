@@ -1,7 +1,8 @@
 """Torch-free deployment: the trained policy as a few numpy arrays behind the same ``act(obs)``.
 
-For one observation, TorchScript spends most of its ≈ 19 µs per call in interpreter and dispatch overhead, not
-in arithmetic: a 128×128 MLP is about 20 000 multiply-adds. :class:`NumpyPolicy` evaluates the same folded
+For one observation, TorchScript spends most of its time per call (about three times the numpy export's,
+``results/imitation/bench_policy.md``) in interpreter and dispatch overhead, not in arithmetic: a 128×128 MLP is
+about 20 000 multiply-adds. :class:`NumpyPolicy` evaluates the same folded
 network as the TorchScript export (feature selection, input normalisation and obstacle margin folded into the
 first layer by :meth:`training.policy.MLPPolicy.deployable`; optional geometry features appended by
 :func:`segment_features`) with preallocated buffers and in-place numpy kernels, so a controller loop needs
