@@ -408,3 +408,34 @@ def test_the_mixed_demonstration_loss_run_is_its_log():
     safe = f"safe {float(first['eval_safe']):.3f} → {float(last['eval_safe']):.3f}"
     assert f"{goal}, {safe}" in text
     assert float(last["eval_safe"]) < float(first["eval_safe"])  # the finding the page states
+
+
+def test_the_deployment_margin_table_is_its_evaluation():
+    import csv
+
+    from training.outcomes import outcome
+
+    stored = json.loads((RL / "outcomes" / "margin.json").read_text())
+    assert stored["seeds"] == [1_000_000, 1_000_600]
+    with (RL / "outcomes" / "margin_episodes.csv").open() as handle:
+        episodes = list(csv.DictReader(handle))
+    with (RL / "outcomes" / "episodes.csv").open() as handle:
+        plain = {e["seed"]: e for e in csv.DictReader(handle) if e["controller"] == "h2_from_bcset"}
+    rows = _table((RL / "README.md").read_text(), "| margin [m] | success [%] | goal [%] | game human")
+    assert set(rows) == {"0.03", "0.06"}
+    for margin, cells in rows.items():
+        name = f"h2_m{margin}"
+        mine = [e for e in episodes if e["controller"] == name]
+        s = stored["summary"][name]
+        assert len(mine) == 600 and cells[:2] == [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}"]
+        game = [e for e in mine if e["human"] == "expert"]
+        assert cells[2] == (f"{sum(outcome(e) == 'goal' for e in game)} / "
+                            f"{sum(outcome(e) == 'collision' for e in game)}")  # fmt: skip
+        only = sum(float(e["success"]) > float(plain[e["seed"]]["success"]) for e in mine)
+        without = sum(float(e["success"]) < float(plain[e["seed"]]["success"]) for e in mine)
+        assert cells[3] == f"{only} / {without}", margin
+    expert = stored["summary"]["expert"]
+    best = max(stored["summary"][f"h2_m{m}"]["success"] for m in rows) / expert["success"]
+    goal = max(stored["summary"][f"h2_m{m}"]["reached_goal"] for m in rows) / expert["reached_goal"]
+    flat = " ".join((RL / "README.md").read_text().split())
+    assert f"{best:.2f}× the expert's success at best, and at most {goal:.2f}× its goal rate" in flat
