@@ -38,7 +38,7 @@ import numpy as np
 from experts.baselines import FormationRobot
 from experts.experiment.runner import Job, ResultStore, RunnerConfig, run_jobs
 from experts.experiment.stats import mcnemar_exact, wilson_interval
-from experts.experiment.version import source_digest
+from experts.experiment.version import machine_label, source_digest
 from experts.safety import SafetyFilter, SafetyFilterConfig
 from hrc_env.config import check_range
 from training.dataset import shared_runner
@@ -514,7 +514,9 @@ def evaluate(
     rows = run_controllers(controllers, distribution, seeds, out / "jobs", margins=margins, safety=safety, **backend)
     _write_rows(out / "episodes.csv", rows)
     summary = {name: summarize(r) for name, r in rows.items()}
-    text = f"Held-out seeds {seeds.start}..{seeds.stop - 1} ({len(seeds)} episodes per controller).\n\n"
+    # time/action depends on the CPU (and so does, in the last bits, every closed loop): name where it ran
+    machine = "the Ray cluster's workers" if runner.backend == "ray" else machine_label()
+    text = f"Held-out seeds {seeds.start}..{seeds.stop - 1} ({len(seeds)} episodes per controller), on {machine}.\n\n"
     text += markdown_table(summary) + "\n"
     paired = {name: paired_with_expert(rows[name], rows[EXPERT]) for name in summary if name != EXPERT}
     text += _comparison(summary, paired)
@@ -523,6 +525,7 @@ def evaluate(
         "distribution": distribution.to_dict(),
         "summary": summary,
         "paired_with_expert": paired,
+        "machine": machine,
     }
     if all(has_final_state(r) for r in rows.values()):  # rows of an older job store may lack the final state
         text += "\n\nHow the episodes ended, by human model (`training.outcomes`):\n\n" + outcome_markdown(rows)

@@ -138,6 +138,9 @@ def test_tiny_end_to_end(tmp_path, capsys):
     assert len(summary["scenario3"]) == 3 * 4
     text = (out / "eval" / "summary.md").read_text()
     assert "Held-out seeds 1000000..1000001" in text and "| dagger |" in text and "time/action" in text
+    from experts.experiment.version import machine_label
+
+    assert summary["machine"] == machine_label() and f"on {machine_label()}." in text  # where time/action ran
     episodes = list(csv.DictReader((out / "eval" / "episodes.csv").read_text().splitlines()))
     by = {(r["controller"], r["seed"]): r for r in episodes}
     assert by[("expert", "1000000")]["alpha"] == by[("bc", "1000000")]["alpha"]  # same held-out episodes
