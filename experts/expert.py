@@ -18,15 +18,24 @@ as measured in the reproduction.
 
 **Deadline** (``deadline=``): every step returns within the wall-time budget (up to the solver's last
 iteration and the step's bookkeeping). Its solves run within it; a solve that runs out of time ends the step's
-attempts and counts a deadline hit. A step with a previous plan then applies the plan's next input (only its warm
-solves run: cold restarts are left to the steps without a plan). A step without one (an episode's first, one
-after an unrecovered or braking step, or once the plan is used up) brakes: it gives both players the input that
-stops them fastest within their acceleration limits, and the next step solves again. The step after one that ran
-out of time starts its warm solves with the interior point (``solve_game(interior_first=True)``): from a warm start
-at least a step staler, the semismooth lead tends to creep, and its iterations would leave the interior point too
-little of the budget; on a slow CPU that cascade of replayed plans ended in drops
-(``results/bench_realtime.md``). The default,
-``deadline=None``, has none, so that the same seeds give the same results on any machine
+attempts and counts a deadline hit. The step is then answered, in this order of preference, by:
+
+1. the solve's best iterate, if it is a feasible plan of this step's game (``anytime=True``, the default: the MCP's
+   constraint violation, dynamics, band and obstacle rows, at most :data:`ANYTIME_FEASIBILITY`); its plan becomes
+   the step's plan and warm start, and :attr:`ExpertStats.late_iterates` counts it;
+2. the previous plan's next input (only the warm solves run when there is a plan to fall back on: cold restarts
+   are left to the steps without one);
+3. braking, without a plan (an episode's first step, one after an unrecovered or braking step, or once the plan
+   is used up): both players get the input that stops them fastest within their acceleration limits, and the
+   next step solves again.
+
+Most late soft-game steps have a feasible iterate, a plan from the current state rather than from a step before; in
+closed-loop scenario 3 it leaves fewer steps unanswered, and no more drops, than replaying the plan
+(``results/bench_realtime.md`` compares both). The step after one that ran out of time starts its warm solves with
+the interior point (``solve_game(interior_first=True)``): from a warm start at least a step staler, the semismooth
+lead tends to creep, and its iterations would leave the interior point too little of the budget; on a slow CPU that
+cascade of replayed plans ended in drops (``results/bench_realtime.md``). The default, ``deadline=None``, has none,
+so that the same seeds give the same results on any machine
 (:data:`REALTIME_DEADLINE` says why it is not the default). Solvers are built on first use, inside a step:
 :meth:`GNEExpert.build` builds them all beforehand.
 
@@ -70,8 +79,14 @@ REALTIME_DEADLINE = 0.02
 It is not the default, which keeps results independent of the machine. ``results/bench_realtime.md`` measures
 each obstacle formulation with and without it on scenario 3: with it every ``act()`` ends at about the budget at
 the latest (the solver stops before an iteration that would overrun it; the packing of the result and the
-machine's jitter remain), and what differs between the formulations is how many steps replay a plan or brake.
+machine's jitter remain), and what differs between the formulations and the late answers (``anytime``) is how
+many steps replay a plan or brake.
 The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's tail."""
+
+ANYTIME_FEASIBILITY = 1e-4
+"""The largest constraint violation of a late iterate that still answers its step (``GNEExpert(anytime=True)``):
+:attr:`~experts.game.solve.GameSolution.feasibility`, the ∞-norm over the dynamics rows [m, m/s] and the band and
+obstacle rows [m²] (an obstacle row of 1e-4 m² is a penetration of 0.1 mm for a radius of 0.5 m)."""
 
 MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
 """Bounds of ``horizon`` and ``segment_samples``: the game's size grows with both (``N·(n_p + 1)`` rows per
@@ -113,6 +128,7 @@ class ExpertStats:
         soft_violations: Of those, steps whose plan has a positive obstacle slack (the hard game had no nearby
             solution; the plan is the least-violation one).
         deadline_hits: Steps whose solves ran out of the deadline.
+        late_iterates: Of those, steps answered by the solve's feasible best iterate (``anytime=True``).
         braked: Of those, steps without a previous plan: both players were given the braking input.
         infeasible: Solves stopped by the solver's infeasibility test (status ``INFEASIBLE``; among ``failures``).
         step_times: Wall time of every control step, all its solves together [s].
@@ -132,6 +148,7 @@ class ExpertStats:
     soft_steps: int = 0
     soft_violations: int = 0
     deadline_hits: int = 0
+    late_iterates: int = 0
     braked: int = 0
     infeasible: int = 0
     step_times: list[float] = field(default_factory=list)
@@ -167,6 +184,7 @@ class ExpertStats:
             "soft_steps": self.soft_steps,
             "soft_violations": self.soft_violations,
             "deadline_hits": self.deadline_hits,
+            "late_iterates": self.late_iterates,
             "braked": self.braked,
             "step_time_median": float(np.median(steps)),
             "step_time_p99": float(np.percentile(steps, 99)),
@@ -204,6 +222,9 @@ class GNEExpert:
         obstacle_slack: Weights of the soft game (``None``: :class:`~experts.game.slack.ObstacleSlack()`).
         deadline: Wall-time budget of a control step [s], in ``(0, dt]``; ``None``: no deadline (the results
             then depend only on the seeds, not on the machine's speed).
+        anytime: Past the deadline, answer with the solve's best iterate when it is feasible
+            (:data:`ANYTIME_FEASIBILITY`) before falling back on the previous plan; ``False`` always falls back.
+            Without a deadline it changes nothing.
         adapt: Estimate the human's responsibility (α, β) online from its observed accelerations
             (:mod:`experts.responsibility`) and play the game with the estimate, starting from the nominal
             weights of the observation; only for ``players="robot"``.
@@ -225,6 +246,7 @@ class GNEExpert:
         obstacles: str = "hard",
         obstacle_slack: ObstacleSlack | None = None,
         deadline: float | None = None,
+        anytime: bool = True,
         adapt: bool = False,
         estimator: EstimatorConfig | None = None,
     ) -> None:
@@ -250,6 +272,9 @@ class GNEExpert:
             threshold = min(self.solver.infeasible_multiplier, INFEASIBILITY_TEST)
             self._hard_solver = dataclasses.replace(self.solver, infeasible_multiplier=threshold)
         self._options(obstacles, obstacle_slack, deadline, adapt, estimator)
+        if not isinstance(anytime, bool):
+            raise ValueError(f"anytime must be a bool (True or False), got {anytime!r}")
+        self.anytime = anytime
         spacing = (self.config.payload_length + self.config.band_tolerance) / segment_samples
         self._half_spacing2 = (0.5 * spacing) ** 2 if inflate else 0.0
         # One structure per present-obstacle count M ≤ K: absent slots would only add dead rows to every Newton
@@ -379,6 +404,11 @@ class GNEExpert:
             if solution.soft:
                 self.stats.soft_steps += 1
                 self.stats.soft_violations += bool(solution.obstacle_slack.max(initial=0.0) > self.solver.tol)
+        elif late and self.anytime and _feasible(solution):
+            # a plan of this step's game, unconverged but feasible: fresher than the previous plan's remainder
+            self.stats.late_iterates += 1
+            self.solution, self._plan_offset = solution, 0
+            accelerations = solution.accelerations[:, 0]
         elif self.solution is not None and self._plan_offset + 1 < self.horizon:
             self.stats.fallbacks += 1
             self._plan_offset += 1
@@ -512,6 +542,11 @@ class _AgentView:
         """This agent's normalized action."""
         situation = decode_observation(obs, self.agent, self.expert.config.max_obstacles)
         return self.expert.act_situation(situation)[self.agent]
+
+
+def _feasible(solution: GameSolution) -> bool:
+    """Whether an unconverged solve's iterate is a feasible plan (:data:`ANYTIME_FEASIBILITY`, finite inputs)."""
+    return bool(solution.feasibility <= ANYTIME_FEASIBILITY and np.all(np.isfinite(solution.accelerations[:, 0])))
 
 
 def _same(a: Situation, b: Situation, tol: float = 1e-4) -> bool:

@@ -2,7 +2,8 @@
 
 Every episode runs serially in this process (start it on an otherwise idle machine); the episodes are the
 reproduction's (``hrc reproduce``, same seeds). For each α, obstacle formulation (``hard``, ``soft``,
-``fallback``) and deadline (none, ``--deadline``) it reports the wall time of every ``act()`` (median, p99,
+``fallback``) and deadline (none; ``--deadline``, a late step answered by a feasible iterate; the same, answered
+by the previous plan) it reports the wall time of every ``act()`` (median, p99,
 max), the steps the expert could not answer, the deadline hits, the drops and the successes
 (:func:`experts.reproduction.formulations.realtime`).
 
@@ -38,8 +39,10 @@ def main() -> None:
     config = episode_config()
     for formulation in OBSTACLE_FORMULATIONS:  # build and compile (or load) every solver before timing
         GNEExpert("robot", config=config, obstacles=formulation).build()
-    conditions = [Condition(a, a, 1.0, f, d) for a in args.alphas for f in OBSTACLE_FORMULATIONS
-                  for d in (None, args.deadline)]  # fmt: skip
+    # without a deadline, then with it: answering a late step with a feasible iterate, or with the previous plan
+    settings = ((None, True), (args.deadline, True), (args.deadline, False))
+    conditions = [Condition(a, a, 1.0, f, d, anytime=anytime) for a in args.alphas for f in OBSTACLE_FORMULATIONS
+                  for d, anytime in settings]  # fmt: skip
     rows = realtime(conditions, args.runs, args.seed, config, args.max_steps)
     alphas = " ".join(f"{a:g}" for a in args.alphas)
     command = (f"python scripts/bench_realtime.py --runs {args.runs} --alphas {alphas} "

@@ -111,20 +111,23 @@ def realtime(
 
     Each row pools every ``act()`` of its ``runs`` episodes: ``step_median``, ``step_p99`` and ``step_max`` [s],
     ``unanswered`` (the share of steps that replayed a plan, braked or applied a failed iterate), ``deadline_hits``,
-    ``drops`` and ``success`` (counts of runs). The episodes are those of the reproduction (same seeds).
+    ``late_iterates`` (deadline hits answered by a feasible iterate), ``drops`` and ``success`` (counts of runs).
+    The episodes are those of the reproduction (same seeds).
     """
     out = []
     for condition in conditions:
-        times, results, braked = [], [], 0.0
+        times, results, braked, iterates = [], [], 0.0, 0.0
         for run in range(runs):
             result = run_scenario3(condition, run, run_seed(seed, condition.alpha, run), config, max_steps)
             times.append(result["step_times"])
             results.append(run_row(result, config))
             braked += result["solver"]["solver_braked"]
+            iterates += result["solver"]["solver_late_iterates"]
         steps = np.concatenate(times)
         unanswered = braked + sum(r["solver_fallbacks"] + r["solver_unrecovered"] for r in results)
         out.append({
-            "alpha": condition.alpha, "obstacles": condition.obstacles, "deadline": condition.deadline, "runs": runs,
+            "alpha": condition.alpha, "obstacles": condition.obstacles, "deadline": condition.deadline,
+            "anytime": condition.anytime, "late_iterates": int(iterates), "runs": runs,
             "steps": int(steps.size), "step_median": float(np.median(steps)),
             "step_p99": float(np.percentile(steps, 99)), "step_max": float(steps.max()),
             "unanswered": float(unanswered / steps.size), "deadline_hits": int(sum(r["solver_deadline_hits"]
@@ -136,14 +139,15 @@ def realtime(
 
 def realtime_markdown(rows: Sequence[dict[str, Any]]) -> str:
     """The real-time table of :func:`realtime`."""
-    head = ("α", "obstacles", "deadline", "runs", "steps", "act() median / p99 / max [ms]", "unanswered steps",
-            "deadline hits", "drops", "success")  # fmt: skip
+    head = ("α", "obstacles", "deadline", "late answer", "runs", "steps", "act() median / p99 / max [ms]",
+            "unanswered steps", "deadline hits", "answered by an iterate", "drops", "success")  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         deadline = "none" if r["deadline"] is None else f"{1e3 * r['deadline']:g} ms"
-        cells = (f"{r['alpha']:g}", r["obstacles"], deadline, str(r["runs"]), str(r["steps"]),
+        late = "–" if r["deadline"] is None else "iterate" if r["anytime"] else "plan"
+        cells = (f"{r['alpha']:g}", r["obstacles"], deadline, late, str(r["runs"]), str(r["steps"]),
                  f"{1e3 * r['step_median']:.2f} / {1e3 * r['step_p99']:.1f} / {1e3 * r['step_max']:.1f}",
-                 f"{100 * r['unanswered']:.2f} %", str(r["deadline_hits"]), str(r["drops"]),
+                 f"{100 * r['unanswered']:.2f} %", str(r["deadline_hits"]), str(r["late_iterates"]), str(r["drops"]),
                  f"{r['success']} / {r['runs']}")  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

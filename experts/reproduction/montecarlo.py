@@ -65,6 +65,8 @@ class Condition:
             with one they also depend on the machine's speed and load).
         adapt: The robot estimates the human's responsibility online (:mod:`experts.responsibility`), starting
             from the nominal ``alpha`` and ``beta``.
+        anytime: Past the deadline, the expert answers with a feasible iterate before replaying its plan
+            (``GNEExpert(anytime=...)``); without a deadline it changes nothing.
     """
 
     alpha: float
@@ -73,6 +75,7 @@ class Condition:
     obstacles: str = "hard"
     deadline: float | None = None
     adapt: bool = False
+    anytime: bool = True
 
     def __post_init__(self) -> None:
         check_range("alpha", self.alpha, 0.0, 1.0)
@@ -83,6 +86,8 @@ class Condition:
             raise ValueError(f"obstacles must be one of {OBSTACLE_FORMULATIONS}, got {self.obstacles!r}")
         if self.deadline is not None:
             check_range("deadline", self.deadline, 0.0, 1.0)
+        if not isinstance(self.anytime, bool):
+            raise ValueError(f"anytime must be a bool (True or False), got {self.anytime!r}")
 
     @property
     def name(self) -> str:
@@ -90,6 +95,7 @@ class Condition:
         suffix = "" if self.obstacles == "hard" else f"_{self.obstacles}"
         suffix += "" if self.deadline is None else f"_dl{self.deadline:g}"
         suffix += "_adapt" if self.adapt else ""
+        suffix += "" if self.anytime else "_replay"
         return f"a{self.alpha:g}_b{self.beta:g}_n{self.noise_scale:g}{suffix}"
 
 
@@ -140,8 +146,9 @@ def run_scenario3(
         alpha=condition.alpha, beta=condition.beta, max_cycles=max_steps,
     )  # fmt: skip
     expert = GNEExpert(
-        "robot", config=config, obstacles=condition.obstacles, deadline=condition.deadline, adapt=condition.adapt
-    )
+        "robot", config=config, obstacles=condition.obstacles, deadline=condition.deadline, adapt=condition.adapt,
+        anytime=condition.anytime,
+    )  # fmt: skip
     obs, _ = env.reset(seed=seed)
     done = False
     while not done:

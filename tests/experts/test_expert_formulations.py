@@ -87,7 +87,7 @@ def test_build_prepares_every_solver_a_fallback_step_can_use() -> None:
 def test_a_deadline_with_a_plan_replays_it() -> None:
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
-    expert = GNEExpert("both")
+    expert = GNEExpert("both", anytime=False)  # a late step never takes its iterate
     obs, _ = env.reset(seed=0)
     first = expert.act(obs["robot"])  # solved without a deadline: the expert has a plan
     plan = expert.solution
@@ -109,10 +109,60 @@ def test_a_deadline_with_a_plan_replays_it() -> None:
     assert expert.solution is None
 
 
+def _late(monkeypatch: pytest.MonkeyPatch, feasibility: float | None) -> None:
+    """Make every solve of the expert run out of time after it has converged; ``feasibility`` replaces its own."""
+    import experts.expert as expert_module
+    from experts.mcp import MCPStatus
+
+    original = expert_module.solve_game
+
+    def late(*args, **kwargs):
+        solution = original(*args, **kwargs)
+        changes = {"status": MCPStatus.TIME_LIMIT, "converged": False}
+        if feasibility is not None:
+            changes["feasibility"] = feasibility
+        return dataclasses.replace(solution, **changes)
+
+    monkeypatch.setattr(expert_module, "solve_game", late)
+
+
+@pytest.mark.parametrize(("anytime", "feasibility"), [(True, None), (True, 1e-3), (False, None)])
+def test_a_late_step_answers_with_a_feasible_iterate(monkeypatch, anytime: bool, feasibility: float | None) -> None:
+    """Past the deadline a feasible iterate of the step's game answers it (and becomes the plan); an infeasible
+    one, or ``anytime=False``, falls back on the previous plan."""
+    from experts.expert import ANYTIME_FEASIBILITY
+
+    scenario = paper_scenario(2)
+    env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
+    expert = GNEExpert("both", deadline=0.1, anytime=anytime)
+    obs, _ = env.reset(seed=0)
+    actions = expert.act(obs["robot"])  # on time: the expert has a plan
+    plan = expert.solution
+    assert plan is not None and plan.converged
+    _late(monkeypatch, feasibility)
+    for step in range(1, 4):
+        obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+        actions = expert.act(obs["robot"])
+        solution = expert._played  # None: no converged solve this step
+        assert solution is None and expert.stats.deadline_hits == step
+        if anytime and feasibility is None:
+            iterate = expert.solution
+            assert iterate is not None and not iterate.converged and iterate.feasibility <= ANYTIME_FEASIBILITY
+            assert iterate is not plan and np.allclose(actions, expert._normalize(iterate.accelerations[:, 0]))
+            assert expert.stats.late_iterates == step and expert.stats.fallbacks == 0
+        else:  # the first plan's remainder, step by step
+            assert feasibility is None or feasibility > ANYTIME_FEASIBILITY
+            assert expert.solution is plan and np.allclose(actions, expert._normalize(plan.accelerations[:, step]))
+            assert expert.stats.fallbacks == step and expert.stats.late_iterates == 0
+    assert expert.stats.summary()["late_iterates"] == expert.stats.late_iterates
+    assert GNEExpert("both").anytime  # the default
+
+
 def test_a_deadline_without_a_plan_brakes() -> None:
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=5)
-    expert = GNEExpert("both", deadline=1e-6)  # no step can finish a solve: none ever has a plan
+    # no step can finish a solve, and none takes its iterate: none ever has a plan
+    expert = GNEExpert("both", deadline=1e-6, anytime=False)
     obs, _ = env.reset(seed=0)
     while env.agents:
         actions = expert.act(obs["robot"])
@@ -144,6 +194,7 @@ def test_on_feasible_steps_the_soft_expert_acts_like_the_hard_one() -> None:
         ({"deadline": 0.0}, ValueError, "deadline"),
         ({"deadline": 0.5}, ValueError, "deadline"),
         ({"deadline": -1.0}, ValueError, "deadline"),
+        ({"anytime": 1}, ValueError, "anytime must be a bool"),
         ({"obstacle_slack": 1e5}, TypeError, "obstacle_slack must be an ObstacleSlack"),
     ],
 )

@@ -116,6 +116,11 @@ def test_config_validation_names_the_field():
             ReproduceConfig(**kwargs)
     with pytest.raises(ValueError, match="noise_scale"):
         Condition(0.1, 0.1, -1.0)
+    with pytest.raises(ValueError, match="anytime must be a bool"):
+        Condition(0.1, 0.1, anytime="no")
+    # a late step answered by the previous plan is its own cell (its own result files)
+    assert Condition(0.1, 0.1, deadline=0.02, anytime=False).name == "a0.1_b0.1_n1_dl0.02_replay"
+    assert Condition(0.1, 0.1, deadline=0.02).name == "a0.1_b0.1_n1_dl0.02"
 
 
 def test_resume_computes_only_missing_runs_and_matches(tmp_path, monkeypatch):

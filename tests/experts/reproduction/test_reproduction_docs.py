@@ -31,13 +31,13 @@ def test_the_soft_and_adaptive_tables_are_quoted_whole() -> None:
     assert "succeeds in 70.0 % of the runs instead of 24.5 %" in readme and "| 0.5 | adaptive | 70.0" in PAGE
 
 
-def _realtime() -> dict[tuple[str, str, str], list[str]]:
-    """The cells of results/bench_realtime.md by (α, formulation, deadline)."""
+def _realtime() -> dict[tuple[str, str, str, str], list[str]]:
+    """The cells of results/bench_realtime.md by (α, formulation, deadline, late answer)."""
     cells = {}
     for line in (ROOT / "results" / "bench_realtime.md").read_text().splitlines():
         if line.startswith("| 0."):
             row = [c.strip() for c in line.strip("|").split("|")]
-            cells[(row[0], row[1], row[2])] = row
+            cells[(row[0], row[1], row[2], row[3])] = row
     return cells
 
 
@@ -46,35 +46,59 @@ def _span(values: list[str], unit: str = "") -> str:
     return f"{numbers[0]}–{numbers[-1]}{unit}"
 
 
+TIMES, UNANSWERED, HITS, ITERATES, DROPS, SUCCESS = 6, 7, 8, 9, 10, 11
+"""Columns of a row of results/bench_realtime.md."""
+
+
 def test_the_real_time_budget_is_quoted_from_its_run() -> None:
-    """REPRODUCTION.md and the README row quote results/bench_realtime.md (the budget's maxima, gaps and drops)."""
+    """REPRODUCTION.md and the README row quote results/bench_realtime.md (maxima, gaps, drops, both late answers)."""
     text = (ROOT / "results" / "bench_realtime.md").read_text()
     assert "AMD EPYC" in text.splitlines()[0] and "--runs 20 --alphas 0.05 0.1 0.3 0.5 --deadline 0.02" in text
     cells, alphas = _realtime(), ("0.05", "0.1", "0.3", "0.5")
-    soft = [cells[(a, "soft", "20 ms")] for a in alphas]
-    hard = [cells[(a, "hard", "20 ms")] for a in alphas]
-    fallback = [cells[(a, "fallback", "20 ms")] for a in alphas]
-    free_hard = [cells[(a, "hard", "none")] for a in alphas]
-    maxima = [r[5].split(" / ")[2] for r in soft + hard + fallback]
-    hard_maxima = [r[5].split(" / ")[2] for r in free_hard]
-    unanswered = [r[6].replace(" %", "") for r in soft]
+
+    def rows(formulation: str, late: str) -> list[list[str]]:
+        return [cells[(a, formulation, "none" if late == "–" else "20 ms", late)] for a in alphas]
+
+    def col(table: list[list[str]], index: int) -> list[str]:
+        return [r[index].replace(" %", "") for r in table]
+
+    soft, soft_plan = rows("soft", "iterate"), rows("soft", "plan")
+    hard, hard_plan = rows("hard", "iterate"), rows("hard", "plan")
+    fallback, fallback_plan = rows("fallback", "iterate"), rows("fallback", "plan")
+    free_soft, free_hard = rows("soft", "–"), rows("hard", "–")
+    late = soft + soft_plan + hard + hard_plan + fallback + fallback_plan
+    maxima = [r[TIMES].split(" / ")[2] for r in late]
+    hard_maxima = [r[TIMES].split(" / ")[2] for r in free_hard]
     page = " ".join(PAGE.split())
     assert f"took at most {_span(maxima, ' ms')}" in page and f"against {_span(hard_maxima, ' ms')}" in page
-    drops = [int(r[8]) for r in soft]
-    assert f"drops the payload in {sum(drops)} of 80 runs, both at α = 0.5" in page and drops[:3] == [0, 0, 0]
-    differ = [(r[0], r[9].split(" / ")[0], cells[(r[0], "soft", "none")][9].split(" / ")[0]) for r in soft
-              if r[9] != cells[(r[0], "soft", "none")][9]]  # fmt: skip
-    assert [f"except at α = {a} ({w} against {wo})" in page for a, w, wo in differ] == [True] * len(differ) == [True]
-    assert f"leaves {_span(unanswered, ' %')} of the steps unanswered" in page
-    assert all(cells[(a, "soft", "none")][6] == "0.00 %" for a in alphas)  # "against none without the budget"
-    assert f"replays its plan on {_span([r[6].replace(' %', '') for r in hard], ' %')} of the steps" in page
-    assert f"drops {' / '.join(r[8] for r in hard)} times" in page
-    assert f"({' / '.join(r[8] for r in fallback)} drops)" in page
+    shares = [100 * int(r[ITERATES]) / int(r[HITS]) for r in soft]
+    assert f"answers {min(shares):.0f}–{max(shares):.0f} % of its late steps with a feasible iterate" in page
+    drops = [int(r[DROPS]) for r in soft]
+    assert f"drops the payload in {sum(drops)} of 80 runs, at α = 0.5" in page and drops[:3] == [0, 0, 0]
+    assert f"leaves {_span(col(soft, UNANSWERED), ' %')} of the steps unanswered" in page
+    assert all(r[UNANSWERED] == "0.00 %" for r in free_soft)  # "against none without the budget"
+    assert col(soft, SUCCESS) == col(free_soft, SUCCESS)  # "its successes are those without it at every α"
+    assert f"leaves {_span(col(soft_plan, UNANSWERED), ' %')} of the soft game's steps unanswered" in page
+    assert f"drops {' / '.join(col(soft_plan, DROPS))} times" in page
+    worse = [(p[SUCCESS].split(" / ")[0], i[SUCCESS].split(" / ")[0]) for p, i in zip(soft_plan, soft, strict=True)
+             if p[SUCCESS] != i[SUCCESS]]  # fmt: skip
+    assert (f"succeeds less often at three α ({', '.join(p for p, _ in worse[:-1])} and {worse[-1][0]} runs against "
+            f"{', '.join(i for _, i in worse[:-1])} and {worse[-1][1]})") in page and len(worse) == 3  # fmt: skip
+    assert f"leaves {_span(col(hard, UNANSWERED), ' %')} unanswered" in page
+    assert f"drops {' / '.join(col(hard, DROPS))} times ({' / '.join(col(hard_plan, DROPS))} with the plan)" in page
+    assert (f"({' / '.join(col(fallback, DROPS))} drops, {' / '.join(col(fallback_plan, DROPS))} with the plan)"
+            in page)  # fmt: skip
+    for iterate, plan in zip(soft + hard + fallback, soft_plan + hard_plan + fallback_plan, strict=True):
+        # "in every cell the iterate answer leaves fewer steps unanswered, drops no more often, succeeds as often"
+        assert float(iterate[UNANSWERED][:-2]) < float(plan[UNANSWERED][:-2]), iterate
+        assert int(iterate[DROPS]) <= int(plan[DROPS]) and int(iterate[SUCCESS][:2]) >= int(plan[SUCCESS][:2])
     readme = " ".join((ROOT / "README.md").read_text().split())
-    ratio = [float(h) / float(s) for h, s in zip(hard_maxima, [r[5].split(" / ")[2] for r in soft], strict=True)]
+    soft_maxima = [r[TIMES].split(" / ")[2] for r in soft]
+    ratio = [float(h) / float(m) for h, m in zip(hard_maxima, soft_maxima, strict=True)]
     row = (
-        f"max {_span([r[5].split(' / ')[2] for r in soft], ' ms')}, {_span(unanswered, ' %')} of steps "
-        f"unanswered, {sum(drops)} drops in 80 runs | hard game, no deadline: max {_span(hard_maxima, ' ms')}, "
-        f"{_span([r[6].replace(' %', '') for r in free_hard], ' %')} | {min(ratio):.1f}–{max(ratio):.1f}× |"
+        f"late steps answered by a feasible iterate: max {_span(soft_maxima, ' ms')}, "
+        f"{_span(col(soft, UNANSWERED), ' %')} of steps unanswered, {sum(drops)} drop{'s' * (sum(drops) != 1)} in 80 "
+        f"runs | hard game, no deadline: max {_span(hard_maxima, ' ms')}, {_span(col(free_hard, UNANSWERED), ' %')} "
+        f"| {min(ratio):.1f}–{max(ratio):.1f}× |"
     )
     assert row in readme
