@@ -26,20 +26,21 @@ class Layout:
 
     def __init__(self, blocks: list[tuple[str, tuple[int, ...]]]) -> None:
         self.offsets: dict[str, tuple[int, tuple[int, ...]]] = {}
+        self._slices: dict[str, slice] = {}  # looked up on every solve of a receding horizon: built once
         offset = 0
         for name, shape in blocks:
             self.offsets[name] = (offset, shape)
+            self._slices[name] = slice(offset, offset + math.prod(shape))
             offset += math.prod(shape)
         self.size = offset
 
     def slice(self, name: str) -> slice:
         """The index range of a block."""
-        start, shape = self.offsets[name]
-        return slice(start, start + math.prod(shape))
+        return self._slices[name]
 
     def get(self, vector: np.ndarray, name: str) -> np.ndarray:
         """A copy of one block of a numpy vector, reshaped."""
-        return np.array(vector[self.slice(name)]).reshape(self.offsets[name][1])
+        return np.array(vector[self._slices[name]]).reshape(self.offsets[name][1])
 
     def index(self, name: str) -> np.ndarray:
         """The flat indices of a block, shaped like it (to address SX entries in C order)."""

@@ -202,14 +202,16 @@ class GameStructure:
         padded[: len(obs)] = obs
         p[lay.slice("obstacles")] = padded.ravel()
         p[lay.slice("mask")] = np.arange(K) < len(obs)
-        if weights is None:
-            w1 = np.r_[np.full(2 * N, alpha), np.full(self.n_shared - 2 * N, beta)]
-            weights = (w1, 1.0 - w1)
-        for name, value in zip(("w1", "w2"), weights, strict=True):
-            w = finite_array(f"weights[{name}]", value, (self.n_shared,))
-            if np.any(w <= 0):
-                raise ValueError(f"weights[{name}] must be in (0, inf) elementwise, got min {w.min()!r}")
-            p[lay.slice(name)] = w
+        if weights is None:  # α and β are checked, so the weights are in (0, 1)
+            w1 = p[lay.slice("w1")]
+            w1[: 2 * N], w1[2 * N :] = alpha, beta
+            p[lay.slice("w2")] = 1.0 - w1
+        else:
+            for name, value in zip(("w1", "w2"), weights, strict=True):
+                w = finite_array(f"weights[{name}]", value, (self.n_shared,))
+                if np.any(w <= 0):
+                    raise ValueError(f"weights[{name}] must be in (0, inf) elementwise, got min {w.min()!r}")
+                p[lay.slice(name)] = w
         scalars = dict(lambda_a=lambda_a, lambda_s=lambda_s, dt=dt, d=payload_length, eps=band_tolerance)
         for name, value in scalars.items():
             p[lay.slice(name)] = value
@@ -278,20 +280,38 @@ class GameStructure:
         :func:`hrc_env.dynamics.step`, so the shifted primal satisfies the dynamics from the predicted
         ``x(1)``; multipliers and the slack repeat their last step.
         """
-        zl, out = self.z_layout, np.array(z, dtype=float)
-        axis_of = {"mu1": 0, "mu2": 0, "lam1": 1, "lam2": 1, "band": 0, "obstacle": 1, "s": 0}
+        z = np.asarray(z, dtype=float)
+        out = z[self._shift_source]
+        last = self._last_steps
+        for i in (1, 2):
+            x, v, a = (z[last[f"{name}{i}"]] for name in ("x", "v", "a"))
+            out[last[f"x{i}"]], out[last[f"v{i}"]] = dynamics.step(x, v, a, dt)
+        return out
+
+    @functools.cached_property
+    def _shift_source(self) -> np.ndarray:
+        """The gather of :meth:`shift`: ``shift(z)[j] = z[source[j]]`` except the last positions and velocities.
+
+        Each block's step ``k`` takes step ``k + 1`` and its last step repeats: one gather instead of a loop over
+        the blocks on every step.
+        """
+        zl = self.z_layout
+        source = np.arange(self.n)
+        axis_of = {"x1": 0, "v1": 0, "x2": 0, "v2": 0, "a1": 0, "a2": 0, "mu1": 0, "mu2": 0, "lam1": 1, "lam2": 1,
+                   "band": 0, "obstacle": 1, "s": 0}  # fmt: skip  # the axis of the horizon in each block
         if self.soft_obstacles:
             axis_of["t"] = 1
-        for name in ("a1", "a2", *axis_of):
-            block = zl.get(out, name)
-            axis = axis_of.get(name, 0)
-            out[zl.slice(name)] = np.concatenate([np.delete(block, 0, axis), np.take(block, [-1], axis)], axis).ravel()
-        for i in (1, 2):
-            x, v, a = (zl.get(z, f"{name}{i}") for name in ("x", "v", "a"))
-            x_last, v_last = dynamics.step(x[-1], v[-1], a[-1], dt)
-            out[zl.slice(f"x{i}")] = np.vstack([x[1:], x_last]).ravel()
-            out[zl.slice(f"v{i}")] = np.vstack([v[1:], v_last]).ravel()
-        return out
+        for name, axis in axis_of.items():
+            index = zl.index(name)
+            moved = np.concatenate([np.delete(index, 0, axis), np.take(index, [-1], axis)], axis)
+            source[zl.slice(name)] = moved.ravel()
+        source.setflags(write=False)
+        return source
+
+    @functools.cached_property
+    def _last_steps(self) -> dict[str, np.ndarray]:
+        """The flat indices of the last step of each player's positions, velocities and accelerations."""
+        return {f"{name}{i}": self.z_layout.index(f"{name}{i}")[-1] for name in ("x", "v", "a") for i in (1, 2)}
 
     def embed(self, z: np.ndarray, source: GameStructure) -> np.ndarray:
         """``z`` of ``source`` (same ``N, K, n_p``) in this structure's layout; blocks it lacks are zero.

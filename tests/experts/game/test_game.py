@@ -338,6 +338,29 @@ def test_warm_start_from_a_solution_and_shift() -> None:
     np.testing.assert_allclose(warm.positions, fresh.positions, atol=1e-5)
 
 
+@pytest.mark.parametrize("soft", [False, True])
+def test_the_shift_advances_every_block_by_one_step(soft: bool) -> None:
+    """``shift`` against its definition, block by block: step ``k`` takes step ``k + 1``, the last step repeats,
+    except the last positions and velocities, which follow the dynamics with the last acceleration."""
+    structure = build_game(4, 2, 3, soft)
+    z = np.random.default_rng(0).normal(size=structure.n)
+    before = z.copy()
+    shifted = structure.shift(z, 0.1)
+    np.testing.assert_array_equal(z, before)  # the input is not modified
+    zl = structure.z_layout
+    horizon_axis = {"mu1": 0, "mu2": 0, "lam1": 1, "lam2": 1, "band": 0, "obstacle": 1, "s": 0, "t": 1}
+    for name in zl.offsets:
+        block, out = zl.get(z, name), zl.get(shifted, name)
+        axis = horizon_axis.get(name, 0)
+        expected = np.concatenate([np.delete(block, 0, axis), np.take(block, [-1], axis)], axis)
+        if name[0] in "xv":
+            i = name[1]
+            x_last, v_last = dynamics.step(zl.get(z, f"x{i}")[-1], zl.get(z, f"v{i}")[-1], zl.get(z, f"a{i}")[-1], 0.1)
+            expected[-1] = x_last if name[0] == "x" else v_last
+        np.testing.assert_array_equal(out, expected, err_msg=name)
+    assert set(zl.offsets) == {*horizon_axis, "x1", "v1", "a1", "x2", "v2", "a2"} - ({"t"} if not soft else set())
+
+
 def test_same_structure_reuses_the_compiled_problem_and_solver() -> None:
     inst = _instance(4, n_obstacles=1)
     first = _solve(inst, screen_obstacles=False)
