@@ -1,15 +1,17 @@
-"""Benchmark of the expert's real-time behaviour in closed loop: scenario 3 at every α, per formulation and deadline.
+"""Benchmark of the expert's real-time behaviour in closed loop, per obstacle formulation, deadline and late answer.
 
-Every episode runs serially in this process (start it on an otherwise idle machine); the episodes are the
-reproduction's (``hrc reproduce``, same seeds). For each α, obstacle formulation (``hard``, ``soft``,
-``fallback``) and deadline (none; ``--deadline``, a late step answered by a feasible iterate; the same, answered
-by the previous plan) it reports the wall time of every ``act()`` (median, p99,
-max), the steps the expert could not answer, the deadline hits, the drops and the successes
-(:func:`experts.reproduction.formulations.realtime`).
+Every episode runs serially in this process (start it on an otherwise idle machine). Two sets of episodes:
+scenario 3 at every α, the reproduction's runs (``hrc reproduce``, same seeds;
+:func:`experts.reproduction.formulations.realtime`), and the first ``--heldout`` held-out episodes of ``hrc
+evaluate`` (:mod:`training.realtime`). For each obstacle formulation (``hard``, ``soft``, ``fallback``) and
+deadline (none; ``--deadline`` with a late step answered by a feasible iterate; the same, answered by the previous
+plan) it reports the wall time of every ``act()`` (median, p99, max), the steps the expert could not answer, the
+deadline hits and the late steps an iterate answered, the drops and the successes.
 
 Usage::
 
-    python scripts/bench_realtime.py [--runs 20] [--alphas 0.05 0.1 0.3 0.5] [--deadline 0.02] [--out FILE]
+    python scripts/bench_realtime.py [--runs 20] [--alphas 0.05 0.1 0.3 0.5] [--deadline 0.02] [--heldout 100]
+                                     [--out FILE]
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ from experts.experiment.version import machine_label
 from experts.expert import OBSTACLE_FORMULATIONS, GNEExpert
 from experts.reproduction.formulations import realtime, realtime_markdown
 from experts.reproduction.montecarlo import Condition, episode_config
+from training.evaluate import DEFAULT_EVAL_SEED
+from training.realtime import realtime_heldout, realtime_heldout_markdown
 
 
 def main() -> None:
@@ -34,6 +38,8 @@ def main() -> None:
     parser.add_argument("--deadline", type=float, default=0.02, help="the deadline column [s]")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-steps", type=int, default=None)
+    parser.add_argument("--heldout", type=int, default=100,
+                        help="also run this many held-out episodes of hrc evaluate (0: none)")  # fmt: skip
     parser.add_argument("--out", type=Path, default=None, help="also write the Markdown table here")
     args = parser.parse_args()
     config = episode_config()
@@ -46,10 +52,17 @@ def main() -> None:
     rows = realtime(conditions, args.runs, args.seed, config, args.max_steps)
     alphas = " ".join(f"{a:g}" for a in args.alphas)
     command = (f"python scripts/bench_realtime.py --runs {args.runs} --alphas {alphas} "
-               f"--deadline {args.deadline:g} --seed {args.seed}"
+               f"--deadline {args.deadline:g} --seed {args.seed} --heldout {args.heldout}"
                + ("" if args.max_steps is None else f" --max-steps {args.max_steps}"))  # fmt: skip
     text = (f"Closed-loop scenario 3, {args.runs} runs per cell, seed {args.seed}, one process on "
             f"{machine_label()} (`{command}`).\n\n{realtime_markdown(rows)}")  # fmt: skip
+    if args.heldout:
+        seeds = range(DEFAULT_EVAL_SEED, DEFAULT_EVAL_SEED + args.heldout)
+        held = realtime_heldout([(f, d, a) for f in OBSTACLE_FORMULATIONS for d, a in settings], seeds)
+        text += (f"\n## Held-out episodes\n\nThe first {args.heldout} held-out episodes of `hrc evaluate "
+                 f"--obstacles 0 3` (seeds {seeds.start}–{seeds.stop - 1}: 0–3 obstacles, the game human or the "
+                 "virtual-target human), the expert driving the robot as there (`training.realtime`), in the "
+                 f"same process.\n\n{realtime_heldout_markdown(held)}")  # fmt: skip
     print(text)
     if args.out is not None:
         args.out.write_text(text)
