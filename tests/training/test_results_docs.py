@@ -86,15 +86,22 @@ def _eval_rows(path: Path) -> list[dict[str, str]]:
         return [row for row in csv.DictReader(handle) if row["eval_goal_reached"] not in ("", "nan")]
 
 
+def _lever_row(name: str, cells: list[str]) -> tuple[dict[str, str], dict[str, str]]:
+    """Check a lever table's ``steps``, ``goal start → end`` and ``safe start → end`` cells (``cells[1:4]``)
+    against the run's log; returns its first and last evaluation rows."""
+    log = _eval_rows(RL / "levers" / f"{name}.csv")
+    first, last = log[0], log[-1]
+    assert cells[1] == f"{int(last['steps']) / 1e6:.2f} M", name
+    assert cells[2] == f"{float(first['eval_goal_reached']):.3f} → {float(last['eval_goal_reached']):.3f}", name
+    assert cells[3] == f"{float(first['eval_safe']):.3f} → {float(last['eval_safe']):.3f}", name
+    return first, last
+
+
 def test_rl_lever_table_matches_the_run_logs():
     rows = _table((RL / "README.md").read_text(), "| run | success bonus | steps |")
     assert set(rows) == {"noise4_bonus10", "noise4_bonus150", "noise4_bonus150_40m", "noise4_bonus300", "noise4_bc10"}
     for name, cells in rows.items():
-        log = _eval_rows(RL / "levers" / f"{name}.csv")
-        first, last = log[0], log[-1]
-        assert cells[1] == f"{int(last['steps']) / 1e6:.2f} M", name
-        assert cells[2] == f"{float(first['eval_goal_reached']):.3f} → {float(last['eval_goal_reached']):.3f}", name
-        assert cells[3] == f"{float(first['eval_safe']):.3f} → {float(last['eval_safe']):.3f}", name
+        _, last = _lever_row(name, cells)
         assert round(float(last["log_std"])) == -4, name  # the runs kept the small noise they started with
     shipped = _eval_rows(RL / "bc_ppo" / "seed0.csv")[-1]
     text = " ".join((RL / "README.md").read_text().split())
@@ -408,6 +415,19 @@ def test_the_mixed_demonstration_loss_run_is_its_log():
     safe = f"safe {float(first['eval_safe']):.3f} → {float(last['eval_safe']):.3f}"
     assert f"{goal}, {safe}" in text
     assert float(last["eval_safe"]) < float(first["eval_safe"])  # the finding the page states
+
+
+def test_the_partner_aware_critic_table_is_its_logs():
+    rows = _table((RL / "README.md").read_text(), "| run | critic reads | steps |")
+    assert set(rows) == {"critic_partner", "critic_control"}
+    ends = {}
+    for name, cells in rows.items():
+        first, last = _lever_row(name, cells)
+        assert float(last["eval_goal_reached"]) < float(first["eval_goal_reached"]), name  # "both end below"
+        ends[name] = float(last["eval_goal_reached"])
+    text = " ".join((RL / "README.md").read_text().split())
+    gap = ends["critic_partner"] - ends["critic_control"]
+    assert f"ends {gap:.3f} above its control" in text and 0 < gap < 0.029  # "less than one standard error"
 
 
 def test_the_deployment_margin_table_is_its_evaluation():

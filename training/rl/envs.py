@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from hrc_env.config import RewardV1Config, TaskConfig, check_range
@@ -123,6 +124,21 @@ def _human(name: str, game_workers: int) -> Any:
 
         return GameHuman(workers=game_workers)
     return name
+
+
+def partner_onehot(env: PayloadCarryVectorEnv) -> np.ndarray:
+    """Which human model drives each sub-environment of ``env``: ``(num_envs, models)`` one-hot rows, float32.
+
+    The models are the blocks of a :class:`~hrc_env.humans.MixedHuman` in the order of its mix (a fixed
+    assignment, so the rows never change); any other human is one model, a column of ones. For a critic that
+    knows the partner (``PPOConfig.critic_partner``).
+    """
+    human, n = env.human, env.num_envs
+    blocks = human.blocks if isinstance(human, MixedHuman) else [np.arange(n)]
+    out = np.zeros((n, len(blocks)), np.float32)
+    for column, block in enumerate(blocks):
+        out[block, column] = 1.0
+    return out
 
 
 def set_game_workers(env: PayloadCarryVectorEnv, workers: int) -> None:

@@ -23,7 +23,11 @@ entropy bonus, gradient clipping and an early stop on the approximate KL diverge
   generators and the vector env itself) goes to ``last.pt`` atomically; ``resume`` continues from it and ends
   where an uninterrupted run would.
 
-The critic is a separate MLP on the observation, normalised by statistics of the first rollout.
+The critic is a separate MLP on the observation, normalised by statistics of the first rollout. With
+``critic_partner`` it also reads which human model drives each sub-environment (a one-hot of the mix's blocks,
+:func:`training.rl.envs.partner_onehot`): an asymmetric actor-critic (Pinto et al., *Asymmetric Actor Critic
+for Image-Based Robot Learning*, RSS 2018), whose critic knows what the deployable actor cannot observe, so that
+the values of episodes with a noisy follower and with a negotiating partner are not averaged into one.
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ from torch import nn
 
 from training.bc import LOSS_SPACES, LossSpace, action_error
 from training.policy import AnyPolicy
+from training.rl.envs import partner_onehot
 
 
 @dataclass(frozen=True)
@@ -85,6 +90,9 @@ class PPOConfig:
     destroys the goal's 5 cm precision, ``training.rl.noise``); ``None`` learns it."""
     critic_hidden: tuple[int, ...] = (256, 256)
     """Hidden widths of the critic MLP."""
+    critic_partner: bool = False
+    """Give the critic (not the actor) the one-hot of the human model of each sub-environment: a privileged,
+    asymmetric critic; the actor and its exports are unchanged."""
     critic_warmup: int = 0
     """First updates that train the critic only, in [0, 10⁶]: a fine-tuned actor is not moved by the
     advantages of a critic that has not learnt its values yet."""
@@ -296,7 +304,8 @@ class PPO:
         self.rng = np.random.default_rng(config.seed)
         self.env = make_env()
         self.log_std = nn.Parameter(torch.full((2,), config.init_log_std), requires_grad=config.final_log_std is None)
-        self.critic = Critic(actor.obs_dim, config.critic_hidden)
+        self._partner = partner_onehot(self.env) if config.critic_partner else np.zeros((config.num_envs, 0))
+        self.critic = Critic(actor.obs_dim + self._partner.shape[1], config.critic_hidden)
         params = [*actor.parameters(), self.log_std, *self.critic.parameters()]
         self.optimizer = torch.optim.Adam(params, lr=config.lr, eps=1e-5)
         self.scaler = RunningStd(config.num_envs, config.gamma)
@@ -348,6 +357,17 @@ class PPO:
         return True
 
     # ------------------------------------------------------------------------------------------ the loop
+    def _critic_input(self, obs: np.ndarray | torch.Tensor, envs: Any = slice(None)) -> torch.Tensor:
+        """The critic's input for observations of sub-environments ``envs``.
+
+        With ``critic_partner`` the observation and its partner's one-hot, else the observation.
+        """
+        obs = torch.as_tensor(obs)
+        if not self._partner.shape[1]:
+            return obs
+        partner = torch.as_tensor(self._partner[envs], dtype=obs.dtype)
+        return torch.cat([obs, partner], dim=-1)
+
     def _rollout(self) -> tuple[dict[str, torch.Tensor], list[dict[str, float]]]:
         cfg, T, B = self.config, self.config.rollout_steps, self.config.num_envs
         n_obs = self.obs.shape[1]
@@ -364,16 +384,17 @@ class PPO:
                 noise = torch.randn(mean.shape) * torch.exp(self.log_std)
                 action = mean + noise
                 buf["logp"][t] = _log_prob(action, mean, self.log_std).numpy()
-                buf["values"][t] = self.critic(obs).numpy()
+                buf["values"][t] = self.critic(self._critic_input(obs)).numpy()
             buf["obs"][t], buf["actions"][t] = self.obs, action.numpy()
             self.obs, reward, terminated, truncated, infos = self.env.step(action.numpy())
             reward = np.array(reward, dtype=np.float64)
             self._returns += reward
             cut = truncated & ~terminated
             if np.any(cut):  # bootstrap the time limit from the episode's last observation
-                final = np.stack([infos["final_obs"][i] for i in np.flatnonzero(cut)])
+                rows = np.flatnonzero(cut)
+                final = np.stack([infos["final_obs"][i] for i in rows])
                 with torch.no_grad():
-                    value = self.critic(torch.as_tensor(final)).numpy() * math.sqrt(self.scaler.var + 1e-8)
+                    value = self.critic(self._critic_input(final, rows)).numpy() * math.sqrt(self.scaler.var + 1e-8)
                 reward[cut] += cfg.gamma * value  # in reward units: the critic learns scaled returns
             done = terminated | truncated
             ended = _episodes(infos)
@@ -384,7 +405,7 @@ class PPO:
             buf["dones"][t] = done
             episodes += ended
         with torch.no_grad():
-            next_value = self.critic(torch.as_tensor(self.obs)).numpy()
+            next_value = self.critic(self._critic_input(self.obs)).numpy()
         advantages = np.zeros((T, B), np.float32)
         last = np.zeros(B, np.float32)
         for t in reversed(range(T)):
@@ -414,7 +435,8 @@ class PPO:
                 adv = batch["advantages"][idx]
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8)
                 policy_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip, 1 + cfg.clip)).mean()
-                value_loss = 0.5 * ((self.critic(batch["obs"][idx]) - batch["returns"][idx]) ** 2).mean()
+                critic_input = self._critic_input(batch["obs"][idx], idx.numpy() % cfg.num_envs)  # rows t·B + b
+                value_loss = 0.5 * ((self.critic(critic_input) - batch["returns"][idx]) ** 2).mean()
                 entropy = (self.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
                 loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy * entropy
                 if warming:
@@ -483,7 +505,7 @@ class PPO:
         cfg = self.config
         self.out.mkdir(parents=True, exist_ok=True)
         if not self._normalised:  # critic statistics from the initial states; the actor keeps its own
-            self.critic.set_normalization(self.obs)
+            self.critic.set_normalization(self._critic_input(self.obs).numpy())
             self._normalised = True
         rows: list[dict[str, float]] = []
         log = self.out / "log.csv"

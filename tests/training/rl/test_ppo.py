@@ -174,3 +174,35 @@ def test_the_symlog_demonstration_loss_keeps_the_small_labels(tmp_path):
         errors[space] = np.linalg.norm(predicted - demos.actions, axis=1).mean() / np.linalg.norm(demos.actions[0])
         assert rows[-1]["bc_loss"] > 0
     assert errors["mixed"] < 0.5 * errors["action"] < 0.5 * errors["start"], errors
+
+
+def test_a_partner_aware_critic_reads_each_sub_environments_human(tmp_path):
+    """``critic_partner``: the critic's input is the observation and the one-hot of its sub-environment's human
+    (the mix's blocks), in the rollout, the bootstrap and every minibatch (rows ``t·B + b``); the actor is unchanged."""
+    from training.rl.envs import partner_onehot
+
+    env = make_vector_env(ENV, 8)
+    onehot = partner_onehot(env)
+    assert onehot.shape == (8, 2) and onehot.sum(1).tolist() == [1.0] * 8
+    for column, block in enumerate(env.human.blocks):  # goal_seeking then virtual_target, 4 each
+        assert len(block) == 4 and np.all(onehot[block, column] == 1.0)
+    single = make_vector_env(RLEnvConfig(humans=(("virtual_target", 1.0),)), 3)
+    assert partner_onehot(single).tolist() == [[1.0]] * 3
+
+    config = PPOConfig(**{**TINY.__dict__, "critic_partner": True})
+    ppo = PPO(lambda: make_vector_env(ENV, 8), config, actor(), tmp_path, None, Curriculum(ENV))
+    assert ppo.critic.net[0].in_features == observation_size(3) + 2
+    start = ppo.obs.copy()
+    ppo.critic.set_normalization(ppo._critic_input(ppo.obs).numpy())
+    batch, _ = ppo._rollout()
+    np.testing.assert_array_equal(batch["obs"][:8].numpy(), start)  # row t·B + b: step t of sub-environment b
+    rows = torch.arange(3 * 8, 5 * 8)
+    inputs = ppo._critic_input(batch["obs"][rows], rows.numpy() % 8)
+    np.testing.assert_array_equal(inputs[:, -2:].numpy(), onehot[rows.numpy() % 8])
+    swapped = inputs.clone()
+    swapped[:, -2:] = 1.0 - swapped[:, -2:]
+    assert not torch.allclose(ppo.critic(inputs), ppo.critic(swapped))  # the values depend on the partner
+    rows = ppo.train()
+    assert len(rows) == 3 and all(np.isfinite(r["value_loss"]) for r in rows)
+    again = PPO(lambda: make_vector_env(ENV, 8), config, actor(), tmp_path, None, Curriculum(ENV))
+    assert again.resume() and again.update == 3  # the checkpoint holds the wider critic
