@@ -76,11 +76,11 @@ OBSTACLE_FORMULATIONS = ("hard", "soft", "fallback")
 REALTIME_DEADLINE = 0.02
 """A real-time per-step budget [s], a fifth of the control period ``dt = 0.1`` (``GNEExpert(deadline=...)``).
 
-It is not the default, which keeps results independent of the machine. ``results/bench_realtime.md`` measures
-each obstacle formulation with and without it on scenario 3: with it every ``act()`` ends at about the budget at
-the latest (the solver stops before an iteration that would overrun it; the packing of the result and the
-machine's jitter remain), and what differs between the formulations and the late answers (``anytime``) is how
-many steps replay a plan or brake.
+It is not the default, which keeps results independent of the machine. ``results/bench_realtime.md`` measures each
+obstacle formulation with and without it on scenario 3 and on held-out episodes: with it every ``act()`` ends after
+the budget by at most the packing of the result and the machine's jitter (the solver stops before an iteration that
+would overrun it), and what differs between the formulations and the late answers (``anytime``) is how many steps
+replay a plan or brake.
 The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's tail."""
 
 ANYTIME_FEASIBILITY = 1e-4

@@ -47,7 +47,16 @@ def _span(values: list[str], unit: str = "") -> str:
 
 
 TIMES, UNANSWERED, HITS, ITERATES, DROPS, SUCCESS = 6, 7, 8, 9, 10, 11
-"""Columns of a row of results/bench_realtime.md."""
+"""Columns of a row of the scenario-3 table of results/bench_realtime.md."""
+HELD_UNANSWERED, HELD_HITS, HELD_DROPS, HELD_SUCCESS, HELD_GOAL = 6, 7, 9, 11, 12
+"""Columns of a row of its held-out table."""
+
+
+def _held_out() -> dict[tuple[str, str], list[str]]:
+    """The rows of the held-out table of results/bench_realtime.md by (formulation, late answer)."""
+    text = (ROOT / "results" / "bench_realtime.md").read_text().split("## Held-out episodes")[1]
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in text.splitlines() if line.startswith("| ")]
+    return {(r[0], r[2]): r for r in rows[1:]}  # after the head (the rule starts "|-")
 
 
 def test_the_real_time_budget_is_quoted_from_its_run() -> None:
@@ -74,24 +83,46 @@ def test_the_real_time_budget_is_quoted_from_its_run() -> None:
     shares = [100 * int(r[ITERATES]) / int(r[HITS]) for r in soft]
     assert f"answers {min(shares):.0f}–{max(shares):.0f} % of its late steps with a feasible iterate" in page
     drops = [int(r[DROPS]) for r in soft]
-    assert f"drops the payload in {sum(drops)} of 80 runs, at α = 0.5" in page and drops[:3] == [0, 0, 0]
+    assert f"drops the payload in {sum(drops)} of 80 runs, all at α = 0.5" in page and drops[:3] == [0, 0, 0]
     assert f"leaves {_span(col(soft, UNANSWERED), ' %')} of the steps unanswered" in page
     assert all(r[UNANSWERED] == "0.00 %" for r in free_soft)  # "against none without the budget"
-    assert col(soft, SUCCESS) == col(free_soft, SUCCESS)  # "its successes are those without it at every α"
     assert f"leaves {_span(col(soft_plan, UNANSWERED), ' %')} of the soft game's steps unanswered" in page
     assert f"drops {' / '.join(col(soft_plan, DROPS))} times" in page
-    worse = [(p[SUCCESS].split(" / ")[0], i[SUCCESS].split(" / ")[0]) for p, i in zip(soft_plan, soft, strict=True)
-             if p[SUCCESS] != i[SUCCESS]]  # fmt: skip
-    assert (f"succeeds less often at three α ({', '.join(p for p, _ in worse[:-1])} and {worse[-1][0]} runs against "
-            f"{', '.join(i for _, i in worse[:-1])} and {worse[-1][1]})") in page and len(worse) == 3  # fmt: skip
     assert f"leaves {_span(col(hard, UNANSWERED), ' %')} unanswered" in page
     assert f"drops {' / '.join(col(hard, DROPS))} times ({' / '.join(col(hard_plan, DROPS))} with the plan)" in page
-    assert (f"({' / '.join(col(fallback, DROPS))} drops, {' / '.join(col(fallback_plan, DROPS))} with the plan)"
-            in page)  # fmt: skip
-    for iterate, plan in zip(soft + hard + fallback, soft_plan + hard_plan + fallback_plan, strict=True):
-        # "in every cell the iterate answer leaves fewer steps unanswered, drops no more often, succeeds as often"
-        assert float(iterate[UNANSWERED][:-2]) < float(plan[UNANSWERED][:-2]), iterate
-        assert int(iterate[DROPS]) <= int(plan[DROPS]) and int(iterate[SUCCESS][:2]) >= int(plan[SUCCESS][:2])
+    assert (f"`fallback` drops {' / '.join(col(fallback, DROPS))} times ({' / '.join(col(fallback_plan, DROPS))} "
+            "with the plan)") in page  # fmt: skip
+    held = _held_out()
+    late = [held[(f, a)] for f in ("hard", "soft", "fallback") for a in ("iterate", "plan")]
+    hit = [100 * int(r[HELD_HITS]) / int(r[4]) for r in late]
+    assert f"the budget is hit on {min(hit):.0f}–{max(hit):.0f} % of them" in page
+    iterate, plan = late[0::2], late[1::2]
+
+    def held_span(table: list[list[str]], index: int, unit: str = "") -> str:
+        return _span([r[index].split(" / ")[0].replace(" %", "") for r in table], unit)
+
+    assert (f"leaves {held_span(iterate, HELD_UNANSWERED, ' %')} of the steps unanswered against "
+            f"{held_span(plan, HELD_UNANSWERED, ' %')} with the plan, drops the payload "
+            f"{held_span(iterate, HELD_DROPS)} times against {held_span(plan, HELD_DROPS)}, and reaches the goal in "
+            f"{held_span(iterate, HELD_GOAL)} episodes against {held_span(plan, HELD_GOAL)} "
+            f"({held_span([held[(f, '–')] for f in ('hard', 'soft', 'fallback')], HELD_GOAL)} without the budget)"
+            ) in page  # fmt: skip
+    # "in every cell of both tables the iterate answer leaves fewer steps unanswered, drops no more often; it
+    # succeeds as often or more in all cells but one"
+    pairs = [*zip(soft + hard + fallback, soft_plan + hard_plan + fallback_plan, strict=True)]
+    for i, p in pairs:
+        assert float(i[UNANSWERED][:-2]) < float(p[UNANSWERED][:-2]) and int(i[DROPS]) <= int(p[DROPS]), i
+    for i, p in zip(iterate, plan, strict=True):
+        assert float(i[HELD_UNANSWERED][:-2]) < float(p[HELD_UNANSWERED][:-2])
+        assert int(i[HELD_DROPS]) <= int(p[HELD_DROPS])
+        assert int(i[HELD_SUCCESS].split(" / ")[0]) >= int(p[HELD_SUCCESS].split(" / ")[0])
+    fewer = [(i, p) for i, p in pairs if int(i[SUCCESS].split(" / ")[0]) < int(p[SUCCESS].split(" / ")[0])]
+    assert len(fewer) == 1
+    ((i, p),) = fewer
+    assert (
+        f"all cells but one (`{i[1]}` at α = {i[0]}: {i[SUCCESS].split(' / ')[0]} runs against "
+        f"{p[SUCCESS].split(' / ')[0]})"
+    ) in page
     readme = " ".join((ROOT / "README.md").read_text().split())
     soft_maxima = [r[TIMES].split(" / ")[2] for r in soft]
     ratio = [float(h) / float(m) for h, m in zip(hard_maxima, soft_maxima, strict=True)]
