@@ -6,11 +6,13 @@ import dataclasses
 
 import pytest
 
+from hrc_env.config import TaskConfig
 from training.episodes import EpisodeRunner
 from training.realtime import HELD_OUT, realtime_heldout, realtime_heldout_markdown
 
-SHORT = dataclasses.replace(HELD_OUT, max_steps=6)
-SEEDS = range(1_000_000, 1_000_003)  # the first held-out seeds: both humans, obstacles present
+# no obstacle slot: the expert builds (and, on a fresh cache, compiles) the obstacle-free games only
+SHORT = dataclasses.replace(HELD_OUT, obstacles=(0, 0), max_steps=6, config=TaskConfig(max_obstacles=0))
+SEEDS = range(1_000_000, 1_000_003)  # the first held-out seeds: both humans
 
 
 def test_rows_pool_the_experts_own_counts_per_setting(monkeypatch) -> None:
