@@ -21,8 +21,9 @@ from training.episodes import STATUS, EpisodeRecord
 
 LabelFilter = Literal["all", "no_unrecovered", "converged"]
 LABEL_FILTERS: tuple[str, ...] = typing.get_args(LabelFilter)
-"""Which labels to train on: every one; all but the unrecovered iterates (the default: a fallback action is
-still what the expert did); or only converged solves (warm or after a cold restart)."""
+"""Which labels to train on: every one; all but the unrecovered iterates (the default: a fallback action, or
+a feasible iterate a deadline cut short, is still what the expert did); or only converged solves (warm or
+after a cold restart)."""
 
 
 @dataclass
@@ -84,8 +85,9 @@ class Demonstrations:
             raise ValueError(f"label filter must be one of {LABEL_FILTERS}, got {mode!r}")
         if mode == "all":
             return self
-        worst = STATUS["fallback"] if mode == "no_unrecovered" else STATUS["cold_restart"]
-        return self.select(self.status <= worst)
+        if mode == "no_unrecovered":
+            return self.select(self.status != STATUS["unrecovered"])
+        return self.select(np.isin(self.status, (STATUS["converged"], STATUS["cold_restart"])))
 
     def concat(self, other: Demonstrations) -> Demonstrations:
         """Aggregate (DAgger): rows of both; the metadata lists both seed ranges and sources."""

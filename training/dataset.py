@@ -16,8 +16,9 @@ Layout of one Minari episode of ``T`` steps: ``observations`` ``(T+1, n_obs)`` r
 ``truncations``; ``infos`` with ``T+1`` rows (Minari's convention: row 0 belongs to ``reset``, row ``k+1`` to
 the step from ``observations[k]``): ``expert_action``, ``human_action``, ``alpha``, ``beta``,
 ``solver_status`` (:data:`training.episodes.STATUS`, -1 in row 0), ``solver_iterations``, ``solver_time``,
-``solver_failed`` (the step's solve did not converge at the first try), ``fallback`` (the action is not a
-converged solve: the previous plan's next input, or an unrecovered iterate), ``expert_executed``,
+``solver_failed`` (the step's solve did not converge at the first try), ``fallback`` (no solve of the step's
+game answered it: the previous plan's next input, or an unrecovered iterate; a deadline's feasible iterate,
+``solver_status`` 4, is not one), ``expert_executed``,
 ``act_time`` and ``expert_plan`` ``(T+1, 2, N, 2)``: the expert's whole plan at the step (human and robot,
 their next ``N`` normalized inputs, the first being the label; NaN in row 0 and where there was none), for
 supervising more than the first action. Failed solves and fallbacks are flagged there, never dropped. Each
@@ -50,7 +51,7 @@ from experts.experiment.integrity import pid_alive
 from experts.experiment.runner import Job, ResultStore, run_jobs
 from experts.experiment.version import code_label
 from hrc_env.registration import ENV_ID
-from training.episodes import STATUS, EpisodeDistribution, EpisodeRecord, EpisodeRunner
+from training.episodes import REPLAYED, STATUS, EpisodeDistribution, EpisodeRecord, EpisodeRunner
 
 DEFAULT_DATASET_ID = "hrc/payload-carry/expert-v0"
 """Minari id of the default demonstrations (``namespace/env/name-vN``)."""
@@ -189,7 +190,7 @@ def _infos(record: EpisodeRecord) -> dict[str, np.ndarray]:
         "solver_iterations": rows(record.solver_iterations, 0),
         "solver_time": rows(record.solver_time, 0.0),
         "solver_failed": rows(status >= STATUS["cold_restart"], False),
-        "fallback": rows(status >= STATUS["fallback"], False),
+        "fallback": rows(np.isin(status, REPLAYED), False),
         "expert_executed": rows(record.expert_executed, False),
         "act_time": rows(record.act_time, 0.0),
     }
@@ -415,6 +416,7 @@ def _report(records: list[EpisodeRecord], results: dict[str, Any], wall: float) 
         "failed_steps": int((status >= STATUS["cold_restart"]).sum()),
         "fallback_steps": int((status == STATUS["fallback"]).sum()),
         "unrecovered_steps": int((status == STATUS["unrecovered"]).sum()),
+        "late_iterate_steps": int((status == STATUS["late_iterate"]).sum()),
         "success_rate": float(np.mean([r.metrics["success"] for r in records])),
         "steps_per_s_per_worker": steps / busy if busy > 0 else float("nan"),
         "steps_per_cpu_s": steps / cpu if cpu > 0 else float("nan"),

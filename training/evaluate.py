@@ -42,7 +42,7 @@ from experts.experiment.version import machine_label, source_digest
 from experts.safety import SafetyFilter, SafetyFilterConfig
 from hrc_env.config import check_range
 from training.dataset import shared_runner
-from training.episodes import EpisodeDistribution
+from training.episodes import REPLAYED, EpisodeDistribution
 from training.outcomes import has_final_state, outcome_counts, outcome_markdown
 
 EXPERT = "expert"
@@ -184,7 +184,7 @@ def evaluate_shard(
                 **record.metrics,
                 "act_time_sum": float(record.act_time.sum()),
                 "act_time_max": float(record.act_time.max()),
-                "fallback_steps": int((record.solver_status >= 2).sum()) if robot is None else 0,
+                "fallback_steps": int(np.isin(record.solver_status, REPLAYED).sum()) if robot is None else 0,
                 "filter_projected": shield.stats.projected if shield else 0,
                 "filter_infeasible": shield.stats.infeasible if shield else 0,
             }

@@ -82,6 +82,14 @@ def test_split_is_by_episode_and_filters_apply():
     assert len(demos.filter("no_unrecovered")) == len(demos) - int((demos.status == STATUS["unrecovered"]).sum())
 
 
+def test_each_label_filter_keeps_its_status_codes():
+    demos = synthetic(n_episodes=2, steps=len(STATUS) - 1)
+    demos.status[:] = [code for name, code in STATUS.items() if name != "none"] * 2
+    kept = {mode: sorted(set(demos.filter(mode).status.tolist())) for mode in ("all", "no_unrecovered", "converged")}
+    # a deadline's feasible iterate is what the expert did, but not a converged solve
+    assert kept == {"all": [0, 1, 2, 3, 4], "no_unrecovered": [0, 1, 2, 4], "converged": [0, 1]}
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from hrc_env.config import TaskConfig
-from training.episodes import EpisodeRunner
+from training.episodes import REPLAYED, STATUS, EpisodeRunner
 from training.realtime import HELD_OUT, realtime_heldout, realtime_heldout_markdown
 
 # no obstacle slot: the expert builds (and, on a fresh cache, compiles) the obstacle-free games only
@@ -24,6 +25,11 @@ def test_rows_pool_the_experts_own_counts_per_setting(monkeypatch) -> None:
         e = self.expert
         m = record.metrics
         seen.append((e.obstacles, e.deadline, e.anytime, e.stats.steps, m["success"], m["reached_goal"], m["dropped"]))
+        # the records' per-step codes name what the expert's statistics count
+        codes = record.solver_status[record.solver_status != STATUS["none"]]
+        assert (codes == STATUS["late_iterate"]).sum() == e.stats.late_iterates
+        assert (codes == STATUS["fallback"]).sum() == e.stats.fallbacks
+        assert np.isin(codes, REPLAYED).sum() == e.stats.fallbacks + e.stats.unrecovered + e.stats.braked
         return record
 
     monkeypatch.setattr(EpisodeRunner, "run", spy)
