@@ -468,6 +468,7 @@ class GNEExpert:
         if budget is not None and warm is not None and self._plan_offset + 1 < self.horizon:
             attempts = [attempt for attempt in attempts if attempt[1]]
         for index, (use_soft, use_warm) in enumerate(attempts):
+            shifted = None if not use_warm or warm is None else self._shifted(warm, use_soft)
             limit = None
             if budget is not None:
                 remaining = budget - (time.perf_counter() - start)
@@ -477,7 +478,6 @@ class GNEExpert:
                 limit = max(remaining - 0.075 * budget, 1e-6)
             if index and not use_warm:
                 self.stats.cold_restarts += 1
-            shifted = None if not use_warm or warm is None else self._shifted(warm, use_soft)
             pivots = None if shifted is None else warm.pivots  # type: ignore[union-attr]  # the LU's, carried along
             solution = self._solve(situation, shifted, soft=use_soft, time_limit=limit, pivots=pivots)
             if solution.converged or solution.status is MCPStatus.TIME_LIMIT:

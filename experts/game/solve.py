@@ -254,8 +254,9 @@ def solve_game(
             the infeasibility test (its iterates can show large multipliers on the way to a solution). A
             converged soft solution without slack whose :attr:`GameSolution.penalty_ratio` reaches
             ``obstacle_slack.warn_ratio`` raises a ``RuntimeWarning`` (the penalty is close to losing exactness).
-        time_limit: Wall-time budget of the solve [s] (``None``: none); past it the solve stops with status
-            ``TIME_LIMIT`` (:meth:`experts.mcp.MCPSolver.solve`).
+        time_limit: Wall-time budget of the call [s] (``None``: none), counted from its start: building the
+            parameter vector, the warm start's layout and the screening spend it too. Past it the solve stops
+            with status ``TIME_LIMIT`` (:meth:`experts.mcp.MCPSolver.solve`).
         second_order: The second-order safeguard: check that a converged solution is a local equilibrium
             (:attr:`GameSolution.local_equilibrium`) and, if it is a saddle of a player's problem, solve again
             with :data:`CURVATURE_RETRY` and keep the retry if it is a local equilibrium. ``None`` (default)
@@ -279,6 +280,7 @@ def solve_game(
         ValueError: an argument with a wrong shape, a non-finite value or out of its range (the message names
             the argument and the allowed range).
     """
+    called = time.perf_counter()
     obs = obstacle_array(obstacles, 64 if max_obstacles is None else check_count("max_obstacles", max_obstacles, 0))
     slots = len(obs) if max_obstacles is None else int(max_obstacles)
     if obstacle_slack is not None and not isinstance(obstacle_slack, ObstacleSlack):
@@ -293,6 +295,10 @@ def solve_game(
     z0 = _warm_start(warm_start, structure)
     solver = _effective(solver, obstacle_slack is not None)
     check = (z0 is None) if second_order is None else bool(second_order)
+    if time_limit is not None:
+        if isinstance(time_limit, bool) or not isinstance(time_limit, float | int) or not 0 < time_limit < math.inf:
+            raise ValueError(f"time_limit must be in (0, inf) seconds or None, got {time_limit!r}")
+        time_limit = max(time_limit - (time.perf_counter() - called), 1e-9)  # what the setup took is spent
     solution, spent = None, 0.0
     if screen_obstacles:
         solution, spent = _screened(structure, p, len(obs), z0, solver, time_limit, check, pivots, interior_first)

@@ -316,7 +316,9 @@ class Polisher:
             return math.inf
         natural = float(self._merit.out[1][0])
         for _ in range(steps):
-            if not natural > tol:
+            # a deadline bounds the polish too: each step factorises (the solver's promise is to stop before
+            # a stretch that would overrun, and a polish after a timed-out phase is such a stretch)
+            if not natural > tol or counters.expired():  # type: ignore[attr-defined]
                 break
             counters.newton += 1  # type: ignore[attr-defined]
             self._shift[0] = max(self.shift * min(1.0, natural), 1e-14)

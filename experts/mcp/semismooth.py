@@ -38,6 +38,10 @@ from experts.mcp.kernels import Kernel
 from experts.mcp.lu import SparseLU, make_solver, plugin_function
 from experts.mcp.problem import Counters, MCPProblem, MCPStatus, SolverConfig
 
+Accepted = tuple[float, float] | MCPStatus | None
+"""A step's outcome: the accepted point's ``(ψ, residual)``; :attr:`MCPStatus.TIME_LIMIT` if the deadline ended
+its search (``z`` unchanged); ``None`` if no direction gave an acceptable step."""
+
 
 # ============================================================================================ reformulation
 def _penalized_fb(a: Any, b: Any, lam: float) -> tuple[Any, Any, Any]:
@@ -202,8 +206,8 @@ class SemismoothNewton:
             if counters.expired():
                 return MCPStatus.TIME_LIMIT, iteration
             accepted = self._step(max(history[-opts.memory :]), psi, counters)
-            if accepted is None:
-                return MCPStatus.LINE_SEARCH_FAILED, iteration + 1
+            if not isinstance(accepted, tuple):  # no acceptable step, or time ran out in its search (``z`` kept)
+                return (MCPStatus.LINE_SEARCH_FAILED if accepted is None else accepted), iteration + 1
             psi, residual = accepted
             history.append(psi)
         return MCPStatus.MAX_ITERATIONS, max_iter
@@ -220,17 +224,26 @@ class SemismoothNewton:
         self.linear.reset()
         return pivots
 
-    def _step(self, reference: float, psi: float, counters: Counters) -> tuple[float, float] | None:
-        """One globalised step of ``z``: Newton, else Levenberg–Marquardt, else gradient; the new ``(ψ, residual)``."""
+    def _step(self, reference: float, psi: float, counters: Counters) -> Accepted:
+        """One globalised step of ``z``: Newton, else Levenberg–Marquardt, else gradient; the new ``(ψ, residual)``.
+
+        The deadline is checked between the three directions and between the line searches' trials, not only
+        once per step: a step that backtracks along all three evaluates the merit up to ``3 · max_backtracks``
+        times, several Newton iterations' worth of time.
+        """
         counters.newton += 1
         accepted = self._try(self._newton_direction(), reference, counters)
         if accepted is not None:
             return accepted
         counters.fallback += 1
         self._mu[0] = min(max(math.sqrt(2.0 * psi), self.config.lm_min), self.config.lm_max)
-        return self._try(_outputs(self._lm), reference, counters) or self._try(
-            _outputs(self._gradient), reference, counters
-        )
+        for direction in (self._lm, self._gradient):
+            if counters.expired():
+                return MCPStatus.TIME_LIMIT
+            accepted = self._try(_outputs(direction), reference, counters)
+            if accepted is not None:
+                return accepted
+        return None
 
     def _newton_direction(self) -> tuple[np.ndarray, float, float] | None:
         """``d = −(H + δI_B)⁻¹Φ`` with ``(d, ∇ψᵀd, ‖d‖)``; ``None`` if the system or its solve fails."""
@@ -245,9 +258,7 @@ class SemismoothNewton:
         np.negative(d, out=d)
         return d, float(np.dot(self._system.out[2], d)), float(np.sqrt(np.dot(d, d)))
 
-    def _try(
-        self, candidate: tuple[np.ndarray, float, float] | None, reference: float, counters: Counters
-    ) -> tuple[float, float] | None:
+    def _try(self, candidate: tuple[np.ndarray, float, float] | None, reference: float, counters: Counters) -> Accepted:
         """If ``candidate = (d, ∇ψᵀd, ‖d‖)`` is a descent direction, run the Armijo search along it."""
         if candidate is None:
             return None
@@ -258,14 +269,13 @@ class SemismoothNewton:
             return None
         return self._line_search(direction, slope, reference, counters)
 
-    def _line_search(
-        self, direction: np.ndarray, slope: float, reference: float, counters: Counters
-    ) -> tuple[float, float] | None:
+    def _line_search(self, direction: np.ndarray, slope: float, reference: float, counters: Counters) -> Accepted:
         """Non-monotone Armijo backtracking of ``z`` along ``direction``; the accepted point's ``(ψ, residual)``.
 
         The unit step is tested with the Newton system at the trial point (its ψ and residual are outputs), which
         the next iteration then reuses when the step is accepted, as it is near a solution; shorter steps only
-        evaluate the merit. NaN compares False and is backtracked like an insufficient decrease.
+        evaluate the merit. NaN compares False and is backtracked like an insufficient decrease. A deadline
+        that expires between trials ends the search with ``z`` unchanged (:attr:`MCPStatus.TIME_LIMIT`).
         """
         opts, z, trial, out = self.config, self.z, self.trial, self._system.out
         trial[:] = z
@@ -279,6 +289,8 @@ class SemismoothNewton:
         merit = self._merit.out
         step = opts.backtrack
         for _ in range(opts.max_backtracks - 1):
+            if counters.expired():
+                return MCPStatus.TIME_LIMIT
             np.multiply(direction, step, out=trial)
             trial += z
             counters.fevals += 1

@@ -450,3 +450,35 @@ def test_warm_start_from_another_structure_is_rejected() -> None:
     sol = solve_game(GOOD["x0"], GOOD["targets"], GOOD["obstacles"], 0.3, horizon=2, solver=OPTIONS)
     with pytest.raises(ValueError, match="warm_start"):
         solve_game(GOOD["x0"], GOOD["targets"], GOOD["obstacles"], 0.3, horizon=3, warm_start=sol, solver=OPTIONS)
+
+
+def test_the_time_limit_counts_from_the_call(monkeypatch) -> None:
+    """The budget covers the setup before the MCP solve (parameters, warm start): the solver gets what is left,
+    and a setup that uses it all up leaves the solve to stop at once with ``TIME_LIMIT``; bad values still
+    are named."""
+    from experts.game.structure import GameStructure
+    from experts.mcp import MCPSolver
+
+    inst = _instance(3, n_obstacles=1)
+    limits: list[float | None] = []
+    original_solve, original_parameters = MCPSolver.solve, GameStructure.parameters
+
+    def spy(self, *args, time_limit=None, **kwargs):
+        limits.append(time_limit)
+        return original_solve(self, *args, time_limit=time_limit, **kwargs)
+
+    def slow(self, *args, **kwargs):  # a setup of 50 ms
+        time.sleep(0.05)
+        return original_parameters(self, *args, **kwargs)
+
+    monkeypatch.setattr(MCPSolver, "solve", spy)
+    monkeypatch.setattr(GameStructure, "parameters", slow)
+    free = _solve(inst, screen_obstacles=False)
+    ample = _solve(inst, screen_obstacles=False, time_limit=10.0)
+    spent = _solve(inst, screen_obstacles=False, time_limit=0.04)
+    assert limits[0] is None and 9.0 < limits[1] <= 10.0 - 0.05 and limits[2] == pytest.approx(1e-9)
+    assert free.converged and ample.converged and np.array_equal(free.z, ample.z)
+    assert spent.status is MCPStatus.TIME_LIMIT and not spent.converged
+    for bad in (0.0, -1.0, math.inf, math.nan, True, "1"):
+        with pytest.raises(ValueError, match=r"time_limit must be in \(0, inf\)"):
+            _solve(inst, time_limit=bad)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import shutil
+import time
 
 import casadi as ca
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 from scipy.optimize import lsq_linear
 
 from experts.mcp import MCPProblem, MCPResult, MCPSolver, MCPStatus, RowKind, SolverConfig
+from experts.mcp.problem import Counters
 
 TOL = 1e-6
 FAST = SolverConfig(codegen=False)  # interpreted kernels: build in milliseconds, same arithmetic
@@ -434,3 +436,72 @@ def test_the_deadline_check_stops_before_a_stretch_that_would_overrun(monkeypatc
     assert counters.expired()
     assert not Counters().expired()  # no deadline: never expired, and no clock read (the fake clock has one left)
     assert next(clock) == 8.5
+
+
+def _expired() -> Counters:
+    """Counters whose deadline has passed: every check says stop."""
+    return Counters(deadline=time.perf_counter() - 1.0)
+
+
+def test_a_line_search_stops_between_trials_at_the_deadline() -> None:
+    """A step far too long fails its unit trial; past the deadline the search stops there with ``z`` unchanged,
+    without one the same search backtracks to an accepted point."""
+    solver = MCPSolver(ncp(kojima_shindo), SolverConfig(codegen=False))
+    newton = solver._semismooth_newton
+    outcomes = []
+    for counters in (_expired(), Counters()):
+        newton.z[:] = 1.0
+        assert newton._system()
+        psi, gradient = float(newton._system.out[3][0]), newton._system.out[2].copy()
+        direction = -1e3 * gradient
+        outcomes.append(newton._line_search(direction, float(gradient @ direction), psi, counters))
+        outcomes.append((newton.z.copy(), counters.fevals))
+    (late, (z_late, fevals_late)), (free, (z_free, fevals_free)) = outcomes[:2], outcomes[2:]
+    assert late is MCPStatus.TIME_LIMIT and np.array_equal(z_late, np.ones(4)) and fevals_late == 1
+    assert isinstance(free, tuple) and free[0] < psi and fevals_free > 1 and not np.array_equal(z_free, np.ones(4))
+
+
+def test_a_step_tries_no_other_direction_past_the_deadline(monkeypatch) -> None:
+    solver = MCPSolver(ncp(kojima_shindo), SolverConfig(codegen=False))
+    newton = solver._semismooth_newton
+    monkeypatch.setattr(newton, "_newton_direction", lambda: None)  # the Newton system fails
+    calls: list[str] = []
+
+    class Spy:  # a direction kernel that records being asked
+        def __call__(self) -> bool:
+            calls.append("asked")
+            return False
+
+    monkeypatch.setattr(newton, "_lm", Spy())
+    monkeypatch.setattr(newton, "_gradient", Spy())
+    newton.z[:] = 1.0
+    counters = _expired()
+    assert newton._step(1.0, 1.0, counters) is MCPStatus.TIME_LIMIT
+    assert counters.fallback == 1 and calls == []
+    # and a run that meets it reports the time limit, not a failed line search
+    status, iterations = newton.run(_expired_after_one_check(), 10)
+    assert status is MCPStatus.TIME_LIMIT and iterations == 1
+
+
+def _expired_after_one_check() -> Counters:
+    """Counters that let one iteration start, then expire."""
+
+    class OneCheck(Counters):
+        def expired(self) -> bool:
+            self.checks = getattr(self, "checks", 0) + 1
+            return self.checks > 1
+
+    return OneCheck(deadline=time.perf_counter() + 60.0)
+
+
+def test_the_polish_takes_no_step_past_the_deadline() -> None:
+    solver = MCPSolver(ncp(kojima_shindo), SolverConfig(codegen=False))
+    solution = solver.solve([0.0], z0=np.ones(4))
+    assert_solution(solution)
+    steps = []
+    for counters in (_expired(), Counters()):
+        solver._z[:] = solution.z + 1e-4  # near the solution: a polish would take steps
+        natural = solver._polisher.run(1e-12, 5, counters)
+        steps.append((counters.newton, natural))
+    (late_steps, late_natural), (free_steps, free_natural) = steps
+    assert late_steps == 0 and free_steps > 0 and free_natural < late_natural
