@@ -16,8 +16,9 @@ step reaches the soft game quickly, and its cold solves pass :func:`~experts.gam
 second-order check (a saddle of a player's problem is solved again). ``"hard"`` and ``"soft"`` run without them,
 as measured in the reproduction.
 
-**Deadline** (``deadline=``): every step returns within the wall-time budget (up to the solver's last
-iteration and the step's bookkeeping). Its solves run within it; a solve that runs out of time ends the step's
+**Deadline** (``deadline=``): every step returns within the wall-time budget (up to the packing of the last
+solve's result and the step's bookkeeping: the solver stops before any stretch of work that would overrun, and
+the budget of a solve counts its setup). Its solves run within it; a solve that runs out of time ends the step's
 attempts and counts a deadline hit. The step is then answered, in this order of preference, by:
 
 1. the solve's best iterate, if it is a feasible plan of this step's game (``anytime=True``, the default: the MCP's

@@ -77,9 +77,11 @@ def test_the_real_time_budget_is_quoted_from_its_run() -> None:
     free_soft, free_hard = rows("soft", "–"), rows("hard", "–")
     late = soft + soft_plan + hard + hard_plan + fallback + fallback_plan
     maxima = [r[TIMES].split(" / ")[2] for r in late]
+    iterate_maxima = [r[TIMES].split(" / ")[2] for r in soft + hard + fallback]
     hard_maxima = [r[TIMES].split(" / ")[2] for r in free_hard]
     page = " ".join(PAGE.split())
-    assert f"took at most {_span(maxima, ' ms')}" in page and f"against {_span(hard_maxima, ' ms')}" in page
+    assert f"took at most {_span(maxima, ' ms')} ({_span(iterate_maxima, ' ms')} with the iterate answer)" in page
+    assert f"against {_span(hard_maxima, ' ms')}" in page
     shares = [100 * int(r[ITERATES]) / int(r[HITS]) for r in soft]
     assert f"answers {min(shares):.0f}–{max(shares):.0f} % of its late steps with a feasible iterate" in page
     drops = [int(r[DROPS]) for r in soft]
@@ -101,28 +103,30 @@ def test_the_real_time_budget_is_quoted_from_its_run() -> None:
     def held_span(table: list[list[str]], index: int, unit: str = "") -> str:
         return _span([r[index].split(" / ")[0].replace(" %", "") for r in table], unit)
 
+    slowest = [r[5].split(" / ")[2] for r in iterate]
     assert (f"leaves {held_span(iterate, HELD_UNANSWERED, ' %')} of the steps unanswered against "
             f"{held_span(plan, HELD_UNANSWERED, ' %')} with the plan, drops the payload "
             f"{held_span(iterate, HELD_DROPS)} times against {held_span(plan, HELD_DROPS)}, and reaches the goal in "
             f"{held_span(iterate, HELD_GOAL)} episodes against {held_span(plan, HELD_GOAL)} "
-            f"({held_span([held[(f, '–')] for f in ('hard', 'soft', 'fallback')], HELD_GOAL)} without the budget)"
-            ) in page  # fmt: skip
-    # "in every cell of both tables the iterate answer leaves fewer steps unanswered, drops no more often; it
-    # succeeds as often or more in all cells but one"
+            f"({held_span([held[(f, '–')] for f in ('hard', 'soft', 'fallback')], HELD_GOAL)} without the budget); "
+            f"its slowest step took {_span(slowest, ' ms')}") in page  # fmt: skip
+    # "in every cell of the scenario-3 table the iterate answer leaves fewer steps unanswered, drops no more often
+    # and succeeds as often or more than the plan answer"
     pairs = [*zip(soft + hard + fallback, soft_plan + hard_plan + fallback_plan, strict=True)]
     for i, p in pairs:
         assert float(i[UNANSWERED][:-2]) < float(p[UNANSWERED][:-2]) and int(i[DROPS]) <= int(p[DROPS]), i
+        assert int(i[SUCCESS].split(" / ")[0]) >= int(p[SUCCESS].split(" / ")[0]), i
+    # "on the held-out episodes it leaves fewer unanswered, drops no more often and reaches the goal more often,
+    # and succeeds in fewer episodes in two of the three formulations (...)"
+    fewer = []
     for i, p in zip(iterate, plan, strict=True):
         assert float(i[HELD_UNANSWERED][:-2]) < float(p[HELD_UNANSWERED][:-2])
         assert int(i[HELD_DROPS]) <= int(p[HELD_DROPS])
-        assert int(i[HELD_SUCCESS].split(" / ")[0]) >= int(p[HELD_SUCCESS].split(" / ")[0])
-    fewer = [(i, p) for i, p in pairs if int(i[SUCCESS].split(" / ")[0]) < int(p[SUCCESS].split(" / ")[0])]
-    assert len(fewer) == 1
-    ((i, p),) = fewer
-    assert (
-        f"all cells but one (`{i[1]}` at α = {i[0]}: {i[SUCCESS].split(' / ')[0]} runs against "
-        f"{p[SUCCESS].split(' / ')[0]})"
-    ) in page
+        assert int(i[HELD_GOAL].split(" / ")[0]) > int(p[HELD_GOAL].split(" / ")[0])
+        ours, theirs = (int(r[HELD_SUCCESS].split(" / ")[0]) for r in (i, p))
+        if ours < theirs:
+            fewer.append(f"`{i[0]}`: {ours} against {theirs}")
+    assert len(fewer) == 2 and f"in two of the three formulations ({', '.join(fewer)})" in page
     readme = " ".join((ROOT / "README.md").read_text().split())
     soft_maxima = [r[TIMES].split(" / ")[2] for r in soft]
     ratio = [float(h) / float(m) for h, m in zip(hard_maxima, soft_maxima, strict=True)]
