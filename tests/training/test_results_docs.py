@@ -168,6 +168,12 @@ def test_the_shipped_robot_is_the_run_the_results_name():
     from training import load_pretrained
 
     robot = load_pretrained("robot", env_id="hrc_env/PayloadCarry-v1")
+    # a soup of h2_from_bcset and the three continuations of the soup section, uniform; the rest of the
+    # metadata is its first member's
+    assert robot.meta["trained_by"] == "training.soup"
+    members = {m["path"].removesuffix(".pt"): m["weight"] for m in robot.meta["soup"]}
+    assert members == dict.fromkeys(_table((RL / "README.md").read_text(), "| member | what it is | log |"), 0.25)
+    assert next(iter(members)) == "h2_from_bcset"
     log = _eval_rows(RL / "partner" / "h2_from_bcset.csv")
     assert robot.meta["rl"]["update"] * robot.meta["rl"]["num_envs"] * robot.meta["rl"]["rollout_steps"] == int(
         log[-1]["steps"]
@@ -459,3 +465,80 @@ def test_the_deployment_margin_table_is_its_evaluation():
     goal = max(stored["summary"][f"h2_m{m}"]["reached_goal"] for m in rows) / expert["reached_goal"]
     flat = " ".join((RL / "README.md").read_text().split())
     assert f"{best:.2f}× the expert's success at best, and at most {goal:.2f}× its goal rate" in flat
+
+
+def _split(episodes: list[dict[str, str]], name: str) -> list[str]:
+    """``success / goal [%]`` cells of controller ``name`` beside the game human, then the virtual-target one."""
+    cells = []
+    for human in ("expert", "virtual_target"):
+        mine = [e for e in episodes if e["controller"] == name and e["human"] == human]
+        rates = [100 * sum(float(e[k]) for e in mine) / len(mine) for k in ("success", "reached_goal")]
+        cells.append(f"{rates[0]:.1f} / {rates[1]:.1f}")
+    return cells
+
+
+def _versus(episodes: list[dict[str, str]], name: str, base: str, key: str) -> tuple[int, int, float]:
+    """Episodes where ``name`` alone, and ``base`` alone, has ``key``; the exact McNemar p."""
+    import numpy as np
+
+    from experts.experiment.stats import mcnemar_exact
+
+    mine = {e["seed"]: float(e[key]) for e in episodes if e["controller"] == name}
+    theirs = {e["seed"]: float(e[key]) for e in episodes if e["controller"] == base}
+    seeds = sorted(mine)
+    assert seeds == sorted(theirs) and len(seeds) == 600
+    test = mcnemar_exact(*(np.array([d[s] > 0.5 for s in seeds]) for d in (mine, theirs)))
+    return test.only_first, test.only_second, test.p_value
+
+
+def test_the_soup_tables_are_their_evaluations():
+    import csv
+
+    text = (RL / "README.md").read_text()
+    flat = " ".join(text.split())
+    soup = RL / "soup"
+    validation = {**json.loads((soup / "validation.json").read_text())["summary"],
+                  **json.loads((soup / "validation_more.json").read_text())["summary"]}  # fmt: skip
+    with (soup / "validation_episodes.csv").open() as handle:
+        episodes = list(csv.DictReader(handle))
+    rows = _table(text, "| virtual-target human: success / goal [%] | min ratio |")
+    names = {"GNE expert": "expert", "h2_from_bcset": "h2", "soup4": "soup4", "soup3c": "soup3c", "ext2": "ext2"}
+    assert set(rows) == set(names)
+    expert = validation["expert"]
+    ratios = {}
+    for label, name in names.items():
+        s = validation[name]
+        ratio = min(s["success"] / expert["success"], s["reached_goal"] / expert["reached_goal"])
+        ratios[name] = ratio
+        cells = [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}", *_split(episodes, name)]
+        assert rows[label] == [*cells, "–" if name == "expert" else f"{ratio:.3f}"], label
+    assert max((r, n) for n, r in ratios.items() if n != "expert")[1] == "soup4"  # the validation's pick
+    only, only_h2, p = _versus(episodes, "soup4", "h2", "reached_goal")
+    assert f"reaches the goal in {only} episodes that `h2_from_bcset` does not and misses it in {only_h2}" in flat
+    assert f"(p = {p:.3f}, exact McNemar test)" in flat
+    stored = json.loads((soup / "evaluation.json").read_text())
+    assert stored["seeds"] == [1_000_000, 1_000_600]
+    with (soup / "episodes.csv").open() as handle:
+        held = list(csv.DictReader(handle))
+    rows = _table(text, "| controller | success [%] | goal [%] | mean distance error [m] | game human: success / goal "
+                        "[%] | virtual-target human: success / goal [%] | vs `h2_from_bcset`")  # fmt: skip
+    assert set(rows) == {"GNE expert", "h2_from_bcset", "soup4", "soup3c"}
+    for label, cells in rows.items():
+        name = "expert" if label == "GNE expert" else label
+        s = stored["summary"][name]
+        head = [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}", f"{s['mean_distance_error']:.4f}"]
+        tail = ["–", "–"]
+        if name in ("soup4", "soup3c"):
+            tail = ["{} / {} (p = {:.3f})".format(*_versus(held, name, "h2_from_bcset", k))
+                    for k in ("success", "reached_goal")]  # fmt: skip
+        assert cells == [*head, *_split(held, name), *tail], label
+    summary = stored["summary"]
+    for name, words in (("soup4", "reaches {:.2f}× the expert's success and {:.2f}× its goal rate"),
+                        ("h2_from_bcset", "against {:.2f}× and {:.2f}× for `h2_from_bcset`")):  # fmt: skip
+        s = summary[name]
+        assert words.format(s["success"] / summary["expert"]["success"],
+                            s["reached_goal"] / summary["expert"]["reached_goal"]) in flat, name  # fmt: skip
+    members = _table(text, "| member | what it is | log |")
+    assert set(members) == {"h2_from_bcset", "anneal7", "critic_control", "critic_partner"}
+    anneal = _eval_rows(soup / "anneal7.csv")
+    assert int(anneal[-1]["steps"]) == 9_994_240 and round(float(anneal[-1]["log_std"])) == -7

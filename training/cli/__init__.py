@@ -29,6 +29,7 @@ COMMANDS = {
     "label": "roll out a controller and record the expert's action at every state it visits",
     "evaluate": "closed-loop evaluation of controllers against the expert on held-out seeds",
     "export": "write a policy checkpoint as ONNX, TorchScript or numpy",
+    "soup": "average the weights of policies fine-tuned from one network (a model soup)",
     "ppo": "PPO on the native vector env, from scratch or fine-tuning a cloned network",
     "sb3": "Stable-Baselines3 PPO or SAC for the robot, or parameter-sharing PPO for both agents",
     "distill-human": "distil the game expert's human side into the learned human model of the environments",

@@ -17,8 +17,9 @@ HERE = Path(__file__).resolve().parent
 PRETRAINED: dict[str, tuple[str, str]] = {
     "robot": (
         "robot.npz",
-        "the robot's bare policy closest to the GNE expert on both success and goal: the cloned "
-        "set network fine-tuned with PPO against the learned_v2 human (results/rl/, learned_v2_from_bc_set)",
+        "the robot's bare policy closest to the GNE expert on both success and goal: the average of the weights "
+        "of the cloned set network fine-tuned with PPO against the learned_v2 human and of three continuations "
+        "of that run (results/rl/, the soup section)",
     ),
     "robot-safe": (
         "robot_safe.npz",

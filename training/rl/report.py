@@ -38,6 +38,7 @@ def load_summary(path: str | Path) -> dict[str, Any]:
 EXTRA_EVALUATIONS: dict[str, tuple[str, ...] | None] = {
     "partner/evaluation.json": ("h2_from_b300",),
     "partner/seeds.json": None,
+    "soup/shipped.json": ("soup",),
 }
 """Later evaluations (paths relative to the results folder) whose controllers join the table, with the names that
 join (``None``: all but the expert): runs added after ``evaluation.json``, on its seeds and distribution. The
@@ -165,8 +166,9 @@ LABELS = {
     "sb3_sac": "SB3 SAC",
     "bc_ppo": "BC → PPO fine-tuning",
     "marl": "MARL, parameter-sharing SB3 PPO",
-    "h2": "BC → PPO, learned_v2 partner, bonus 300 (seed 0 ships)",
-    "h2_from_bcset": "BC → PPO, learned_v2 partner, bonus 300 (shipped)",
+    "h2": "BC → PPO, learned_v2 partner, bonus 300",
+    "soup": "BC → PPO soup: seed 0 and 3 continuations, weights averaged (shipped)",
+    "h2_from_bcset": "BC → PPO, learned_v2 partner, bonus 300, seed 0",
     "h2_from_b300": "BC → PPO, bonus 300, then learned_v2 partner",
 }
 """Method → its label in the tables (``<method>+filter`` is labelled ``<label> + filter``)."""
