@@ -326,7 +326,10 @@ class Counters:
     """Work counters of one solve, shared by all its methods (reported in :class:`MCPResult`).
 
     ``history`` holds the merit of every accepted semismooth iterate of the solve (the non-monotone reference);
-    ``deadline`` is the ``time.perf_counter()`` instant by which every method stops (``inf``: none).
+    ``deadline`` is the ``time.perf_counter()`` instant by which every method stops (``inf``: none);
+    ``started`` the instant the solve started (its first stretch is measured from it; ``-inf``: from the first
+    check). ``first_stretches`` holds, per phase begun with :meth:`begin`, the time from its start to its first
+    check.
     """
 
     fevals: int = 0
@@ -334,20 +337,57 @@ class Counters:
     fallback: int = 0
     history: list[float] = field(default_factory=list)
     deadline: float = math.inf
+    started: float = -math.inf
+    first_stretches: dict[str, float] = field(default_factory=dict)
     _last_check: float = field(default=-math.inf, repr=False)
     _longest_gap: float = field(default=0.0, repr=False)
+    _phase: str | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        self._last_check = self.started
 
     def expired(self) -> bool:
         """Whether the work up to the next check would end past the deadline (no clock read without one).
 
         The methods check once or twice per iteration. The longest time seen between two checks of this solve
         predicts the next stretch, so a method stops before a stretch that would overrun the deadline instead
-        of after it (the overrun is then the packing of the result, not an iteration, on any machine).
+        of after it (the overrun is then the packing of the result, not an iteration, on any machine). The
+        first stretch of a phase begun with :meth:`begin` (its initialisation, a first factorisation of its own
+        system) is recorded in ``first_stretches`` instead: it says nothing of the phase's later stretches.
         """
         if self.deadline == math.inf:
             return False
+        now = self._lap()
+        return now + self._longest_gap > self.deadline
+
+    def begin(self, phase: str, ahead: float = 0.0) -> bool:
+        """Whether a phase would end past the deadline before its first check; if not, time that stretch.
+
+        Args:
+            phase: The phase's name, the key of its stretch in ``first_stretches``.
+            ahead: The predicted time [s] from the phase's start to its first check (the longest such stretch
+                of earlier solves); the longest stretch of this solve predicts it if that is longer.
+
+        Returns:
+            ``True`` if the phase must not start (no clock read without a deadline, and then ``False``).
+        """
+        if self.deadline == math.inf:
+            return False
+        now = self._lap()
+        if now + max(ahead, self._longest_gap) > self.deadline:
+            return True
+        self._phase = phase
+        return False
+
+    def _lap(self) -> float:
+        """Read the clock and record the stretch since the last check (a phase's first, or a general one)."""
         now = time.perf_counter()
         if self._last_check > -math.inf:
-            self._longest_gap = max(self._longest_gap, now - self._last_check)
+            gap = now - self._last_check
+            if self._phase is None:
+                self._longest_gap = max(self._longest_gap, gap)
+            else:
+                self.first_stretches[self._phase] = max(self.first_stretches.get(self._phase, 0.0), gap)
+                self._phase = None
         self._last_check = now
-        return now + self._longest_gap > self.deadline
+        return now

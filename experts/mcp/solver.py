@@ -34,6 +34,11 @@ from experts.mcp.semismooth import SemismoothNewton, build_semismooth_functions
 
 __all__ = ["METHODS", "MCPProblem", "MCPResult", "MCPSolver", "MCPStatus", "RowKind", "SolverConfig"]
 
+FIRST_STRETCH_DECAY = 0.9
+"""Per solve with a time limit, the factor on the remembered longest first stretch of each phase (the time from
+a phase's start to its first clock check), so that one slow stretch (a preempted process) does not hold back the
+phases of every later solve."""
+
 
 class MCPSolver:
     r"""Solver of a box MCP, built once and solved many times: semismooth Newton, interior point, or both.
@@ -106,6 +111,7 @@ class MCPSolver:
         self._default_z0 = np.clip(0.0, problem.lower, problem.upper)
         self._residuals = _Residuals(problem)
         self._start = np.zeros(n)
+        self._first_stretch: dict[str, float] = {}
         self.build_time = time.perf_counter() - start
 
     # ------------------------------------------------------------------------------------------ public
@@ -126,10 +132,12 @@ class MCPSolver:
             z0: Initial guess ``(n,)`` (e.g. the previous solution shifted); ``None`` uses ``clip(0, l, u)``.
             warm: Whether ``z0`` is a warm start (a nearby solution, primal and dual); it selects the first
                 method of ``method="auto"``. ``None`` means ``z0 is not None``.
-            time_limit: Wall-time budget [s] in ``(0, inf)``; every method stops before an iteration that would
-                end past it (predicted from the longest stretch between its clock checks so far,
-                :meth:`experts.mcp.problem.Counters.expired`) and the solve returns :attr:`MCPStatus.TIME_LIMIT`
-                with its best iterate (unless it converged).
+            time_limit: Wall-time budget [s] in ``(0, inf)``, counted from the call; every method stops before
+                an iteration that would end past it (predicted from the longest stretch between its clock checks
+                so far, :meth:`experts.mcp.problem.Counters.expired`), a later phase starts only if its first
+                stretch fits (predicted from the longest of earlier solves, decaying by
+                :data:`FIRST_STRETCH_DECAY` per solve), and the solve returns :attr:`MCPStatus.TIME_LIMIT` with
+                its best iterate (unless it converged).
                 ``None``: no limit (the result then depends only on ``p`` and ``z0``, not on the machine's speed).
             pivots: The :attr:`MCPResult.pivots` of an earlier solve of a nearby problem (the previous step of a
                 receding horizon): the first Newton system refactorises with them instead of factorising afresh,
@@ -155,32 +163,21 @@ class MCPSolver:
         self._p[:] = _as_vector("p", p, self.problem.n_param)
         self._start[:] = self._default_z0 if z0 is None else _as_vector("z0", z0, self.problem.n)
         warm = z0 is not None if warm is None else bool(warm)
-        counters = Counters(deadline=math.inf if time_limit is None else start + float(time_limit))
+        deadline = math.inf if time_limit is None else start + float(time_limit)
+        counters = Counters(deadline=deadline, started=start)
         # a solve depends on its inputs only: no pivot order carries over from an earlier solve unless given
         self._semismooth_newton.linear.reset()
         self._interior.linear.reset()
         if pivots is not None and isinstance(self._semismooth_newton.linear, SparseLU):
             self._semismooth_newton.linear.load(pivots)
         opts = self.config
-        interior = [("interior", proximal) for proximal in (opts.ip_proximal, *opts.ip_retry)]
-        if opts.method == "semismooth":
-            phases = [("semismooth", 0.0)]
-        elif opts.method == "interior":
-            phases = interior
-        elif interior_first:
-            phases = [*interior, ("semismooth", 0.0)]
-        elif warm and opts.warm_semismooth_iter == 0:
-            phases = [("semismooth", 0.0), *interior]
-        else:
-            first = opts.warm_semismooth_iter if warm else opts.cold_semismooth_iter
-            lead = [("semismooth", float(first))] if first else []  # 0: no capped semismooth attempt first
-            # the last resort restarts semismooth Newton from z0 with the rest of the budget (it repeats the
-            # capped lead's first steps, but its non-monotone reference carries over through ``counters``)
-            phases = [*lead, *interior, ("semismooth", 0.0)]
         status, iterations = MCPStatus.MAX_ITERATIONS, 0
-        for phase, parameter in phases:
+        for index, (phase, parameter) in enumerate(self._phases(warm, interior_first)):
             remaining = opts.max_iter - iterations
             if remaining <= 0:
+                break
+            if index and self._begin(counters, phase):
+                status = MCPStatus.TIME_LIMIT
                 break
             self._z[:] = self._start
             self._trial[:] = self._z
@@ -194,6 +191,10 @@ class MCPSolver:
             if counters.expired():
                 status = MCPStatus.TIME_LIMIT
                 break
+        if deadline < math.inf:
+            for phase in {*self._first_stretch, *counters.first_stretches}:
+                seen = counters.first_stretches.get(phase, 0.0)
+                self._first_stretch[phase] = max(FIRST_STRETCH_DECAY * self._first_stretch.get(phase, 0.0), seen)
         return self._finish(status, iterations, counters, start)
 
     def newton_pivots(self, p: Any, z: Any) -> Pivots | None:
@@ -214,6 +215,33 @@ class MCPSolver:
         return self._semismooth_newton.factor_pivots()
 
     # ------------------------------------------------------------------------------------------ internals
+    def _phases(self, warm: bool, interior_first: bool) -> list[tuple[str, float]]:
+        """The methods a solve runs in order, each with its parameter (an iteration cap or a proximal shift)."""
+        opts = self.config
+        interior = [("interior", proximal) for proximal in (opts.ip_proximal, *opts.ip_retry)]
+        if opts.method == "semismooth":
+            return [("semismooth", 0.0)]
+        if opts.method == "interior":
+            return interior
+        if interior_first:
+            return [*interior, ("semismooth", 0.0)]
+        if warm and opts.warm_semismooth_iter == 0:
+            return [("semismooth", 0.0), *interior]
+        first = opts.warm_semismooth_iter if warm else opts.cold_semismooth_iter
+        lead = [("semismooth", float(first))] if first else []  # 0: no capped semismooth attempt first
+        # the last resort restarts semismooth Newton from z0 with the rest of the budget (it repeats the capped
+        # lead's first steps, but its non-monotone reference carries over through ``counters``)
+        return [*lead, *interior, ("semismooth", 0.0)]
+
+    def _begin(self, counters: Counters, phase: str) -> bool:
+        """Whether a phase (or a sub-phase) would overrun the deadline before its first clock check.
+
+        A phase's first stretch (the interior point's initialisation and first factorisation of its own, larger
+        system; semismooth Newton's fresh factorisation) can take ten times an iteration of the phase before it,
+        so the longest stretch of this solve does not predict it; the longest of earlier solves does.
+        """
+        return counters.begin(phase, self._first_stretch.get(phase, 0.0))
+
     def _semismooth(self, counters: Counters, max_iter: int) -> tuple[MCPStatus, int]:
         """The semismooth Newton method from ``z``, then the polish if it ends near a solution."""
         status, iterations = self._semismooth_newton.run(counters, max_iter)
@@ -239,24 +267,61 @@ class MCPSolver:
             status, iterations = self._polish(status, iterations, counters)
             if status is MCPStatus.CONVERGED:
                 return status, iterations
-        if reached and iterations < budget and opts.ip_handover_iter:
+        return self._interior_tail(counters, settings, status, iterations, budget, reached)
+
+    def _interior_tail(
+        self,
+        counters: Counters,
+        settings: InteriorConfig,
+        status: MCPStatus,
+        iterations: int,
+        budget: int,
+        reached: bool,
+    ) -> tuple[MCPStatus, int]:
+        """After an interior-point run whose polish failed: hand-over, resumed run, last semismooth run.
+
+        Each starts only if its first stretch fits in the time left (:meth:`_begin`).
+        """
+        if reached and iterations < budget:
+            ended, iterations = self._resume(counters, settings, iterations, budget)
+            if ended is not None:
+                return ended, iterations
+        if iterations >= budget:
+            return status, iterations
+        if self._begin(counters, "semismooth"):
+            return MCPStatus.TIME_LIMIT, iterations
+        self._trial[:] = self._z
+        status, used = self._semismooth(counters, budget - iterations)
+        return status, iterations + used
+
+    def _resume(
+        self, counters: Counters, settings: InteriorConfig, iterations: int, budget: int
+    ) -> tuple[MCPStatus | None, int]:
+        """The hand-over, then the interior point resumed to ``0.1·tol``.
+
+        Returns:
+            The status they end the phase with (``None``: it goes on) and the iterations so far.
+        """
+        opts = self.config
+        if opts.ip_handover_iter:
+            if self._begin(counters, "semismooth"):
+                return MCPStatus.TIME_LIMIT, iterations
             handed, used = self._handover(counters, min(opts.ip_handover_iter, budget - iterations))
             iterations += used
             if handed:
                 return MCPStatus.CONVERGED, iterations
-        if reached and iterations < budget:
-            settings = dataclasses.replace(
-                settings, switch=0.1 * opts.tol, max_iter=min(settings.max_iter, budget - iterations)
-            )
-            _, used, best = self._interior.run(settings, counters, resume=True)
-            iterations += used
-            if best <= opts.tol or self._interior.infeasible:
-                return (MCPStatus.CONVERGED if best <= opts.tol else MCPStatus.INFEASIBLE), iterations
         if iterations >= budget:
-            return status, iterations
-        self._trial[:] = self._z
-        status, used = self._semismooth(counters, budget - iterations)
-        return status, iterations + used
+            return None, iterations
+        if counters.expired():
+            return MCPStatus.TIME_LIMIT, iterations
+        settings = dataclasses.replace(
+            settings, switch=0.1 * opts.tol, max_iter=min(settings.max_iter, budget - iterations)
+        )
+        _, used, best = self._interior.run(settings, counters, resume=True)
+        iterations += used
+        if best <= opts.tol or self._interior.infeasible:
+            return (MCPStatus.CONVERGED if best <= opts.tol else MCPStatus.INFEASIBLE), iterations
+        return None, iterations
 
     def _handover(self, counters: Counters, max_iter: int) -> tuple[bool, int]:
         """A few semismooth iterations from the interior point's iterate; whether they converged.

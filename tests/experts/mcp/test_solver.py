@@ -438,6 +438,43 @@ def test_the_deadline_check_stops_before_a_stretch_that_would_overrun(monkeypatc
     assert next(clock) == 8.5
 
 
+def test_a_phase_starts_only_if_its_first_stretch_fits(monkeypatch) -> None:
+    """``Counters.begin``: the first stretch of a phase is predicted from ``ahead`` (earlier solves), recorded
+    apart from the general stretches, and the solve's first stretch counts from ``started`` (a fake clock)."""
+    import experts.mcp.problem as problem_module
+    from experts.mcp.problem import Counters
+
+    clock = iter([3.0, 3.5, 5.0, 5.25, 5.5, 9.0])
+    monkeypatch.setattr(problem_module.time, "perf_counter", lambda: next(clock))
+    counters = Counters(deadline=10.0, started=2.0)
+    assert not counters.expired()  # t = 3: the first stretch, 1 s from the start, is the longest so far
+    assert not counters.begin("interior", ahead=1.5)  # t = 3.5: 1.5 s ahead ends at 5, within the deadline
+    assert not counters.expired()  # t = 5: the phase's first stretch, 1.5 s, is not a general one
+    assert counters.first_stretches == {"interior": 1.5}
+    assert not counters.expired()  # t = 5.25: the longest general stretch is still 1 s (5.25 + 1 < 10)
+    assert counters.begin("semismooth", ahead=5.0)  # t = 5.5: 5 s ahead would end past the deadline
+    assert counters.expired()  # t = 9: the 3.5 s since t = 5.5 is general; 9 + 3.5 > 10
+    assert not Counters().begin("interior", ahead=1e9)  # no deadline: never refused, and no clock read
+
+
+def test_a_solve_remembers_the_first_stretch_of_its_phases() -> None:
+    """Under a time limit the solver keeps each phase's longest first stretch across solves, decaying; a solve
+    that an earlier one says cannot fit a phase does not start it."""
+    from experts.mcp.solver import FIRST_STRETCH_DECAY
+
+    solver = MCPSolver(ncp(kojima_shindo), SolverConfig(codegen=False, cold_semismooth_iter=2))
+    free = solver.solve([0.0], z0=np.full(4, 3.0), warm=False)
+    assert solver._first_stretch == {}  # without a limit nothing is timed
+    timed = solver.solve([0.0], z0=np.full(4, 3.0), warm=False, time_limit=60.0)
+    assert_solution(timed)
+    assert np.array_equal(timed.z, free.z) and timed.iterations == free.iterations  # the limit never bit
+    assert solver._first_stretch.keys() == {"interior"} and solver._first_stretch["interior"] > 0
+    solver._first_stretch["interior"] = 1e3  # an earlier solve's interior point took 1000 s to its first check
+    late = solver.solve([0.0], z0=np.full(4, 3.0), warm=False, time_limit=60.0)
+    assert late.status is MCPStatus.TIME_LIMIT and late.iterations == 2  # the capped lead only
+    assert solver._first_stretch["interior"] == pytest.approx(FIRST_STRETCH_DECAY * 1e3)
+
+
 def _expired() -> Counters:
     """Counters whose deadline has passed: every check says stop."""
     return Counters(deadline=time.perf_counter() - 1.0)
