@@ -21,9 +21,12 @@ solve's result and the step's bookkeeping: the solver stops before any stretch o
 the budget of a solve counts its setup). Its solves run within it; a solve that runs out of time ends the step's
 attempts and counts a deadline hit. The step is then answered, in this order of preference, by:
 
-1. the solve's best iterate, if it is a feasible plan of this step's game (``anytime=True``, the default: the MCP's
-   constraint violation, dynamics, band and obstacle rows, at most :data:`ANYTIME_FEASIBILITY`); its plan becomes
-   the step's plan and warm start, and :attr:`ExpertStats.late_iterates` counts it;
+1. the plan of the solve's best iterate, if it has one (``anytime=True``, the default): its accelerations, clipped
+   to the limits, rolled out from the measured state, with the least band (and soft obstacle) slack
+   (:func:`experts.game.rollout.consistent_plan`), if that keeps both players within their speed limits and, in
+   the hard game, the payload clear of the obstacles (every row within :data:`ANYTIME_FEASIBILITY`). It becomes
+   the step's plan and warm start, and :attr:`ExpertStats.late_iterates` counts it. Its multipliers and
+   stationarity are not asked for: only the plan is applied, and a plan of the soft game always exists;
 2. the previous plan's next input (only the warm solves run when there is a plan to fall back on: cold restarts
    are left to the steps without one);
 3. braking, without a plan (an episode's first step, one after an unrecovered or braking step, or once the plan
@@ -65,6 +68,7 @@ import numpy as np
 
 from experts.game import GameSolution, ObstacleSlack, build_game, solve_game
 from experts.game.model import check_count
+from experts.game.rollout import consistent_plan
 from experts.game.solve import prepare
 from experts.mcp import MCPStatus, SolverConfig
 from experts.responsibility import EstimatorConfig, ResponsibilityEstimator
@@ -85,9 +89,9 @@ replay a plan or brake.
 The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's tail."""
 
 ANYTIME_FEASIBILITY = 1e-4
-"""The largest constraint violation of a late iterate that still answers its step (``GNEExpert(anytime=True)``):
-:attr:`~experts.game.solve.GameSolution.feasibility`, the ∞-norm over the dynamics rows [m, m/s] and the band and
-obstacle rows [m²] (an obstacle row of 1e-4 m² is a penetration of 0.1 mm for a radius of 0.5 m)."""
+"""The largest violation [m] of a scaled speed or hard obstacle row by the consistent plan of a late iterate that
+still answers its step (``GNEExpert(anytime=True)``, :func:`experts.game.rollout.consistent_plan`): an obstacle
+row ``(‖q − c‖² − r²)/(2r)`` of −1e-4 m is a penetration of about 0.1 mm."""
 
 MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
 """Bounds of ``horizon`` and ``segment_samples``: the game's size grows with both (``N·(n_p + 1)`` rows per
@@ -223,7 +227,7 @@ class GNEExpert:
         obstacle_slack: Weights of the soft game (``None``: :class:`~experts.game.slack.ObstacleSlack()`).
         deadline: Wall-time budget of a control step [s], in ``(0, dt]``; ``None``: no deadline (the results
             then depend only on the seeds, not on the machine's speed).
-        anytime: Past the deadline, answer with the solve's best iterate when it is feasible
+        anytime: Past the deadline, answer with the consistent plan of the solve's best iterate when it has one
             (:data:`ANYTIME_FEASIBILITY`) before falling back on the previous plan; ``False`` always falls back.
             Without a deadline it changes nothing.
         adapt: Estimate the human's responsibility (α, β) online from its observed accelerations
@@ -405,11 +409,11 @@ class GNEExpert:
             if solution.soft:
                 self.stats.soft_steps += 1
                 self.stats.soft_violations += bool(solution.obstacle_slack.max(initial=0.0) > self.solver.tol)
-        elif late and self.anytime and _feasible(solution):
+        elif late and self.anytime and (plan := consistent_plan(solution, ANYTIME_FEASIBILITY)) is not None:
             # a plan of this step's game, unconverged but feasible: fresher than the previous plan's remainder
             self.stats.late_iterates += 1
-            self.solution, self._plan_offset = solution, 0
-            accelerations = solution.accelerations[:, 0]
+            self.solution, self._plan_offset = plan, 0
+            accelerations = plan.accelerations[:, 0]
         elif self.solution is not None and self._plan_offset + 1 < self.horizon:
             self.stats.fallbacks += 1
             self._plan_offset += 1
@@ -543,11 +547,6 @@ class _AgentView:
         """This agent's normalized action."""
         situation = decode_observation(obs, self.agent, self.expert.config.max_obstacles)
         return self.expert.act_situation(situation)[self.agent]
-
-
-def _feasible(solution: GameSolution) -> bool:
-    """Whether an unconverged solve's iterate is a feasible plan (:data:`ANYTIME_FEASIBILITY`, finite inputs)."""
-    return bool(solution.feasibility <= ANYTIME_FEASIBILITY and np.all(np.isfinite(solution.accelerations[:, 0])))
 
 
 def _same(a: Situation, b: Situation, tol: float = 1e-4) -> bool:

@@ -7,6 +7,7 @@
 * :mod:`experts.game.slack`: the soft obstacle constraint (the robot's slack, an exact penalty);
 * :mod:`experts.game.screening`: the obstacles no plan of the horizon can reach, which a solve drops;
 * :mod:`experts.game.solve`: :func:`solve_game`, one equilibrium from a measured state;
+* :mod:`experts.game.rollout`: the plan of an unconverged iterate, made consistent (a late step's answer);
 * :mod:`experts.game.oracles`: the two IPOPT references that verify the solver.
 """
 

@@ -109,8 +109,9 @@ def test_a_deadline_with_a_plan_replays_it() -> None:
     assert expert.solution is None
 
 
-def _late(monkeypatch: pytest.MonkeyPatch, feasibility: float | None) -> None:
-    """Make every solve of the expert run out of time after it has converged; ``feasibility`` replaces its own."""
+def _late(monkeypatch: pytest.MonkeyPatch, speeding: bool) -> None:
+    """Make every solve of the expert run out of time after it has converged; with ``speeding`` its plan drives
+    the human at full acceleration for the whole horizon, past its speed limit (no plan of the game)."""
     import experts.expert as expert_module
     from experts.mcp import MCPStatus
 
@@ -118,18 +119,19 @@ def _late(monkeypatch: pytest.MonkeyPatch, feasibility: float | None) -> None:
 
     def late(*args, **kwargs):
         solution = original(*args, **kwargs)
-        changes = {"status": MCPStatus.TIME_LIMIT, "converged": False}
-        if feasibility is not None:
-            changes["feasibility"] = feasibility
+        changes: dict = {"status": MCPStatus.TIME_LIMIT, "converged": False}
+        if speeding:
+            changes["accelerations"] = np.broadcast_to([[[100.0, 0.0]], [[0.0, 0.0]]], solution.accelerations.shape)
         return dataclasses.replace(solution, **changes)
 
     monkeypatch.setattr(expert_module, "solve_game", late)
 
 
-@pytest.mark.parametrize(("anytime", "feasibility"), [(True, None), (True, 1e-3), (False, None)])
-def test_a_late_step_answers_with_a_feasible_iterate(monkeypatch, anytime: bool, feasibility: float | None) -> None:
-    """Past the deadline a feasible iterate of the step's game answers it (and becomes the plan); an infeasible
-    one, or ``anytime=False``, falls back on the previous plan."""
+@pytest.mark.parametrize(("anytime", "speeding"), [(True, False), (True, True), (False, False)])
+def test_a_late_step_answers_with_a_feasible_iterate(monkeypatch, anytime: bool, speeding: bool) -> None:
+    """Past the deadline the consistent plan of the iterate (:func:`experts.game.rollout.consistent_plan`)
+    answers the step and becomes the plan; an iterate without one, or ``anytime=False``, falls back on the
+    previous plan."""
     from experts.expert import ANYTIME_FEASIBILITY
 
     scenario = paper_scenario(2)
@@ -139,19 +141,18 @@ def test_a_late_step_answers_with_a_feasible_iterate(monkeypatch, anytime: bool,
     actions = expert.act(obs["robot"])  # on time: the expert has a plan
     plan = expert.solution
     assert plan is not None and plan.converged
-    _late(monkeypatch, feasibility)
+    _late(monkeypatch, speeding)
     for step in range(1, 4):
         obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
         actions = expert.act(obs["robot"])
         solution = expert._played  # None: no converged solve this step
         assert solution is None and expert.stats.deadline_hits == step
-        if anytime and feasibility is None:
+        if anytime and not speeding:
             iterate = expert.solution
             assert iterate is not None and not iterate.converged and iterate.feasibility <= ANYTIME_FEASIBILITY
             assert iterate is not plan and np.allclose(actions, expert._normalize(iterate.accelerations[:, 0]))
             assert expert.stats.late_iterates == step and expert.stats.fallbacks == 0
         else:  # the first plan's remainder, step by step
-            assert feasibility is None or feasibility > ANYTIME_FEASIBILITY
             assert expert.solution is plan and np.allclose(actions, expert._normalize(plan.accelerations[:, step]))
             assert expert.stats.fallbacks == step and expert.stats.late_iterates == 0
     assert expert.stats.summary()["late_iterates"] == expert.stats.late_iterates

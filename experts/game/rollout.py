@@ -1,0 +1,110 @@
+"""The plan of an unconverged iterate, made consistent: what a late step of the expert can still apply.
+
+A solve stopped by its deadline leaves an iterate whose parts disagree: the positions need not follow from the
+accelerations (an interior point meets the dynamics only as it converges), multipliers may have the wrong sign,
+and the slacks need not cover their rows. Only its plan matters to the step, and only the accelerations of a plan
+are applied. :func:`consistent_plan` keeps them, clipped to the acceleration limits, and rebuilds the rest from
+them, with the one model of :mod:`hrc_env.dynamics`:
+
+* positions and velocities: the exact rollout from the measured state ``x0``;
+* the band slack ``s``: the least that satisfies both band rows at every step (the band is soft in every game);
+* a soft game's obstacle slack ``t``: the least that satisfies every sampled row of its obstacle and step.
+
+The result is a plan of the step's game if it also keeps both players within their speed limits and, in the hard
+game, the payload clear of every obstacle present: every scaled row (the rows of :mod:`experts.game.model`, in
+metres) at least ``−tol``. Otherwise there is none: the iterate plans through an obstacle the hard game does not
+let it enter, or faster than a player may move.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from hrc_env import dynamics
+
+if TYPE_CHECKING:
+    from experts.game.solve import GameSolution
+
+
+def consistent_plan(solution: GameSolution, tol: float) -> GameSolution | None:
+    """The plan of ``solution``'s accelerations, or ``None`` if it breaks a constraint (the module docstring).
+
+    Args:
+        solution: A solve's result (converged or not), with its parameters and structure.
+        tol: The largest violation of a scaled constraint row [m] that still counts as satisfied, ``≥ 0``.
+
+    Returns:
+        ``solution`` with its trajectories, slacks, primal ``z`` and :attr:`~GameSolution.feasibility` (the
+        largest violation of the rebuilt plan's rows, at most ``tol``) replaced, multipliers kept; ``None``
+        if its accelerations are not finite or the rebuilt plan violates a speed row or a hard obstacle row by
+        more than ``tol``.
+
+    Raises:
+        ValueError: ``tol`` is negative or not finite.
+    """
+    if not (np.isfinite(tol) and tol >= 0):
+        raise ValueError(f"tol must be in [0, inf) metres, got {tol!r}")
+    structure, p = solution.structure, solution.parameters
+    if not np.all(np.isfinite(solution.accelerations)):
+        return None
+    pl = structure.p_layout
+    x0, dt = pl.get(p, "x0"), float(pl.get(p, "dt")[0])
+    d, eps = float(pl.get(p, "d")[0]), float(pl.get(p, "eps")[0])
+    v_max, a_max = pl.get(p, "v_max"), pl.get(p, "a_max")
+    accelerations = dynamics.project_to_disc(solution.accelerations, a_max[:, None])
+    positions, velocities = _rollout(x0, accelerations, dt)
+    speed = np.stack([dynamics.speed_constraint(velocities[i, 1:], float(v_max[i])) / (2 * v_max[i]) for i in (0, 1)])
+    if speed.min(initial=np.inf) < -tol:
+        return None
+    human, robot = positions[0, 1:], positions[1, 1:]
+    band = dynamics.band_violation(human, robot, d, eps)
+    clearance = _clearance(structure.segment_samples, pl.get(p, "obstacles"), pl.get(p, "mask"), human, robot)
+    violation = max(0.0, -float(speed.min(initial=0.0)))
+    if structure.soft_obstacles:
+        obstacle_slack = np.maximum(-clearance.min(axis=-1, initial=np.inf), 0.0)
+    elif clearance.min(initial=np.inf) < -tol:
+        return None
+    else:
+        obstacle_slack = np.zeros((structure.n_obstacles, structure.horizon))
+        violation = max(violation, -float(clearance.min(initial=0.0)))
+    z = np.array(solution.z, dtype=float)
+    zl = structure.z_layout
+    for i in (0, 1):
+        z[zl.slice(f"x{i + 1}")] = positions[i, 1:].ravel()
+        z[zl.slice(f"v{i + 1}")] = velocities[i, 1:].ravel()
+        z[zl.slice(f"a{i + 1}")] = accelerations[i].ravel()
+    z[zl.slice("s")] = band
+    if structure.soft_obstacles:
+        z[zl.slice("t")] = obstacle_slack.ravel()
+    z.setflags(write=False)
+    return dataclasses.replace(
+        solution, positions=positions, velocities=velocities, accelerations=accelerations, slack=band,
+        obstacle_slack=obstacle_slack, z=z, feasibility=violation,
+    )  # fmt: skip
+
+
+def _rollout(x0: np.ndarray, accelerations: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and velocities ``(2, N+1, 2)`` of both players from ``x0 (2, 4)`` under ``accelerations``."""
+    horizon = accelerations.shape[1]
+    positions, velocities = np.empty((2, horizon + 1, 2)), np.empty((2, horizon + 1, 2))
+    positions[:, 0], velocities[:, 0] = x0[:, :2], x0[:, 2:]
+    for k in range(horizon):
+        positions[:, k + 1], velocities[:, k + 1] = dynamics.step(
+            positions[:, k], velocities[:, k], accelerations[:, k], dt
+        )
+    return positions, velocities
+
+
+def _clearance(
+    samples: int, obstacles: np.ndarray, mask: np.ndarray, human: np.ndarray, robot: np.ndarray
+) -> np.ndarray:
+    """The scaled clearance rows ``(K, N, n_p+1)`` of the present obstacles [m] (absent slots: ``+inf``)."""
+    rows = np.full((len(obstacles), len(human), samples + 1), np.inf)
+    for j, (cx, cy, radius) in enumerate(obstacles):
+        if mask[j] > 0.5:
+            clearance = dynamics.sampled_clearance(human, robot, np.array([cx, cy]), radius, samples)
+            rows[j] = clearance / (2 * radius)
+    return rows

@@ -1,0 +1,98 @@
+"""The consistent plan of an iterate: rebuilt from its accelerations, checked against the game's own rows."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from experts.game import ObstacleSlack
+from experts.game.model import MODEL_OUTPUTS
+from experts.game.rollout import consistent_plan
+from experts.game.solve import GameSolution
+from tests.experts.game.test_game import _instance, _solve
+from tests.experts.game.test_slack import _straddling
+
+TOL = 1e-4
+
+
+def _rows(plan: GameSolution) -> dict[str, np.ndarray]:
+    """The plan's rows by the CasADi model of the game (``experts.game.model``), not by the rollout's numpy."""
+    s = plan.structure
+    out = s.model(plan.z[: s.n_primal], plan.parameters)
+    return {name: np.asarray(value).ravel() for name, value in zip(MODEL_OUTPUTS, out, strict=True)}
+
+
+def _assert_plan_of_the_game(plan: GameSolution) -> None:
+    """Every row of the game's model holds at the rebuilt plan: dynamics, limits, band and obstacles."""
+    rows = _rows(plan)
+    assert np.abs(rows["h1"]).max() <= 1e-9 and np.abs(rows["h2"]).max() <= 1e-9  # the exact rollout
+    assert rows["g1"].min() >= -TOL and rows["g2"].min() >= -TOL  # speed and acceleration limits
+    assert rows["g"].min() >= -1e-9  # band and obstacle rows, covered by the slacks the plan sets
+    assert plan.feasibility <= TOL and plan.slack.min() >= 0 and plan.obstacle_slack.min() >= 0
+
+
+@pytest.mark.parametrize("seed", [1, 2, 6])
+def test_a_converged_plan_is_its_own_consistent_plan(seed: int) -> None:
+    solution = _solve(_instance(seed, n_obstacles=1 + seed % 3))
+    assert solution.converged
+    plan = consistent_plan(solution, TOL)
+    assert plan is not None
+    _assert_plan_of_the_game(plan)
+    assert np.max(np.abs(plan.positions - solution.positions)) <= 1e-8
+    assert np.max(np.abs(plan.accelerations - solution.accelerations)) <= 1e-8
+    assert np.max(np.abs(plan.slack - solution.slack)) <= 1e-6  # the least band slack is the equilibrium's
+    n = solution.structure.n_primal
+    assert np.array_equal(plan.z[n:], solution.z[n:])  # the multipliers are kept
+
+
+def test_an_inconsistent_iterate_is_rebuilt_from_its_accelerations() -> None:
+    """An iterate whose positions do not follow from its accelerations, and whose slacks do not cover the band,
+    gets the rollout of its accelerations (clipped to the limits) and the least slacks."""
+    solution = _solve(_instance(2, n_obstacles=1))
+    zl, z = solution.structure.z_layout, np.array(solution.z)
+    z[zl.slice("x1")] += 0.3  # the human's plan off its dynamics by 30 cm
+    z[zl.slice("s")] = 0.0
+    iterate = dataclasses.replace(solution, z=z, converged=False)
+    plan = consistent_plan(iterate, TOL)
+    assert plan is not None
+    _assert_plan_of_the_game(plan)
+    assert np.max(np.abs(plan.accelerations - solution.accelerations)) <= 1e-9  # within the limits already
+    assert np.max(np.abs(plan.positions - solution.positions)) <= 1e-8  # from the accelerations, not from z
+    assert plan.slack.max() > 0 or solution.slack.max() == 0  # the band slack is set again
+
+
+def test_accelerations_past_their_limit_are_clipped_to_it() -> None:
+    solution = _solve(_instance(1, n_obstacles=0))
+    accelerations = np.zeros_like(solution.accelerations)
+    accelerations[0, 0] = [100.0, 0.0]  # the human's first input far past its 5 m/s², then none
+    plan = consistent_plan(dataclasses.replace(solution, accelerations=accelerations), TOL)
+    assert plan is not None
+    _assert_plan_of_the_game(plan)
+    a_max = solution.structure.p_layout.get(solution.parameters, "a_max")
+    assert np.allclose(plan.accelerations[0, 0], [a_max[0], 0.0])  # onto the disc, the direction kept
+
+
+def test_a_plan_through_an_obstacle_is_none_in_the_hard_game_and_pays_slack_in_the_soft_one() -> None:
+    inst = _straddling()  # the payload through the obstacle's middle: every plan penetrates at k = 1
+    hard = _solve(inst, beta=inst["beta"])
+    assert not hard.converged
+    assert consistent_plan(hard, TOL) is None
+    soft = _solve(inst, beta=inst["beta"], obstacle_slack=ObstacleSlack())
+    iterate = dataclasses.replace(soft, z=soft.z.copy(), converged=False)
+    plan = consistent_plan(iterate, TOL)
+    assert plan is not None
+    _assert_plan_of_the_game(plan)
+    assert 0.2 < plan.obstacle_slack[0, 0] <= 0.25  # the scaled row is −r/2 = −0.25 at the centre
+
+
+def test_a_plan_past_a_speed_limit_is_none() -> None:
+    solution = _solve(_instance(1, n_obstacles=0))
+    accelerations = np.zeros_like(solution.accelerations)
+    accelerations[0, :, 0] = 100.0  # the human at full acceleration for the whole horizon: past 1.5 m/s
+    assert consistent_plan(dataclasses.replace(solution, accelerations=accelerations), TOL) is None
+    accelerations[0, :, 0] = np.nan
+    assert consistent_plan(dataclasses.replace(solution, accelerations=accelerations), TOL) is None
+    with pytest.raises(ValueError, match=r"tol must be in \[0, inf\)"):
+        consistent_plan(solution, -1.0)
