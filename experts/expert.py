@@ -33,8 +33,8 @@ attempts and counts a deadline hit. The step is then answered, in this order of 
    is used up): both players get the input that stops them fastest within their acceleration limits, and the
    next step solves again.
 
-Most late soft-game steps have a feasible iterate, a plan from the current state rather than from a step before; in
-closed-loop scenario 3 it leaves fewer steps unanswered, and no more drops, than replaying the plan
+Every late soft-game step has such a plan, one from the current state rather than from a step before; on the
+held-out episodes it leaves fewer steps unanswered than replaying the plan, with no more drops
 (``results/bench_realtime.md`` compares both). The step after one that ran out of time starts its warm solves with
 the interior point (``solve_game(interior_first=True)``): from a warm start at least a step staler, the semismooth
 lead tends to creep, and its iterations would leave the interior point too little of the budget; on a slow CPU that
@@ -82,16 +82,20 @@ REALTIME_DEADLINE = 0.02
 """A real-time per-step budget [s], a fifth of the control period ``dt = 0.1`` (``GNEExpert(deadline=...)``).
 
 It is not the default, which keeps results independent of the machine. ``results/bench_realtime.md`` measures each
-obstacle formulation with and without it on scenario 3 and on held-out episodes: with it every ``act()`` ends after
-the budget by at most the packing of the result and the machine's jitter (the solver stops before an iteration that
-would overrun it), and what differs between the formulations and the late answers (``anytime``) is how many steps
-replay a plan or brake.
+obstacle formulation with and without it on scenario 3 and on held-out episodes: with it every ``act()`` ended
+within the budget (the solver stops before a stretch of work that would overrun its share, and :data:`LATE_RESERVE`
+covers what follows), and what differs between the formulations and the late answers (``anytime``) is how many
+steps replay a plan or brake.
 The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's tail."""
 
 ANYTIME_FEASIBILITY = 1e-4
 """The largest violation [m] of a scaled speed or hard obstacle row by the consistent plan of a late iterate that
 still answers its step (``GNEExpert(anytime=True)``, :func:`experts.game.rollout.consistent_plan`): an obstacle
 row ``(‖q − c‖² − r²)/(2r)`` of −1e-4 m is a penetration of about 0.1 mm."""
+
+LATE_RESERVE = 0.1
+"""The share of ``GNEExpert(deadline=...)`` that a step's solves leave for the work after them: the packing of the
+last result and, on a late step, the iterate's consistent plan."""
 
 MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
 """Bounds of ``horizon`` and ``segment_samples``: the game's size grows with both (``N·(n_p + 1)`` rows per
@@ -479,8 +483,9 @@ class GNEExpert:
                 remaining = budget - (time.perf_counter() - start)
                 if index and remaining <= 0:
                     break
-                # the solver stops before an iteration that would overrun, then packs its result: keep 7.5 % in hand
-                limit = max(remaining - 0.075 * budget, 1e-6)
+                # the solver stops before an iteration that would overrun; its result is then packed and a late
+                # step rebuilds the iterate's plan (0.4-0.9 ms together, on a 2 GHz core): keep 10 % in hand
+                limit = max(remaining - LATE_RESERVE * budget, 1e-6)
             if index and not use_warm:
                 self.stats.cold_restarts += 1
             pivots = None if shifted is None else warm.pivots  # type: ignore[union-attr]  # the LU's, carried along

@@ -6,14 +6,18 @@ and the slacks need not cover their rows. Only its plan matters to the step, and
 are applied. :func:`consistent_plan` keeps them, clipped to the acceleration limits, and rebuilds the rest from
 them, with the one model of :mod:`hrc_env.dynamics`:
 
-* positions and velocities: the exact rollout from the measured state ``x0``;
+* positions and velocities: the exact rollout from the measured state ``x0``, where an input would take a player
+  past its speed limit replaced by the one that reaches the limit in the direction of the velocity it would
+  reach (the limit the env applies too). The replacement is no larger: the projection onto the speed disc,
+  which holds the present velocity, is non-expansive, so it keeps the acceleration limit;
 * the band slack ``s``: the least that satisfies both band rows at every step (the band is soft in every game);
 * a soft game's obstacle slack ``t``: the least that satisfies every sampled row of its obstacle and step.
 
-The result is a plan of the step's game if it also keeps both players within their speed limits and, in the hard
-game, the payload clear of every obstacle present: every scaled row (the rows of :mod:`experts.game.model`, in
-metres) at least ``−tol``. Otherwise there is none: the iterate plans through an obstacle the hard game does not
-let it enter, or faster than a player may move.
+The result is a plan of the step's game if, in the hard game, it also keeps the payload clear of every obstacle
+present: every scaled row (the rows of :mod:`experts.game.model`, in metres) at least ``−tol``, the speed and
+acceleration rows too (they can fail only by round-off, or from a measured state past a limit). Otherwise there is
+none: the iterate plans through an obstacle the hard game does not let it enter. In the soft game every finite
+iterate has a plan.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ def consistent_plan(solution: GameSolution, tol: float) -> GameSolution | None:
     Returns:
         ``solution`` with its trajectories, slacks, primal ``z`` and :attr:`~GameSolution.feasibility` (the
         largest violation of the rebuilt plan's rows, at most ``tol``) replaced, multipliers kept; ``None``
-        if its accelerations are not finite or the rebuilt plan violates a speed row or a hard obstacle row by
+        if its accelerations are not finite or the rebuilt plan violates a hard obstacle row (or a limit) by
         more than ``tol``.
 
     Raises:
@@ -55,8 +59,10 @@ def consistent_plan(solution: GameSolution, tol: float) -> GameSolution | None:
     d, eps = float(pl.get(p, "d")[0]), float(pl.get(p, "eps")[0])
     v_max, a_max = pl.get(p, "v_max"), pl.get(p, "a_max")
     accelerations = dynamics.project_to_disc(solution.accelerations, a_max[:, None])
-    positions, velocities = _rollout(x0, accelerations, dt)
-    speed = np.stack([dynamics.speed_constraint(velocities[i, 1:], float(v_max[i])) / (2 * v_max[i]) for i in (0, 1)])
+    positions, velocities = _rollout(x0, accelerations, dt, v_max)
+    limits = [dynamics.speed_constraint(velocities[i, 1:], float(v_max[i])) / (2 * v_max[i]) for i in (0, 1)]
+    limits += [dynamics.acceleration_constraint(accelerations[i], float(a_max[i])) / (2 * a_max[i]) for i in (0, 1)]
+    speed = np.stack(limits)
     if speed.min(initial=np.inf) < -tol:
         return None
     human, robot = positions[0, 1:], positions[1, 1:]
@@ -86,15 +92,21 @@ def consistent_plan(solution: GameSolution, tol: float) -> GameSolution | None:
     )  # fmt: skip
 
 
-def _rollout(x0: np.ndarray, accelerations: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Positions and velocities ``(2, N+1, 2)`` of both players from ``x0 (2, 4)`` under ``accelerations``."""
+def _rollout(x0: np.ndarray, accelerations: np.ndarray, dt: float, v_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and velocities ``(2, N+1, 2)`` of both players from ``x0 (2, 4)`` under ``accelerations``.
+
+    An input that would pass a speed limit is replaced in ``accelerations`` (in place) by the one that reaches it.
+    """
     horizon = accelerations.shape[1]
     positions, velocities = np.empty((2, horizon + 1, 2)), np.empty((2, horizon + 1, 2))
     positions[:, 0], velocities[:, 0] = x0[:, :2], x0[:, 2:]
     for k in range(horizon):
-        positions[:, k + 1], velocities[:, k + 1] = dynamics.step(
-            positions[:, k], velocities[:, k], accelerations[:, k], dt
-        )
+        position, velocity = positions[:, k], velocities[:, k]
+        reached = dynamics.step(position, velocity, accelerations[:, k], dt)[1]
+        limited = dynamics.project_to_disc(reached, v_max)
+        if not np.array_equal(limited, reached):
+            accelerations[:, k] = (limited - velocity) / dt
+        positions[:, k + 1], velocities[:, k + 1] = dynamics.step(position, velocity, accelerations[:, k], dt)
     return positions, velocities
 
 

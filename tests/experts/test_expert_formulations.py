@@ -109,9 +109,9 @@ def test_a_deadline_with_a_plan_replays_it() -> None:
     assert expert.solution is None
 
 
-def _late(monkeypatch: pytest.MonkeyPatch, speeding: bool) -> None:
-    """Make every solve of the expert run out of time after it has converged; with ``speeding`` its plan drives
-    the human at full acceleration for the whole horizon, past its speed limit (no plan of the game)."""
+def _late(monkeypatch: pytest.MonkeyPatch, diverged: bool) -> None:
+    """Make every solve of the expert run out of time after it has converged; with ``diverged`` its inputs are
+    NaN (an iterate without a plan; :mod:`tests.experts.game.test_rollout` has the others)."""
     import experts.expert as expert_module
     from experts.mcp import MCPStatus
 
@@ -120,15 +120,15 @@ def _late(monkeypatch: pytest.MonkeyPatch, speeding: bool) -> None:
     def late(*args, **kwargs):
         solution = original(*args, **kwargs)
         changes: dict = {"status": MCPStatus.TIME_LIMIT, "converged": False}
-        if speeding:
-            changes["accelerations"] = np.broadcast_to([[[100.0, 0.0]], [[0.0, 0.0]]], solution.accelerations.shape)
+        if diverged:
+            changes["accelerations"] = np.full_like(solution.accelerations, np.nan)
         return dataclasses.replace(solution, **changes)
 
     monkeypatch.setattr(expert_module, "solve_game", late)
 
 
-@pytest.mark.parametrize(("anytime", "speeding"), [(True, False), (True, True), (False, False)])
-def test_a_late_step_answers_with_a_feasible_iterate(monkeypatch, anytime: bool, speeding: bool) -> None:
+@pytest.mark.parametrize(("anytime", "diverged"), [(True, False), (True, True), (False, False)])
+def test_a_late_step_answers_with_a_feasible_iterate(monkeypatch, anytime: bool, diverged: bool) -> None:
     """Past the deadline the consistent plan of the iterate (:func:`experts.game.rollout.consistent_plan`)
     answers the step and becomes the plan; an iterate without one, or ``anytime=False``, falls back on the
     previous plan."""
@@ -141,13 +141,13 @@ def test_a_late_step_answers_with_a_feasible_iterate(monkeypatch, anytime: bool,
     actions = expert.act(obs["robot"])  # on time: the expert has a plan
     plan = expert.solution
     assert plan is not None and plan.converged
-    _late(monkeypatch, speeding)
+    _late(monkeypatch, diverged)
     for step in range(1, 4):
         obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
         actions = expert.act(obs["robot"])
         solution = expert._played  # None: no converged solve this step
         assert solution is None and expert.stats.deadline_hits == step
-        if anytime and not speeding:
+        if anytime and not diverged:
             iterate = expert.solution
             assert iterate is not None and not iterate.converged and iterate.feasibility <= ANYTIME_FEASIBILITY
             assert iterate is not plan and np.allclose(actions, expert._normalize(iterate.accelerations[:, 0]))

@@ -87,12 +87,25 @@ def test_a_plan_through_an_obstacle_is_none_in_the_hard_game_and_pays_slack_in_t
     assert 0.2 < plan.obstacle_slack[0, 0] <= 0.25  # the scaled row is −r/2 = −0.25 at the centre
 
 
-def test_a_plan_past_a_speed_limit_is_none() -> None:
+def test_an_input_past_a_speed_limit_is_replaced_by_the_one_that_reaches_it() -> None:
     solution = _solve(_instance(1, n_obstacles=0))
     accelerations = np.zeros_like(solution.accelerations)
-    accelerations[0, :, 0] = 100.0  # the human at full acceleration for the whole horizon: past 1.5 m/s
-    assert consistent_plan(dataclasses.replace(solution, accelerations=accelerations), TOL) is None
-    accelerations[0, :, 0] = np.nan
+    accelerations[0, :, 0] = 100.0  # the human at full acceleration along x for the whole horizon: past 1.5 m/s
+    plan = consistent_plan(dataclasses.replace(solution, accelerations=accelerations), TOL)
+    assert plan is not None
+    _assert_plan_of_the_game(plan)
+    v_max = solution.structure.p_layout.get(solution.parameters, "v_max")
+    speeds = np.linalg.norm(plan.velocities[0, 1:], axis=-1)
+    assert speeds.max() == pytest.approx(v_max[0], abs=1e-12) and speeds[-1] == pytest.approx(v_max[0])
+    inputs = np.linalg.norm(plan.accelerations[0], axis=-1)
+    assert inputs[0] == pytest.approx(5.0) and inputs.max() <= 5.0 + 1e-9  # the acceleration limit holds
+    assert inputs[-1] < 1.0  # at the speed limit only the turn toward x is left of the full input
+
+
+def test_an_iterate_without_finite_inputs_has_no_plan() -> None:
+    solution = _solve(_instance(1, n_obstacles=0))
+    accelerations = solution.accelerations.copy()
+    accelerations[0, 3] = np.nan
     assert consistent_plan(dataclasses.replace(solution, accelerations=accelerations), TOL) is None
     with pytest.raises(ValueError, match=r"tol must be in \[0, inf\)"):
         consistent_plan(solution, -1.0)

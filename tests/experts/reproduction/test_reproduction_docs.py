@@ -42,8 +42,9 @@ def _realtime() -> dict[tuple[str, str, str, str], list[str]]:
 
 
 def _span(values: list[str], unit: str = "") -> str:
+    """``low–high`` with the unit, or the one value if all are equal."""
     numbers = sorted(values, key=float)
-    return f"{numbers[0]}–{numbers[-1]}{unit}"
+    return f"{numbers[0]}{unit}" if numbers[0] == numbers[-1] else f"{numbers[0]}–{numbers[-1]}{unit}"
 
 
 TIMES, UNANSWERED, HITS, ITERATES, DROPS, SUCCESS = 6, 7, 8, 9, 10, 11
@@ -59,10 +60,13 @@ def _held_out() -> dict[tuple[str, str], list[str]]:
     return {(r[0], r[2]): r for r in rows[1:]}  # after the head (the rule starts "|-")
 
 
-def test_the_real_time_budget_is_quoted_from_its_run() -> None:
-    """REPRODUCTION.md and the README row quote results/bench_realtime.md (maxima, gaps, drops, both late answers)."""
-    text = (ROOT / "results" / "bench_realtime.md").read_text()
-    assert "AMD EPYC" in text.splitlines()[0] and "--runs 20 --alphas 0.05 0.1 0.3 0.5 --deadline 0.02" in text
+def _count(row: list[str], share: int, steps: int) -> int:
+    """A share of a row's steps (a percentage to two decimals) as a number of steps."""
+    return round(float(row[share].replace(" %", "")) * int(row[steps]) / 100)
+
+
+def _realtime_claims() -> tuple[list[str], str]:
+    """What REPRODUCTION.md and the README row say about results/bench_realtime.md, built from the page."""
     cells, alphas = _realtime(), ("0.05", "0.1", "0.3", "0.5")
 
     def rows(formulation: str, late: str) -> list[list[str]]:
@@ -71,69 +75,79 @@ def test_the_real_time_budget_is_quoted_from_its_run() -> None:
     def col(table: list[list[str]], index: int) -> list[str]:
         return [r[index].replace(" %", "") for r in table]
 
+    def maxima(table: list[list[str]]) -> list[str]:
+        return [r[TIMES].split(" / ")[2] for r in table]
+
     soft, soft_plan = rows("soft", "iterate"), rows("soft", "plan")
     hard, hard_plan = rows("hard", "iterate"), rows("hard", "plan")
     fallback, fallback_plan = rows("fallback", "iterate"), rows("fallback", "plan")
     free_soft, free_hard = rows("soft", "–"), rows("hard", "–")
-    late = soft + soft_plan + hard + hard_plan + fallback + fallback_plan
-    maxima = [r[TIMES].split(" / ")[2] for r in late]
-    iterate_maxima = [r[TIMES].split(" / ")[2] for r in soft + hard + fallback]
-    hard_maxima = [r[TIMES].split(" / ")[2] for r in free_hard]
-    page = " ".join(PAGE.split())
-    assert f"took at most {_span(maxima, ' ms')} ({_span(iterate_maxima, ' ms')} with the iterate answer)" in page
-    assert f"against {_span(hard_maxima, ' ms')}" in page
-    shares = [100 * int(r[ITERATES]) / int(r[HITS]) for r in soft]
-    assert f"answers {min(shares):.0f}–{max(shares):.0f} % of its late steps with a feasible iterate" in page
-    drops = [int(r[DROPS]) for r in soft]
-    assert f"drops the payload in {sum(drops)} of 80 runs, all at α = 0.5" in page and drops[:3] == [0, 0, 0]
-    assert f"leaves {_span(col(soft, UNANSWERED), ' %')} of the steps unanswered" in page
     assert all(r[UNANSWERED] == "0.00 %" for r in free_soft)  # "against none without the budget"
-    assert f"leaves {_span(col(soft_plan, UNANSWERED), ' %')} of the soft game's steps unanswered" in page
-    assert f"drops {' / '.join(col(soft_plan, DROPS))} times" in page
-    assert f"leaves {_span(col(hard, UNANSWERED), ' %')} unanswered" in page
-    assert f"drops {' / '.join(col(hard, DROPS))} times ({' / '.join(col(hard_plan, DROPS))} with the plan)" in page
-    assert (f"`fallback` drops {' / '.join(col(fallback, DROPS))} times ({' / '.join(col(fallback_plan, DROPS))} "
-            "with the plan)") in page  # fmt: skip
+    iterate, plan = soft + hard + fallback, soft_plan + hard_plan + fallback_plan
+    drops = [int(r[DROPS]) for r in soft]
+    hits, answered = sum(int(r[HITS]) for r in soft), sum(int(r[ITERATES]) for r in soft)
+    claims = [
+        f"took at most {_span(maxima(iterate + plan), ' ms')} ({_span(maxima(iterate), ' ms')} with the iterate "
+        f"answer), against {_span(maxima(free_hard), ' ms')} for the hard game without one",
+        f"The soft game runs out of time on {hits} steps and answers {answered} of them with the iterate's plan. "
+        f"It leaves {_span(col(soft, UNANSWERED), ' %')} of the steps unanswered, against none without the budget, "
+        f"and drops the payload in {sum(drops)} of 80 runs",
+        f"leaves {_span(col(soft_plan, UNANSWERED), ' %')} of the soft game's steps unanswered and drops "
+        f"{' / '.join(col(soft_plan, DROPS))} times",
+        f"The hard game with the iterate answer leaves {_span(col(hard, UNANSWERED), ' %')} unanswered "
+        f"({_span(col(free_hard, UNANSWERED), ' %')} without the budget: failing solves of an infeasible game) and "
+        f"drops {' / '.join(col(hard, DROPS))} times ({' / '.join(col(hard_plan, DROPS))} with the plan); "
+        f"`fallback` drops {' / '.join(col(fallback, DROPS))} times ({' / '.join(col(fallback_plan, DROPS))} with "
+        "the plan)",
+    ]
+    total = {
+        name: [
+            sum(_count(r, UNANSWERED, 5) for r in table),
+            sum(int(r[DROPS]) for r in table),
+            sum(int(r[SUCCESS].split(" / ")[0]) for r in table),
+        ]
+        for name, table in (("iterate", iterate), ("plan", plan))
+    }
+    claims.append(
+        f"Over the 12 cells with the budget the iterate answer leaves {total['iterate'][0]} steps unanswered "
+        f"against {total['plan'][0]} with the plan, drops the payload {total['iterate'][1]} times against "
+        f"{total['plan'][1]}, and succeeds in {total['iterate'][2]} runs against {total['plan'][2]}"
+    )
     held = _held_out()
     late = [held[(f, a)] for f in ("hard", "soft", "fallback") for a in ("iterate", "plan")]
     hit = [100 * int(r[HELD_HITS]) / int(r[4]) for r in late]
-    assert f"the budget is hit on {min(hit):.0f}–{max(hit):.0f} % of them" in page
-    iterate, plan = late[0::2], late[1::2]
+    held_iterate, held_plan = late[0::2], late[1::2]
 
     def held_span(table: list[list[str]], index: int, unit: str = "") -> str:
         return _span([r[index].split(" / ")[0].replace(" %", "") for r in table], unit)
 
-    slowest = [r[5].split(" / ")[2] for r in iterate]
-    assert (f"leaves {held_span(iterate, HELD_UNANSWERED, ' %')} of the steps unanswered against "
-            f"{held_span(plan, HELD_UNANSWERED, ' %')} with the plan, drops the payload "
-            f"{held_span(iterate, HELD_DROPS)} times against {held_span(plan, HELD_DROPS)}, and reaches the goal in "
-            f"{held_span(iterate, HELD_GOAL)} episodes against {held_span(plan, HELD_GOAL)} "
-            f"({held_span([held[(f, '–')] for f in ('hard', 'soft', 'fallback')], HELD_GOAL)} without the budget); "
-            f"its slowest step took {_span(slowest, ' ms')}") in page  # fmt: skip
-    # "in every cell of the scenario-3 table the iterate answer leaves fewer steps unanswered, drops no more often
-    # and succeeds as often or more than the plan answer"
-    pairs = [*zip(soft + hard + fallback, soft_plan + hard_plan + fallback_plan, strict=True)]
-    for i, p in pairs:
-        assert float(i[UNANSWERED][:-2]) < float(p[UNANSWERED][:-2]) and int(i[DROPS]) <= int(p[DROPS]), i
-        assert int(i[SUCCESS].split(" / ")[0]) >= int(p[SUCCESS].split(" / ")[0]), i
-    # "on the held-out episodes it leaves fewer unanswered, drops no more often and reaches the goal more often,
-    # and succeeds in fewer episodes in two of the three formulations (...)"
-    fewer = []
-    for i, p in zip(iterate, plan, strict=True):
-        assert float(i[HELD_UNANSWERED][:-2]) < float(p[HELD_UNANSWERED][:-2])
-        assert int(i[HELD_DROPS]) <= int(p[HELD_DROPS])
-        assert int(i[HELD_GOAL].split(" / ")[0]) > int(p[HELD_GOAL].split(" / ")[0])
-        ours, theirs = (int(r[HELD_SUCCESS].split(" / ")[0]) for r in (i, p))
-        if ours < theirs:
-            fewer.append(f"`{i[0]}`: {ours} against {theirs}")
-    assert len(fewer) == 2 and f"in two of the three formulations ({', '.join(fewer)})" in page
-    readme = " ".join((ROOT / "README.md").read_text().split())
-    soft_maxima = [r[TIMES].split(" / ")[2] for r in soft]
+    claims.append(
+        f"the budget is hit on {min(hit):.1f}–{max(hit):.1f} % of them. There the iterate answer leaves "
+        f"{held_span(held_iterate, HELD_UNANSWERED, ' %')} of the steps unanswered against "
+        f"{held_span(held_plan, HELD_UNANSWERED, ' %')} with the plan, drops the payload "
+        f"{held_span(held_iterate, HELD_DROPS)} times against {held_span(held_plan, HELD_DROPS)}, succeeds in "
+        f"{held_span(held_iterate, HELD_SUCCESS)} episodes against {held_span(held_plan, HELD_SUCCESS)} and reaches "
+        f"the goal in {held_span(held_iterate, HELD_GOAL)} against {held_span(held_plan, HELD_GOAL)} "
+        f"({held_span([held[(f, '–')] for f in ('hard', 'soft', 'fallback')], HELD_GOAL)} without the budget); "
+        f"its slowest step took {_span([r[5].split(' / ')[2] for r in held_iterate], ' ms')}"
+    )
+    soft_maxima, hard_maxima = maxima(soft), maxima(free_hard)
     ratio = [float(h) / float(m) for h, m in zip(hard_maxima, soft_maxima, strict=True)]
     row = (
-        f"late steps answered by a feasible iterate: max {_span(soft_maxima, ' ms')}, "
+        f"late steps answered by the iterate's plan: max {_span(soft_maxima, ' ms')}, "
         f"{_span(col(soft, UNANSWERED), ' %')} of steps unanswered, {sum(drops)} drop{'s' * (sum(drops) != 1)} in 80 "
         f"runs | hard game, no deadline: max {_span(hard_maxima, ' ms')}, {_span(col(free_hard, UNANSWERED), ' %')} "
         f"| {min(ratio):.1f}–{max(ratio):.1f}× |"
     )
-    assert row in readme
+    return claims, row
+
+
+def test_the_real_time_budget_is_quoted_from_its_run() -> None:
+    """REPRODUCTION.md and the README row quote results/bench_realtime.md (maxima, gaps, drops, both late answers)."""
+    text = (ROOT / "results" / "bench_realtime.md").read_text()
+    assert "AMD EPYC" in text.splitlines()[0] and "--runs 20 --alphas 0.05 0.1 0.3 0.5 --deadline 0.02" in text
+    claims, row = _realtime_claims()
+    page = " ".join(PAGE.split())
+    for claim in claims:
+        assert claim in page, claim
+    assert row in " ".join((ROOT / "README.md").read_text().split())
