@@ -262,12 +262,17 @@ def load_policy(
 ) -> AnyPolicy:
     """Read a checkpoint of :func:`save_policy` (``obstacle_margin``: override the stored margin).
 
+    A set policy's numpy export (``.npz``, e.g. a shipped network of :mod:`training.pretrained`) is read back
+    into torch too (:meth:`training.set_policy.SetPolicy.from_export`).
+
     Raises:
         FileNotFoundError: no such file.
         CorruptArtefactError: the file is corrupted, truncated or not a policy checkpoint (a ``ValueError``).
-        ValueError: a checkpoint for another env id/version or observation size.
+        ValueError: a checkpoint for another env id/version or observation size, or an MLP's numpy export.
     """
     path = Path(path)
+    if path.suffix == ".npz":
+        return _from_export(path, env_id, obs_dim, obstacle_margin).to(device).eval()
     kind = f"{FORMAT} policy checkpoint"
     data = read_bytes(path, "policy: no checkpoint")
     try:
@@ -297,3 +302,17 @@ def load_policy(
     policy = make_policy(payload["obs_dim"], config, meta, obstacle_margin=margin)
     policy.load_state_dict(payload["state_dict"])
     return policy.to(device).eval()
+
+
+def _from_export(path: Path, env_id: str, obs_dim: int | None, obstacle_margin: float | None) -> SetPolicy:
+    """The torch policy of a set policy's numpy export at ``path`` (:func:`load_policy`)."""
+    from training.deploy.numpy import load_numpy
+    from training.deploy.numpy_set import NumpySetPolicy
+
+    deployed = load_numpy(path, env_id=env_id, obs_dim=obs_dim)
+    if not isinstance(deployed, NumpySetPolicy):
+        raise ValueError(f"policy {path}: only a set policy's numpy export reads back into torch, this is an MLP's")
+    policy = SetPolicy.from_export(deployed)
+    if obstacle_margin is not None:
+        policy.obstacle_margin = check_margin(obstacle_margin)
+    return policy

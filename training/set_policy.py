@@ -22,7 +22,7 @@ The deployable form (:meth:`SetPolicy.deployable`) is a TorchScript-able module 
 ``raw`` as the MLP's, so the TorchScript, numpy and ONNX exports and ``load_controller`` treat both alike.
 """
 
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -184,6 +184,39 @@ class SetPolicy(nn.Module):
         """The normalized action(s) for ``obs`` (or the critic's value, for ``outputs`` other than 2)."""
         out = self.raw(obs)
         return disc_squash(out) if self.outputs == 2 else out
+
+    @classmethod
+    def from_export(cls, deployed: Any) -> "SetPolicy":
+        """The torch policy of a numpy export (:class:`training.deploy.numpy_set.NumpySetPolicy`).
+
+        Its weights, normalisation, obstacle margin and metadata, so that a shipped network
+        (``training.load_pretrained``) can be timed, fine-tuned or exported again in torch; its actions are the
+        export's up to float32 round-off (the export folds the normalisation into its weights).
+
+        Raises:
+            ValueError: the export's context entries are those of no ``PolicyConfig.exclude``.
+        """
+        index = [int(i) for i in deployed.stats["index"]]
+        excludes: list[tuple[Literal["own_position", "time_left"], ...]] = [
+            (), ("own_position",), ("time_left",), ("own_position", "time_left"),
+        ]  # fmt: skip
+        exclude = next((e for e in excludes if context_index(deployed.trained_dim, e) == index), None)
+        if exclude is None:
+            raise ValueError(f"index: the export's context entries {index} are those of no exclude of {excludes}")
+        config = PolicyConfig(
+            hidden=tuple(w.shape[0] for w, _ in deployed.head[:-1]), activation=deployed.activation,
+            exclude=exclude, encoder=tuple(w.shape[0] for w, _ in deployed.encoder),
+        )  # fmt: skip
+        policy = cls(deployed.trained_dim, config, dict(deployed.meta), obstacle_margin=deployed.margin)
+        with torch.no_grad():
+            for name in ("ctx_mean", "ctx_std", "slot_mean", "slot_std"):
+                getattr(policy, name).copy_(torch.as_tensor(np.asarray(deployed.stats[name], np.float32)))
+            for sequential, layers in ((policy.core.encoder, deployed.encoder), (policy.core.head, deployed.head)):
+                linear = [m for m in sequential if isinstance(m, nn.Linear)]
+                for module, (weight, bias) in zip(linear, layers, strict=True):
+                    module.weight.copy_(torch.as_tensor(weight))
+                    module.bias.copy_(torch.as_tensor(bias))
+        return policy.eval()
 
     def deployable(self) -> nn.Module:
         """A TorchScript-able CPU copy without gradients (``forward`` and ``raw``), for the exports."""

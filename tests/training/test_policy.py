@@ -229,3 +229,50 @@ def test_a_v0_policy_acts_in_v1_which_observes_alike(tmp_path):
     assert load_policy(path, env_id="hrc_env/PayloadCarry-v1").meta["env_id"] == ENV_ID
     controller = load_controller(path, env_id="hrc_env/PayloadCarry-v1")
     assert controller.act(np.zeros(28, np.float32)).shape == (2,)
+
+
+def _v1_observations(driver, count: int = 200) -> np.ndarray:
+    """Robot observations of PayloadCarry-v1 (0-3 obstacles) in closed loop with ``driver``."""
+    import gymnasium as gym
+
+    from hrc_env.registration import register_envs
+
+    register_envs()
+    env = gym.make("hrc_env/PayloadCarry-v1")
+    obs, _ = env.reset(seed=5)
+    out = []
+    for step in range(count):
+        out.append(obs)
+        obs, _, terminated, truncated, _ = env.step(driver.act(obs))
+        if terminated or truncated or step % 20 == 19:  # many short episodes: many obstacle counts
+            obs, _ = env.reset(seed=6 + step)
+    env.close()
+    return np.asarray(out, dtype=np.float32)
+
+
+def test_a_shipped_set_export_reads_back_into_torch() -> None:
+    """``load_policy`` of a set policy's ``.npz`` is the torch network of the export: the same actions (float32
+    round-off), the same arrays when exported again, and its metadata and margin."""
+    from hrc_env.observation import N_FIXED, OBSTACLE_FIELDS, obstacle_count
+    from training.deploy.numpy import numpy_policy
+    from training.deploy.numpy_set import set_arrays
+    from training.pretrained import HERE, PRETRAINED
+    from training.set_policy import SetPolicy
+
+    path = HERE / PRETRAINED["robot"][0]
+    shipped = load_controller(path)
+    policy = load_policy(path)
+    assert isinstance(policy, SetPolicy) and not policy.training
+    obs = _v1_observations(shipped)
+    flags = slice(N_FIXED + 3, N_FIXED + OBSTACLE_FIELDS * obstacle_count(obs.shape[1]), OBSTACLE_FIELDS)
+    assert len(np.unique(obs[:, flags].sum(axis=1))) > 2  # the episodes have different obstacle counts
+    with torch.no_grad():
+        ours = policy(torch.as_tensor(obs)).numpy()
+    np.testing.assert_allclose(ours, shipped.act_batch(obs), atol=1e-6)
+    again, _ = set_arrays(numpy_policy(policy))
+    for name, array in set_arrays(shipped)[0].items():
+        assert np.array_equal(again[name], array), name
+    assert policy.meta["trained_by"] == "training.soup" and policy.obstacle_margin == shipped.margin
+    assert load_policy(path, obstacle_margin=0.05).obstacle_margin == 0.05
+    with pytest.raises(ValueError, match="an MLP's"):
+        load_policy(HERE / PRETRAINED["robot-bc"][0])
