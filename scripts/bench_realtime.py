@@ -4,7 +4,7 @@ Every episode runs serially in this process (start it on an otherwise idle machi
 scenario 3 at every α, the reproduction's runs (``hrc reproduce``, same seeds;
 :func:`experts.reproduction.formulations.realtime`), and the first ``--heldout`` held-out episodes of ``hrc
 evaluate`` (:mod:`training.realtime`). For each obstacle formulation (``hard``, ``soft``, ``fallback``) and
-deadline (none; ``--deadline`` with a late step answered by a feasible iterate; the same, answered by the previous
+deadline (none; ``--deadline`` with a late step answered by the plan of its iterate; the same, answered by the previous
 plan) it reports the wall time of every ``act()`` (median, p99, max), the steps the expert could not answer, the
 deadline hits and the late steps an iterate answered, the drops and the successes.
 
@@ -45,7 +45,7 @@ def main() -> None:
     config = episode_config()
     for formulation in OBSTACLE_FORMULATIONS:  # build and compile (or load) every solver before timing
         GNEExpert("robot", config=config, obstacles=formulation).build()
-    # without a deadline, then with it: answering a late step with a feasible iterate, or with the previous plan
+    # without a deadline, then with it: answering a late step with the plan of its iterate, or with the previous plan
     settings = ((None, True), (args.deadline, True), (args.deadline, False))
     conditions = [Condition(a, a, 1.0, f, d, anytime=anytime) for a in args.alphas for f in OBSTACLE_FORMULATIONS
                   for d, anytime in settings]  # fmt: skip

@@ -22,7 +22,7 @@ from training.episodes import STATUS, EpisodeRecord
 LabelFilter = Literal["all", "no_unrecovered", "converged"]
 LABEL_FILTERS: tuple[str, ...] = typing.get_args(LabelFilter)
 """Which labels to train on: every one; all but the unrecovered iterates (the default: a fallback action, or
-a feasible iterate a deadline cut short, is still what the expert did); or only converged solves (warm or
+the plan of an iterate a deadline cut short, is still what the expert did); or only converged solves (warm or
 after a cold restart)."""
 
 

@@ -17,7 +17,7 @@ Layout of one Minari episode of ``T`` steps: ``observations`` ``(T+1, n_obs)`` r
 the step from ``observations[k]``): ``expert_action``, ``human_action``, ``alpha``, ``beta``,
 ``solver_status`` (:data:`training.episodes.STATUS`, -1 in row 0), ``solver_iterations``, ``solver_time``,
 ``solver_failed`` (the step's solve did not converge at the first try), ``fallback`` (no solve of the step's
-game answered it: the previous plan's next input, or an unrecovered iterate; a deadline's feasible iterate,
+game answered it: the previous plan's next input, or an unrecovered iterate; a deadline's iterate plan,
 ``solver_status`` 4, is not one), ``expert_executed``,
 ``act_time`` and ``expert_plan`` ``(T+1, 2, N, 2)``: the expert's whole plan at the step (human and robot,
 their next ``N`` normalized inputs, the first being the label; NaN in row 0 and where there was none), for

@@ -39,7 +39,7 @@ a goal-seeker that ignores the robot."""
 STATUS = {"none": -1, "converged": 0, "cold_restart": 1, "fallback": 2, "unrecovered": 3, "late_iterate": 4}
 """Per-step solver status codes: no solve this step, a converged (warm) solve, converged only after a cold
 restart, the previous plan's next input (a *fallback* action), no converged solve and no plan (the last
-iterate was applied, the label is unreliable), or a solve cut by the expert's deadline whose feasible iterate
+iterate was applied, the label is unreliable), or a solve cut by the expert's deadline whose iterate's plan
 answered the step (``GNEExpert(deadline=..., anytime=True)``; without a deadline it never occurs)."""
 
 REPLAYED = (STATUS["fallback"], STATUS["unrecovered"])
@@ -299,7 +299,7 @@ class EpisodeRunner:
         actions = self.expert.act_situation(situation)
         if stats.unrecovered + stats.braked > lost0:  # no plan: a failed iterate, or braking on a deadline
             status = STATUS["unrecovered"]
-        elif stats.late_iterates > late0:  # cut by the deadline, answered by a feasible iterate
+        elif stats.late_iterates > late0:  # cut by the deadline, answered by its iterate's plan
             status = STATUS["late_iterate"]
         elif stats.fallbacks > fallback0:
             status = STATUS["fallback"]

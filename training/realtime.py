@@ -12,7 +12,7 @@ For each ``(obstacles, deadline, anytime)`` setting a row pools every ``act()`` 
 * ``step_median``, ``step_p99``, ``step_max`` [s], the wall time of one control step, all its solves together;
 * ``unanswered``, the share of steps with no answer from the step's own game (the previous plan replayed, the
   players braked, or a failed iterate applied);
-* ``deadline_hits`` and ``late_iterates`` (the late steps a feasible iterate answered);
+* ``deadline_hits`` and ``late_iterates`` (the late steps the plan of the iterate answered);
 * ``drops``, ``collisions``, ``success`` and ``goal`` (counts of episodes).
 """
 
@@ -31,7 +31,7 @@ HELD_OUT = EpisodeDistribution(obstacles=(0, 3))
 
 Setting = tuple[str, float | None, bool]
 """``(obstacles, deadline, anytime)``: the expert's obstacle formulation, its deadline [s] (``None``: none) and
-whether a late step takes a feasible iterate (:class:`experts.expert.GNEExpert`)."""
+whether a late step takes the plan of its iterate (:class:`experts.expert.GNEExpert`)."""
 
 
 def realtime_heldout(

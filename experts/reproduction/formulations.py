@@ -111,7 +111,7 @@ def realtime(
 
     Each row pools every ``act()`` of its ``runs`` episodes: ``step_median``, ``step_p99`` and ``step_max`` [s],
     ``unanswered`` (the share of steps that replayed a plan, braked or applied a failed iterate), ``deadline_hits``,
-    ``late_iterates`` (deadline hits answered by a feasible iterate), ``drops`` and ``success`` (counts of runs).
+    ``late_iterates`` (deadline hits answered by the plan of the iterate), ``drops`` and ``success`` (counts of runs).
     The episodes are those of the reproduction (same seeds).
     """
     out = []

@@ -65,7 +65,7 @@ class Condition:
             with one they also depend on the machine's speed and load).
         adapt: The robot estimates the human's responsibility online (:mod:`experts.responsibility`), starting
             from the nominal ``alpha`` and ``beta``.
-        anytime: Past the deadline, the expert answers with a feasible iterate before replaying its plan
+        anytime: Past the deadline, the expert answers with the plan of its iterate before replaying its previous plan
             (``GNEExpert(anytime=...)``); without a deadline it changes nothing.
     """
 

@@ -86,7 +86,7 @@ def test_each_label_filter_keeps_its_status_codes():
     demos = synthetic(n_episodes=2, steps=len(STATUS) - 1)
     demos.status[:] = [code for name, code in STATUS.items() if name != "none"] * 2
     kept = {mode: sorted(set(demos.filter(mode).status.tolist())) for mode in ("all", "no_unrecovered", "converged")}
-    # a deadline's feasible iterate is what the expert did, but not a converged solve
+    # a deadline's iterate plan is what the expert did, but not a converged solve
     assert kept == {"all": [0, 1, 2, 3, 4], "no_unrecovered": [0, 1, 2, 4], "converged": [0, 1]}
 
 
