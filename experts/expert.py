@@ -26,7 +26,7 @@ attempts and counts a deadline hit. The step is then answered, in this order of 
    (:func:`experts.game.rollout.consistent_plan`), if that keeps both players within their speed limits and, in
    the hard game, the payload clear of the obstacles (every row within :data:`ANYTIME_FEASIBILITY`). It becomes
    the step's plan and warm start, and :attr:`ExpertStats.late_iterates` counts it. Its multipliers and
-   stationarity are not asked for: only the plan is applied, and a plan of the soft game always exists;
+   stationarity are not asked for: only the plan is applied, and every finite iterate of the soft game has one;
 2. the previous plan's next input (only the warm solves run when there is a plan to fall back on: cold restarts
    are left to the steps without one);
 3. braking, without a plan (an episode's first step, one after an unrecovered or braking step, or once the plan
