@@ -24,7 +24,8 @@ attempts and counts a deadline hit. The step is then answered, in this order of 
 1. the plan of the solve's best iterate, if it has one (``anytime=True``, the default): its accelerations, clipped
    to the limits, rolled out from the measured state, with the least band (and soft obstacle) slack
    (:func:`experts.game.rollout.consistent_plan`), if that keeps both players within their speed limits and, in
-   the hard game, the payload clear of the obstacles (every row within :data:`ANYTIME_FEASIBILITY`). It becomes
+   the hard game, the payload clear of the obstacles (every row within :data:`ANYTIME_FEASIBILITY`; ``"fallback"``
+   reads a hard iterate through an obstacle as the soft game's, whose plan pays for it). It becomes
    the step's plan and warm start, and :attr:`ExpertStats.late_iterates` counts it. Its multipliers and
    stationarity are not asked for: only the plan is applied, and every finite iterate of the soft game has one;
 2. the previous plan's next input (only the warm solves run when there is a plan to fall back on: cold restarts
@@ -68,7 +69,7 @@ import numpy as np
 
 from experts.game import GameSolution, ObstacleSlack, build_game, solve_game
 from experts.game.model import check_count
-from experts.game.rollout import consistent_plan
+from experts.game.rollout import consistent_plan, soft_view
 from experts.game.solve import prepare
 from experts.mcp import MCPStatus, SolverConfig
 from experts.responsibility import EstimatorConfig, ResponsibilityEstimator
@@ -413,7 +414,7 @@ class GNEExpert:
             if solution.soft:
                 self.stats.soft_steps += 1
                 self.stats.soft_violations += bool(solution.obstacle_slack.max(initial=0.0) > self.solver.tol)
-        elif late and self.anytime and (plan := consistent_plan(solution, ANYTIME_FEASIBILITY)) is not None:
+        elif late and self.anytime and (plan := self._late_plan(solution)) is not None:
             # a plan of this step's game, unconverged but feasible: fresher than the previous plan's remainder
             self.stats.late_iterates += 1
             self.solution, self._plan_offset = plan, 0
@@ -497,6 +498,17 @@ class GNEExpert:
         late = budget is not None and (solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= budget)
         self.stats.deadline_hits += late
         return solution, late
+
+    def _late_plan(self, solution: GameSolution) -> GameSolution | None:
+        """The plan that answers a late step (``None``: none).
+
+        ``"fallback"`` reads a hard iterate through an obstacle as the soft game's: the step would have switched
+        to that game had it had the time.
+        """
+        plan = consistent_plan(solution, ANYTIME_FEASIBILITY)
+        if plan is None and self.obstacles == "fallback" and not solution.soft:
+            plan = consistent_plan(soft_view(solution, self.obstacle_slack), ANYTIME_FEASIBILITY)
+        return plan
 
     def _shifted(self, previous: GameSolution, soft: bool) -> np.ndarray:
         """The previous solution shifted one step, in the layout of the hard or soft structure."""

@@ -17,7 +17,8 @@ The result is a plan of the step's game if, in the hard game, it also keeps the 
 present: every scaled row (the rows of :mod:`experts.game.model`, in metres) at least ``−tol``, the speed and
 acceleration rows too (they can fail only by round-off, or from a measured state past a limit). Otherwise there is
 none: the iterate plans through an obstacle the hard game does not let it enter. In the soft game every finite
-iterate has a plan.
+iterate has a plan. :func:`soft_view` reads a hard iterate as one of the soft game (the same plan, the robot's
+obstacle slack still to be set), whose consistent plan then pays for the penetration instead.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import numpy as np
 from hrc_env import dynamics
 
 if TYPE_CHECKING:
+    from experts.game.slack import ObstacleSlack
     from experts.game.solve import GameSolution
 
 
@@ -89,6 +91,26 @@ def consistent_plan(solution: GameSolution, tol: float) -> GameSolution | None:
     return dataclasses.replace(
         solution, positions=positions, velocities=velocities, accelerations=accelerations, slack=band,
         obstacle_slack=obstacle_slack, z=z, feasibility=violation,
+    )  # fmt: skip
+
+
+def soft_view(solution: GameSolution, slack: ObstacleSlack) -> GameSolution:
+    """A hard game's solution (or iterate) as one of the soft game with the slack weights ``slack``.
+
+    Its ``z`` is embedded in the soft structure with zero obstacle slack (:meth:`GameStructure.embed`), its
+    parameters gain ``λ_o, λ_o2``; a soft solution is returned as it is.
+    """
+    from experts.game.structure import build_game
+
+    hard = solution.structure
+    if hard.soft_obstacles:
+        return solution
+    soft = build_game(hard.horizon, hard.n_obstacles, hard.segment_samples, soft_obstacles=True)
+    z = soft.embed(solution.z, hard)
+    z.setflags(write=False)
+    return dataclasses.replace(
+        solution, structure=soft, z=z, parameters=np.r_[solution.parameters, slack.weight, slack.quadratic],
+        obstacle_slack=np.zeros((hard.n_obstacles, hard.horizon)), multipliers=soft.multipliers(z),
     )  # fmt: skip
 
 

@@ -11,6 +11,7 @@ from experts.game import ObstacleSlack
 from experts.game.model import MODEL_OUTPUTS
 from experts.game.rollout import consistent_plan
 from experts.game.solve import GameSolution
+from hrc_env import dynamics
 from tests.experts.game.test_game import _instance, _solve
 from tests.experts.game.test_slack import _straddling
 
@@ -109,3 +110,36 @@ def test_an_iterate_without_finite_inputs_has_no_plan() -> None:
     assert consistent_plan(dataclasses.replace(solution, accelerations=accelerations), TOL) is None
     with pytest.raises(ValueError, match=r"tol must be in \[0, inf\)"):
         consistent_plan(solution, -1.0)
+
+
+def test_the_soft_view_of_a_hard_iterate_pays_for_its_penetration() -> None:
+    """``soft_view``: the hard game's iterate through the obstacle, as the soft game's, has a plan with the
+    least obstacle slack; the soft game's own solution is its own view."""
+    from experts.game.rollout import soft_view
+
+    inst = _straddling()
+    hard = _solve(inst, beta=inst["beta"])
+    assert not hard.converged and consistent_plan(hard, TOL) is None
+    view = soft_view(hard, ObstacleSlack(weight=3e4, quadratic=7.0))
+    assert view.soft and view.structure.key == (*hard.structure.key[:3], True)
+    lay = view.structure.p_layout
+    assert lay.get(view.parameters, "lambda_o")[0] == 3e4 and lay.get(view.parameters, "lambda_o2")[0] == 7.0
+    plan = consistent_plan(view, TOL)
+    assert plan is not None and plan.soft
+    _assert_plan_of_the_game(plan)
+    a_max = lay.get(view.parameters, "a_max")[:, None]
+    first = dynamics.project_to_disc(hard.accelerations[:, 0], a_max[:, 0])
+    np.testing.assert_allclose(plan.accelerations[:, 0], first, atol=1e-12)  # the input applied: the iterate's
+    assert plan.obstacle_slack.max() > 0.2  # it pays for the penetration at the first step
+    soft = _solve(inst, beta=inst["beta"], obstacle_slack=ObstacleSlack())
+    assert soft_view(soft, ObstacleSlack()) is soft
+
+
+def test_only_fallback_answers_a_late_hard_iterate_through_an_obstacle() -> None:
+    from experts.expert import GNEExpert
+
+    inst = _straddling()
+    hard = _solve(inst, beta=inst["beta"])
+    assert GNEExpert("both", obstacles="hard")._late_plan(hard) is None  # the paper's game: no such plan
+    plan = GNEExpert("both", obstacles="fallback")._late_plan(hard)
+    assert plan is not None and plan.soft and plan.obstacle_slack.max() > 0.2

@@ -97,8 +97,8 @@ def _realtime_claims() -> tuple[list[str], str]:
         f"The hard game with the iterate answer leaves {_span(col(hard, UNANSWERED), ' %')} unanswered "
         f"({_span(col(free_hard, UNANSWERED), ' %')} without the budget: failing solves of an infeasible game) and "
         f"drops {' / '.join(col(hard, DROPS))} times ({' / '.join(col(hard_plan, DROPS))} with the plan); "
-        f"`fallback` drops {' / '.join(col(fallback, DROPS))} times ({' / '.join(col(fallback_plan, DROPS))} with "
-        "the plan)",
+        f"`fallback` leaves {_span(col(fallback, UNANSWERED), ' %')} unanswered and drops "
+        f"{' / '.join(col(fallback, DROPS))} times ({' / '.join(col(fallback_plan, DROPS))} with the plan)",
     ]
     total = {
         name: [
