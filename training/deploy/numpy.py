@@ -1,6 +1,6 @@
 """Torch-free deployment: the trained policy as a few numpy arrays behind the same ``act(obs)``.
 
-For one observation, TorchScript spends most of its time per call (about three times the numpy export's,
+For one observation, TorchScript spends most of its time per call (about twice the numpy export's for an MLP,
 ``results/imitation/bench_policy.md``) in interpreter and dispatch overhead, not in arithmetic: a 128×128 MLP is
 about 20 000 multiply-adds. :class:`NumpyPolicy` evaluates the same folded
 network as the TorchScript export (feature selection, input normalisation and obstacle margin folded into the
