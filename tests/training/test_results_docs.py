@@ -542,3 +542,32 @@ def test_the_soup_tables_are_their_evaluations():
     assert set(members) == {"h2_from_bcset", "anneal7", "critic_control", "critic_partner"}
     anneal = _eval_rows(soup / "anneal7.csv")
     assert int(anneal[-1]["steps"]) == 9_994_240 and round(float(anneal[-1]["log_std"])) == -7
+
+
+def test_the_continued_soup_table_is_its_evaluation():
+    import csv
+
+    text = (RL / "README.md").read_text()
+    folder = RL / "soup" / "continued"
+    stored = json.loads((folder / "validation.json").read_text())
+    assert stored["seeds"] == [7_000_000, 7_000_600]
+    with (folder / "validation_episodes.csv").open() as handle:
+        episodes = list(csv.DictReader(handle))
+    header = "| virtual-target human: success / goal [%] | stalled short, game human | min ratio |"
+    rows = _table(text, "| controller | success [%] | goal [%] | game human: success / goal [%] " + header)
+    summary, outcomes = stored["summary"], stored["outcomes"]
+    expert = summary["expert"]
+    assert set(rows) == {"GNE expert", "soup4", "c1", "c2", "c3", "a5", "s_c3", "s_c4", "s_all5"}
+    ratios = {}
+    for label, cells in rows.items():
+        name = "expert" if label == "GNE expert" else label
+        s = summary[name]
+        ratios[name] = min(s["success"] / expert["success"], s["reached_goal"] / expert["reached_goal"])
+        stalled = str(outcomes[name]["expert"]["stalled short"])
+        ratio = "–" if name == "expert" else f"{ratios[name]:.3f}"
+        head = [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}"]
+        assert cells == [*head, *_split(episodes, name), stalled, ratio], label
+    assert max((r, n) for n, r in ratios.items() if n != "expert")[1] == "soup4"  # the shipped network stays
+    for run, steps in (("c1", 5_996_544), ("c2", 5_996_544), ("c3", 5_996_544), ("a5", 9_994_240)):
+        assert int(_eval_rows(folder / f"{run}.csv")[-1]["steps"]) == steps, run
+    assert round(float(_eval_rows(folder / "a5.csv")[-1]["log_std"])) == -7  # the annealed one
