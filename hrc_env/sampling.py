@@ -113,6 +113,7 @@ def _sample_pose_batch(rng: np.random.Generator, s: ScenarioSampler, n: int, ove
     pending = np.arange(n)
     for _ in range(ROUNDS):
         draws = low + span * rng.random((6, pending.size, oversample))  # one contiguous block per quantity
+        draws[5] = s.goal_heading(draws[2], draws[5])
         found, first = _first_valid(_inside_all(s.workspace, *_poses(draws, s.config.payload_length)))
         rows = np.flatnonzero(found)
         out[:, pending[rows]] = draws[:, rows, first[rows]]

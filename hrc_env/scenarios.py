@@ -178,6 +178,10 @@ class ScenarioSampler:
         config: The task configuration scenarios are checked against.
         max_count: Largest random obstacle count, in ``[0, config.max_obstacles]``; ``None`` is
             ``config.max_obstacles`` (a curriculum lowers it to start with fewer obstacles than slots).
+        heading_change: ``(min, max)`` size of the payload heading's change from the start to the goal pose
+            [rad], within ``[0, π]``, its sign drawn evenly; ``None``: the goal heading is uniform, independent
+            of the start's. With a short ``travel`` it gives final approaches: both players start a few
+            centimetres to decimetres from their targets (the robot about ``d·|Δheading|`` from its own).
     """
 
     workspace: tuple[float, float, float, float] = (-6.0, 10.0, -6.0, 10.0)
@@ -187,6 +191,7 @@ class ScenarioSampler:
     max_count: int | None = None
     margin: float = 0.3
     config: TaskConfig = field(default_factory=TaskConfig)
+    heading_change: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         x_min, x_max, y_min, y_max = self.workspace
@@ -207,6 +212,25 @@ class ScenarioSampler:
             )
         if self.margin < 0:
             raise ValueError(f"margin must be in [0, inf), got {self.margin}")
+        if self.heading_change is not None and not (
+            len(self.heading_change) == 2 and 0 <= self.heading_change[0] <= self.heading_change[1] <= math.pi
+        ):
+            raise ValueError(f"heading_change must satisfy 0 <= min <= max <= pi (radians) or be None, got "
+                             f"{self.heading_change!r}")  # fmt: skip
+
+    def goal_heading(self, start: Any, uniform: Any) -> Any:
+        """The goal heading [rad] from the start heading and a draw of ``U(−π, π)`` (arrays or floats).
+
+        Without :attr:`heading_change` it is the draw itself. With it, the draw's position in its interval picks
+        the sign (lower or upper half) and, stretched over that half, the size of the change, so that one
+        uniform draw serves both and the sampler's random stream is the same either way.
+        """
+        if self.heading_change is None:
+            return uniform
+        low, high = self.heading_change
+        u = (np.asarray(uniform) + math.pi) / (2 * math.pi)
+        size = low + (high - low) * ((2 * u) % 1.0)
+        return start + np.where(u < 0.5, -size, size)
 
     @property
     def count_limit(self) -> int:
@@ -234,7 +258,7 @@ def _sample_poses(rng: np.random.Generator, s: ScenarioSampler) -> tuple[np.ndar
         robot = human + d * np.array([math.cos(heading0), math.sin(heading0)])
         direction = rng.uniform(-math.pi, math.pi)
         target = human + rng.uniform(*s.travel) * np.array([math.cos(direction), math.sin(direction)])
-        heading_f = rng.uniform(-math.pi, math.pi)
+        heading_f = float(s.goal_heading(heading0, rng.uniform(-math.pi, math.pi)))
         robot_f = target + d * np.array([math.cos(heading_f), math.sin(heading_f)])
         if _inside(np.stack([human, robot, target, robot_f]), s.workspace):
             return human, heading0, target, heading_f

@@ -179,3 +179,39 @@ def test_max_count_caps_the_random_obstacle_count_and_the_default_is_unchanged()
     assert ScenarioSampler().count_limit == 3
     with pytest.raises(ValueError, match="max_count"):
         ScenarioSampler(max_count=4)
+
+
+def _signed_turn(start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    return (np.asarray(goal) - np.asarray(start) + math.pi) % (2 * math.pi) - math.pi
+
+
+def test_heading_change_bounds_the_payload_turn_in_both_samplers_and_draws_both_signs():
+    from hrc_env.sampling import sample_scenarios
+
+    approach = ScenarioSampler(travel=(0.01, 0.2), heading_change=(0.02, 0.12))
+    singles = [random_scenario(np.random.default_rng(s), sampler=approach) for s in range(80)]
+    start = [math.atan2(*(s.robot_start[:2] - s.human_start[:2])[::-1]) for s in singles]
+    batch = sample_scenarios(np.random.default_rng(0), 800, approach)
+    offset = batch.x0[:, 1, :2] - batch.x0[:, 0, :2]
+    for turn in (_signed_turn(start, [s.final_heading for s in singles]),
+                 _signed_turn(np.arctan2(offset[:, 1], offset[:, 0]), batch.final_heading)):  # fmt: skip
+        assert np.all((np.abs(turn) >= 0.02 - 1e-9) & (np.abs(turn) <= 0.12 + 1e-9))
+        assert 0.35 < np.mean(turn > 0) < 0.65
+    gap = np.linalg.norm(batch.targets[:, 1] - batch.x0[:, 1, :2], axis=1)
+    assert gap.max() <= 0.2 + 3.0 * 0.12 and np.median(gap) > 0.1  # the robot starts decimetres from its target
+    free = sample_scenarios(np.random.default_rng(0), 800, ScenarioSampler())
+    offset = free.x0[:, 1, :2] - free.x0[:, 0, :2]
+    assert np.abs(_signed_turn(np.arctan2(offset[:, 1], offset[:, 0]), free.final_heading)).max() > 3.0
+
+
+def test_without_heading_change_the_goal_heading_is_the_uniform_draw():
+    draws = np.random.default_rng(1).uniform(-math.pi, math.pi, 50)
+    assert ScenarioSampler().goal_heading(0.7, draws) is draws  # the default distribution's stream is unchanged
+    turned = ScenarioSampler(heading_change=(0.5, 0.5)).goal_heading(0.7, draws)
+    np.testing.assert_allclose(np.abs(turned - 0.7), 0.5)
+
+
+@pytest.mark.parametrize("bad", [(0.2, 0.1), (-0.1, 0.1), (1.0, 4.0)])
+def test_heading_change_validation_names_the_field(bad):
+    with pytest.raises(ValueError, match=r"heading_change must satisfy 0 <= min <= max <= pi"):
+        ScenarioSampler(heading_change=bad)

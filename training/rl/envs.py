@@ -11,6 +11,12 @@ held-out seeds.
 The curriculum (``curriculum_steps > 0``) widens the scenario distribution linearly with the steps trained:
 from obstacle-free scenarios with near goals (travel 2–4 m) to the full distribution (0–K obstacles, travel
 4–10 m), one obstacle more per ``1/(K+1)`` of the ramp. Past the ramp it is the full distribution.
+
+Final approaches (``approach_share > 0``): in that share of the updates, drawn per update from the run's seed,
+the episodes that start are :data:`APPROACH` scenarios, where both players start at rest a few centimetres to
+decimetres from their targets. Beside a partner that reaches its target first and waits there, a cloned robot
+can stall short of its own (it has seen few such states, and the expert's actions there are about 0.01 of
+``a_max``); these episodes train exactly that last stretch.
 """
 
 from __future__ import annotations
@@ -31,6 +37,9 @@ TRAINING_HUMANS = (*HUMAN_MODELS, "game")
 """The human models a run can train with: the batched ones by name, and the game human."""
 FULL_TRAVEL, NEAR_TRAVEL = (4.0, 10.0), (2.0, 4.0)
 """The human's start-to-target distance [m] of the full distribution and of the curriculum's first stage."""
+APPROACH_TRAVEL, APPROACH_TURN = (0.01, 0.2), (0.02, 0.12)
+"""The final approaches' human start-to-target distance [m] and payload turn [rad] (the robot starts about
+``d·turn``, 0.06–0.36 m for d = 3 m, plus the human's offset, from its target)."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +59,9 @@ class RLEnvConfig:
     success_bonus: float | None = None
     """The reward's bonus for reaching the goal (:class:`~hrc_env.config.RewardV1Config`), in [0, 10⁴];
     ``None`` is v1's default. A larger one weighs reaching the goal against the failure penalty's caution."""
+    approach_share: float = 0.0
+    """Share of the updates whose starting episodes are final approaches (both players near their targets,
+    :data:`APPROACH_TRAVEL`, :data:`APPROACH_TURN`), in [0, 1], drawn per update from the run's seed; 0 never."""
     shaping_gamma: float | None = None
     """The discount of the reward's progress shaping, in (0, 1]; ``None`` is v1's default (0.99). With the
     learner's own discount the shaping telescopes exactly, and so pays a robot that stalls ``(1 − γ)·D`` per
@@ -74,6 +86,7 @@ class RLEnvConfig:
             raise ValueError(f"curriculum_steps must be an integer in [0, 1e11], got {self.curriculum_steps!r}")
         if self.success_bonus is not None:
             check_range("success_bonus", self.success_bonus, 0.0, 1e4, closed=True)
+        check_range("approach_share", self.approach_share, 0.0, 1.0, closed=True)
         if self.shaping_gamma is not None and not 0.0 < self.shaping_gamma <= 1.0:
             raise ValueError(f"shaping_gamma must be in (0, 1] or None, got {self.shaping_gamma!r}")
 
@@ -97,6 +110,17 @@ class RLEnvConfig:
         low = NEAR_TRAVEL[0] + progress * (FULL_TRAVEL[0] - NEAR_TRAVEL[0])
         high = NEAR_TRAVEL[1] + progress * (FULL_TRAVEL[1] - NEAR_TRAVEL[1])
         return ScenarioSampler(travel=(low, high), max_count=count, config=config)
+
+    def approach_sampler(self, config: TaskConfig | None = None) -> ScenarioSampler:
+        """The final approaches: :data:`APPROACH_TRAVEL`, :data:`APPROACH_TURN`, 0 to ``obstacles`` obstacles."""
+        return ScenarioSampler(travel=APPROACH_TRAVEL, heading_change=APPROACH_TURN, max_count=self.obstacles,
+                               config=config or TaskConfig())  # fmt: skip
+
+    def approach(self, seed: int, update: int) -> bool:
+        """Whether the episodes that start after update ``update`` of a run with ``seed`` are final approaches."""
+        if self.approach_share == 0:
+            return False
+        return bool(np.random.default_rng([seed, update]).random() < self.approach_share)
 
 
 def make_vector_env(config: RLEnvConfig, num_envs: int, steps: int = 0, game_workers: int = 0) -> PayloadCarryVectorEnv:
@@ -150,12 +174,22 @@ def set_game_workers(env: PayloadCarryVectorEnv, workers: int) -> None:
 
 
 class Curriculum:
-    """The ``on_update`` hook of a PPO run: moves its env to the curriculum stage of the steps trained."""
+    """The ``on_update`` hook of a PPO run: the scenarios of the episodes that start next.
 
-    def __init__(self, config: RLEnvConfig) -> None:
-        self.config = config
+    They are the curriculum stage of the steps trained, or, in the updates drawn for them, the final approaches
+    (:attr:`RLEnvConfig.approach_share`).
+
+    Args:
+        config: The run's episodes.
+        seed: The run's seed, which draws the updates of final approaches.
+    """
+
+    def __init__(self, config: RLEnvConfig, seed: int = 0) -> None:
+        self.config, self.seed = config, seed
 
     def __call__(self, row: dict[str, float], run: Any) -> None:
         """Set the scenario distribution of the episodes that start next in ``run.env``."""
-        if self.config.curriculum_steps:
+        if self.config.approach(self.seed, int(row["update"])):
+            run.env.set_scenarios(self.config.approach_sampler())
+        elif self.config.curriculum_steps or self.config.approach_share:
             run.env.set_scenarios(self.config.sampler(int(row["steps"])))

@@ -95,11 +95,12 @@ def ppo(run: PPORunConfig, config: PPOConfig, env: RLEnvConfig, network: PolicyC
     actor = initial_actor(run, network, env, config.seed)
     actor.meta["rl_env"] = {"humans": [list(h) for h in env.humans], "obstacles": env.obstacles,
                             "alpha": list(env.alpha), "curriculum_steps": env.curriculum_steps,
-                            "success_bonus": env.reward.success_bonus, "shaping_gamma": env.reward.gamma}  # fmt: skip
+                            "success_bonus": env.reward.success_bonus, "shaping_gamma": env.reward.gamma,
+                            "approach_share": env.approach_share}  # fmt: skip
     full = replace(env, curriculum_steps=0)  # the evaluation's episodes: the full distribution
     workers = run.game_workers
     trainer = PPO(lambda: make_vector_env(env, config.num_envs, game_workers=workers), config, actor, run.out,
-                  demonstrations(run), Curriculum(env),
+                  demonstrations(run), Curriculum(env, config.seed),
                   lambda n: make_vector_env(full, n, game_workers=workers))  # fmt: skip
     if run.resume and trainer.resume():
         set_game_workers(trainer.env, workers)  # the checkpoint's env had its own
