@@ -571,3 +571,61 @@ def test_the_continued_soup_table_is_its_evaluation():
     for run, steps in (("c1", 5_996_544), ("c2", 5_996_544), ("c3", 5_996_544), ("a5", 9_994_240)):
         assert int(_eval_rows(folder / f"{run}.csv")[-1]["steps"]) == steps, run
     assert round(float(_eval_rows(folder / "a5.csv")[-1]["log_std"])) == -7  # the annealed one
+
+
+def test_the_final_approach_table_is_its_evaluation_and_the_controls():
+    import csv
+
+    text = (RL / "README.md").read_text()
+    sources = {}
+    for folder in (RL / "soup" / "continued", RL / "approach"):
+        stored = json.loads((folder / "validation.json").read_text())
+        assert stored["seeds"] == [7_000_000, 7_000_600]
+        with (folder / "validation_episodes.csv").open() as handle:
+            episodes = list(csv.DictReader(handle))
+        for name in stored["summary"]:
+            sources.setdefault(name, (stored, episodes))  # the expert from the first: the same episodes
+    header = "| final approaches | success [%] | goal [%] | game human: success / goal [%] | virtual-target"
+    rows = _table(text, "| controller " + header)
+    assert set(rows) == {"GNE expert", "soup4", "c1", "c2", "c3", "a25_s1", "a25_s2", "a25_s3", "a25_s4", "n3", "n4",
+                         "n5"}  # fmt: skip
+    expert = sources["expert"][0]["summary"]["expert"]
+    ratios = {}
+    for label, cells in rows.items():
+        name = "expert" if label == "GNE expert" else label
+        stored, episodes = sources[name]
+        s = stored["summary"][name]
+        ratios[name] = min(s["success"] / expert["success"], s["reached_goal"] / expert["reached_goal"])
+        share = "–" if name in ("expert", "soup4") else ("0.25" if name[0] in "an" else "0")
+        assert cells == [share, f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}",
+                         *_split(episodes, name), str(stored["outcomes"][name]["expert"]["stalled short"]),
+                         "–" if name == "expert" else f"{ratios[name]:.3f}"], label  # fmt: skip
+    assert max((r, n) for n, r in ratios.items() if n != "expert")[1] == "n4"  # the validation's pick
+    for run in ("a25_s1", "a25_s2", "a25_s3", "a25_s4"):
+        assert int(_eval_rows(RL / "approach" / f"{run}.csv")[-1]["steps"]) == 5_996_544, run
+
+
+def test_the_final_approach_held_out_table_is_its_evaluation():
+    import csv
+
+    text = (RL / "README.md").read_text()
+    flat = " ".join(text.split())
+    stored = json.loads((RL / "approach" / "evaluation.json").read_text())
+    assert stored["seeds"] == [1_000_000, 1_000_600]
+    with (RL / "approach" / "episodes.csv").open() as handle:
+        episodes = list(csv.DictReader(handle))
+    rows = _table(text, "| controller | success [%] | goal [%] | mean distance error [m] | game human: success / goal "
+                        "[%] | virtual-target human: success / goal [%] | stalled short | min ratio |")  # fmt: skip
+    assert set(rows) == {"GNE expert", "soup4", "n4"}
+    summary, expert = stored["summary"], stored["summary"]["expert"]
+    for label, cells in rows.items():
+        name = "expert" if label == "GNE expert" else label
+        s = summary[name]
+        ratio = min(s["success"] / expert["success"], s["reached_goal"] / expert["reached_goal"])
+        head = [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}", f"{s['mean_distance_error']:.4f}"]
+        assert cells == [*head, *_split(episodes, name), str(stored["outcomes"][name]["expert"]["stalled short"]),
+                         "–" if name == "expert" else f"{ratio:.3f}"], label  # fmt: skip
+    goal, success = (_versus(episodes, "n4", "soup4", key) for key in ("reached_goal", "success"))
+    assert (f"reaches the goal in {goal[0]} episodes that `soup4` does not and misses it in {goal[1]} that it reaches "
+            f"(p = {goal[2]:.3f}, exact McNemar test), but it succeeds in {success[0]} that `soup4` does not and fails "
+            f"in {success[1]} that it passes (p = {success[2]:.3f})") in flat  # fmt: skip
