@@ -578,17 +578,19 @@ def test_the_final_approach_table_is_its_evaluation_and_the_controls():
 
     text = (RL / "README.md").read_text()
     sources = {}
-    for folder in (RL / "soup" / "continued", RL / "approach"):
-        stored = json.loads((folder / "validation.json").read_text())
+    approach = RL / "approach"
+    for folder, stem in ((RL / "soup" / "continued", "validation"), (approach, "validation"),
+                         (approach, "validation_share10")):  # fmt: skip
+        stored = json.loads((folder / f"{stem}.json").read_text())
         assert stored["seeds"] == [7_000_000, 7_000_600]
-        with (folder / "validation_episodes.csv").open() as handle:
+        with (folder / f"{stem}_episodes.csv").open() as handle:
             episodes = list(csv.DictReader(handle))
         for name in stored["summary"]:
             sources.setdefault(name, (stored, episodes))  # the expert from the first: the same episodes
     header = "| final approaches | success [%] | goal [%] | game human: success / goal [%] | virtual-target"
     rows = _table(text, "| controller " + header)
     assert set(rows) == {"GNE expert", "soup4", "c1", "c2", "c3", "a25_s1", "a25_s2", "a25_s3", "a25_s4", "n3", "n4",
-                         "n5"}  # fmt: skip
+                         "n5", "a10_s1", "a10_s2", "m3"}  # fmt: skip
     expert = sources["expert"][0]["summary"]["expert"]
     ratios = {}
     for label, cells in rows.items():
@@ -596,13 +598,17 @@ def test_the_final_approach_table_is_its_evaluation_and_the_controls():
         stored, episodes = sources[name]
         s = stored["summary"][name]
         ratios[name] = min(s["success"] / expert["success"], s["reached_goal"] / expert["reached_goal"])
-        share = "–" if name in ("expert", "soup4") else ("0.25" if name[0] in "an" else "0")
+        share = {"expert": "–", "soup4": "–", "c1": "0", "c2": "0", "c3": "0", "a10_s1": "0.1", "a10_s2": "0.1",
+                 "m3": "0.1"}.get(name, "0.25")  # fmt: skip
         assert cells == [share, f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}",
                          *_split(episodes, name), str(stored["outcomes"][name]["expert"]["stalled short"]),
                          "–" if name == "expert" else f"{ratios[name]:.3f}"], label  # fmt: skip
     assert max((r, n) for n, r in ratios.items() if n != "expert")[1] == "n4"  # the validation's pick
-    for run in ("a25_s1", "a25_s2", "a25_s3", "a25_s4"):
+    for run in ("a25_s1", "a25_s2", "a25_s3", "a25_s4", "a10_s1", "a10_s2"):
         assert int(_eval_rows(RL / "approach" / f"{run}.csv")[-1]["steps"]) == 5_996_544, run
+    start = sources["soup4"][0]["summary"]["soup4"]
+    above = {n for n in ratios if all(sources[n][0]["summary"][n][k] > start[k] for k in ("success", "reached_goal"))}
+    assert above == {"expert", "m3"}  # m3: the one candidate above soup4 on both
 
 
 def test_the_final_approach_held_out_table_is_its_evaluation():
@@ -610,22 +616,31 @@ def test_the_final_approach_held_out_table_is_its_evaluation():
 
     text = (RL / "README.md").read_text()
     flat = " ".join(text.split())
-    stored = json.loads((RL / "approach" / "evaluation.json").read_text())
-    assert stored["seeds"] == [1_000_000, 1_000_600]
-    with (RL / "approach" / "episodes.csv").open() as handle:
-        episodes = list(csv.DictReader(handle))
+    runs = {}
+    for stem in ("", "_m3"):
+        stored = json.loads((RL / "approach" / f"evaluation{stem}.json").read_text())
+        assert stored["seeds"] == [1_000_000, 1_000_600]
+        with (RL / "approach" / f"episodes{stem}.csv").open() as handle:
+            runs[stem] = (stored, list(csv.DictReader(handle)))
     rows = _table(text, "| controller | success [%] | goal [%] | mean distance error [m] | game human: success / goal "
                         "[%] | virtual-target human: success / goal [%] | stalled short | min ratio |")  # fmt: skip
-    assert set(rows) == {"GNE expert", "soup4", "n4"}
-    summary, expert = stored["summary"], stored["summary"]["expert"]
+    assert set(rows) == {"GNE expert", "soup4", "n4", "m3"}
+    for key in ("success", "reached_goal", "mean_distance_error"):  # soup4's episodes are the same in both runs
+        assert runs[""][0]["summary"]["soup4"][key] == runs["_m3"][0]["summary"]["soup4"][key], key
     for label, cells in rows.items():
         name = "expert" if label == "GNE expert" else label
+        stored, episodes = runs["_m3" if name == "m3" else ""]
+        summary, expert = stored["summary"], stored["summary"]["expert"]
         s = summary[name]
         ratio = min(s["success"] / expert["success"], s["reached_goal"] / expert["reached_goal"])
         head = [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}", f"{s['mean_distance_error']:.4f}"]
         assert cells == [*head, *_split(episodes, name), str(stored["outcomes"][name]["expert"]["stalled short"]),
                          "–" if name == "expert" else f"{ratio:.3f}"], label  # fmt: skip
+    episodes = runs[""][1]
     goal, success = (_versus(episodes, "n4", "soup4", key) for key in ("reached_goal", "success"))
     assert (f"reaches the goal in {goal[0]} episodes that `soup4` does not and misses it in {goal[1]} that it reaches "
             f"(p = {goal[2]:.3f}, exact McNemar test), but it succeeds in {success[0]} that `soup4` does not and fails "
             f"in {success[1]} that it passes (p = {success[2]:.3f})") in flat  # fmt: skip
+    goal, success = (_versus(runs["_m3"][1], "m3", "soup4", key) for key in ("reached_goal", "success"))
+    assert (f"reaches the goal in {goal[0]} / {goal[1]} episodes (p = {goal[2]:.3f}) and succeeds in "
+            f"{success[0]} / {success[1]} (p = {success[2]:.3f})") in flat  # fmt: skip
