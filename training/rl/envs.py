@@ -8,9 +8,17 @@ microseconds, so it gets a small block of the batch). The evaluation of
 :mod:`training.evaluate` then runs the policy against the game human itself and the virtual-target human, on
 held-out seeds.
 
-The curriculum (``curriculum_steps > 0``) widens the scenario distribution linearly with the steps trained:
-from obstacle-free scenarios with near goals (travel 2–4 m) to the full distribution (0–K obstacles, travel
-4–10 m), one obstacle more per ``1/(K+1)`` of the ramp. Past the ramp it is the full distribution.
+The curriculum (``curriculum_steps > 0``) widens the scenario distribution with the steps trained, one obstacle
+more per ``1/(K+1)`` of the ramp; past the ramp it is the full distribution (0–K obstacles, travel 4–10 m, any
+turn of the payload). It starts (``curriculum_start``) from
+
+- ``"near"``: obstacle-free scenarios with near goals (travel 2–4 m), widened linearly;
+- ``"approach"``: the final approaches below, a reverse curriculum (Florensa et al., *Reverse Curriculum
+  Generation for Reinforcement Learning*, CoRL 2017): the episodes start where the goal is a few steps away, so
+  that a new network meets the goal bonus before it has learnt to carry the payload far. The travel widens
+  geometrically (each fraction of the ramp multiplies it by the same factor, so the short distances, where the
+  goal is found, get as many steps as the long ones), and so does the bound on the payload's turn, up to π (a
+  large turn over a short travel swings the robot around the human in place).
 
 Final approaches (``approach_share > 0``): in that share of the updates, drawn per update from the run's seed,
 the episodes that start are :data:`APPROACH` scenarios, where both players start at rest a few centimetres to
@@ -23,7 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from gymnasium.vector import AutoresetMode
@@ -37,6 +45,8 @@ TRAINING_HUMANS = (*HUMAN_MODELS, "game")
 """The human models a run can train with: the batched ones by name, and the game human."""
 FULL_TRAVEL, NEAR_TRAVEL = (4.0, 10.0), (2.0, 4.0)
 """The human's start-to-target distance [m] of the full distribution and of the curriculum's first stage."""
+CURRICULUM_STARTS = ("near", "approach")
+"""Where :attr:`RLEnvConfig.curriculum_start` lets the curriculum start."""
 APPROACH_TRAVEL, APPROACH_TURN = (0.01, 0.2), (0.02, 0.12)
 """The final approaches' human start-to-target distance [m] and payload turn [rad] (the robot starts about
 ``d·turn``, 0.06–0.36 m for d = 3 m, plus the human's offset, from its target)."""
@@ -59,6 +69,9 @@ class RLEnvConfig:
     success_bonus: float | None = None
     """The reward's bonus for reaching the goal (:class:`~hrc_env.config.RewardV1Config`), in [0, 10⁴];
     ``None`` is v1's default. A larger one weighs reaching the goal against the failure penalty's caution."""
+    curriculum_start: Literal["near", "approach"] = "near"
+    """Where the curriculum starts: obstacle-free near goals, or obstacle-free final approaches (a reverse
+    curriculum; the module docstring)."""
     approach_share: float = 0.0
     """Share of the updates whose starting episodes are final approaches (both players near their targets,
     :data:`APPROACH_TRAVEL`, :data:`APPROACH_TURN`), in [0, 1], drawn per update from the run's seed; 0 never."""
@@ -84,6 +97,8 @@ class RLEnvConfig:
             raise ValueError(f"alpha must satisfy low <= high, got {self.alpha!r}")
         if not isinstance(self.curriculum_steps, int) or not 0 <= self.curriculum_steps <= 10**11:
             raise ValueError(f"curriculum_steps must be an integer in [0, 1e11], got {self.curriculum_steps!r}")
+        if self.curriculum_start not in CURRICULUM_STARTS:
+            raise ValueError(f"curriculum_start must be one of {CURRICULUM_STARTS}, got {self.curriculum_start!r}")
         if self.success_bonus is not None:
             check_range("success_bonus", self.success_bonus, 0.0, 1e4, closed=True)
         check_range("approach_share", self.approach_share, 0.0, 1.0, closed=True)
@@ -107,6 +122,10 @@ class RLEnvConfig:
             return ScenarioSampler(travel=FULL_TRAVEL, max_count=self.obstacles, config=config)
         progress = steps / self.curriculum_steps
         count = min(self.obstacles, int(progress * (self.obstacles + 1)))
+        if self.curriculum_start == "approach":
+            low, high = (a ** (1 - progress) * b**progress for a, b in zip(APPROACH_TRAVEL, FULL_TRAVEL, strict=True))
+            turn = (APPROACH_TURN[0] * (1 - progress), APPROACH_TURN[1] ** (1 - progress) * math.pi**progress)
+            return ScenarioSampler(travel=(low, high), heading_change=turn, max_count=count, config=config)
         low = NEAR_TRAVEL[0] + progress * (FULL_TRAVEL[0] - NEAR_TRAVEL[0])
         high = NEAR_TRAVEL[1] + progress * (FULL_TRAVEL[1] - NEAR_TRAVEL[1])
         return ScenarioSampler(travel=(low, high), max_count=count, config=config)

@@ -95,6 +95,7 @@ def ppo(run: PPORunConfig, config: PPOConfig, env: RLEnvConfig, network: PolicyC
     actor = initial_actor(run, network, env, config.seed)
     actor.meta["rl_env"] = {"humans": [list(h) for h in env.humans], "obstacles": env.obstacles,
                             "alpha": list(env.alpha), "curriculum_steps": env.curriculum_steps,
+                            "curriculum_start": env.curriculum_start,
                             "success_bonus": env.reward.success_bonus, "shaping_gamma": env.reward.gamma,
                             "approach_share": env.approach_share}  # fmt: skip
     full = replace(env, curriculum_steps=0)  # the evaluation's episodes: the full distribution

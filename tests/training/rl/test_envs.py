@@ -1,11 +1,21 @@
-"""The RL runs' episodes: final approaches and the hook that switches to them."""
+"""The RL runs' episodes: the curricula, final approaches and the hook that switches to them."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
 
-from training.rl.envs import APPROACH_TURN, Curriculum, RLEnvConfig, make_vector_env
+from training.rl.envs import (
+    APPROACH_TRAVEL,
+    APPROACH_TURN,
+    FULL_TRAVEL,
+    NEAR_TRAVEL,
+    Curriculum,
+    RLEnvConfig,
+    make_vector_env,
+)
 
 
 class _Run:
@@ -43,3 +53,36 @@ def test_the_hook_starts_final_approaches_in_their_updates_and_the_full_distribu
 def test_approach_share_must_be_a_share():
     with pytest.raises(ValueError, match="approach_share"):
         RLEnvConfig(approach_share=1.5)
+
+
+def test_the_reverse_curriculum_widens_from_final_approaches_to_the_full_distribution():
+    config = RLEnvConfig(curriculum_steps=1000, curriculum_start="approach")
+    first, middle, last = config.sampler(0), config.sampler(500), config.sampler(1000)
+    assert first.travel == pytest.approx(APPROACH_TRAVEL) and first.heading_change == pytest.approx(APPROACH_TURN)
+    assert first.max_count == 0
+    # geometric in the travel: halfway is the geometric mean of both ends
+    expected = [math.sqrt(a * b) for a, b in zip(APPROACH_TRAVEL, FULL_TRAVEL, strict=True)]
+    assert middle.travel == pytest.approx(expected)
+    assert middle.heading_change == pytest.approx((APPROACH_TURN[0] / 2, math.sqrt(APPROACH_TURN[1] * math.pi)))
+    assert middle.max_count == 2  # one obstacle more per quarter of the ramp (K = 3)
+    assert last.travel == FULL_TRAVEL and last.heading_change is None and last.max_count == 3
+    assert RLEnvConfig(curriculum_steps=1000).sampler(0).travel == NEAR_TRAVEL  # the default start
+
+
+def test_the_reverse_curriculum_starts_its_episodes_near_the_targets_and_ends_far_from_them():
+    config = RLEnvConfig(curriculum_steps=10_000, curriculum_start="approach", humans=(("virtual_target", 1.0),))
+    env = make_vector_env(config, 64)
+    hook = Curriculum(config)
+    gaps = []
+    for steps in (0, 10_000):
+        hook({"update": 1, "steps": float(steps)}, _Run(env))
+        env.reset(seed=1)
+        core = env.core
+        gaps.append(np.linalg.norm(core.targets[0] - core.p[0], axis=0))  # the human's start-to-target distance
+    assert gaps[0].max() <= APPROACH_TRAVEL[1] + 1e-9
+    assert gaps[1].min() >= FULL_TRAVEL[0] - 1e-9
+
+
+def test_curriculum_start_must_be_a_known_start():
+    with pytest.raises(ValueError, match="curriculum_start"):
+        RLEnvConfig(curriculum_start="far")  # type: ignore[arg-type]
