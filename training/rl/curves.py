@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 
 def read_log(path: str | Path) -> dict[str, np.ndarray]:
@@ -52,22 +53,28 @@ def curve(logs: Sequence[Mapping[str, np.ndarray]], key: str, points: int = 100)
 def plot_curves(
     runs: Mapping[str, Sequence[Mapping[str, np.ndarray]]], keys: Sequence[tuple[str, str]], path: str | Path
 ) -> Path:
-    """One panel per ``(column, title)`` of ``keys``, one line (mean, min–max band) per method of ``runs``."""
+    """One panel per ``(column, title)`` of ``keys``, one line (mean, min–max band) per method of ``runs``.
+
+    Each method keeps its colour in every panel, also in the panels where another method has no such column (the
+    SB3 runs log no deterministic evaluation); the legend lists every method.
+    """
     fig = Figure(figsize=(4.6 * len(keys), 3.8), dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, len(keys), squeeze=False)[0]
+    colours = {name: f"C{i % 10}" for i, name in enumerate(runs)}
     for ax, (key, title) in zip(axes, keys, strict=True):
         for name, logs in runs.items():
             try:
                 c = curve(logs, key)
             except ValueError:
                 continue
-            ax.plot(c["steps"] / 1e6, c["mean"], label=f"{name} ({len(logs)} seeds)")
-            ax.fill_between(c["steps"] / 1e6, c["low"], c["high"], alpha=0.2)
+            ax.plot(c["steps"] / 1e6, c["mean"], color=colours[name], label=f"{name} ({len(logs)} seeds)")
+            ax.fill_between(c["steps"] / 1e6, c["low"], c["high"], color=colours[name], alpha=0.2)
         ax.set_xlabel("environment steps [millions]")
         ax.set_title(title)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    handles = [Line2D([], [], color=colours[name], label=f"{name} ({len(logs)} seeds)") for name, logs in runs.items()]
+    axes[0].legend(handles=handles, fontsize=8)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
