@@ -15,8 +15,15 @@ from pathlib import Path
 
 from training.rl.curves import plot_curves, read_log
 
+SCRATCH_LONG = ["--total-steps", "12000000", "--curriculum-steps", "8000000", "--success-bonus", "300", "--humans",
+                "virtual_target=0.5", "learned_v2=0.5", "--final-log-std", "-3", "--threads", "1"]  # fmt: skip
+"""The longer scratch recipe: 12 M steps (an 8 M-step curriculum), the goal bonus 300, the ``learned_v2`` partner,
+the exploration noise annealed from e⁻¹ to e⁻³."""
+
 BASELINES: dict[str, list[str]] = {
     "ppo": ["ppo", "--preset", "scratch"],
+    "ppo_long": ["ppo", "--preset", "scratch", *SCRATCH_LONG],
+    "ppo_approach": ["ppo", "--preset", "scratch", *SCRATCH_LONG, "--approach-share", "0.25"],
     "bc_ppo": ["ppo", "--preset", "finetune", "--init", "{init}", "--dataset", "{dataset}"],
     "sb3_ppo": ["sb3", "--algo", "ppo", "--total-steps", "1000000", "--shaping-gamma", "1.0"],
     "sb3_sac": ["sb3", "--algo", "sac", "--total-steps", "100000", "--num-envs", "16", "--shaping-gamma", "1.0"],
@@ -70,6 +77,9 @@ def run_baselines(
 def collect(runs: dict[str, list[Path]], results: str | Path) -> Path:
     """Copy each run's ``log.csv`` to ``<results>/<method>/seed<k>.csv`` and draw ``<results>/curves.png``.
 
+    The figure has every method whose logs are in ``results`` (:func:`training.rl.report.read_runs`), not only
+    those collected now, so that collecting one method keeps the others' curves.
+
     With ``marl`` runs, also write ``<results>/responsibility.json``: scenario 2 at α = 0.05 and 0.5 with the GNE
     expert and each seed's parameter-sharing policy (:mod:`training.rl.responsibility`).
     """
@@ -87,7 +97,9 @@ def collect(runs: dict[str, list[Path]], results: str | Path) -> Path:
         for folder in runs["marl"]:
             rows += [{**r, "controller": f"MARL {folder.name}"} for r in responsibility_rows(folder / "model.zip")[2:]]
         (results / "responsibility.json").write_text(json.dumps(rows, indent=1) + "\n")
-    return plot_curves(logs, CURVE_KEYS, results / "curves.png")
+    from training.rl.report import read_runs
+
+    return plot_curves({**read_runs(results), **logs}, CURVE_KEYS, results / "curves.png")
 
 
 def stored_runs(methods: Sequence[str], seeds: Sequence[int], out: str | Path) -> dict[str, list[Path]]:

@@ -17,6 +17,9 @@ def test_every_method_is_a_valid_command_line(method, tmp_path):
     assert args.seed == 3 and args.out == str(tmp_path / method / "seed3")
     if method == "bc_ppo":
         assert args.init == "net.pt" and args.dataset == "hrc/x/y-v0"
+    if method.startswith("ppo_"):  # the longer scratch recipe, with or without final approaches
+        assert (args.total_steps, args.curriculum_steps, args.success_bonus) == (12_000_000, 8_000_000, 300.0)
+        assert args.final_log_std == -3.0 and args.approach_share == (0.25 if method == "ppo_approach" else 0.0)
 
 
 def test_a_sweep_runs_every_seed_and_collects_the_curves(tmp_path):
@@ -38,3 +41,17 @@ def test_a_sweep_runs_every_seed_and_collects_the_curves(tmp_path):
     assert figure.is_file() and (tmp_path / "results" / "sb3_sac" / "seed1.csv").is_file()
     with pytest.raises(ValueError, match="method must be one of"):
         argv("dqn", 0, tmp_path, "", "")
+
+
+def test_collecting_one_method_keeps_the_curves_of_the_others(tmp_path, monkeypatch):
+    from training.rl import baselines
+
+    for method in ("ppo", "sb3_sac"):
+        run = tmp_path / "runs" / method / "seed0"
+        run.mkdir(parents=True)
+        (run / "log.csv").write_text("steps,episode_safe\n1000,0.1\n2000,0.5\n")
+    drawn = []
+    monkeypatch.setattr(baselines, "plot_curves", lambda runs, keys, path: drawn.append(sorted(runs)) or path)
+    collect({"ppo": [tmp_path / "runs" / "ppo" / "seed0"]}, tmp_path / "results")
+    collect({"sb3_sac": [tmp_path / "runs" / "sb3_sac" / "seed0"]}, tmp_path / "results")
+    assert drawn == [["ppo"], ["ppo", "sb3_sac"]]
