@@ -644,3 +644,86 @@ def test_the_final_approach_held_out_table_is_its_evaluation():
     goal, success = (_versus(runs["_m3"][1], "m3", "soup4", key) for key in ("reached_goal", "success"))
     assert (f"reaches the goal in {goal[0]} / {goal[1]} episodes (p = {goal[2]:.3f}) and succeeds in "
             f"{success[0]} / {success[1]} (p = {success[2]:.3f})") in flat  # fmt: skip
+
+
+def _rows(text: str, header: str) -> list[list[str]]:
+    """Every row of the markdown table whose header line starts with ``header`` (first cell included)."""
+    block = text[text.index(header) :]
+    rows = []
+    for line in block.splitlines()[2:]:
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in line.strip("|").split("|")])
+    return rows
+
+
+def _first_above(path: Path, column: str, level: float) -> str:
+    """The steps [M] of the first evaluation of a log with ``column ≥ level`` ("never" if none)."""
+    steps = [int(r["steps"]) for r in _eval_rows(path) if float(r[column]) >= level]
+    return f"{steps[0] / 1e6:.2f} M" if steps else "never"
+
+
+def test_the_scratch_final_approach_table_is_its_evaluation():
+    import csv
+
+    stored = json.loads((RL / "scratch" / "evaluation.json").read_text())
+    assert stored["seeds"] == [1_000_000, 1_000_600]
+    summary, outcomes = stored["summary"], stored["outcomes"]
+    text = (RL / "README.md").read_text()
+    rows = _rows(text, "| method | seed | success [%] | goal [%] | game human: goal / collision / drop |")
+    assert [(r[0], r[1]) for r in rows] == [(m, str(k)) for m in ("ppo_long", "ppo_approach") for k in range(3)]
+    for method, seed, success, goal, game, virtual in rows:
+        name = f"{method}_s{seed}"
+        assert float(success) == round(100 * summary[name]["success"], 1), name
+        assert float(goal) == round(100 * summary[name]["reached_goal"], 1), name
+        for cell, human in ((game, "expert"), (virtual, "virtual_target")):
+            o = outcomes[name][human]
+            assert cell == f"{o['goal']} / {o['collision']} / {o['drop']}", name
+    flat = " ".join(text.split())
+
+    def stats(method: str, key: str) -> tuple[float, float, float]:
+        values = [100 * summary[f"{method}_s{k}"][key] for k in range(3)]
+        return sum(values) / 3, min(values), max(values)
+
+    (g0, lo0, hi0), (g1, lo1, hi1) = stats("ppo_long", "reached_goal"), stats("ppo_approach", "reached_goal")
+    assert f"from {g0:.1f} % ({lo0:.1f}–{hi0:.1f} % over the seeds) to {g1:.1f} % ({lo1:.1f}–{hi1:.1f} %)" in flat
+    s0, s1 = stats("ppo_long", "success")[0], stats("ppo_approach", "success")[0]
+    assert f"(success {s1:.1f} % against {s0:.1f} %)" in flat
+    first = {m: [_first_above(RL / m / f"seed{k}.csv", "eval_goal_reached", 0.05) for k in range(3)]
+             for m in ("ppo_long", "ppo_approach")}  # fmt: skip
+    a, c = first["ppo_approach"], first["ppo_long"]
+    assert a[2] == c[1] == c[2] == "never"
+    assert f"first reached 5 % after {a[0]} steps for seed 0 and {a[1]} for seed 1, and never for seed 2" in flat
+    assert f"(the controls: {c[0]} for seed 0, never for seeds 1 and 2)" in flat
+    # the controls' first obstacle-free stretch of the curriculum, 1–2 M steps
+    goal, safe = [], []
+    for k in range(3):
+        with (RL / "ppo_long" / f"seed{k}.csv").open() as handle:
+            stage = [r for r in csv.DictReader(handle) if 1_000_000 <= int(r["steps"]) <= 2_000_000]
+        goal.append(sum(float(r["episode_goal_reached"]) for r in stage) / len(stage))
+        safe.append(sum(float(r["episode_safe"]) for r in stage) / len(stage))
+    assert f"safe in {100 * min(safe):.0f}–{100 * max(safe):.0f} % of their training episodes" in flat
+    assert f"reach the goal in only {100 * min(goal):.1f}–{100 * max(goal):.1f} %" in flat
+
+
+def test_the_reverse_curriculum_table_is_its_log():
+    import csv
+
+    text = (RL / "README.md").read_text()
+    rows = _table(text, "| run | curriculum | steps | goal start → end |")
+    assert set(rows) == {"reverse"}
+    cells = rows["reverse"]
+    _lever_row("reverse", cells)
+    with (RL / "levers" / "reverse.csv").open() as handle:
+        log = list(csv.DictReader(handle))
+
+    def at(steps: float) -> dict[str, str]:
+        return min(log, key=lambda r: abs(int(r["steps"]) - steps))
+
+    marks = (1.5e6, 4.5e6, 7.0e6)
+    assert cells[4] == " / ".join(f"{float(at(t)['episode_goal_reached']):.2f}" for t in marks)
+    assert cells[5] == " / ".join(f"{float(at(t)['episode_dropped']):.2f}" for t in marks)
+    flat = " ".join(text.split())
+    lengths = [float(at(t)["episode_steps"]) for t in (1.5e6, 7.0e6)]
+    assert f"last {lengths[0]:.1f} steps on average at 1.5 M steps and {lengths[1]:.1f} at 7.0 M" in flat
+    assert int(log[-1]["steps"]) < 7_200_000  # stopped at 7 M of its 12 M steps

@@ -39,6 +39,7 @@ EXTRA_EVALUATIONS: dict[str, tuple[str, ...] | None] = {
     "partner/evaluation.json": ("h2_from_b300",),
     "partner/seeds.json": None,
     "soup/shipped.json": ("soup",),
+    "scratch/evaluation.json": None,
 }
 """Later evaluations (paths relative to the results folder) whose controllers join the table, with the names that
 join (``None``: all but the expert): runs added after ``evaluation.json``, on its seeds and distribution. The
@@ -162,6 +163,8 @@ LABELS = {
     "bc_mixed": "BC, MLP (bc_mixed)",
     "bc_set": "BC, set encoder (bc_set)",
     "ppo": "CleanRL-style PPO (`hrc ppo`)",
+    "ppo_long": "CleanRL-style PPO, 12 M steps, bonus 300, learned_v2 partner, noise annealed",
+    "ppo_approach": "CleanRL-style PPO, as above, final approaches in a quarter of the updates",
     "sb3_ppo": "SB3 PPO",
     "sb3_sac": "SB3 SAC",
     "bc_ppo": "BC → PPO fine-tuning",
