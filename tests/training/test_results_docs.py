@@ -727,3 +727,29 @@ def test_the_reverse_curriculum_table_is_its_log():
     lengths = [float(at(t)["episode_steps"]) for t in (1.5e6, 7.0e6)]
     assert f"last {lengths[0]:.1f} steps on average at 1.5 M steps and {lengths[1]:.1f} at 7.0 M" in flat
     assert int(log[-1]["steps"]) < 7_200_000  # stopped at 7 M of its 12 M steps
+
+
+def test_the_longer_scratch_runs_are_their_evaluation():
+    stored = json.loads((RL / "scratch" / "evaluation_20m.json").read_text())
+    earlier = json.loads((RL / "scratch" / "evaluation.json").read_text())
+    assert stored["seeds"] == earlier["seeds"] == [1_000_000, 1_000_600]
+    assert stored["summary"]["expert"]["reached_goal"] == earlier["summary"]["expert"]["reached_goal"]
+    text = (RL / "README.md").read_text()
+    section = text[text.index("Longer runs let the later seeds take off too.") :]
+    rows = _rows(section, "| method | seed | success [%] | goal [%] | game human: goal / collision / drop |")
+    assert [r[1] for r in rows] == ["1", "2"]
+    goals, successes = [], []
+    for method, seed, success, goal, game, virtual in rows:
+        assert method == "ppo_approach, 20 M steps"
+        s, o = stored["summary"][f"ppo_approach20_s{seed}"], stored["outcomes"][f"ppo_approach20_s{seed}"]
+        assert (float(success), float(goal)) == (round(100 * s["success"], 1), round(100 * s["reached_goal"], 1))
+        for cell, human in ((game, "expert"), (virtual, "virtual_target")):
+            assert cell == f"{o[human]['goal']} / {o[human]['collision']} / {o[human]['drop']}"
+        goals.append(goal)
+        successes.append(success)
+        log = _eval_rows(RL / "scratch" / f"approach20_s{seed}.csv")
+        assert int(log[-1]["steps"]) > 19_900_000 and float(log[-1]["log_std"]) == -3.0
+    before = [f"{100 * earlier['summary'][f'ppo_approach_s{k}']['reached_goal']:.1f}" for k in (1, 2)]
+    flat = " ".join(section.split())
+    assert f"goal in {goals[0]} % and {goals[1]} % of the episodes, against {before[0]} % and {before[1]} %" in flat
+    assert f"({successes[0]} % and {successes[1]} % success)" in flat
