@@ -39,10 +39,16 @@ held-out episodes it leaves fewer steps unanswered than replaying the plan, with
 (``results/bench_realtime.md`` compares both). The step after one that ran out of time starts its warm solves with
 the interior point (``solve_game(interior_first=True)``): from a warm start at least a step staler, the semismooth
 lead tends to creep, and its iterations would leave the interior point too little of the budget; on a slow CPU that
-cascade of replayed plans ended in drops (``results/bench_realtime.md``). The default, ``deadline=None``, has none,
-so that the same seeds give the same results on any machine
-(:data:`REALTIME_DEADLINE` says why it is not the default). Solvers are built on first use, inside a step:
-:meth:`GNEExpert.build` builds them all beforehand.
+cascade of replayed plans ended in drops (``results/bench_realtime.md``). Solvers are built on first use (an
+obstacle count's first step builds them before its clock starts); :meth:`GNEExpert.build` builds them all
+beforehand.
+
+**Defaults.** ``GNEExpert()`` is the real-time controller: ``obstacles="fallback"`` and
+``deadline=REALTIME_DEADLINE`` (20 ms), the setting that left no step unanswered and dropped no payload in the
+closed-loop benchmark of every formulation (``results/bench_realtime.md``), with every ``act()`` within the budget.
+Its results depend on the machine's speed and load. :meth:`GNEExpert.paper` is the paper's expert, the hard game
+without a deadline, whose results depend only on the seeds: the reproduction, the datasets, the evaluations and
+the env's game human use it (or pass ``deadline=None`` with their configured formulation).
 
 **Adaptive responsibility** (``adapt=True``, robot only): the expert estimates the human's weights from its
 observed accelerations (:mod:`experts.responsibility`) and plays the game with them instead of the nominal α, β
@@ -82,7 +88,7 @@ OBSTACLE_FORMULATIONS = ("hard", "soft", "fallback")
 REALTIME_DEADLINE = 0.02
 """A real-time per-step budget [s], a fifth of the control period ``dt = 0.1`` (``GNEExpert(deadline=...)``).
 
-It is not the default, which keeps results independent of the machine. ``results/bench_realtime.md`` measures each
+It is :class:`GNEExpert`'s default (:meth:`GNEExpert.paper` has none). ``results/bench_realtime.md`` measures each
 obstacle formulation with and without it on scenario 3 and on held-out episodes: with it every ``act()`` ended
 within the budget (the solver stops before a stretch of work that would overrun its share, and :data:`LATE_RESERVE`
 covers what follows), and what differs between the formulations and the late answers (``anytime``) is how many
@@ -228,10 +234,10 @@ class GNEExpert:
             ``0`` is the paper's expert. A teacher with a margin leaves room for an imitator's errors: the
             plain expert's plans ride the obstacle boundary (the constraint is active), so any error of a
             learned copy penetrates it about half the time.
-        obstacles: ``"hard"`` (the paper), ``"soft"`` or ``"fallback"`` (see the module docstring).
+        obstacles: ``"hard"`` (the paper), ``"soft"`` or ``"fallback"`` (the default; see the module docstring).
         obstacle_slack: Weights of the soft game (``None``: :class:`~experts.game.slack.ObstacleSlack()`).
-        deadline: Wall-time budget of a control step [s], in ``(0, dt]``; ``None``: no deadline (the results
-            then depend only on the seeds, not on the machine's speed).
+        deadline: Wall-time budget of a control step [s], in ``(0, dt]`` (default :data:`REALTIME_DEADLINE`);
+            ``None``: no deadline (the results then depend only on the seeds, not on the machine's speed).
         anytime: Past the deadline, answer with the consistent plan of the solve's best iterate when it has one
             (:data:`ANYTIME_FEASIBILITY`) before falling back on the previous plan; ``False`` always falls back.
             Without a deadline it changes nothing.
@@ -253,9 +259,9 @@ class GNEExpert:
         solver: SolverConfig | None = None,
         inflate: bool = True,
         margin: float = 0.0,
-        obstacles: str = "hard",
+        obstacles: str = "fallback",
         obstacle_slack: ObstacleSlack | None = None,
-        deadline: float | None = None,
+        deadline: float | None = REALTIME_DEADLINE,
         anytime: bool = True,
         adapt: bool = False,
         estimator: EstimatorConfig | None = None,
@@ -295,6 +301,7 @@ class GNEExpert:
             for soft in self._formulations:
                 build_game(horizon, count, segment_samples, soft)
         self.stats = ExpertStats()
+        self._built: set[int] = set()  # the obstacle counts whose solvers this expert has built or fetched
         self._a_max = self.config.a_max_array[:, None]
         self.reset()
 
@@ -329,6 +336,15 @@ class GNEExpert:
         """The games this expert solves: ``False`` the hard one, ``True`` the soft one."""
         return {"hard": (False,), "soft": (True,), "fallback": (False, True)}[self.obstacles]
 
+    @classmethod
+    def paper(cls, players: str = "both", config: TaskConfig | None = None, **options: Any) -> GNEExpert:
+        """The paper's expert: the hard obstacle game without a deadline, so that its results depend only on the seeds.
+
+        ``GNEExpert.paper(players, config, **options)`` is ``GNEExpert(players, config, obstacles="hard",
+        deadline=None, **options)``; ``options`` are the other keyword arguments of :class:`GNEExpert`.
+        """
+        return cls(players, config, obstacles="hard", deadline=None, **options)
+
     def build(self) -> GNEExpert:
         """Build (and compile, or load from the disk cache) every solver this expert can use; returns ``self``.
 
@@ -338,9 +354,15 @@ class GNEExpert:
         """
         for count in range(self.config.max_obstacles + 1):
             for soft in self._formulations:
-                key = build_game(self.horizon, count, self.segment_samples, soft).key
-                prepare(key, self.solver if soft else self._hard_solver, second_order=self.obstacles == "fallback")
+                self._prepare(count, soft)
+            self._built.add(count)
         return self
+
+    def _prepare(self, count: int, soft: bool) -> None:
+        """Build (or fetch from the caches) the solver of one obstacle count and formulation."""
+        key = build_game(self.horizon, count, self.segment_samples, soft).key
+        solver = self.solver if soft else self._hard_solver
+        prepare(key, solver, second_order=self.obstacles == "fallback", fewer_slots=False)
 
     # ------------------------------------------------------------------------------------------ protocol
     def reset(self) -> None:
@@ -401,6 +423,11 @@ class GNEExpert:
         """Both players' normalized actions ``(2, 2)`` from the physical situation (with warm start)."""
         if self._last is not None and _same(self._last[0], situation):
             return self._last[1]
+        if self.deadline is not None and len(situation.obstacles) not in self._built:
+            # building is setup, not control: the step's budget starts once its solvers exist
+            for soft in self._formulations:
+                self._prepare(len(situation.obstacles), soft)
+            self._built.add(len(situation.obstacles))
         start = time.perf_counter()
         self.stats.steps += 1
         if self.adapt:

@@ -105,7 +105,9 @@ class GameHuman(BatchHuman):
             blocks, each stepped by its own process while the others run; ``0`` solves in this process. With
             ``w`` free cores, ``w`` workers divide the step's solve time by about ``w``.
         **expert: Keyword arguments of every sub-environment's :class:`~experts.expert.GNEExpert` (e.g.
-            ``obstacles="soft"``); ``players`` is ``"human"`` and ``config`` is the vector env's task.
+            ``obstacles="soft"``); ``players`` is ``"human"`` and ``config`` is the vector env's task. Unless
+            given, ``obstacles`` is ``"hard"`` and ``deadline`` ``None``: the paper's game human
+            (:meth:`~experts.expert.GNEExpert.paper`).
     """
 
     def __init__(self, workers: int = 0, **expert: Any) -> None:
@@ -130,7 +132,8 @@ class GameHuman(BatchHuman):
             self._failed = False
         else:
             self.close()
-        experts = [GNEExpert("human", config=config, **self.expert_options) for _ in range(num_envs)]
+        options = {"obstacles": "hard", "deadline": None, **self.expert_options}
+        experts = [GNEExpert("human", config=config, **options) for _ in range(num_envs)]
         self._split(experts, dict.fromkeys(COUNTS, 0))
 
     def set_workers(self, workers: int) -> None:

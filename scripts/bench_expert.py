@@ -7,12 +7,11 @@ without it (all three slots, the absent ones masked);
 instance ``i`` draws everything from ``numpy.random.default_rng([seed, i])``, so a failure is reproduced from
 its seed pair. Success = natural-residual ∞-norm ≤ 1e-6.
 
-(b) Speed: the receding-horizon expert (``GNEExpert("both")``) drives both players of scenario ``--scenario``
-at ``--alpha``. Every step's game (parameters, warm start) is recorded; after the run each recorded game is
-re-solved ``--repeats`` times with the MCP solver from the same warm start (and, as the expert does, the pivot
-order of the previous step's solve), once with its sparse LU
-(``experts.mcp.lu``, the default) and once with CasADi's code-generated sparse QR (``linear_solver="qr"``), and the
-weighted-sum NLP
+(b) Speed: the receding-horizon expert (``GNEExpert.paper("both")``, the hard game without a deadline) drives both
+players of scenario ``--scenario`` at ``--alpha``. Every step's game (parameters, warm start) is recorded; after
+the run each recorded game is re-solved ``--repeats`` times with the MCP solver from the same warm start (and, as
+the expert does, the pivot order of the previous step's solve), once with its sparse LU (``experts.mcp.lu``, the
+default) and once with CasADi's code-generated sparse QR (``linear_solver="qr"``), and the weighted-sum NLP
 (``experts.game.oracles.weighted_nlp``, valid since β = α) is solved by IPOPT from the same state, warm-started
 the same way: its own previous solution shifted by one step, primal and dual
 (``warm_start_init_point``). Times are wall-clock medians over the repeats.
@@ -108,7 +107,7 @@ def record_closed_loop(scenario: int, alpha: float, seed: int = 0) -> tuple[list
         records.append({"p": solution.parameters, "warm": kwargs.get("warm_start"), "solution": solution})
         return solution
 
-    expert = GNEExpert("both")
+    expert = GNEExpert.paper("both")
     expert_module.solve_game = recording  # type: ignore[assignment]
     try:
         env = payload_carry_v0.parallel_env(scenario=scenario, alpha=alpha)

@@ -2,7 +2,7 @@
 
 The matrices are the semismooth Newton matrices ``H + δI_B`` of the payload game (``experts.mcp.semismooth``):
 
-- **closed loop:** scenario 2 at α = β = 0.05 driven by ``GNEExpert("both")`` (n = 380); for every warm step the
+- **closed loop:** scenario 2 at α = β = 0.05 driven by ``GNEExpert.paper("both")`` (n = 380); for every warm step the
   matrix at the warm start and the matrix at the step's solution (the first and the last system of a solve);
 - **closed loop, across steps:** the same run; the matrix at the previous step's solution and the matrix at this
   step's warm start (the pivot order the expert hands from one solve to the next);

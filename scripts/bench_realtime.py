@@ -11,7 +11,7 @@ deadline hits and the late steps an iterate answered, the drops and the successe
 Usage::
 
     python scripts/bench_realtime.py [--runs 20] [--alphas 0.05 0.1 0.3 0.5] [--deadline 0.02] [--heldout 100]
-                                     [--out FILE]
+                                     [--formulations hard soft fallback] [--settings none iterate plan] [--out FILE]
 """
 
 from __future__ import annotations
@@ -29,6 +29,10 @@ from experts.reproduction.montecarlo import Condition, episode_config
 from training.evaluate import DEFAULT_EVAL_SEED
 from training.realtime import realtime_heldout, realtime_heldout_markdown
 
+SETTINGS = {"none": None, "iterate": True, "plan": False}
+"""The deadline settings: none, or ``--deadline`` with a late step answered by the plan of its iterate
+(``anytime=True``, the expert's default) or by the previous plan (``anytime=False``)."""
+
 
 def main() -> None:
     """Parse the options, run the episodes, print (and write) the table."""
@@ -40,25 +44,33 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=None)
     parser.add_argument("--heldout", type=int, default=100,
                         help="also run this many held-out episodes of hrc evaluate (0: none)")  # fmt: skip
+    parser.add_argument("--formulations", nargs="+", choices=OBSTACLE_FORMULATIONS, default=list(OBSTACLE_FORMULATIONS),
+                        help="the obstacle formulations to run (default: all)")  # fmt: skip
+    parser.add_argument("--settings", nargs="+", choices=tuple(SETTINGS), default=list(SETTINGS),
+                        help="none: no deadline; iterate / plan: --deadline, a late step answered by the plan of "
+                             "its iterate / by the previous plan (default: all three)")  # fmt: skip
     parser.add_argument("--out", type=Path, default=None, help="also write the Markdown table here")
     args = parser.parse_args()
     config = episode_config()
-    for formulation in OBSTACLE_FORMULATIONS:  # build and compile (or load) every solver before timing
+    formulations = [f for f in OBSTACLE_FORMULATIONS if f in args.formulations]
+    for formulation in formulations:  # build and compile (or load) every solver before timing
         GNEExpert("robot", config=config, obstacles=formulation).build()
-    # without a deadline, then with it: answering a late step with the plan of its iterate, or with the previous plan
-    settings = ((None, True), (args.deadline, True), (args.deadline, False))
-    conditions = [Condition(a, a, 1.0, f, d, anytime=anytime) for a in args.alphas for f in OBSTACLE_FORMULATIONS
+    names = [name for name in SETTINGS if name in args.settings]
+    settings = [(None if SETTINGS[name] is None else args.deadline, SETTINGS[name] is not False) for name in names]
+    conditions = [Condition(a, a, 1.0, f, d, anytime=anytime) for a in args.alphas for f in formulations
                   for d, anytime in settings]  # fmt: skip
     rows = realtime(conditions, args.runs, args.seed, config, args.max_steps)
     alphas = " ".join(f"{a:g}" for a in args.alphas)
     command = (f"python scripts/bench_realtime.py --runs {args.runs} --alphas {alphas} "
                f"--deadline {args.deadline:g} --seed {args.seed} --heldout {args.heldout}"
-               + ("" if args.max_steps is None else f" --max-steps {args.max_steps}"))  # fmt: skip
+               + ("" if args.max_steps is None else f" --max-steps {args.max_steps}")
+               + ("" if formulations == list(OBSTACLE_FORMULATIONS) else f" --formulations {' '.join(formulations)}")
+               + ("" if len(names) == len(SETTINGS) else f" --settings {' '.join(names)}"))  # fmt: skip
     text = (f"Closed-loop scenario 3, {args.runs} runs per cell, seed {args.seed}, one process on "
             f"{machine_label()} (`{command}`).\n\n{realtime_markdown(rows)}")  # fmt: skip
     if args.heldout:
         seeds = range(DEFAULT_EVAL_SEED, DEFAULT_EVAL_SEED + args.heldout)
-        held = realtime_heldout([(f, d, a) for f in OBSTACLE_FORMULATIONS for d, a in settings], seeds)
+        held = realtime_heldout([(f, d, a) for f in formulations for d, a in settings], seeds)
         text += (f"\n## Held-out episodes\n\nThe first {args.heldout} held-out episodes of `hrc evaluate "
                  f"--obstacles 0 3` (seeds {seeds.start}–{seeds.stop - 1}: 0–3 obstacles, the game human or the "
                  "virtual-target human), the expert driving the robot as there (`training.realtime`), in the "

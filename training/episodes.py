@@ -262,8 +262,9 @@ class EpisodeRunner:
 
     Args:
         distribution: Where episodes come from.
-        expert: The expert; ``None`` builds a ``GNEExpert("both")`` for the distribution's config (slow the first
-            time in a process: the game is compiled once and cached).
+        expert: The expert; ``None`` builds a ``GNEExpert("both")`` without a deadline for the distribution's
+            config, margin and formulation (slow the first time in a process: the game is compiled once and
+            cached).
     """
 
     def __init__(self, distribution: EpisodeDistribution, expert: Any = None) -> None:
@@ -272,7 +273,7 @@ class EpisodeRunner:
 
             expert = GNEExpert(
                 "both", config=distribution.config, margin=distribution.expert_margin,
-                obstacles=distribution.expert_obstacles,
+                obstacles=distribution.expert_obstacles, deadline=None,
             )  # fmt: skip
         self.distribution = distribution
         self.expert = expert

@@ -3,7 +3,7 @@
 The scenario-3 benchmark (:func:`experts.reproduction.formulations.realtime`) has one human, the noisy
 virtual-target follower, in one scenario. This one runs the episodes every controller of the library is judged
 on (:mod:`training.evaluate`: random scenarios with 0–3 obstacles, half of them beside the game human, half
-beside the virtual-target human), with the expert driving the robot as it does there: ``GNEExpert("both")``,
+beside the virtual-target human), with the expert driving the robot as it does there: ``GNEExpert("both", ...)``,
 whose one solve per step also gives the game human its action. Every episode runs serially in this process, so
 the step times are those of one core (start it on an otherwise idle machine).
 

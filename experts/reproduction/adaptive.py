@@ -49,7 +49,7 @@ def cooperative_jobs(config: TaskConfig, max_steps: int | None) -> list[Job]:
 
 
 def _human(true_alpha: float, config: TaskConfig, switch: float | None) -> HumanModel:
-    cooperative = PolicyHuman(GNEExpert("human", config=config, alpha=true_alpha, beta=true_alpha))
+    cooperative = PolicyHuman(GNEExpert.paper("human", config, alpha=true_alpha, beta=true_alpha))
     if switch is None:
         return cooperative
     return SwitchingHuman(cooperative, VirtualTargetHuman(noise_std=0.0), switch)
@@ -78,9 +78,9 @@ def run_cooperative_estimate(
         plays the game at the true α, fixed) ``reference`` trajectory and ``reference_step_times``, and the
         full episode's ``episode_steps``.
     """
-    adaptive = GNEExpert("robot", config=config, adapt=True, estimator=EstimatorConfig(measurement_std=COOPERATIVE_STD))
+    adaptive = GNEExpert.paper("robot", config, adapt=True, estimator=EstimatorConfig(measurement_std=COOPERATIVE_STD))
     env = _episode(adaptive, _human(true_alpha, config, switch), scenario, nominal, config, max_steps)
-    fixed = GNEExpert("robot", config=config, alpha=true_alpha, beta=true_alpha)
+    fixed = GNEExpert.paper("robot", config, alpha=true_alpha, beta=true_alpha)
     reference = _episode(fixed, _human(true_alpha, config, switch), scenario, nominal, config, max_steps)
     return {
         "scenario": scenario, "true_alpha": true_alpha, "nominal": nominal, "switch": switch,

@@ -171,7 +171,7 @@ def run_cooperative(
     """
     start = time.perf_counter()
     env = payload_carry_v0.parallel_env(scenario=scenario, config=config, alpha=alpha, beta=beta, max_cycles=max_steps)
-    expert = GNEExpert("both", config=config, obstacles=obstacles)
+    expert = GNEExpert("both", config=config, obstacles=obstacles, deadline=None)
     trajectory, _ = rollout_parallel(env, expert.policies(), seed=0, label=f"α = {alpha:g}")
     return {
         "scenario": scenario, "alpha": alpha, "beta": beta, "trajectory": trajectory,

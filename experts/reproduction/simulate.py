@@ -93,7 +93,7 @@ def _policies(run: SimulateConfig, config: TaskConfig) -> tuple[dict[str, Policy
     expert = None
     if controller == "game":
         players = "both" if scenario != 3 else "robot"
-        expert = GNEExpert(players=players, config=config, obstacles=run.obstacles, adapt=run.adapt)
+        expert = GNEExpert(players=players, config=config, obstacles=run.obstacles, deadline=None, adapt=run.adapt)
         policies: dict[str, Policy] = expert.policies() if scenario != 3 else {"robot": expert}
     else:
         policies = {"robot": FormationRobot(config), "human": _seeded(GoalSeekingHuman(), seed, config)}

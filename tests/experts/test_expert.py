@@ -22,7 +22,7 @@ def closed_loop():
     for scenario in (1, 2):
         for alpha in (0.05, 0.5):
             env = payload_carry_v0.parallel_env(scenario=scenario, alpha=alpha)
-            expert = GNEExpert("both")
+            expert = GNEExpert.paper("both")
             trajectory, metrics = rollout_parallel(env, expert.policies(), seed=0)
             runs[scenario, alpha] = (trajectory, metrics, expert.stats)
             stats = expert.stats.summary()
@@ -52,7 +52,7 @@ def test_margin_keeps_the_payload_that_far_from_the_obstacle(closed_loop):
     """A teacher margin δ: the closed loop then clears the obstacle by about δ instead of riding its edge."""
     margin = 0.1
     env = payload_carry_v0.parallel_env(scenario=2, alpha=0.05)
-    expert = GNEExpert("both", margin=margin)
+    expert = GNEExpert.paper("both", margin=margin)
     _, metrics = rollout_parallel(env, expert.policies(), seed=0)
     plain = closed_loop[2, 0.05][1]["min_clearance"]
     assert plain < 0.02  # the paper's expert touches the obstacle: its constraint is active
@@ -69,9 +69,9 @@ def test_margin_out_of_range_names_the_field(margin):
 def test_players_select_the_returned_actions():
     env = payload_carry_v0.parallel_env(scenario=2, alpha=0.05)
     obs, _ = env.reset(seed=0)
-    both = GNEExpert("both").act(obs["robot"])
-    robot = GNEExpert("robot").act(obs["robot"])
-    human = GNEExpert("human").act(obs["human"])
+    both = GNEExpert.paper("both").act(obs["robot"])
+    robot = GNEExpert.paper("robot").act(obs["robot"])
+    human = GNEExpert.paper("human").act(obs["human"])
     assert both.shape == (2, 2) and robot.shape == (2,) and human.shape == (2,)
     np.testing.assert_allclose(robot, both[1], atol=1e-6)
     np.testing.assert_allclose(human, both[0], atol=1e-6)
@@ -84,7 +84,7 @@ def test_players_select_the_returned_actions():
 
 def test_policies_share_one_solve_per_step():
     env = payload_carry_v0.parallel_env(scenario=1, alpha=0.05, max_cycles=5)
-    expert = GNEExpert("both")
+    expert = GNEExpert.paper("both")
     rollout_parallel(env, expert.policies(), seed=0)
     assert expert.stats.steps == 5 and len(expert.stats.solve_times) == 5
 
@@ -104,7 +104,7 @@ def test_warm_steps_start_from_the_previous_solves_pivots(monkeypatch):
 
     monkeypatch.setattr(expert_module, "solve_game", recording)
     env = payload_carry_v0.parallel_env(scenario=2, alpha=0.05, max_cycles=6)
-    rollout_parallel(env, GNEExpert("both").policies(), seed=0)
+    rollout_parallel(env, GNEExpert.paper("both").policies(), seed=0)
     assert len(calls) == 6 and not calls[0][0] and calls[0][1] is None
     for (_, _, previous), (warm, pivots, _) in itertools.pairwise(calls):
         assert warm and pivots is previous is not None
@@ -113,14 +113,14 @@ def test_warm_steps_start_from_the_previous_solves_pivots(monkeypatch):
 def test_label_from_state_matches_the_closed_loop_action():
     env = payload_carry_v0.parallel_env(scenario=1, alpha=0.05)
     obs, _ = env.reset(seed=0)
-    expert = GNEExpert("both")
+    expert = GNEExpert.paper("both")
     np.testing.assert_allclose(expert.label(env.state()), expert.label(env.situation()), atol=1e-4)
     np.testing.assert_allclose(expert.label(env.situation()), expert.act(obs["robot"]), atol=1e-4)
 
 
 def test_drives_the_gym_robot_with_the_virtual_target_human():
     env = PayloadCarryRobotEnv(scenario=3, human=VirtualTargetHuman(), alpha=0.05, max_cycles=15)
-    expert = GNEExpert("robot")
+    expert = GNEExpert.paper("robot")
     obs, _ = env.reset(seed=3)
     while True:
         obs, _, term, trunc, info = env.step(expert.act(obs))
@@ -131,8 +131,8 @@ def test_drives_the_gym_robot_with_the_virtual_target_human():
 
 
 def test_expert_human_side_drives_the_gym_human():
-    human_expert = GNEExpert("human")
-    robot_expert = GNEExpert("robot")
+    human_expert = GNEExpert.paper("human")
+    robot_expert = GNEExpert.paper("robot")
     env = PayloadCarryRobotEnv(scenario=1, human=PolicyHuman(human_expert), alpha=0.05, max_cycles=10)
     obs, _ = env.reset(seed=0)
     for _ in range(10):
@@ -145,11 +145,11 @@ def test_failing_solver_falls_back_and_never_crashes():
     """With a one-iteration budget most solves fail: the expert must use its fallbacks and keep going."""
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=12)
-    good = GNEExpert("both")
+    good = GNEExpert.paper("both")
     obs, _ = env.reset(seed=0)
     for _ in range(3):  # a few converged steps give the starved expert a plan to fall back on
         obs, *_ = env.step({a: good.policies()[a].act(obs[a]) for a in env.agents})
-    starved = GNEExpert("both", solver=SolverConfig(max_iter=1))
+    starved = GNEExpert.paper("both", solver=SolverConfig(max_iter=1))
     starved.solution = good.solution
     while env.agents:
         actions = starved.act(obs["robot"])
@@ -163,7 +163,7 @@ def test_failing_solver_falls_back_and_never_crashes():
 def test_plan_starts_with_the_action_and_shifts_on_fallback():
     """plan()[:, 0] is the returned action; after k fallbacks the plan is the old solution's remainder."""
     env = payload_carry_v0.parallel_env(scenario=paper_scenario(2), alpha=0.5, max_cycles=12)
-    good = GNEExpert("both")
+    good = GNEExpert.paper("both")
     assert np.isnan(good.plan()).all() and good.plan().shape == (2, good.horizon, 2)
     obs, _ = env.reset(seed=0)
     for _ in range(3):
@@ -172,7 +172,7 @@ def test_plan_starts_with_the_action_and_shifts_on_fallback():
         assert np.isfinite(plan).all() and np.all(np.linalg.norm(plan, axis=-1) <= 1 + 1e-12)
         np.testing.assert_allclose(plan[:, 0], actions, atol=1e-12)
         obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
-    starved = GNEExpert("both", solver=SolverConfig(max_iter=1))
+    starved = GNEExpert.paper("both", solver=SolverConfig(max_iter=1))
     starved.solution = good.solution
     offsets = []
     while env.agents:

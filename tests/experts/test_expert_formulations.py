@@ -37,7 +37,8 @@ def _scenario3(expert: GNEExpert, alpha: float, run: int) -> PayloadCarryRobotEn
 
 @pytest.fixture(scope="module")
 def hard_and_soft() -> dict[str, GNEExpert]:
-    experts = {name: GNEExpert("robot", config=CONFIG, obstacles=name) for name in ("hard", "soft", "fallback")}
+    names = ("hard", "soft", "fallback")
+    experts = {name: GNEExpert("robot", config=CONFIG, obstacles=name, deadline=None) for name in names}
     for expert in experts.values():
         _scenario3(expert, *HARD_CASE)
     return experts
@@ -70,7 +71,7 @@ def test_fallback_stops_infeasible_hard_solves_early_and_the_hard_expert_does_no
 
 def test_build_prepares_every_solver_a_fallback_step_can_use() -> None:
     config = dataclasses.replace(CONFIG, max_obstacles=1)
-    expert = GNEExpert("robot", config=config, obstacles="fallback")
+    expert = GNEExpert("robot", config=config, obstacles="fallback", deadline=None)
     assert expert.build() is expert
     solvers, kernels = game_solver.cache_info().misses, _evaluator.cache_info().misses
     human = VirtualTargetHuman(noise_std=CONFIG.a_max[HUMAN] / 5.0)
@@ -87,7 +88,7 @@ def test_build_prepares_every_solver_a_fallback_step_can_use() -> None:
 def test_a_deadline_with_a_plan_replays_it() -> None:
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
-    expert = GNEExpert("both", anytime=False)  # a late step never takes its iterate
+    expert = GNEExpert.paper("both", anytime=False)  # a late step never takes its iterate
     obs, _ = env.reset(seed=0)
     first = expert.act(obs["robot"])  # solved without a deadline: the expert has a plan
     plan = expert.solution
@@ -136,7 +137,7 @@ def test_a_late_step_answers_with_a_feasible_iterate(monkeypatch, anytime: bool,
 
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
-    expert = GNEExpert("both", deadline=0.1, anytime=anytime)
+    expert = GNEExpert("both", obstacles="hard", deadline=0.1, anytime=anytime)
     obs, _ = env.reset(seed=0)
     actions = expert.act(obs["robot"])  # on time: the expert has a plan
     plan = expert.solution
@@ -163,7 +164,7 @@ def test_a_deadline_without_a_plan_brakes() -> None:
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=5)
     # no step can finish a solve, and none takes its iterate: none ever has a plan
-    expert = GNEExpert("both", deadline=1e-6, anytime=False)
+    expert = GNEExpert("both", obstacles="hard", deadline=1e-6, anytime=False)
     obs, _ = env.reset(seed=0)
     while env.agents:
         actions = expert.act(obs["robot"])
@@ -172,14 +173,13 @@ def test_a_deadline_without_a_plan_brakes() -> None:
     stats = expert.stats
     assert stats.steps == stats.braked == stats.deadline_hits == 5 and stats.unrecovered == stats.fallbacks == 0
     assert stats.summary()["braked"] == 5
-    assert GNEExpert("both").deadline is None  # the default: results depend only on the seeds
 
 
 def test_on_feasible_steps_the_soft_expert_acts_like_the_hard_one() -> None:
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.1, max_cycles=5)
     obs, _ = env.reset(seed=0)
-    soft, hard = GNEExpert("both", obstacles="soft"), GNEExpert("both")
+    soft, hard = GNEExpert("both", obstacles="soft", deadline=None), GNEExpert.paper("both")
     for _ in range(5):  # the penalty is exact, so the equilibria agree
         a_soft, a_hard = soft.act(obs["robot"]), hard.act(obs["robot"])
         assert np.allclose(a_soft, a_hard, atol=1e-5)
@@ -211,7 +211,7 @@ def test_an_unshifted_or_stale_warm_start_converges_with_the_default_options(alp
     at α = 0.5), which is why the default budget stays 1000."""
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=alpha)
-    expert = GNEExpert("both")
+    expert = GNEExpert.paper("both")
     obs, _ = env.reset(seed=0)
     history: list = []
     while env.agents:
@@ -240,7 +240,7 @@ def test_the_step_after_a_deadline_hit_starts_interior_first(monkeypatch) -> Non
     monkeypatch.setattr(expert_module, "solve_game", spy)
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
-    expert = GNEExpert("both", deadline=0.1)
+    expert = GNEExpert("both", obstacles="hard", deadline=0.1)
     obs, _ = env.reset(seed=0)
 
     def step() -> list[tuple[bool, bool]]:
@@ -264,3 +264,44 @@ def test_the_step_after_a_deadline_hit_starts_interior_first(monkeypatch) -> Non
     expert.deadline = 0.1
     obs, _ = env.reset(seed=0)
     assert step() == [(False, False)]
+
+
+def test_the_default_is_the_real_time_expert_and_paper_the_papers() -> None:
+    from experts.expert import REALTIME_DEADLINE
+
+    default, paper = GNEExpert("robot"), GNEExpert.paper("robot", margin=0.1)
+    assert (default.obstacles, default.deadline, default.anytime) == ("fallback", REALTIME_DEADLINE, True)
+    assert (paper.obstacles, paper.deadline, paper.players, paper.margin) == ("hard", None, "robot", 0.1)
+    assert default.config.dt > REALTIME_DEADLINE
+
+
+def test_a_steps_budget_starts_once_its_solvers_are_built(monkeypatch) -> None:
+    """The first step of an obstacle count builds its solvers before its clock starts, and only that step."""
+    import time
+
+    import experts.expert as expert_module
+
+    built: list[tuple[int, bool]] = []
+    original = expert_module.prepare
+
+    def slow(key, *args, **kwargs):  # a build from an empty disk cache takes minutes: here 0.3 s
+        built.append((key[1], key[3]))
+        time.sleep(0.3)
+        return original(key, *args, **kwargs)
+
+    monkeypatch.setattr(expert_module, "prepare", slow)
+    env = PayloadCarryRobotEnv(scenario=3, config=CONFIG, human=VirtualTargetHuman(), alpha=0.05, max_cycles=3)
+    expert = GNEExpert("robot", config=CONFIG, deadline=0.1)
+    obs, _ = env.reset(seed=0)
+    count = len(env.unwrapped.situation().obstacles)
+    for _ in range(3):
+        obs, *_ = env.step(expert.act(obs))
+    assert built == [(count, False), (count, True)]  # the fallback's hard and soft games, once
+    assert expert.stats.deadline_hits == 0 and expert.stats.step_times[0] < 0.3  # the build was not in the step
+
+
+def test_the_default_expert_answers_the_hard_case() -> None:
+    expert = GNEExpert("robot", config=CONFIG)
+    env = _scenario3(expert, *HARD_CASE)
+    stats = expert.stats
+    assert stats.steps == env.unwrapped.core.t and stats.unrecovered == 0 and stats.soft_steps > 0

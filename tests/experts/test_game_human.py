@@ -21,10 +21,10 @@ def _actions(step: int) -> np.ndarray:
 
 
 def test_each_sub_env_is_the_single_env_with_the_game_human():
-    """Sub-env i, driven by its own expert, is the single env with a ``GNEExpert("human")`` seeded s + i."""
+    """Sub-env i, driven by its own expert, is the single env with a ``GNEExpert.paper("human")`` seeded s + i."""
     kwargs = {"scenario": 3, "alpha": (0.05, 0.5)}
     vec = PayloadCarryVectorEnv(B, human=GameHuman(), **kwargs)
-    singles = [PayloadCarryRobotEnvV1(human=PolicyHuman(GNEExpert("human")), **kwargs) for _ in range(B)]
+    singles = [PayloadCarryRobotEnvV1(human=PolicyHuman(GNEExpert.paper("human")), **kwargs) for _ in range(B)]
     obs, _ = vec.reset(seed=40)
     for i, env in enumerate(singles):
         np.testing.assert_allclose(obs[i], env.reset(seed=40 + i)[0], atol=1e-6)

@@ -107,7 +107,7 @@ def test_the_adaptive_expert_never_raises_in_closed_loop(human: str) -> None:
         "switching": SwitchingHuman(GoalSeekingHuman(), VirtualTargetHuman(), 0.3),
     }
     env = PayloadCarryRobotEnv(scenario=3, config=CONFIG, human=models[human], alpha=0.5, beta=0.5)
-    expert = GNEExpert("robot", config=CONFIG, adapt=True)
+    expert = GNEExpert.paper("robot", CONFIG, adapt=True)
     obs, _ = env.reset(seed=run_seed(0, 0.5, 3))
     assert expert.responsibility_estimate is None
     done = False

@@ -110,7 +110,7 @@ def test_1000_expert_solves_keep_memory_flat():
     from hrc_env import ENV_ID
 
     env = gym.make(ENV_ID, scenario=3, human="goal_seeking")
-    expert = GNEExpert("robot")
+    expert = GNEExpert.paper("robot")
     episodes = [0]
     obs, _ = env.reset(seed=0)
     state = [obs]

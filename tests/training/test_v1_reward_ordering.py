@@ -54,7 +54,7 @@ def _controllers():
     from training.deploy import load_controller
 
     bc = load_controller(BC_POLICY, env_id=ENV_ID)  # trained on v0: v1 keeps its observation layout
-    return {"expert": GNEExpert("robot"), "bc": bc, "zero": Zero(), "yank": Yank()}
+    return {"expert": GNEExpert.paper("robot"), "bc": bc, "zero": Zero(), "yank": Yank()}
 
 
 def _assert_ordering(seeds):

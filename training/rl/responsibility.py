@@ -55,7 +55,7 @@ def responsibility_rows(marl: str | Path | None, alphas: tuple[float, ...] = (0.
     for name, policies in controllers.items():
         for alpha in alphas:
             env = payload_carry_v1.parallel_env(scenario=2, alpha=alpha)
-            agents = GNEExpert("both").policies() if policies is None else policies
+            agents = GNEExpert.paper("both").policies() if policies is None else policies
             _, metrics = rollout_parallel(env, agents, seed=0)
             total = metrics["human_effort"] + metrics["robot_effort"]
             rows.append({

@@ -24,7 +24,7 @@ def closed_loop_sample() -> list:
     solutions = []
     for alpha in (0.05, 0.5):
         env = payload_carry_v0.parallel_env(scenario=2, alpha=alpha)
-        expert = GNEExpert("both")
+        expert = GNEExpert.paper("both")
         obs, _ = env.reset(seed=0)
         step = 0
         while env.agents:
