@@ -72,6 +72,8 @@ def test_readme_rl_findings_quote_the_table():
     table = report.markdown(report.ordered(report.method_rows(report.merged(RL)["summary"])))
     start = text.index(table) + len(table)
     findings = text[start : text.index("* **With 0–2 obstacles", start)]
+    # the 20 M-step runs are not in the table: test_the_longer_scratch_runs_are_their_evaluation checks them
+    findings = re.sub(r"to 20 M steps, all three seeds reach it in [\d.–]+ %", "", " ".join(findings.split()))
     quoted = re.findall(r"(\d+\.\d) %", findings)
     assert len(quoted) >= 4
     for number in quoted:
@@ -737,8 +739,8 @@ def test_the_longer_scratch_runs_are_their_evaluation():
     text = (RL / "README.md").read_text()
     section = text[text.index("Longer runs let the later seeds take off too.") :]
     rows = _rows(section, "| method | seed | success [%] | goal [%] | game human: goal / collision / drop |")
-    assert [r[1] for r in rows] == ["1", "2"]
-    goals, successes = [], []
+    assert [r[1] for r in rows] == ["0", "1", "2"]
+    goals, successes, late = [], [], []
     for method, seed, success, goal, game, virtual in rows:
         assert method == "ppo_approach, 20 M steps"
         s, o = stored["summary"][f"ppo_approach20_s{seed}"], stored["outcomes"][f"ppo_approach20_s{seed}"]
@@ -749,7 +751,12 @@ def test_the_longer_scratch_runs_are_their_evaluation():
         successes.append(success)
         log = _eval_rows(RL / "scratch" / f"approach20_s{seed}.csv")
         assert int(log[-1]["steps"]) > 19_900_000 and float(log[-1]["log_std"]) == -3.0
-    before = [f"{100 * earlier['summary'][f'ppo_approach_s{k}']['reached_goal']:.1f}" for k in (1, 2)]
+        late.extend(float(r["eval_goal_reached"]) for r in log if int(r["steps"]) >= 15_000_000)
+    before = [f"{100 * earlier['summary'][f'ppo_approach_s{k}']['reached_goal']:.1f}" for k in (0, 1, 2)]
     flat = " ".join(section.split())
-    assert f"goal in {goals[0]} % and {goals[1]} % of the episodes, against {before[0]} % and {before[1]} %" in flat
-    assert f"({successes[0]} % and {successes[1]} % success)" in flat
+    assert (f"goal in {goals[0]} %, {goals[1]} % and {goals[2]} % of the episodes, against {before[0]} %, "
+            f"{before[1]} % and {before[2]} % after 12 M steps") in flat  # fmt: skip
+    assert f"({successes[0]} %, {successes[1]} % and {successes[2]} % success)" in flat
+    assert f"from 15 M steps on reach the goal in {100 * min(late):.0f}–{100 * max(late):.0f} % of their" in flat
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    assert f"to 20 M steps, all three seeds reach it in {min(goals, key=float)}–{max(goals, key=float)} %" in readme
