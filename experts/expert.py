@@ -43,12 +43,14 @@ cascade of replayed plans ended in drops (``results/bench_realtime.md``). Solver
 obstacle count's first step builds them before its clock starts); :meth:`GNEExpert.build` builds them all
 beforehand.
 
-**Defaults.** ``GNEExpert()`` is the real-time controller: ``obstacles="fallback"`` and
-``deadline=REALTIME_DEADLINE`` (20 ms), the setting that left no step unanswered and dropped no payload in the
-closed-loop benchmark of every formulation (``results/bench_realtime.md``), with every ``act()`` within the budget.
-Its results depend on the machine's speed and load. :meth:`GNEExpert.paper` is the paper's expert, the hard game
-without a deadline, whose results depend only on the seeds: the reproduction, the datasets, the evaluations and
-the env's game human use it (or pass ``deadline=None`` with their configured formulation).
+**Defaults.** ``GNEExpert()`` plays ``obstacles="fallback"`` without a deadline: in closed-loop scenario 3 (200
+runs per α) and on 600 held-out episodes it dropped no payload where the hard game dropped 165, left at most
+0.07 % of the steps unanswered, and its results depend only on the seeds (``results/bench_realtime_default.md``).
+``deadline=REALTIME_DEADLINE`` (20 ms) bounds each step's wall time, but how well the expert then plays depends on
+the machine: on a fast one it changed nothing (``results/bench_realtime.md``); on one whose steps took 2.4–2.8 times
+as long it dropped the payload and lost success on the held-out episodes (``results/bench_realtime_default.md``).
+:meth:`GNEExpert.paper` is the paper's expert, the hard game: the reproduction, the datasets, the evaluations and
+the env's game human use it (or their configured formulation).
 
 **Adaptive responsibility** (``adapt=True``, robot only): the expert estimates the human's weights from its
 observed accelerations (:mod:`experts.responsibility`) and plays the game with them instead of the nominal α, β
@@ -88,11 +90,11 @@ OBSTACLE_FORMULATIONS = ("hard", "soft", "fallback")
 REALTIME_DEADLINE = 0.02
 """A real-time per-step budget [s], a fifth of the control period ``dt = 0.1`` (``GNEExpert(deadline=...)``).
 
-It is :class:`GNEExpert`'s default (:meth:`GNEExpert.paper` has none). ``results/bench_realtime.md`` measures each
-obstacle formulation with and without it on scenario 3 and on held-out episodes: with it every ``act()`` ended
-within the budget (the solver stops before a stretch of work that would overrun its share, and :data:`LATE_RESERVE`
-covers what follows), and what differs between the formulations and the late answers (``anytime``) is how many
-steps replay a plan or brake.
+It is not the default (see the module docstring). ``results/bench_realtime.md`` measures each obstacle formulation
+with and without it on scenario 3 and on held-out episodes: there every ``act()`` ended within the budget (the
+solver stops before a stretch of work that would overrun its share, and :data:`LATE_RESERVE` covers what follows).
+On a machine whose steps took 2.4–2.8 times as long (``results/bench_realtime_default.md``) the work after a late
+solve overran that reserve by up to 4.7 ms, and the late answers cost drops and success.
 The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's tail."""
 
 ANYTIME_FEASIBILITY = 1e-4
@@ -236,8 +238,8 @@ class GNEExpert:
             learned copy penetrates it about half the time.
         obstacles: ``"hard"`` (the paper), ``"soft"`` or ``"fallback"`` (the default; see the module docstring).
         obstacle_slack: Weights of the soft game (``None``: :class:`~experts.game.slack.ObstacleSlack()`).
-        deadline: Wall-time budget of a control step [s], in ``(0, dt]`` (default :data:`REALTIME_DEADLINE`);
-            ``None``: no deadline (the results then depend only on the seeds, not on the machine's speed).
+        deadline: Wall-time budget of a control step [s], in ``(0, dt]`` (e.g. :data:`REALTIME_DEADLINE`);
+            ``None`` (the default): no deadline, and the results depend only on the seeds, not on the machine.
         anytime: Past the deadline, answer with the consistent plan of the solve's best iterate when it has one
             (:data:`ANYTIME_FEASIBILITY`) before falling back on the previous plan; ``False`` always falls back.
             Without a deadline it changes nothing.
@@ -261,7 +263,7 @@ class GNEExpert:
         margin: float = 0.0,
         obstacles: str = "fallback",
         obstacle_slack: ObstacleSlack | None = None,
-        deadline: float | None = REALTIME_DEADLINE,
+        deadline: float | None = None,
         anytime: bool = True,
         adapt: bool = False,
         estimator: EstimatorConfig | None = None,
@@ -338,12 +340,12 @@ class GNEExpert:
 
     @classmethod
     def paper(cls, players: str = "both", config: TaskConfig | None = None, **options: Any) -> GNEExpert:
-        """The paper's expert: the hard obstacle game without a deadline, so that its results depend only on the seeds.
+        """The paper's expert: the hard obstacle game, without a deadline.
 
         ``GNEExpert.paper(players, config, **options)`` is ``GNEExpert(players, config, obstacles="hard",
-        deadline=None, **options)``; ``options`` are the other keyword arguments of :class:`GNEExpert`.
+        **options)``; ``options`` are the other keyword arguments of :class:`GNEExpert`.
         """
-        return cls(players, config, obstacles="hard", deadline=None, **options)
+        return cls(players, config, obstacles="hard", **options)
 
     def build(self) -> GNEExpert:
         """Build (and compile, or load from the disk cache) every solver this expert can use; returns ``self``.

@@ -266,13 +266,13 @@ def test_the_step_after_a_deadline_hit_starts_interior_first(monkeypatch) -> Non
     assert step() == [(False, False)]
 
 
-def test_the_default_is_the_real_time_expert_and_paper_the_papers() -> None:
+def test_the_default_is_the_fallback_game_and_paper_the_papers() -> None:
     from experts.expert import REALTIME_DEADLINE
 
     default, paper = GNEExpert("robot"), GNEExpert.paper("robot", margin=0.1)
-    assert (default.obstacles, default.deadline, default.anytime) == ("fallback", REALTIME_DEADLINE, True)
+    assert (default.obstacles, default.deadline, default.anytime) == ("fallback", None, True)
     assert (paper.obstacles, paper.deadline, paper.players, paper.margin) == ("hard", None, "robot", 0.1)
-    assert default.config.dt > REALTIME_DEADLINE
+    assert GNEExpert.paper("robot", deadline=REALTIME_DEADLINE).deadline == REALTIME_DEADLINE < default.config.dt
 
 
 def test_a_steps_budget_starts_once_its_solvers_are_built(monkeypatch) -> None:

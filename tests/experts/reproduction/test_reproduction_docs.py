@@ -31,10 +31,10 @@ def test_the_soft_and_adaptive_tables_are_quoted_whole() -> None:
     assert "succeeds in 70.0 % of the runs instead of 24.5 %" in readme and "| 0.5 | adaptive | 70.0" in PAGE
 
 
-def _realtime() -> dict[tuple[str, str, str, str], list[str]]:
-    """The cells of results/bench_realtime.md by (α, formulation, deadline, late answer)."""
+def _realtime(name: str = "bench_realtime.md") -> dict[tuple[str, str, str, str], list[str]]:
+    """The cells of a scenario-3 table of ``results/<name>`` by (α, formulation, deadline, late answer)."""
     cells = {}
-    for line in (ROOT / "results" / "bench_realtime.md").read_text().splitlines():
+    for line in (ROOT / "results" / name).read_text().splitlines():
         if line.startswith("| 0."):
             row = [c.strip() for c in line.strip("|").split("|")]
             cells[(row[0], row[1], row[2], row[3])] = row
@@ -53,9 +53,9 @@ HELD_UNANSWERED, HELD_HITS, HELD_DROPS, HELD_SUCCESS, HELD_GOAL = 6, 7, 9, 11, 1
 """Columns of a row of its held-out table."""
 
 
-def _held_out() -> dict[tuple[str, str], list[str]]:
-    """The rows of the held-out table of results/bench_realtime.md by (formulation, late answer)."""
-    text = (ROOT / "results" / "bench_realtime.md").read_text().split("## Held-out episodes")[1]
+def _held_out(name: str = "bench_realtime.md") -> dict[tuple[str, str], list[str]]:
+    """The rows of the held-out table of ``results/<name>`` by (formulation, late answer)."""
+    text = (ROOT / "results" / name).read_text().split("## Held-out episodes")[1]
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in text.splitlines() if line.startswith("| ")]
     return {(r[0], r[2]): r for r in rows[1:]}  # after the head (the rule starts "|-")
 
@@ -65,8 +65,8 @@ def _count(row: list[str], share: int, steps: int) -> int:
     return round(float(row[share].replace(" %", "")) * int(row[steps]) / 100)
 
 
-def _realtime_claims() -> tuple[list[str], str]:
-    """What REPRODUCTION.md and the README row say about results/bench_realtime.md, built from the page."""
+def _realtime_claims() -> list[str]:
+    """What REPRODUCTION.md says about results/bench_realtime.md, built from the page."""
     cells, alphas = _realtime(), ("0.05", "0.1", "0.3", "0.5")
 
     def rows(formulation: str, late: str) -> list[list[str]]:
@@ -131,23 +131,93 @@ def _realtime_claims() -> tuple[list[str], str]:
         f"({held_span([held[(f, '–')] for f in ('hard', 'soft', 'fallback')], HELD_GOAL)} without the budget); "
         f"its slowest step took {_span([r[5].split(' / ')[2] for r in held_iterate], ' ms')}"
     )
-    soft_maxima, hard_maxima = maxima(soft), maxima(free_hard)
-    ratio = [float(h) / float(m) for h, m in zip(hard_maxima, soft_maxima, strict=True)]
+    return claims
+
+
+def test_the_real_time_budget_is_quoted_from_its_run() -> None:
+    """REPRODUCTION.md quotes results/bench_realtime.md (maxima, gaps, drops, both late answers)."""
+    text = (ROOT / "results" / "bench_realtime.md").read_text()
+    assert "AMD EPYC" in text.splitlines()[0] and "--runs 20 --alphas 0.05 0.1 0.3 0.5 --deadline 0.02" in text
+    page = " ".join(PAGE.split())
+    for claim in _realtime_claims():
+        assert claim in page, claim
+
+
+def _default_claims() -> tuple[list[str], str]:
+    """What REPRODUCTION.md and the README row say about results/bench_realtime_default.md, built from the page."""
+    name = "bench_realtime_default.md"
+    cells, held = _realtime(name), _held_out(name)
+    default = [cells[(a, "fallback", "none", "–")] for a in ALPHAS]
+    budget = [cells[(a, "fallback", "20 ms", "iterate")] for a in ALPHAS]
+    paper = [cells[(a, "hard", "none", "–")] for a in ALPHAS]
+    held_default, held_budget, held_paper = held[("fallback", "–")], held[("fallback", "iterate")], held[("hard", "–")]
+
+    def col(table: list[list[str]], index: int) -> list[str]:
+        return [r[index].replace(" %", "") for r in table]
+
+    def times(table: list[list[str]], which: int) -> list[str]:
+        return [r[TIMES].split(" / ")[which] for r in table]
+
+    def success(table: list[list[str]]) -> str:
+        return " / ".join(r[SUCCESS].split(" / ")[0] for r in table)
+
+    def held_success(row: list[str]) -> str:
+        return row[HELD_SUCCESS].split(" / ")[0]
+
+    # how much longer this machine's steps took than in bench_realtime.md: the hard game's medians, no budget
+    fast, fast_held = _realtime(), _held_out()
+    slower = [float(n) / float(f) for n, f in zip(times(paper, 0), [fast[(a, "hard", "none", "–")][TIMES].split(
+        " / ")[0] for a in ALPHAS], strict=True)]  # fmt: skip
+    slower.append(float(held_paper[5].split(" / ")[0]) / float(fast_held[("hard", "–")][5].split(" / ")[0]))
+    hits = [100 * int(r[HITS]) / int(r[5]) for r in budget]
+    claims = [
+        f"this machine's steps took {min(slower):.1f}–{max(slower):.1f} times as long as in the run above",
+        f"drops the payload {' / '.join(col(paper, DROPS))} times and leaves {_span(col(paper, UNANSWERED), ' %')} "
+        f"of the steps unanswered. `fallback` drops it {' / '.join(col(default, DROPS))} times and leaves "
+        f"{_span(col(default, UNANSWERED), ' %')} unanswered, and succeeds as often: in {success(default)} runs "
+        f"against {success(paper)}, and in {held_success(held_default)} held-out episodes against "
+        f"{held_success(held_paper)}, {held_default[HELD_DROPS]} drops against {held_paper[HELD_DROPS]}. Its "
+        f"slowest steps took {_span(times(default, 2), ' ms')} ({held_default[5].split(' / ')[2]} ms held out)",
+        f"With the 20 ms budget its slowest step took {_span(times(budget, 2), ' ms')} "
+        f"({held_budget[5].split(' / ')[2]} ms held out)",
+        f"The budget binds on {min(hits):.1f}–{max(hits):.1f} % of the steps "
+        f"({100 * int(held_budget[HELD_HITS]) / int(held_budget[4]):.1f} % held out), and the late answers drop the "
+        f"payload {' / '.join(col(budget, DROPS))} times and {held_budget[HELD_DROPS]} times held out, where success "
+        f"falls from {held_success(held_default)} to {held_success(held_budget)} episodes",
+    ]
+    paper_drops = sum(int(r[DROPS]) for r in paper)
     row = (
-        f"late steps answered by the iterate's plan: max {_span(soft_maxima, ' ms')}, "
-        f"{_span(col(soft, UNANSWERED), ' %')} of steps unanswered, {sum(drops)} drop{'s' * (sum(drops) != 1)} in 80 "
-        f"runs | hard game, no deadline: max {_span(hard_maxima, ' ms')}, {_span(col(free_hard, UNANSWERED), ' %')} "
-        f"| {min(ratio):.1f}–{max(ratio):.1f}× |"
+        f"| the default (`fallback`, no budget): {_span(col(default, UNANSWERED), ' %')} of steps unanswered, "
+        f"{sum(int(r[DROPS]) for r in default)} drops in {sum(int(r[4]) for r in default)} runs; held-out: "
+        f"{held_default[HELD_UNANSWERED]}, {held_default[HELD_DROPS]} drops; with a 20 ms budget: max "
+        f"{_span(times(budget, 2), ' ms')} (held-out {held_budget[5].split(' / ')[2]} ms), "
+        f"{sum(int(r[DROPS]) for r in budget)} drops (held-out {held_budget[HELD_DROPS]}) | the paper's expert "
+        f"(hard game, no budget): {_span(col(paper, UNANSWERED), ' %')}, {paper_drops} drops; held-out: "
+        f"{held_paper[HELD_UNANSWERED]}, {held_paper[HELD_DROPS]} drops | drops {paper_drops} → "
+        f"{sum(int(r[DROPS]) for r in default)} |"
     )
     return claims, row
 
 
-def test_the_real_time_budget_is_quoted_from_its_run() -> None:
-    """REPRODUCTION.md and the README row quote results/bench_realtime.md (maxima, gaps, drops, both late answers)."""
-    text = (ROOT / "results" / "bench_realtime.md").read_text()
-    assert "AMD EPYC" in text.splitlines()[0] and "--runs 20 --alphas 0.05 0.1 0.3 0.5 --deadline 0.02" in text
-    claims, row = _realtime_claims()
+ALPHAS = ("0.05", "0.1", "0.3", "0.5")
+
+
+def test_the_default_expert_is_benchmarked_against_the_papers():
+    """results/bench_realtime_default.md, 200 runs per α and 600 held-out episodes, is what the README row and
+    REPRODUCTION.md say; the default's numbers in the expert's docstring come from it too."""
+    text = (ROOT / "results" / "bench_realtime_default.md").read_text()
+    first = text.splitlines()[0]
+    assert "AMD EPYC" in first and "--runs 200 --alphas 0.05 0.1 0.3 0.5 --deadline 0.02" in first
+    assert "--heldout 600 --formulations hard fallback --settings none iterate" in first
+    cells = _realtime("bench_realtime_default.md")
+    assert len(cells) == 16 and all(r[4] == "200" for r in cells.values())
+    claims, row = _default_claims()
     page = " ".join(PAGE.split())
     for claim in claims:
         assert claim in page, claim
     assert row in " ".join((ROOT / "README.md").read_text().split())
+    docstring = " ".join((ROOT / "experts" / "expert.py").read_text().split())
+    assert claims[0].split("took ")[1].split(" as long")[0] in docstring  # "2.4–2.8 times"
+    paper_drops = sum(int(cells[(a, "hard", "none", "–")][DROPS]) for a in ALPHAS)
+    held = _held_out("bench_realtime_default.md")[("fallback", "–")][HELD_UNANSWERED]
+    assert f"where the hard game dropped {paper_drops}, left at most {held}" in docstring
