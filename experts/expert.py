@@ -1,11 +1,14 @@
 """The receding-horizon GNE expert (``docs/formulation.md`` §3): solve from the measured state, apply the first input.
 
-Every step the expert rebuilds the physical situation from an observation (or the env state), solves the
+Every step the expert rebuilds the physical situation from an observation (or the env state), with its obstacles
+in one fixed order (:func:`canonical`; each agent's observation lists them nearest first), solves the
 non-normalized GNE (:func:`experts.game.solve.solve_game`) warm-started from the previous solution shifted by one
 step (primal and dual), and returns the first acceleration of the players it controls, normalized by
 ``a_max``. A failed solve is never a crash: the expert retries (from a re-initialised guess, or with the soft
-obstacle game of :mod:`experts.game.slack`), then falls back to the previous plan's next input, and counts all of
-it in :class:`ExpertStats`.
+obstacle game of :mod:`experts.game.slack`), and counts all of it in :class:`ExpertStats`. A step whose solves all
+fail replays the previous plan's next input; in the soft game it first runs a continuation in the penalty
+(:data:`CONTINUATION`) and, if that fails too, applies the plan of its best iterate, the least-violation plan from
+the measured state (unless replaying would keep clearer of the obstacles, as on a late step below).
 
 **Obstacle formulations** (``obstacles=``): ``"hard"`` is the paper's sampled constraint; ``"soft"`` always plays
 the soft game (the robot may pay for penetration, so an infeasible instance still gets the least-violation plan);
@@ -16,16 +19,17 @@ step reaches the soft game quickly, and its cold solves pass :func:`~experts.gam
 second-order check (a saddle of a player's problem is solved again). ``"hard"`` and ``"soft"`` run without them,
 as measured in the reproduction.
 
-**Deadline** (``deadline=``): every step returns within the wall-time budget (up to the packing of the last
-solve's result and the step's bookkeeping: the solver stops before any stretch of work that would overrun, and
-the budget of a solve counts its setup). Its solves run within it; a solve that runs out of time ends the step's
-attempts and counts a deadline hit. The step is then answered, in this order of preference, by:
+**Deadline** (``deadline=``): every step returns within the wall-time budget (the solver stops before any stretch
+of work that would overrun, the budget of a solve counts its setup, and the work after the last solve is kept in
+hand as measured on this machine: :data:`TAIL_DECAY`). Its solves run within it; a solve that runs out of time
+ends the step's attempts and counts a deadline hit. The step is then answered, in this order of preference, by:
 
 1. the plan of the solve's best iterate, if it has one (``anytime=True``, the default): its accelerations, clipped
    to the limits, rolled out from the measured state, with the least band (and soft obstacle) slack
    (:func:`experts.game.rollout.consistent_plan`), if that keeps both players within their speed limits and, in
    the hard game, the payload clear of the obstacles (every row within :data:`ANYTIME_FEASIBILITY`; ``"fallback"``
-   reads a hard iterate through an obstacle as the soft game's, whose plan pays for it). It becomes
+   reads a hard iterate through an obstacle as the soft game's, whose plan pays for it), and, if it pays for a
+   penetration, if replaying the previous plan from the same state would penetrate at least as deep. It becomes
    the step's plan and warm start, and :attr:`ExpertStats.late_iterates` counts it. Its multipliers and
    stationarity are not asked for: only the plan is applied, and every finite iterate of the soft game has one;
 2. the previous plan's next input (only the warm solves run when there is a plan to fall back on: cold restarts
@@ -70,6 +74,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -103,8 +108,34 @@ still answers its step (``GNEExpert(anytime=True)``, :func:`experts.game.rollout
 row ``(‖q − c‖² − r²)/(2r)`` of −1e-4 m is a penetration of about 0.1 mm."""
 
 LATE_RESERVE = 0.1
-"""The share of ``GNEExpert(deadline=...)`` that a step's solves leave for the work after them: the packing of the
-last result and, on a late step, the iterate's consistent plan."""
+"""The least share of ``GNEExpert(deadline=...)`` that a step's solves leave for the work after them: the packing
+of the last result and, on a late step, the iterate's consistent plan. The reserve is the larger of it and the
+longest tail of the late steps so far (:data:`TAIL_DECAY`)."""
+
+TAIL_DECAY = 0.9
+"""Per late step, the factor on the remembered longest tail: the wall time from the point where the step's last
+solve was to stop (its time limit, or its end if it stopped sooner) to the step's return. A late step's solve
+then stops that much earlier. The tail is measured on this machine, as the solver measures its own stretches
+(:data:`experts.mcp.solver.FIRST_STRETCH_DECAY`): the same work takes 2–3 times as long on a slow CPU as on a
+fast one, so no fixed share fits both; it also grows with the obstacle count (the plan's clearance rows). It is
+remembered per process, formulation and obstacle count, shared by every expert (a new episode's expert starts
+with what the last one measured); the decay lets one preempted step go."""
+
+_TAILS: dict[tuple[str, int], float] = {}
+"""The longest tail [s] per obstacle formulation and obstacle count (see :data:`TAIL_DECAY`)."""
+
+CONTINUATION = (1e-2, 1e-3)
+"""The factors on the soft game's penalty slope ``λ_o`` of its last resort, a continuation in the penalty: a cold
+solve with the milder slope ``factor·λ_o`` (a flatter merit, whose iterates may cut through an obstacle on the
+way), then a solve with ``λ_o`` from its solution (Nocedal & Wright, *Numerical Optimization*, §17.2, the
+penalty's update); the next factor if that fails. Both run with :data:`CONTINUATION_BUDGET`. On the closed-loop
+steps where the warm and cold soft solves ran out of iterations, most such pairs converge: the milder game is
+solved where the full one creeps."""
+
+CONTINUATION_BUDGET = 3
+"""The continuation's solves (:data:`CONTINUATION`) run with this many times the solver's iteration budget (900
+for :data:`EXPERT_SOLVER`'s): they run only on a step whose other solves all failed, where the expert would
+otherwise have no converged answer, and some of them converge only after 300–1000 iterations."""
 
 MAX_HORIZON, MAX_SEGMENT_SAMPLES = 100, 100
 """Bounds of ``horizon`` and ``segment_samples``: the game's size grows with both (``N·(n_p + 1)`` rows per
@@ -149,6 +180,10 @@ class ExpertStats:
         late_iterates: Of those, steps answered by the solve's feasible best iterate (``anytime=True``).
         braked: Of those, steps without a previous plan: both players were given the braking input.
         infeasible: Solves stopped by the solver's infeasibility test (status ``INFEASIBLE``; among ``failures``).
+        failed_iterates: Steps whose solves all failed before any deadline, answered by the plan of the soft
+            game's best iterate (``obstacles="soft"`` or ``"fallback"``, ``anytime=True``), as a late step is.
+        continuations: Steps that ran the soft game's continuation (:data:`CONTINUATION`), after every other solve
+            of the step failed.
         step_times: Wall time of every control step, all its solves together [s].
         penalty_ratios: :attr:`~experts.game.solve.GameSolution.penalty_ratio` of every converged soft solve.
         estimates: The ``(α̂, β̂)`` each step played with (``adapt=True``; empty otherwise).
@@ -169,6 +204,8 @@ class ExpertStats:
     late_iterates: int = 0
     braked: int = 0
     infeasible: int = 0
+    continuations: int = 0
+    failed_iterates: int = 0
     step_times: list[float] = field(default_factory=list)
     penalty_ratios: list[float] = field(default_factory=list)
     estimates: list[tuple[float, float]] = field(default_factory=list)
@@ -204,6 +241,8 @@ class ExpertStats:
             "deadline_hits": self.deadline_hits,
             "late_iterates": self.late_iterates,
             "braked": self.braked,
+            "continuations": self.continuations,
+            "failed_iterates": self.failed_iterates,
             "step_time_median": float(np.median(steps)),
             "step_time_p99": float(np.percentile(steps, 99)),
             "step_time_max": float(steps.max()),
@@ -242,7 +281,8 @@ class GNEExpert:
             ``None`` (the default): no deadline, and the results depend only on the seeds, not on the machine.
         anytime: Past the deadline, answer with the consistent plan of the solve's best iterate when it has one
             (:data:`ANYTIME_FEASIBILITY`) before falling back on the previous plan; ``False`` always falls back.
-            Without a deadline it changes nothing.
+            So is a step of the soft game (``"soft"``, ``"fallback"``) whose solves all failed answered; for the
+            hard game without a deadline it changes nothing.
         adapt: Estimate the human's responsibility (α, β) online from its observed accelerations
             (:mod:`experts.responsibility`) and play the game with the estimate, starting from the nominal
             weights of the observation; only for ``players="robot"``.
@@ -286,6 +326,9 @@ class GNEExpert:
             raise TypeError(f"solver must be a SolverConfig, got {type(solver).__name__}")
         self.solver = solver if solver is not None else EXPERT_SOLVER
         self._hard_solver = self.solver
+        self._continuation_solver = dataclasses.replace(
+            self.solver, max_iter=CONTINUATION_BUDGET * self.solver.max_iter
+        )
         if obstacles == "fallback":
             threshold = min(self.solver.infeasible_multiplier, INFEASIBILITY_TEST)
             self._hard_solver = dataclasses.replace(self.solver, infeasible_multiplier=threshold)
@@ -365,6 +408,8 @@ class GNEExpert:
         key = build_game(self.horizon, count, self.segment_samples, soft).key
         solver = self.solver if soft else self._hard_solver
         prepare(key, solver, second_order=self.obstacles == "fallback", fewer_slots=False)
+        if soft:  # the continuation's solver (the same kernels, its own budget)
+            prepare(key, self._continuation_solver, second_order=self.obstacles == "fallback", fewer_slots=False)
 
     # ------------------------------------------------------------------------------------------ protocol
     def reset(self) -> None:
@@ -374,6 +419,7 @@ class GNEExpert:
         self._last: tuple[Situation, np.ndarray] | None = None
         self._played: GameSolution | None = None  # the converged solve of the previous step (for the estimator)
         self._late = False  # whether the previous step ran out of its deadline (its successor starts interior-first)
+        self._stop = 0.0  # the perf_counter() at which the step's last solve was to stop (the tail's start)
         self._weights: tuple[float, float] | None = None  # the (α, β) the game is played with when adapting
 
     @property
@@ -423,6 +469,7 @@ class GNEExpert:
     # ------------------------------------------------------------------------------------------ solving
     def act_situation(self, situation: Situation) -> np.ndarray:
         """Both players' normalized actions ``(2, 2)`` from the physical situation (with warm start)."""
+        situation = canonical(situation)
         if self._last is not None and _same(self._last[0], situation):
             return self._last[1]
         if self.deadline is not None and len(situation.obstacles) not in self._built:
@@ -443,9 +490,11 @@ class GNEExpert:
             if solution.soft:
                 self.stats.soft_steps += 1
                 self.stats.soft_violations += bool(solution.obstacle_slack.max(initial=0.0) > self.solver.tol)
-        elif late and self.anytime and (plan := self._late_plan(solution)) is not None:
-            # a plan of this step's game, unconverged but feasible: fresher than the previous plan's remainder
-            self.stats.late_iterates += 1
+        elif (late or solution.soft) and self.anytime and (plan := self._late_plan(solution)) is not None:
+            # a plan of this step's game, unconverged but feasible: fresher than the previous plan's remainder (the
+            # soft game's, when all its solves failed, is its least-violation plan from this state)
+            self.stats.late_iterates += late
+            self.stats.failed_iterates += not late
             self.solution, self._plan_offset = plan, 0
             accelerations = plan.accelerations[:, 0]
         elif self.solution is not None and self._plan_offset + 1 < self.horizon:
@@ -464,7 +513,12 @@ class GNEExpert:
             accelerations = np.nan_to_num(solution.accelerations[:, 0])
         actions = self._normalize(accelerations)
         self._last = (situation, actions)
-        self.stats.step_times.append(time.perf_counter() - start)
+        end = time.perf_counter()
+        if late:
+            tail = end - self._stop
+            key = (self.obstacles, len(situation.obstacles))
+            _TAILS[key] = max(TAIL_DECAY * _TAILS.get(key, 0.0), tail)
+        self.stats.step_times.append(end - start)
         return actions
 
     def _estimate(self, situation: Situation) -> None:
@@ -483,7 +537,8 @@ class GNEExpert:
         """The step's solves in order until one converges or the deadline passes.
 
         Hard (or soft) warm start, then: ``"fallback"`` the soft game from the same warm start (directly, while
-        the last plan needed slack), then a cold start of the step's last formulation.
+        the last plan needed slack), then a cold start of the step's last formulation and, if that is the soft
+        game, its continuation (:data:`CONTINUATION`).
 
         Returns:
             The last solve, and whether the step ran out of its deadline.
@@ -492,52 +547,118 @@ class GNEExpert:
         if self.solution is not None and self.solution.structure.n_obstacles == len(situation.obstacles):
             warm = self.solution
         soft = self.obstacles == "soft"
-        attempts: list[tuple[bool, bool]] = [(soft, True)] if warm is not None else []
+        attempts: list[tuple[bool, str]] = [(soft, "warm")] if warm is not None else []
         if self.obstacles == "fallback":
             # while the last plan needed slack the hard game is most likely still infeasible: go soft directly
             stuck = warm is not None and warm.soft and bool(np.any(warm.obstacle_slack > self.solver.tol))
-            attempts = [(True, True)] if stuck else [*attempts, (True, True)] if warm is not None else [(False, False)]
+            attempts = [(True, "warm")] if stuck else [*attempts, (True, "warm")] if warm is not None else [
+                (False, "cold")]  # fmt: skip
             soft = True
-        attempts.append((soft, False))
+        attempts.append((soft, "cold"))
+        if soft:
+            attempts.append((True, "continuation"))
         # Every attempt runs with the time left; one that runs out of time ends the step (a slow solve is no
         # reason to change formulation). With a plan to fall back on only the warm attempts run: the cold
         # restarts (about 5 ms each, far longer in the tail) are left to the steps without one (an episode's
         # first, one after an unrecovered or braking step, or once the plan is used up).
         budget = self.deadline
         if budget is not None and warm is not None and self._plan_offset + 1 < self.horizon:
-            attempts = [attempt for attempt in attempts if attempt[1]]
-        for index, (use_soft, use_warm) in enumerate(attempts):
-            shifted = None if not use_warm or warm is None else self._shifted(warm, use_soft)
-            limit = None
-            if budget is not None:
-                remaining = budget - (time.perf_counter() - start)
-                if index and remaining <= 0:
-                    break
-                # the solver stops before an iteration that would overrun; its result is then packed and a late
-                # step rebuilds the iterate's plan (0.4-0.9 ms together, on a 2 GHz core): keep 10 % in hand
-                limit = max(remaining - LATE_RESERVE * budget, 1e-6)
-            if index and not use_warm:
-                self.stats.cold_restarts += 1
-            pivots = None if shifted is None else warm.pivots  # type: ignore[union-attr]  # the LU's, carried along
-            solution = self._solve(situation, shifted, soft=use_soft, time_limit=limit, pivots=pivots)
+            attempts = [attempt for attempt in attempts if attempt[1] == "warm"]
+        best: GameSolution | None = None  # the soft game's failed solve with the least residual
+        for index, (use_soft, kind) in enumerate(attempts):
+            if index and budget is not None and time.perf_counter() - start >= budget:
+                break
+            if kind == "warm":
+                shifted = self._shifted(warm, use_soft)  # type: ignore[arg-type]  # warm attempts need a warm start
+                solution = self._timed(situation, start, shifted, soft=use_soft, pivots=warm.pivots)  # type: ignore[union-attr]
+            elif kind == "cold":
+                self.stats.cold_restarts += bool(index)
+                solution = self._timed(situation, start, None, soft=use_soft)
+            else:
+                self.stats.continuations += 1
+                solution = self._continuation(situation, start, best)
             if solution.converged or solution.status is MCPStatus.TIME_LIMIT:
                 break
+            if solution.soft and kind != "continuation" and (best is None or solution.residual < best.residual):
+                best = solution
         if solution.converged:
             return solution, False
         late = budget is not None and (solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= budget)
         self.stats.deadline_hits += late
-        return solution, late
+        return (solution if late or best is None else best), late
+
+    def _continuation(self, situation: Situation, start: float, best: GameSolution | None) -> GameSolution:
+        """The soft game's continuation in its penalty (:data:`CONTINUATION`).
+
+        Returns:
+            Its converged solve; else its solve that ran out of time; else the failed solve of the full game (the
+            continuation's or ``best``) with the least residual.
+        """
+        for factor in CONTINUATION:
+            milder = dataclasses.replace(self.obstacle_slack, weight=factor * self.obstacle_slack.weight)
+            with warnings.catch_warnings():  # its exactness does not matter: only its solution is used, as a start
+                warnings.filterwarnings("ignore", "soft obstacle penalty near its exactness bound", RuntimeWarning)
+                solution = self._timed(situation, start, None, soft=True, slack=milder,
+                                       config=self._continuation_solver)  # fmt: skip
+            if solution.converged:
+                solution = self._timed(situation, start, solution.z, soft=True, config=self._continuation_solver)
+                if solution.converged:
+                    return solution
+                if best is None or solution.residual < best.residual:
+                    best = solution
+            late = self.deadline is not None and time.perf_counter() - start >= self.deadline
+            if solution.status is MCPStatus.TIME_LIMIT or late:
+                return solution
+        return solution if best is None else best
+
+    def _timed(self, situation: Situation, start: float, warm_start: Any, **options: Any) -> GameSolution:
+        """One solve of the step that started at ``start``, within what its deadline leaves (``None``: none)."""
+        limit = None
+        if self.deadline is not None:
+            remaining = self.deadline - (time.perf_counter() - start)
+            # the solver stops before an iteration that would overrun; its result is then packed and a late
+            # step rebuilds the iterate's plan: keep the longest such tail measured so far in hand
+            tail = _TAILS.get((self.obstacles, len(situation.obstacles)), 0.0)
+            limit = max(remaining - max(LATE_RESERVE * self.deadline, tail), 1e-6)
+        called = time.perf_counter()
+        solution = self._solve(situation, warm_start, time_limit=limit, **options)
+        # where the solve was to stop (or did): what follows it is the step's tail
+        self._stop = called + (solution.solve_time if limit is None else min(solution.solve_time, limit))
+        return solution
 
     def _late_plan(self, solution: GameSolution) -> GameSolution | None:
-        """The plan that answers a late step (``None``: none).
+        """The plan that answers a late step (``None``: none, the previous plan is replayed).
 
         ``"fallback"`` reads a hard iterate through an obstacle as the soft game's: the step would have switched
-        to that game had it had the time.
+        to that game had it had the time. A plan that pays for a penetration answers only if replaying the previous
+        plan from the same state would penetrate at least as deep over the steps it covers: an unconverged iterate
+        is no reason to enter an obstacle that the last converged plan keeps clear of.
         """
         plan = consistent_plan(solution, ANYTIME_FEASIBILITY)
         if plan is None and self.obstacles == "fallback" and not solution.soft:
             plan = consistent_plan(soft_view(solution, self.obstacle_slack), ANYTIME_FEASIBILITY)
+        if plan is None or not plan.soft or float(plan.obstacle_slack.max(initial=0.0)) <= ANYTIME_FEASIBILITY:
+            return plan
+        # the plan pays for a penetration: the previous plan's remainder, from the same state, may not
+        replay = self._replayed(plan)
+        if replay is not None:
+            window = self.horizon - self._plan_offset - 1  # the steps the remainder covers
+            if replay.obstacle_slack[:, :window].max(initial=0.0) < plan.obstacle_slack[:, :window].max(initial=0.0):
+                return None
         return plan
+
+    def _replayed(self, plan: GameSolution) -> GameSolution | None:
+        """The previous plan's remainder rolled out from this step's state, in ``plan``'s (soft) game.
+
+        ``None`` if there is none to replay (or it breaks a limit). Its inputs past the remainder's end are zero,
+        and only the remainder's steps are compared (:meth:`_late_plan`).
+        """
+        previous, offset = self.solution, self._plan_offset + 1
+        if previous is None or offset >= self.horizon or previous.structure.n_obstacles != plan.structure.n_obstacles:
+            return None
+        accelerations = np.zeros_like(plan.accelerations)
+        accelerations[:, : self.horizon - offset] = previous.accelerations[:, offset:]
+        return consistent_plan(dataclasses.replace(plan, accelerations=accelerations), ANYTIME_FEASIBILITY)
 
     def _shifted(self, previous: GameSolution, soft: bool) -> np.ndarray:
         """The previous solution shifted one step, in the layout of the hard or soft structure."""
@@ -555,17 +676,20 @@ class GNEExpert:
         soft: bool = False,
         time_limit: float | None = None,
         pivots: Any = None,
+        slack: ObstacleSlack | None = None,
+        config: SolverConfig | None = None,
     ) -> GameSolution:
         alpha = situation.alpha if self.alpha is None else self.alpha
         beta = situation.beta if self.beta is None else self.beta
         if self._weights is not None:
             alpha, beta = self._weights
+        weights = self.obstacle_slack if slack is None else slack
         obstacles = situation.obstacles.copy()
         obstacles[:, 2] = np.sqrt(obstacles[:, 2] ** 2 + self._half_spacing2) + self.margin
         solution = solve_game(
             situation.x0, situation.targets, obstacles, alpha, beta, config=self.config, horizon=self.horizon,
             segment_samples=self.segment_samples, warm_start=warm_start, max_obstacles=len(obstacles),
-            solver=self.solver if soft else self._hard_solver, obstacle_slack=self.obstacle_slack if soft else None,
+            solver=config or (self.solver if soft else self._hard_solver), obstacle_slack=weights if soft else None,
             time_limit=time_limit, second_order=None if self.obstacles == "fallback" else False, pivots=pivots,
             screen_obstacles=False,  # the full game: warm solves gain nothing from the screening (docs/solver.md)
             interior_first=self._late and warm_start is not None,  # after a deadline hit (the module docstring)
@@ -593,6 +717,26 @@ class _AgentView:
         """This agent's normalized action."""
         situation = decode_observation(obs, self.agent, self.expert.config.max_obstacles)
         return self.expert.act_situation(situation)[self.agent]
+
+
+def canonical(situation: Situation) -> Situation:
+    """The situation with its obstacles in one fixed order: by centre x, then centre y, then radius.
+
+    Each agent's observation lists the obstacles nearest first (:mod:`hrc_env.observation`), so the order differs
+    between the two agents of a step and changes along an episode as the observer moves. The game's slots are
+    ordered, and its solution warm-starts the next step slot by slot: in the observation's order a re-ranking would
+    hand each obstacle another's multipliers and slacks, and the two agents' views of one step would not be the
+    same step (:func:`_same`). The key is rounded to 1 mm, far coarser than the float32 rounding of the
+    observation, so a step's obstacles keep their order however they are observed.
+    """
+    obstacles = situation.obstacles
+    if len(obstacles) < 2:
+        return situation
+    key = np.round(obstacles, 3)
+    order = np.lexsort((key[:, 2], key[:, 1], key[:, 0]))
+    if np.array_equal(order, np.arange(len(order))):
+        return situation
+    return dataclasses.replace(situation, obstacles=obstacles[order])
 
 
 def _same(a: Situation, b: Situation, tol: float = 1e-4) -> bool:

@@ -36,11 +36,14 @@ HUMANS = ("expert", "virtual_target", "goal_seeking")
 """Human models an episode can use: the game's own human side, the paper's noisy virtual-target follower, and
 a goal-seeker that ignores the robot."""
 
-STATUS = {"none": -1, "converged": 0, "cold_restart": 1, "fallback": 2, "unrecovered": 3, "late_iterate": 4}
+STATUS = {"none": -1, "converged": 0, "cold_restart": 1, "fallback": 2, "unrecovered": 3, "late_iterate": 4,
+          "failed_iterate": 5}  # fmt: skip
 """Per-step solver status codes: no solve this step, a converged (warm) solve, converged only after a cold
 restart, the previous plan's next input (a *fallback* action), no converged solve and no plan (the last
-iterate was applied, the label is unreliable), or a solve cut by the expert's deadline whose iterate's plan
-answered the step (``GNEExpert(deadline=..., anytime=True)``; without a deadline it never occurs)."""
+iterate was applied, the label is unreliable), a solve cut by the expert's deadline whose iterate's plan
+answered the step (``GNEExpert(deadline=..., anytime=True)``; without a deadline it never occurs), or a step of
+the soft game whose solves all failed, answered by the plan of its best iterate (``GNEExpert(obstacles="soft"
+| "fallback")``; the paper's expert, the datasets', never gives it)."""
 
 REPLAYED = (STATUS["fallback"], STATUS["unrecovered"])
 """Codes of the steps no solve of the step's own game answered: a replayed plan or an unrecovered iterate
@@ -296,12 +299,14 @@ class EpisodeRunner:
         """The expert's robot action at ``situation``, with the step's status code, iterations and time."""
         stats = self.expert.stats
         n0, cold0, fallback0 = len(stats.solve_times), stats.cold_restarts, stats.fallbacks
-        lost0, late0 = stats.unrecovered + stats.braked, stats.late_iterates
+        lost0, late0, failed0 = stats.unrecovered + stats.braked, stats.late_iterates, stats.failed_iterates
         actions = self.expert.act_situation(situation)
         if stats.unrecovered + stats.braked > lost0:  # no plan: a failed iterate, or braking on a deadline
             status = STATUS["unrecovered"]
         elif stats.late_iterates > late0:  # cut by the deadline, answered by its iterate's plan
             status = STATUS["late_iterate"]
+        elif stats.failed_iterates > failed0:  # the soft game's solves all failed: its best iterate's plan
+            status = STATUS["failed_iterate"]
         elif stats.fallbacks > fallback0:
             status = STATUS["fallback"]
         elif stats.cold_restarts > cold0:

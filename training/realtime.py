@@ -12,7 +12,8 @@ For each ``(obstacles, deadline, anytime)`` setting a row pools every ``act()`` 
 * ``step_median``, ``step_p99``, ``step_max`` [s], the wall time of one control step, all its solves together;
 * ``unanswered``, the share of steps with no answer from the step's own game (the previous plan replayed, the
   players braked, or a failed iterate applied);
-* ``deadline_hits`` and ``late_iterates`` (the late steps the plan of the iterate answered);
+* ``deadline_hits`` and ``late_iterates`` (the steps the plan of an unconverged iterate answered: late steps, and
+  soft-game steps whose solves all failed);
 * ``drops``, ``collisions``, ``success`` and ``goal`` (counts of episodes).
 """
 
@@ -62,7 +63,7 @@ def realtime_heldout(
                 times += stats.step_times
                 counts["unanswered"] += stats.fallbacks + stats.unrecovered + stats.braked
                 counts["deadline_hits"] += stats.deadline_hits
-                counts["late_iterates"] += stats.late_iterates
+                counts["late_iterates"] += stats.late_iterates + stats.failed_iterates
                 counts["drops"] += int(metrics["dropped"])
                 counts["collisions"] += int(metrics["collided"])
                 counts["success"] += int(metrics["success"])

@@ -124,11 +124,11 @@ def _rollout(x0: np.ndarray, accelerations: np.ndarray, dt: float, v_max: np.nda
     positions[:, 0], velocities[:, 0] = x0[:, :2], x0[:, 2:]
     for k in range(horizon):
         position, velocity = positions[:, k], velocities[:, k]
-        reached = dynamics.step(position, velocity, accelerations[:, k], dt)[1]
-        limited = dynamics.project_to_disc(reached, v_max)
-        if not np.array_equal(limited, reached):
-            accelerations[:, k] = (limited - velocity) / dt
         positions[:, k + 1], velocities[:, k + 1] = dynamics.step(position, velocity, accelerations[:, k], dt)
+        limited = dynamics.project_to_disc(velocities[:, k + 1], v_max)
+        if not np.array_equal(limited, velocities[:, k + 1]):  # rare: step again with the input that reaches it
+            accelerations[:, k] = (limited - velocity) / dt
+            positions[:, k + 1], velocities[:, k + 1] = dynamics.step(position, velocity, accelerations[:, k], dt)
     return positions, velocities
 
 

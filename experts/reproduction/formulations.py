@@ -111,7 +111,8 @@ def realtime(
 
     Each row pools every ``act()`` of its ``runs`` episodes: ``step_median``, ``step_p99`` and ``step_max`` [s],
     ``unanswered`` (the share of steps that replayed a plan, braked or applied a failed iterate), ``deadline_hits``,
-    ``late_iterates`` (deadline hits answered by the plan of the iterate), ``drops`` and ``success`` (counts of runs).
+    ``late_iterates`` (steps answered by the plan of an unconverged iterate: deadline hits, and soft-game steps
+    whose solves all failed), ``drops`` and ``success`` (counts of runs).
     The episodes are those of the reproduction (same seeds).
     """
     out = []
@@ -122,7 +123,7 @@ def realtime(
             times.append(result["step_times"])
             results.append(run_row(result, config))
             braked += result["solver"]["solver_braked"]
-            iterates += result["solver"]["solver_late_iterates"]
+            iterates += result["solver"]["solver_late_iterates"] + result["solver"]["solver_failed_iterates"]
         steps = np.concatenate(times)
         unanswered = braked + sum(r["solver_fallbacks"] + r["solver_unrecovered"] for r in results)
         out.append({

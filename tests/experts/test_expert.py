@@ -1,5 +1,6 @@
 """The receding-horizon expert: protocol, plug-in points, fallbacks, and closed-loop acceptance."""
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -7,7 +8,7 @@ import pytest
 
 from experts.expert import GNEExpert
 from experts.mcp import SolverConfig
-from hrc_env import TaskConfig, paper_scenario, payload_carry_v0
+from hrc_env import Scenario, TaskConfig, paper_scenario, payload_carry_v0
 from hrc_env.envs.robot import PayloadCarryRobotEnv
 from hrc_env.humans import PolicyHuman, VirtualTargetHuman
 from hrc_env.rollout import rollout_parallel
@@ -89,6 +90,40 @@ def test_policies_share_one_solve_per_step():
     assert expert.stats.steps == 5 and len(expert.stats.solve_times) == 5
 
 
+def _two_sided_scenario() -> Scenario:
+    """Paper scenario 2's start and targets with one obstacle near each player: each ranks its own first."""
+    base = paper_scenario(2)
+    obstacles = np.array([[0.5, 8.0, 0.4], [-5.5, 3.0, 0.4]])  # near the human, near the robot
+    return dataclasses.replace(base, obstacles=obstacles, name="two-sided")
+
+
+def test_policies_share_one_solve_per_step_whatever_order_each_agent_sees():
+    """Each agent's observation lists the obstacles nearest first, so here the two agents see them in opposite
+    orders; the expert still solves once per step (both views are one situation)."""
+    from hrc_env.observation import decode_observation
+
+    env = payload_carry_v0.parallel_env(scenario=_two_sided_scenario(), alpha=0.3, max_cycles=5)
+    obs, _ = env.reset(seed=0)
+    seen = [decode_observation(obs[agent], i, env.unwrapped.config.max_obstacles).obstacles
+            for i, agent in enumerate(("human", "robot"))]  # fmt: skip
+    assert np.allclose(seen[0], seen[1][::-1], atol=1e-5) and not np.allclose(seen[0], seen[1], atol=1e-5)
+    expert = GNEExpert.paper("both")
+    rollout_parallel(env, expert.policies(), seed=0)
+    assert expert.stats.steps == 5 and len(expert.stats.solve_times) == 5
+
+
+@pytest.mark.parametrize("order", [(0, 1, 2), (2, 0, 1), (1, 2, 0), (2, 1, 0)])
+def test_canonical_orders_the_obstacles_whatever_their_order_and_float32_rounding(order):
+    from experts.expert import canonical
+    from hrc_env.observation import Situation
+
+    obstacles = np.array([[1.0, 2.0, 0.5], [1.0, -3.0, 0.4], [-2.0, 0.5, 0.6]])
+    x0, targets = np.zeros((2, 4)), np.ones((2, 2))
+    seen = obstacles[list(order)].astype(np.float32).astype(float) + 1e-7  # as an observation delivers them
+    result = canonical(Situation(x0, targets, seen, 0.3, 0.3, 1.0))
+    assert np.allclose(result.obstacles, obstacles[[2, 1, 0]], atol=1e-6)  # by centre x, then centre y
+
+
 def test_warm_steps_start_from_the_previous_solves_pivots(monkeypatch):
     """Each warm step hands the sparse LU's pivot order of the previous solve to the next (its first system then
     refactorises instead of factorising afresh)."""
@@ -158,6 +193,32 @@ def test_failing_solver_falls_back_and_never_crashes():
     stats = starved.stats
     assert stats.failures > 0 and stats.cold_restarts > 0 and stats.fallbacks > 0
     assert stats.steps == 9 and stats.summary()["failures"] == stats.failures
+    assert stats.failed_iterates == 0  # the paper's expert replays its plan
+
+
+def test_a_soft_step_whose_solves_all_fail_is_answered_by_its_iterates_plan():
+    """The soft game has a plan for every finite iterate: a step whose solves (continuation included) all fail
+    applies it, unless replaying the previous plan would keep clearer of the obstacle."""
+    scenario = paper_scenario(2)
+    env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=12)
+    good = GNEExpert("both", obstacles="soft")
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = env.step({a: good.policies()[a].act(obs[a]) for a in env.agents})
+    starved = GNEExpert("both", obstacles="soft", solver=SolverConfig(max_iter=1))  # no plan to replay at first
+    while env.agents:
+        before = starved.stats.failed_iterates
+        actions = starved.act(obs["robot"])
+        assert np.all(np.isfinite(actions)) and np.all(np.linalg.norm(actions, axis=1) <= 1 + 1e-12)
+        if starved.stats.failed_iterates > before:  # answered by the iterate's plan, which becomes the plan
+            plan = starved.solution
+            assert plan is not None and not plan.converged and plan.soft
+            assert np.allclose(actions, starved._normalize(plan.accelerations[:, 0]))
+        obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+    stats = starved.stats
+    assert stats.continuations == stats.steps >= 3 and stats.deadline_hits == stats.late_iterates == 0
+    assert stats.failed_iterates > 0 and stats.failed_iterates + stats.fallbacks == stats.steps
+    assert stats.unrecovered == 0 and stats.summary()["failed_iterates"] == stats.failed_iterates
 
 
 def test_plan_starts_with_the_action_and_shifts_on_fallback():

@@ -296,7 +296,8 @@ def test_a_steps_budget_starts_once_its_solvers_are_built(monkeypatch) -> None:
     count = len(env.unwrapped.situation().obstacles)
     for _ in range(3):
         obs, *_ = env.step(expert.act(obs))
-    assert built == [(count, False), (count, True)]  # the fallback's hard and soft games, once
+    # the fallback's hard and soft games and the soft game's continuation solver, once
+    assert built == [(count, False), (count, True), (count, True)]
     assert expert.stats.deadline_hits == 0 and expert.stats.step_times[0] < 0.3  # the build was not in the step
 
 
@@ -305,3 +306,110 @@ def test_the_default_expert_answers_the_hard_case() -> None:
     env = _scenario3(expert, *HARD_CASE)
     stats = expert.stats
     assert stats.steps == env.unwrapped.core.t and stats.unrecovered == 0 and stats.soft_steps > 0
+
+
+def test_a_late_steps_measured_tail_is_kept_in_hand_by_the_next_solves(monkeypatch) -> None:
+    """The reserve a step's solves leave is the longest tail of the late steps so far (decaying), at least
+    ``LATE_RESERVE`` of the budget."""
+    import experts.expert as expert_module
+
+    limits: list[float] = []
+    original = expert_module.solve_game
+
+    def spy(*args, **kwargs):
+        limits.append(kwargs["time_limit"])
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(expert_module, "solve_game", spy)
+    monkeypatch.setattr(expert_module, "_TAILS", {})
+    scenario = paper_scenario(2)
+    env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
+    expert = GNEExpert("both", obstacles="hard", deadline=0.1)
+    obs, _ = env.reset(seed=0)
+
+    def step() -> float:
+        nonlocal obs
+        limits.clear()
+        actions = expert.act(obs["robot"])
+        obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+        return limits[0]
+
+    first = step()  # no late step yet: the fixed share
+    assert 0.1 - expert_module.LATE_RESERVE * 0.1 - 0.01 < first <= 0.1 - expert_module.LATE_RESERVE * 0.1
+    assert expert_module._TAILS == {}  # an answered step measures nothing
+    expert.deadline = 1e-6
+    step()  # out of time: its tail (packing, the iterate's plan) is measured
+    key = ("hard", len(scenario.obstacles))  # per formulation and obstacle count
+    tail = expert_module._TAILS[key]
+    assert 0 < tail < 0.05 and expert.stats.deadline_hits == 1
+    expert_module._TAILS[key] = 0.05  # as if a step had taken 50 ms after its solve's limit
+    expert.deadline = 0.1
+    assert 0.04 < step() <= 0.05  # the next solve leaves those 50 ms in hand
+    expert.deadline = 1e-6
+    step()  # a short tail does not erase the long one at once: it decays
+    assert expert_module._TAILS[key] == pytest.approx(expert_module.TAIL_DECAY * 0.05)
+
+
+# A closed-loop scenario-3 step (α = 0.5) where the fast robot has carried the payload out of the band beside the
+# obstacle: the hard game is infeasible and the soft game's cold solve runs out of iterations.
+STUCK_STEP = {
+    "x0": [[-1.0038847029209137, 5.932486534118652, 0.6780240535736084, -0.5222213789820671],
+           [-0.7136537432670593, 2.886841058731079, 1.610939383506775, -0.6426759958267212]],
+    "targets": [[7.999999821186066, 2.0000000596046448], [7.999999821186066, 5.0]],
+    "obstacles": [[0.0, 4.0000001192092896, 0.5]],
+}  # fmt: skip
+
+
+def test_the_soft_games_continuation_answers_a_step_its_cold_solve_does_not() -> None:
+    from experts.expert import CONTINUATION
+    from hrc_env.observation import Situation
+
+    situation = Situation(*(np.array(STUCK_STEP[k]) for k in ("x0", "targets", "obstacles")), 0.5, 0.5, 0.87)
+    expert = GNEExpert("both", config=CONFIG, obstacles="fallback")
+    cold = expert._solve(situation, None, soft=True)
+    assert not cold.converged  # the case is one: the soft game's cold solve alone fails
+    expert.stats.clear()
+    actions = expert.act_situation(situation)
+    stats = expert.stats
+    assert stats.continuations == 1 and stats.soft_steps == 1 and stats.unrecovered == 0 and stats.fallbacks == 0
+    assert expert.solution is not None and expert.solution.converged and expert.solution.soft
+    assert expert.solution.parameters[-2] == expert.obstacle_slack.weight  # the answer is the full penalty's game
+    assert np.allclose(actions, expert.solution.accelerations[:, 0] / CONFIG.a_max_array[:, None], atol=1e-9)
+    assert all(0 < factor < 1 for factor in CONTINUATION)
+
+
+def test_a_late_plan_through_an_obstacle_answers_only_if_replaying_would_not_keep_clear(monkeypatch) -> None:
+    """An unconverged iterate that drives the payload into an obstacle does not displace the previous plan's
+    remainder that keeps clear of it; without a plan to replay, its (least-violation) plan answers."""
+    import experts.expert as expert_module
+    from experts.mcp import MCPStatus
+
+    base = paper_scenario(2)
+    middle = 0.5 * (base.human_start[:2] + base.robot_start[:2])
+    centre = middle + 0.9 * np.array([np.sqrt(0.5), -np.sqrt(0.5)])  # 0.4 m beside the payload
+    scenario = dataclasses.replace(base, obstacles=np.array([[*centre, 0.5]]), name="beside")
+    env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
+    expert = GNEExpert("both", obstacles="soft", deadline=0.1)
+    obs, _ = env.reset(seed=0)
+    actions = expert.act(obs["robot"])  # on time: a plan that keeps clear
+    plan = expert.solution
+    assert plan is not None and plan.converged and plan.obstacle_slack.max() <= expert.solver.tol
+    original = expert_module.solve_game
+
+    def into_the_obstacle(*args, **kwargs):
+        solution = original(*args, **kwargs)
+        toward = centre - solution.positions[:, :1]  # from each player's position, at full acceleration
+        push = toward / np.linalg.norm(toward, axis=-1, keepdims=True) * CONFIG.a_max_array[:, None, None]
+        accelerations = np.broadcast_to(push, solution.accelerations.shape).copy()
+        return dataclasses.replace(solution, status=MCPStatus.TIME_LIMIT, converged=False, accelerations=accelerations)
+
+    monkeypatch.setattr(expert_module, "solve_game", into_the_obstacle)
+    obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+    actions = expert.act(obs["robot"])
+    assert expert.stats.deadline_hits == 1 and expert.stats.fallbacks == 1 and expert.stats.late_iterates == 0
+    assert expert.solution is plan and np.allclose(actions, expert._normalize(plan.accelerations[:, 1]))
+    expert.solution = None  # nothing to replay: the iterate's plan, which pays for the penetration, answers
+    obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+    expert.act(obs["robot"])
+    assert expert.stats.late_iterates == 1 and expert.solution is not None
+    assert expert.solution.obstacle_slack.max() > 0.01
