@@ -48,11 +48,12 @@ obstacle count's first step builds them before its clock starts); :meth:`GNEExpe
 beforehand.
 
 **Defaults.** ``GNEExpert()`` plays ``obstacles="fallback"`` without a deadline: in closed-loop scenario 3 (200
-runs per α) and on 600 held-out episodes it dropped no payload where the hard game dropped 165, left at most
-0.07 % of the steps unanswered, and its results depend only on the seeds (``results/bench_realtime_default.md``).
-``deadline=REALTIME_DEADLINE`` (20 ms) bounds each step's wall time, but how well the expert then plays depends on
-the machine: on a fast one it changed nothing (``results/bench_realtime.md``); on one whose steps took 2.4–2.8 times
-as long it dropped the payload and lost success on the held-out episodes (``results/bench_realtime_default.md``).
+runs per α) and on 600 held-out episodes it dropped no payload where the hard game dropped 165, left 0.00 % of the
+steps unanswered, and its results depend only on the seeds (``results/bench_realtime_default.md``).
+:meth:`GNEExpert.realtime` adds ``deadline=REALTIME_DEADLINE`` (20 ms), which bounds each step's wall time, but how
+well the expert then plays depends on the machine: on a fast one it changed nothing (``results/bench_realtime.md``);
+on one whose steps took 2.1–3.0 times as long its late answers dropped the payload a few times, and its slowest
+steps overran the budget by a few milliseconds (``results/bench_realtime_default.md``).
 :meth:`GNEExpert.paper` is the paper's expert, the hard game: the reproduction, the datasets, the evaluations and
 the env's game human use it (or their configured formulation).
 
@@ -93,14 +94,14 @@ PLAYERS = {"human": (0,), "robot": (1,), "both": (0, 1)}
 OBSTACLE_FORMULATIONS = ("hard", "soft", "fallback")
 """Values of ``GNEExpert(obstacles=...)`` (see the module docstring)."""
 REALTIME_DEADLINE = 0.02
-"""A real-time per-step budget [s], a fifth of the control period ``dt = 0.1`` (``GNEExpert(deadline=...)``).
+"""A real-time per-step budget [s], a fifth of the control period ``dt = 0.1`` (:meth:`GNEExpert.realtime`).
 
 It is not the default (see the module docstring). ``results/bench_realtime.md`` measures each obstacle formulation
 with and without it on scenario 3 and on held-out episodes: there every ``act()`` ended within the budget (the
-solver stops before a stretch of work that would overrun its share, and :data:`LATE_RESERVE` covers what follows).
-On a machine whose steps took 2.4–2.8 times as long (``results/bench_realtime_default.md``) the work after a late
-solve overran that reserve by up to 4.7 ms, and the late answers cost drops and success.
-The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's tail."""
+solver stops before a stretch of work that would overrun its share, and the reserve covers what follows). On a
+machine whose steps took two to three times as long (``results/bench_realtime_default.md``) the slowest steps
+overran it by a few milliseconds. The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a
+machine's tail."""
 
 ANYTIME_FEASIBILITY = 1e-4
 """The largest violation [m] of a scaled speed or hard obstacle row by the consistent plan of a late iterate that
@@ -389,6 +390,17 @@ class GNEExpert:
         **options)``; ``options`` are the other keyword arguments of :class:`GNEExpert`.
         """
         return cls(players, config, obstacles="hard", **options)
+
+    @classmethod
+    def realtime(cls, players: str = "both", config: TaskConfig | None = None, **options: Any) -> GNEExpert:
+        """The real-time expert: the default ``"fallback"`` game with the :data:`REALTIME_DEADLINE` budget, built.
+
+        ``GNEExpert.realtime(players, config, **options)`` is ``GNEExpert(players, config,
+        deadline=REALTIME_DEADLINE, **options).build()``: every solver is built before the first step, so no step
+        pays for it. Its results depend on the machine's speed and load, not only on the seeds (the module
+        docstring); measure the machine first (``python scripts/bench_realtime.py``).
+        """
+        return cls(players, config, **{"deadline": REALTIME_DEADLINE, **options}).build()
 
     def build(self) -> GNEExpert:
         """Build (and compile, or load from the disk cache) every solver this expert can use; returns ``self``.

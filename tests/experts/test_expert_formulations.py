@@ -273,6 +273,11 @@ def test_the_default_is_the_fallback_game_and_paper_the_papers() -> None:
     assert (default.obstacles, default.deadline, default.anytime) == ("fallback", None, True)
     assert (paper.obstacles, paper.deadline, paper.players, paper.margin) == ("hard", None, "robot", 0.1)
     assert GNEExpert.paper("robot", deadline=REALTIME_DEADLINE).deadline == REALTIME_DEADLINE < default.config.dt
+    small = dataclasses.replace(CONFIG, max_obstacles=1)  # the builds of one obstacle slot only
+    realtime = GNEExpert.realtime("robot", small)
+    assert (realtime.obstacles, realtime.deadline, realtime.players) == ("fallback", REALTIME_DEADLINE, "robot")
+    assert realtime._built == {0, 1}  # built before its first step
+    assert GNEExpert.realtime("robot", small, obstacles="soft", deadline=0.05).deadline == 0.05
 
 
 def test_a_steps_budget_starts_once_its_solvers_are_built(monkeypatch) -> None:

@@ -86,8 +86,9 @@ def test_each_label_filter_keeps_its_status_codes():
     demos = synthetic(n_episodes=2, steps=len(STATUS) - 1)
     demos.status[:] = [code for name, code in STATUS.items() if name != "none"] * 2
     kept = {mode: sorted(set(demos.filter(mode).status.tolist())) for mode in ("all", "no_unrecovered", "converged")}
-    # a deadline's iterate plan is what the expert did, but not a converged solve
-    assert kept == {"all": [0, 1, 2, 3, 4], "no_unrecovered": [0, 1, 2, 4], "converged": [0, 1]}
+    # an iterate's plan (a deadline's, or the soft game's after its solves failed) is what the expert did, but not a
+    # converged solve
+    assert kept == {"all": [0, 1, 2, 3, 4, 5], "no_unrecovered": [0, 1, 2, 4, 5], "converged": [0, 1]}
 
 
 @pytest.mark.parametrize(

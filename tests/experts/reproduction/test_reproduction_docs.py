@@ -49,7 +49,7 @@ def _span(values: list[str], unit: str = "") -> str:
 
 TIMES, UNANSWERED, HITS, ITERATES, DROPS, SUCCESS = 6, 7, 8, 9, 10, 11
 """Columns of a row of the scenario-3 table of results/bench_realtime.md."""
-HELD_UNANSWERED, HELD_HITS, HELD_DROPS, HELD_SUCCESS, HELD_GOAL = 6, 7, 9, 11, 12
+HELD_UNANSWERED, HELD_HITS, HELD_ITERATES, HELD_DROPS, HELD_SUCCESS, HELD_GOAL = 6, 7, 8, 9, 11, 12
 """Columns of a row of its held-out table."""
 
 
@@ -178,12 +178,15 @@ def _default_claims() -> tuple[list[str], str]:
         f"against {success(paper)}, and in {held_success(held_default)} held-out episodes against "
         f"{held_success(held_paper)}, {held_default[HELD_DROPS]} drops against {held_paper[HELD_DROPS]}. Its "
         f"slowest steps took {_span(times(default, 2), ' ms')} ({held_default[5].split(' / ')[2]} ms held out)",
+        f"{' / '.join(col(default, ITERATES))} of its steps ({held_default[HELD_ITERATES]} held out) are answered by "
+        "the plan of the soft game's best iterate",
         f"With the 20 ms budget its slowest step took {_span(times(budget, 2), ' ms')} "
         f"({held_budget[5].split(' / ')[2]} ms held out)",
         f"The budget binds on {min(hits):.1f}–{max(hits):.1f} % of the steps "
         f"({100 * int(held_budget[HELD_HITS]) / int(held_budget[4]):.1f} % held out), and the late answers drop the "
         f"payload {' / '.join(col(budget, DROPS))} times and {held_budget[HELD_DROPS]} times held out, where success "
-        f"falls from {held_success(held_default)} to {held_success(held_budget)} episodes",
+        f"goes from {held_success(held_default)} to {held_success(held_budget)} episodes",
+        f"so {_span(col(budget, UNANSWERED), ' %')} of the steps ({held_budget[HELD_UNANSWERED]} held out) replay it",
     ]
     paper_drops = sum(int(r[DROPS]) for r in paper)
     row = (
@@ -219,5 +222,7 @@ def test_the_default_expert_is_benchmarked_against_the_papers():
     docstring = " ".join((ROOT / "experts" / "expert.py").read_text().split())
     assert claims[0].split("took ")[1].split(" as long")[0] in docstring  # "2.4–2.8 times"
     paper_drops = sum(int(cells[(a, "hard", "none", "–")][DROPS]) for a in ALPHAS)
-    held = _held_out("bench_realtime_default.md")[("fallback", "–")][HELD_UNANSWERED]
-    assert f"where the hard game dropped {paper_drops}, left at most {held}" in docstring
+    held = _held_out("bench_realtime_default.md")[("fallback", "–")]
+    unanswered = _span([r[UNANSWERED].replace(" %", "") for a, r in cells.items() if a[1:] == ("fallback", "none", "–")]
+                       + [held[HELD_UNANSWERED].replace(" %", "")], " %")  # fmt: skip
+    assert f"where the hard game dropped {paper_drops}, left {unanswered} of the steps unanswered" in docstring
