@@ -20,16 +20,19 @@ second-order check (a saddle of a player's problem is solved again). ``"hard"`` 
 as measured in the reproduction.
 
 **Deadline** (``deadline=``): every step returns within the wall-time budget (the solver stops before any stretch
-of work that would overrun, the budget of a solve counts its setup, and the work after the last solve is kept in
-hand as measured on this machine: :data:`TAIL_DECAY`). Its solves run within it; a solve that runs out of time
-ends the step's attempts and counts a deadline hit. The step is then answered, in this order of preference, by:
+of work that would overrun, the budget of a solve counts its setup, the work after the last solve is kept in
+hand as measured on this machine, :data:`LATE_RESERVE` and :data:`TAIL_DECAY`, no attempt starts once only that
+reserve is left, and Python's garbage collector waits until the step has returned). Its solves run within it; a
+solve that runs out of time ends the step's attempts and counts a deadline hit. The step is then answered, in this
+order of preference, by:
 
 1. the plan of the solve's best iterate, if it has one (``anytime=True``, the default): its accelerations, clipped
    to the limits, rolled out from the measured state, with the least band (and soft obstacle) slack
-   (:func:`experts.game.rollout.consistent_plan`), if that keeps both players within their speed limits and, in
-   the hard game, the payload clear of the obstacles (every row within :data:`ANYTIME_FEASIBILITY`; ``"fallback"``
-   reads a hard iterate through an obstacle as the soft game's, whose plan pays for it), and, if it pays for a
-   penetration, if replaying the previous plan from the same state would penetrate at least as deep. It becomes
+   (:func:`experts.game.rollout.consistent_plans`, with the previous plan's remainder in the same pass), if that
+   keeps both players within their speed limits and, in the hard game, the payload clear of the obstacles (every
+   row within :data:`ANYTIME_FEASIBILITY`; ``"fallback"`` reads a hard iterate through an obstacle as the soft
+   game's, whose plan pays for it), and, if it pays for a penetration, if replaying the previous plan from the
+   same state would penetrate at least as deep. It becomes
    the step's plan and warm start, and :attr:`ExpertStats.late_iterates` counts it. Its multipliers and
    stationarity are not asked for: only the plan is applied, and every finite iterate of the soft game has one;
 2. the previous plan's next input (only the warm solves run when there is a plan to fall back on: cold restarts
@@ -72,10 +75,13 @@ It follows the project's ``act(obs)`` protocol and plugs in everywhere:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import gc
 import math
 import time
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -83,7 +89,7 @@ import numpy as np
 
 from experts.game import GameSolution, ObstacleSlack, build_game, solve_game
 from experts.game.model import check_count
-from experts.game.rollout import consistent_plan, soft_view
+from experts.game.rollout import consistent_plans
 from experts.game.solve import prepare
 from experts.mcp import MCPStatus, SolverConfig
 from experts.responsibility import EstimatorConfig, ResponsibilityEstimator
@@ -108,10 +114,13 @@ ANYTIME_FEASIBILITY = 1e-4
 still answers its step (``GNEExpert(anytime=True)``, :func:`experts.game.rollout.consistent_plan`): an obstacle
 row ``(‖q − c‖² − r²)/(2r)`` of −1e-4 m is a penetration of about 0.1 mm."""
 
-LATE_RESERVE = 0.1
+LATE_RESERVE = 0.15
 """The least share of ``GNEExpert(deadline=...)`` that a step's solves leave for the work after them: the packing
 of the last result and, on a late step, the iterate's consistent plan. The reserve is the larger of it and the
-longest tail of the late steps so far (:data:`TAIL_DECAY`)."""
+longest tail of the late steps so far (:data:`TAIL_DECAY`). On a machine whose steps took two to three times as
+long as on a fast one, late steps' tails of 2–2.5 ms, on held-out episodes with two or three obstacles, outlasted
+a 10 % floor (2 ms of a 20 ms budget) in the moments between two late steps that the decayed memory had let go
+(``results/bench_realtime_default.md`` measures the resulting step times)."""
 
 TAIL_DECAY = 0.9
 """Per late step, the factor on the remembered longest tail: the wall time from the point where the step's last
@@ -489,6 +498,11 @@ class GNEExpert:
             for soft in self._formulations:
                 self._prepare(len(situation.obstacles), soft)
             self._built.add(len(situation.obstacles))
+        with _collection_deferred(self.deadline is not None):
+            return self._step(situation)
+
+    def _step(self, situation: Situation) -> np.ndarray:
+        """One control step of :meth:`act_situation`: its solves, its answer and its statistics."""
         start = time.perf_counter()
         self.stats.steps += 1
         if self.adapt:
@@ -577,8 +591,10 @@ class GNEExpert:
         if budget is not None and warm is not None and self._plan_offset + 1 < self.horizon:
             attempts = [attempt for attempt in attempts if attempt[1] == "warm"]
         best: GameSolution | None = None  # the soft game's failed solve with the least residual
+        spent = False  # whether an attempt was left out because the budget had nothing left for it
         for index, (use_soft, kind) in enumerate(attempts):
-            if index and budget is not None and time.perf_counter() - start >= budget:
+            if index and budget is not None and self._limit(len(situation.obstacles), start) <= 0:
+                spent = True
                 break
             if kind == "warm":
                 shifted = self._shifted(warm, use_soft)  # type: ignore[arg-type]  # warm attempts need a warm start
@@ -595,7 +611,8 @@ class GNEExpert:
                 best = solution
         if solution.converged:
             return solution, False
-        late = budget is not None and (solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= budget)
+        timed_out = solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= (budget or math.inf)
+        late = budget is not None and (spent or timed_out)
         self.stats.deadline_hits += late
         return (solution if late or best is None else best), late
 
@@ -625,18 +642,25 @@ class GNEExpert:
 
     def _timed(self, situation: Situation, start: float, warm_start: Any, **options: Any) -> GameSolution:
         """One solve of the step that started at ``start``, within what its deadline leaves (``None``: none)."""
-        limit = None
-        if self.deadline is not None:
-            remaining = self.deadline - (time.perf_counter() - start)
-            # the solver stops before an iteration that would overrun; its result is then packed and a late
-            # step rebuilds the iterate's plan: keep the longest such tail measured so far in hand
-            tail = _TAILS.get((self.obstacles, len(situation.obstacles)), 0.0)
-            limit = max(remaining - max(LATE_RESERVE * self.deadline, tail), 1e-6)
+        limit = None if self.deadline is None else max(self._limit(len(situation.obstacles), start), 1e-6)
         called = time.perf_counter()
         solution = self._solve(situation, warm_start, time_limit=limit, **options)
         # where the solve was to stop (or did): what follows it is the step's tail
         self._stop = called + (solution.solve_time if limit is None else min(solution.solve_time, limit))
         return solution
+
+    def _limit(self, count: int, start: float) -> float:
+        """What the deadline leaves a solve of the step that started at ``start`` [s] (``inf``: no deadline).
+
+        ``≤ 0``: nothing, and no further attempt starts (its setup and packing alone take about a millisecond). The
+        solver stops before an iteration that would overrun; its result is then packed and a late step rebuilds
+        the iterate's plan: the longest such tail measured so far (:data:`TAIL_DECAY`), and at least
+        :data:`LATE_RESERVE` of the budget, is kept in hand.
+        """
+        if self.deadline is None:
+            return math.inf
+        reserve = max(LATE_RESERVE * self.deadline, _TAILS.get((self.obstacles, count), 0.0))
+        return self.deadline - (time.perf_counter() - start) - reserve
 
     def _late_plan(self, solution: GameSolution) -> GameSolution | None:
         """The plan that answers a late step (``None``: none, the previous plan is replayed).
@@ -644,33 +668,39 @@ class GNEExpert:
         ``"fallback"`` reads a hard iterate through an obstacle as the soft game's: the step would have switched
         to that game had it had the time. A plan that pays for a penetration answers only if replaying the previous
         plan from the same state would penetrate at least as deep over the steps it covers: an unconverged iterate
-        is no reason to enter an obstacle that the last converged plan keeps clear of.
+        is no reason to enter an obstacle that the last converged plan keeps clear of. Both plans are rolled out
+        together (:func:`~experts.game.rollout.consistent_plans`): this is the work a late step does after its
+        solve, inside its budget.
         """
-        plan = consistent_plan(solution, ANYTIME_FEASIBILITY)
-        if plan is None and self.obstacles == "fallback" and not solution.soft:
-            plan = consistent_plan(soft_view(solution, self.obstacle_slack), ANYTIME_FEASIBILITY)
+        slack = self.obstacle_slack if self.obstacles == "fallback" else None
+        remainder = self._remainder(solution)
+        sequences = solution.accelerations[None] if remainder is None else np.stack((solution.accelerations, remainder))
+        plans = consistent_plans(solution, sequences, ANYTIME_FEASIBILITY, slack)
+        plan = plans[0]
         if plan is None or not plan.soft or float(plan.obstacle_slack.max(initial=0.0)) <= ANYTIME_FEASIBILITY:
             return plan
         # the plan pays for a penetration: the previous plan's remainder, from the same state, may not
-        replay = self._replayed(plan)
+        replay = plans[-1] if remainder is not None else None
         if replay is not None:
             window = self.horizon - self._plan_offset - 1  # the steps the remainder covers
             if replay.obstacle_slack[:, :window].max(initial=0.0) < plan.obstacle_slack[:, :window].max(initial=0.0):
                 return None
         return plan
 
-    def _replayed(self, plan: GameSolution) -> GameSolution | None:
-        """The previous plan's remainder rolled out from this step's state, in ``plan``'s (soft) game.
+    def _remainder(self, solution: GameSolution) -> np.ndarray | None:
+        """The previous plan's remaining inputs ``(2, N, 2)``, zero past their end, to replay from this step.
 
-        ``None`` if there is none to replay (or it breaks a limit). Its inputs past the remainder's end are zero,
-        and only the remainder's steps are compared (:meth:`_late_plan`).
+        ``None`` if there is none to replay (no plan, used up, or of another obstacle count); only the remainder's
+        steps are compared (:meth:`_late_plan`).
         """
         previous, offset = self.solution, self._plan_offset + 1
-        if previous is None or offset >= self.horizon or previous.structure.n_obstacles != plan.structure.n_obstacles:
+        if previous is None or offset >= self.horizon:
             return None
-        accelerations = np.zeros_like(plan.accelerations)
+        if previous.structure.n_obstacles != solution.structure.n_obstacles:
+            return None
+        accelerations = np.zeros_like(solution.accelerations)
         accelerations[:, : self.horizon - offset] = previous.accelerations[:, offset:]
-        return consistent_plan(dataclasses.replace(plan, accelerations=accelerations), ANYTIME_FEASIBILITY)
+        return accelerations
 
     def _shifted(self, previous: GameSolution, soft: bool) -> np.ndarray:
         """The previous solution shifted one step, in the layout of the hard or soft structure."""
@@ -729,6 +759,25 @@ class _AgentView:
         """This agent's normalized action."""
         situation = decode_observation(obs, self.agent, self.expert.config.max_obstacles)
         return self.expert.act_situation(situation)[self.agent]
+
+
+@contextlib.contextmanager
+def _collection_deferred(defer: bool) -> Iterator[None]:
+    """Keep Python's cyclic garbage collector from running inside the block (if ``defer`` and it is enabled).
+
+    A collection starts at whatever allocation crosses its threshold, and in a process that holds the game's
+    solvers (about 10⁵ tracked objects) one of the oldest generation scans them all: longer than a real-time
+    step's budget (``gc.callbacks`` times them). A step with a deadline defers it to the first allocation after the
+    step; nothing is left uncollected.
+    """
+    paused = defer and gc.isenabled()
+    if paused:
+        gc.disable()
+    try:
+        yield
+    finally:
+        if paused:
+            gc.enable()
 
 
 def canonical(situation: Situation) -> Situation:

@@ -88,13 +88,13 @@ def squared_distance(p: Any, q: Any) -> Any:
 
 
 # --------------------------------------------------------------------------------------------- limits
-def speed_constraint(velocity: Any, v_max: float) -> Any:
-    """Private speed limit as ``v_max² − ‖v‖² ≥ 0``."""
+def speed_constraint(velocity: Any, v_max: Any) -> Any:
+    """Private speed limit as ``v_max² − ‖v‖² ≥ 0`` (``v_max`` [m/s] broadcasts against a batch of velocities)."""
     return v_max * v_max - squared_norm(velocity)
 
 
-def acceleration_constraint(acceleration: Any, a_max: float) -> Any:
-    """Private acceleration limit as ``a_max² − ‖a‖² ≥ 0``."""
+def acceleration_constraint(acceleration: Any, a_max: Any) -> Any:
+    """Private acceleration limit as ``a_max² − ‖a‖² ≥ 0`` (``a_max`` [m/s²] broadcasts against a batch)."""
     return a_max * a_max - squared_norm(acceleration)
 
 

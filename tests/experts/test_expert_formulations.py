@@ -418,3 +418,65 @@ def test_a_late_plan_through_an_obstacle_answers_only_if_replaying_would_not_kee
     expert.act(obs["robot"])
     assert expert.stats.late_iterates == 1 and expert.solution is not None
     assert expert.solution.obstacle_slack.max() > 0.01
+
+
+@pytest.mark.parametrize("deadline", [None, 0.1])
+def test_a_step_with_a_deadline_defers_the_garbage_collector(monkeypatch, deadline: float | None) -> None:
+    """Inside a step with a deadline no collection can start (it is deferred to after the step); without one, and
+    after the step, the collector is as it was."""
+    import gc
+
+    import experts.expert as expert_module
+
+    seen: list[bool] = []
+    original = expert_module.solve_game
+
+    def spy(*args, **kwargs):
+        seen.append(gc.isenabled())
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(expert_module, "solve_game", spy)
+    env = payload_carry_v0.parallel_env(scenario=paper_scenario(2), alpha=0.5, max_cycles=5)
+    expert = GNEExpert("both", deadline=deadline)
+    obs, _ = env.reset(seed=0)
+    assert gc.isenabled()
+    expert.act(obs["robot"])
+    assert seen and all(enabled == (deadline is None) for enabled in seen)
+    assert gc.isenabled()
+    gc.disable()  # a caller's own choice is kept
+    try:
+        expert.act(env.step(dict.fromkeys(("human", "robot"), np.zeros(2)))[0]["robot"])
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
+
+
+def test_no_attempt_starts_without_time_for_it(monkeypatch) -> None:
+    """Once the budget less the reserve is spent, the step's next attempt (here the fallback's soft warm solve)
+    does not start: its setup and packing alone would overrun. The step is late and answered as one."""
+    import time
+
+    import experts.expert as expert_module
+    from experts.mcp import MCPStatus
+
+    env = payload_carry_v0.parallel_env(scenario=paper_scenario(2), alpha=0.5, max_cycles=5)
+    expert = GNEExpert("both", deadline=0.1)
+    obs, _ = env.reset(seed=0)
+    actions = expert.act(obs["robot"])  # on time: the plan to fall back on
+    assert expert.stats.deadline_hits == 0
+    calls: list[bool] = []
+    original = expert_module.solve_game
+
+    def infeasible_and_slow(*args, **kwargs):  # the hard warm solve: stopped by the infeasibility test, late
+        calls.append(kwargs["obstacle_slack"] is not None)
+        solution = original(*args, **kwargs)
+        time.sleep(max(kwargs["time_limit"] - solution.solve_time, 0.0))
+        return dataclasses.replace(solution, status=MCPStatus.INFEASIBLE, converged=False)
+
+    monkeypatch.setattr(expert_module, "solve_game", infeasible_and_slow)
+    obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+    expert.act(obs["robot"])
+    assert calls == [False]  # the hard warm solve only
+    stats = expert.stats
+    assert stats.deadline_hits == 1 and stats.late_iterates + stats.fallbacks == 1
+    assert stats.step_times[-1] < 0.1

@@ -9,7 +9,7 @@ import pytest
 
 from experts.game import ObstacleSlack
 from experts.game.model import MODEL_OUTPUTS
-from experts.game.rollout import consistent_plan
+from experts.game.rollout import consistent_plan, consistent_plans, soft_view
 from experts.game.solve import GameSolution
 from hrc_env import dynamics
 from tests.experts.game.test_game import _instance, _solve
@@ -143,3 +143,76 @@ def test_only_fallback_answers_a_late_hard_iterate_through_an_obstacle() -> None
     assert GNEExpert("both", obstacles="hard")._late_plan(hard) is None  # the paper's game: no such plan
     plan = GNEExpert("both", obstacles="fallback")._late_plan(hard)
     assert plan is not None and plan.soft and plan.obstacle_slack.max() > 0.2
+
+
+def _stepped(x0: np.ndarray, accelerations: np.ndarray, dt: float, v_max: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The reference rollout: ``dynamics.step`` one step at a time, a step whose velocity ``project_to_disc`` would
+    change taken again with both players' inputs that reach the projected velocities."""
+    accelerations = accelerations.copy()
+    horizon = accelerations.shape[1]
+    positions, velocities = np.empty((2, horizon + 1, 2)), np.empty((2, horizon + 1, 2))
+    positions[:, 0], velocities[:, 0] = x0[:, :2], x0[:, 2:]
+    replaced = 0
+    for k in range(horizon):
+        position, velocity = positions[:, k], velocities[:, k]
+        positions[:, k + 1], velocities[:, k + 1] = dynamics.step(position, velocity, accelerations[:, k], dt)
+        limited = dynamics.project_to_disc(velocities[:, k + 1], v_max)
+        if not np.array_equal(limited, velocities[:, k + 1]):
+            replaced += 1
+            accelerations[:, k] = (limited - velocity) / dt
+            positions[:, k + 1], velocities[:, k + 1] = dynamics.step(position, velocity, accelerations[:, k], dt)
+    return positions, velocities, accelerations, replaced
+
+
+@pytest.mark.parametrize("scale", [0.05, 2.0, 30.0])
+def test_the_rollout_is_the_step_by_step_one_to_the_last_bit(scale: float) -> None:
+    """The running sums of the rollout give the same floats as ``dynamics.step``, speed-limited steps included."""
+    solution = _solve(_instance(2, n_obstacles=1))
+    lay, p = solution.structure.p_layout, solution.parameters
+    x0, a_max, v_max = lay.get(p, "x0"), lay.get(p, "a_max"), lay.get(p, "v_max")
+    rng = np.random.default_rng(int(scale * 100))
+    sequences = solution.accelerations + scale * rng.normal(size=(24, *solution.accelerations.shape))
+    sequences[0] = 0.0  # coasting at the measured speeds: no step passes a limit
+    plans = consistent_plans(solution, sequences, 1e3)  # a loose tol: every sequence has a plan
+    replaced = []
+    for sequence, plan in zip(sequences, plans, strict=True):
+        assert plan is not None
+        clipped = dynamics.project_to_disc(sequence, a_max[:, None])
+        positions, velocities, accelerations, count = _stepped(x0, clipped, float(lay.get(p, "dt")[0]), v_max)
+        replaced.append(count)
+        assert np.array_equal(plan.positions, positions) and np.array_equal(plan.velocities, velocities)
+        assert np.array_equal(plan.accelerations, accelerations)
+    # both paths ran: the running sums alone, and the steps taken one by one from a speed-limited one
+    assert replaced[0] == 0 and sum(replaced) > 0
+
+
+def test_a_batch_of_plans_is_each_sequences_own_plan() -> None:
+    """``consistent_plans`` gives each sequence the plan ``consistent_plan`` gives it alone; ``slack=`` reads a hard
+    plan through an obstacle as the soft view's, and leaves the others hard."""
+    inst = _straddling()
+    hard = _solve(inst, beta=inst["beta"])
+    clear = _solve(_instance(2, n_obstacles=1))
+    slack = ObstacleSlack()
+    for solution in (hard, clear):
+        rng = np.random.default_rng(3)
+        sequences = solution.accelerations + rng.normal(size=(6, *solution.accelerations.shape))
+        sequences[1, 0, 2] = np.inf  # no plan: an input not finite
+        for weights in (None, slack):
+            plans = consistent_plans(solution, sequences, TOL, weights)
+            for sequence, plan in zip(sequences, plans, strict=True):
+                alone = consistent_plan(dataclasses.replace(solution, accelerations=sequence), TOL, weights)
+                assert (plan is None) == (alone is None)
+                if plan is None:
+                    continue
+                assert plan.structure is alone.structure and plan.feasibility == alone.feasibility  # type: ignore[union-attr]
+                for name in ("positions", "velocities", "accelerations", "slack", "obstacle_slack", "z", "parameters"):
+                    assert np.array_equal(getattr(plan, name), getattr(alone, name)), name
+            assert plans[1] is None
+    through = consistent_plan(hard, TOL, slack)
+    viewed = consistent_plan(soft_view(hard, slack), TOL)
+    assert through is not None and viewed is not None and through.soft
+    assert np.array_equal(through.z, viewed.z) and np.array_equal(through.parameters, viewed.parameters)
+    kept = consistent_plan(clear, TOL, slack)
+    assert kept is not None and not kept.soft  # a plan that keeps clear stays the hard game's
+    with pytest.raises(ValueError, match=r"accelerations must have shape \(B, 2, 10, 2\)"):
+        consistent_plans(clear, clear.accelerations, TOL)
