@@ -55,8 +55,8 @@ runs per α) and on 600 held-out episodes it dropped no payload where the hard g
 steps unanswered, and its results depend only on the seeds (``results/bench_realtime_default.md``).
 :meth:`GNEExpert.realtime` adds ``deadline=REALTIME_DEADLINE`` (20 ms), which bounds each step's wall time, but how
 well the expert then plays depends on the machine: on a fast one it changed nothing (``results/bench_realtime.md``);
-on one whose steps took 2.1–3.0 times as long its late answers dropped the payload a few times, and its slowest
-steps overran the budget by a few milliseconds (``results/bench_realtime_default.md``).
+on one whose steps took 2.1–2.8 times as long its late answers dropped the payload a few times, and its slowest
+steps passed the budget by up to a millisecond (``results/bench_realtime_default.md``).
 :meth:`GNEExpert.paper` is the paper's expert, the hard game: the reproduction, the datasets, the evaluations and
 the env's game human use it (or their configured formulation).
 
@@ -106,7 +106,7 @@ It is not the default (see the module docstring). ``results/bench_realtime.md`` 
 with and without it on scenario 3 and on held-out episodes: there every ``act()`` ended within the budget (the
 solver stops before a stretch of work that would overrun its share, and the reserve covers what follows). On a
 machine whose steps took two to three times as long (``results/bench_realtime_default.md``) the slowest steps
-overran it by a few milliseconds. The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a
+passed it by up to a millisecond. The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a
 machine's tail."""
 
 ANYTIME_FEASIBILITY = 1e-4
