@@ -118,9 +118,9 @@ LATE_RESERVE = 0.15
 """The least share of ``GNEExpert(deadline=...)`` that a step's solves leave for the work after them: the packing
 of the last result and, on a late step, the iterate's consistent plan. The reserve is the larger of it and the
 longest tail of the late steps so far (:data:`TAIL_DECAY`). On a machine whose steps took two to three times as
-long as on a fast one, late steps' tails of 2–2.5 ms, on held-out episodes with two or three obstacles, outlasted
-a 10 % floor (2 ms of a 20 ms budget) in the moments between two late steps that the decayed memory had let go
-(``results/bench_realtime_default.md`` measures the resulting step times)."""
+long as on a fast one, the tails of late held-out steps with two or three obstacles outlasted a 10 % floor in the
+moments after the decayed memory had let a long tail go (``results/bench_realtime_default.md`` measures the step
+times with this floor)."""
 
 TAIL_DECAY = 0.9
 """Per late step, the factor on the remembered longest tail: the wall time from the point where the step's last
@@ -652,7 +652,7 @@ class GNEExpert:
     def _limit(self, count: int, start: float) -> float:
         """What the deadline leaves a solve of the step that started at ``start`` [s] (``inf``: no deadline).
 
-        ``≤ 0``: nothing, and no further attempt starts (its setup and packing alone take about a millisecond). The
+        ``≤ 0``: nothing, and no further attempt starts (its setup and packing alone would pass the budget). The
         solver stops before an iteration that would overrun; its result is then packed and a late step rebuilds
         the iterate's plan: the longest such tail measured so far (:data:`TAIL_DECAY`), and at least
         :data:`LATE_RESERVE` of the budget, is kept in hand.
