@@ -7,7 +7,8 @@ measured state (:func:`experts.game.solve.solve_game`); ``GNEExpert`` runs it in
 (:mod:`experts.responsibility`, ``EstimatorConfig``).
 """
 
-from experts.expert import ExpertStats, GNEExpert
+from experts.expert import GNEExpert
+from experts.expert_stats import ExpertStats
 from experts.game import GameSolution, GameStructure, ObstacleSlack, build_game, solve_game
 from experts.responsibility import EstimatorConfig
 

@@ -32,7 +32,7 @@ from hrc_env.humans import BatchHuman
 __all__ = ["COUNTS", "GameHuman", "HumanBlock"]
 
 COUNTS = ("steps", "solves", "failures", "fallbacks", "unrecovered")
-"""The :class:`~experts.expert.ExpertStats` counts that :meth:`GameHuman.stats` sums."""
+"""The :class:`~experts.expert_stats.ExpertStats` counts that :meth:`GameHuman.stats` sums."""
 
 
 def _counts(expert: Any) -> dict[str, int]:

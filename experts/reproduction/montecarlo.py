@@ -36,7 +36,7 @@ from hrc_env.rollout import rollout_parallel
 
 SOLVER_COUNTS = ("steps", "solves", "failures", "cold_restarts", "fallbacks", "unrecovered", "soft_steps",
                  "soft_violations", "deadline_hits")  # fmt: skip
-"""Integer solver statistics of :class:`experts.expert.ExpertStats` that add up across runs."""
+"""Integer solver statistics of :class:`experts.expert_stats.ExpertStats` that add up across runs."""
 
 
 def episode_config(base: TaskConfig | None = None) -> TaskConfig:
