@@ -21,8 +21,9 @@ as measured in the reproduction.
 
 **Deadline** (``deadline=``): every step returns within the wall-time budget (the solver stops before any stretch
 of work that would overrun, the budget of a solve counts its setup, the work after the last solve is kept in
-hand as measured on this machine, :data:`LATE_RESERVE` and :data:`TAIL_DECAY`, no attempt starts once only that
-reserve is left, and Python's garbage collector waits until the step has returned). Its solves run within it; a
+hand as measured on this machine with room for a stall of the process, :data:`LATE_RESERVE` and
+:data:`TAIL_DECAY`, no attempt starts once less than :data:`MIN_ATTEMPT` is left beyond that reserve, and Python's
+garbage collector waits until the step has returned). Its solves run within it; a
 solve that runs out of time ends the step's attempts and counts a deadline hit. The step is then answered, in this
 order of preference, by:
 
@@ -114,13 +115,17 @@ ANYTIME_FEASIBILITY = 1e-4
 still answers its step (``GNEExpert(anytime=True)``, :func:`experts.game.rollout.consistent_plan`): an obstacle
 row ``(‖q − c‖² − r²)/(2r)`` of −1e-4 m is a penetration of about 0.1 mm."""
 
-LATE_RESERVE = 0.15
+LATE_RESERVE = 0.3
 """The least share of ``GNEExpert(deadline=...)`` that a step's solves leave for the work after them: the packing
-of the last result and, on a late step, the iterate's consistent plan. The reserve is the larger of it and the
-longest tail of the late steps so far (:data:`TAIL_DECAY`). On a machine whose steps took two to three times as
-long as on a fast one, the tails of late held-out steps with two or three obstacles outlasted a 10 % floor in the
-moments after the decayed memory had let a long tail go (``results/bench_realtime_default.md`` measures the step
-times with this floor)."""
+of the last result and, on a late step, the iterate's consistent plan (the *tail*), and a stall of the process on
+top. The reserve is the larger of it and the longest tail of the late steps so far (:data:`TAIL_DECAY`). Both parts
+are measured: on the machine of ``results/bench_realtime_default.md`` the tails of late steps took up to about 2 ms
+and the scheduler took the CPU away for up to 4 ms at a time, a few times a minute (the page's stall probe,
+:func:`experts.experiment.stalls.probe_stalls`); a share of 15 % covered the tail but not a stall in it."""
+
+MIN_ATTEMPT = 0.05
+"""The least share of the budget that a further attempt of a step (after its first solve) needs to start: below
+it, its setup and packing alone take as long as what is left, and its result is its warm start (no iteration)."""
 
 TAIL_DECAY = 0.9
 """Per late step, the factor on the remembered longest tail: the wall time from the point where the step's last
@@ -498,7 +503,7 @@ class GNEExpert:
         best: GameSolution | None = None  # the soft game's failed solve with the least residual
         spent = False  # whether an attempt was left out because the budget had nothing left for it
         for index, (use_soft, kind) in enumerate(attempts):
-            if index and budget is not None and self._limit(len(situation.obstacles), start) <= 0:
+            if index and budget is not None and self._limit(len(situation.obstacles), start) < MIN_ATTEMPT * budget:
                 spent = True
                 break
             if kind == "warm":
@@ -557,10 +562,10 @@ class GNEExpert:
     def _limit(self, count: int, start: float) -> float:
         """What the deadline leaves a solve of the step that started at ``start`` [s] (``inf``: no deadline).
 
-        ``≤ 0``: nothing, and no further attempt starts (its setup and packing alone would pass the budget). The
-        solver stops before an iteration that would overrun; its result is then packed and a late step rebuilds
-        the iterate's plan: the longest such tail measured so far (:data:`TAIL_DECAY`), and at least
-        :data:`LATE_RESERVE` of the budget, is kept in hand.
+        Below :data:`MIN_ATTEMPT` of the budget no further attempt starts (its setup and packing alone would take
+        what is left). The solver stops before an iteration that would overrun; its result is then packed and a
+        late step rebuilds the iterate's plan: the longest such tail measured so far (:data:`TAIL_DECAY`), and at
+        least :data:`LATE_RESERVE` of the budget, is kept in hand.
         """
         if self.deadline is None:
             return math.inf

@@ -6,12 +6,14 @@ scenario 3 at every α, the reproduction's runs (``hrc reproduce``, same seeds;
 evaluate`` (:mod:`training.realtime`). For each obstacle formulation (``hard``, ``soft``, ``fallback``) and
 deadline (none; ``--deadline`` with a late step answered by the plan of its iterate; the same, answered by the previous
 plan) it reports the wall time of every ``act()`` (median, p99, max), the steps the expert could not answer, the
-deadline hits and the late steps an iterate answered, the drops and the successes.
+deadline hits and the late steps an iterate answered, the drops and the successes; a probe of the scheduler's stalls
+runs before and after the episodes (:mod:`experts.experiment.stalls`).
 
 Usage::
 
     python scripts/bench_realtime.py [--runs 20] [--alphas 0.05 0.1 0.3 0.5] [--deadline 0.02] [--heldout 100]
-                                     [--formulations hard soft fallback] [--settings none iterate plan] [--out FILE]
+                                     [--formulations hard soft fallback] [--settings none iterate plan]
+                                     [--stall-probe 30] [--out FILE]
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from experts.experiment.stalls import probe_stalls
 from experts.experiment.version import machine_label
 from experts.expert import OBSTACLE_FORMULATIONS, GNEExpert
 from experts.reproduction.formulations import realtime, realtime_markdown
@@ -49,6 +52,12 @@ def main() -> None:
     parser.add_argument("--settings", nargs="+", choices=tuple(SETTINGS), default=list(SETTINGS),
                         help="none: no deadline; iterate / plan: --deadline, a late step answered by the plan of "
                              "its iterate / by the previous plan (default: all three)")  # fmt: skip
+    parser.add_argument(
+        "--stall-probe",
+        type=float,
+        default=30.0,
+        help="seconds of the scheduler-stall probe before and after the episodes (0: none)",
+    )
     parser.add_argument("--out", type=Path, default=None, help="also write the Markdown table here")
     args = parser.parse_args()
     config = episode_config()
@@ -57,6 +66,7 @@ def main() -> None:
         GNEExpert("robot", config=config, obstacles=formulation).build()
     names = [name for name in SETTINGS if name in args.settings]
     settings = [(None if SETTINGS[name] is None else args.deadline, SETTINGS[name] is not False) for name in names]
+    before = probe_stalls(args.stall_probe) if args.stall_probe else None
     conditions = [Condition(a, a, 1.0, f, d, anytime=anytime) for a in args.alphas for f in formulations
                   for d, anytime in settings]  # fmt: skip
     rows = realtime(conditions, args.runs, args.seed, config, args.max_steps)
@@ -65,7 +75,8 @@ def main() -> None:
                f"--deadline {args.deadline:g} --seed {args.seed} --heldout {args.heldout}"
                + ("" if args.max_steps is None else f" --max-steps {args.max_steps}")
                + ("" if formulations == list(OBSTACLE_FORMULATIONS) else f" --formulations {' '.join(formulations)}")
-               + ("" if len(names) == len(SETTINGS) else f" --settings {' '.join(names)}"))  # fmt: skip
+               + ("" if len(names) == len(SETTINGS) else f" --settings {' '.join(names)}")
+               + ("" if args.stall_probe == 30.0 else f" --stall-probe {args.stall_probe:g}"))  # fmt: skip
     text = (f"Closed-loop scenario 3, {args.runs} runs per cell, seed {args.seed}, one process on "
             f"{machine_label()} (`{command}`).\n\n{realtime_markdown(rows)}")  # fmt: skip
     if args.heldout:
@@ -75,6 +86,11 @@ def main() -> None:
                  f"--obstacles 0 3` (seeds {seeds.start}–{seeds.stop - 1}: 0–3 obstacles, the game human or the "
                  "virtual-target human), the expert driving the robot as there (`training.realtime`), in the "
                  f"same process.\n\n{realtime_heldout_markdown(held)}")  # fmt: skip
+    if before is not None:
+        after = probe_stalls(args.stall_probe)
+        text += (f"\n## Scheduler stalls\n\nA loop that only reads the clock, in the same process "
+                 f"(`experts.experiment.stalls`): {before.describe()} before the episodes, {after.describe()} after "
+                 "them. A step that runs into such a stall takes that much longer, whatever its budget.\n")  # fmt: skip
     print(text)
     if args.out is not None:
         args.out.write_text(text)

@@ -100,13 +100,15 @@ def consistent_plans(
     band = dynamics.band_violation(human, robot, d, eps)
     clearance = _clearance(structure.segment_samples, pl.get(p, "obstacles"), pl.get(p, "mask"), human, robot)
     deepest = clearance.min(axis=(1, 2, 3), initial=np.inf)
-    soft = soft_view(solution, slack) if slack is not None and not structure.soft_obstacles else solution
+    soft: GameSolution | None = None  # the soft view, built only for a plan that enters an obstacle (~0.2 ms)
     plans: list[GameSolution | None] = []
     for b in range(len(accelerations)):
         if not finite[b] or speed[b] < -tol:
             plans.append(None)
             continue
-        game = solution if structure.soft_obstacles or deepest[b] >= -tol else soft
+        game = solution
+        if slack is not None and not structure.soft_obstacles and deepest[b] < -tol:
+            game = soft = soft_view(solution, slack) if soft is None else soft
         violation = max(0.0, -float(min(speed[b], 0.0)))
         if game.structure.soft_obstacles:
             obstacle_slack = np.maximum(-clearance[b].min(axis=-1, initial=np.inf), 0.0)

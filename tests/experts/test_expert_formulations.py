@@ -451,9 +451,12 @@ def test_a_step_with_a_deadline_defers_the_garbage_collector(monkeypatch, deadli
         gc.enable()
 
 
-def test_no_attempt_starts_without_time_for_it(monkeypatch) -> None:
-    """Once the budget less the reserve is spent, the step's next attempt (here the fallback's soft warm solve)
-    does not start: its setup and packing alone would overrun. The step is late and answered as one."""
+@pytest.mark.parametrize(("left", "attempts"), [(0.0, [False]), (0.5, [False]), (3.0, [False, True])])
+def test_no_attempt_starts_without_time_for_it(monkeypatch, left: float, attempts: list[bool]) -> None:
+    """Once the budget less the reserve leaves less than ``MIN_ATTEMPT`` of it, the step's next attempt (here the
+    fallback's soft warm solve) does not start: its setup and packing alone would take what is left. The step is
+    late and answered as one. With three times that left the attempt starts. ``left`` is in ``MIN_ATTEMPT``s of
+    the budget, what the hard warm solve leaves of its limit."""
     import time
 
     import experts.expert as expert_module
@@ -470,13 +473,17 @@ def test_no_attempt_starts_without_time_for_it(monkeypatch) -> None:
     def infeasible_and_slow(*args, **kwargs):  # the hard warm solve: stopped by the infeasibility test, late
         calls.append(kwargs["obstacle_slack"] is not None)
         solution = original(*args, **kwargs)
-        time.sleep(max(kwargs["time_limit"] - solution.solve_time, 0.0))
+        if kwargs["obstacle_slack"] is not None:
+            return solution
+        keep = left * expert_module.MIN_ATTEMPT * expert.deadline
+        time.sleep(max(kwargs["time_limit"] - keep - solution.solve_time, 0.0))
         return dataclasses.replace(solution, status=MCPStatus.INFEASIBLE, converged=False)
 
     monkeypatch.setattr(expert_module, "solve_game", infeasible_and_slow)
     obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
     expert.act(obs["robot"])
-    assert calls == [False]  # the hard warm solve only
+    assert calls == attempts
     stats = expert.stats
-    assert stats.deadline_hits == 1 and stats.late_iterates + stats.fallbacks == 1
+    if len(attempts) == 1:
+        assert stats.deadline_hits == 1 and stats.late_iterates + stats.fallbacks == 1
     assert stats.step_times[-1] < 0.1

@@ -1,4 +1,5 @@
-"""``scripts/bench_realtime.py``: a tiny run of one formulation and one setting prints its rows and its command.
+"""``scripts/bench_realtime.py``: a tiny run of one formulation and one setting prints its rows, its command and
+the stall probes.
 
 The hard game keeps it cheap: its kernels are the ones the rest of the suite compiles too.
 """
@@ -19,11 +20,13 @@ def test_a_selected_formulation_and_setting_give_one_row_per_alpha_and_one_held_
     spec.loader.exec_module(module)
     out = tmp_path / "bench.md"
     argv = ["bench_realtime.py", "--runs", "1", "--alphas", "0.05", "0.5", "--max-steps", "3", "--heldout", "1",
-            "--formulations", "hard", "--settings", "iterate", "--out", str(out)]  # fmt: skip
+            "--formulations", "hard", "--settings", "iterate", "--stall-probe", "0.2", "--out", str(out)]  # fmt: skip
     monkeypatch.setattr(sys, "argv", argv)
     module.main()
     text = out.read_text()
-    assert "--formulations hard --settings iterate" in text  # the command that reproduces the page
+    assert "--formulations hard --settings iterate --stall-probe 0.2" in text  # the command that reproduces the page
+    stalls = text.split("## Scheduler stalls")[1]
+    assert stalls.count("in 0.2 s") == 2 and "before the episodes" in stalls and "after them" in stalls
     scenario, held = text.split("## Held-out episodes")
     rows = [line.split("|")[1:-1] for line in scenario.splitlines() if line.startswith("| 0.")]
     assert [(r[0].strip(), r[1].strip(), r[2].strip(), r[3].strip()) for r in rows] == [
