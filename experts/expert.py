@@ -19,45 +19,16 @@ step reaches the soft game quickly, and its cold solves pass :func:`~experts.gam
 second-order check (a saddle of a player's problem is solved again). ``"hard"`` and ``"soft"`` run without them,
 as measured in the reproduction.
 
-**Deadline** (``deadline=``): every step returns within the wall-time budget (the solver stops before any stretch
-of work that would overrun, the budget of a solve counts its setup, the work after the last solve is kept in
-hand as measured on this machine with room for a stall of the process, :data:`LATE_RESERVE` and
-:data:`TAIL_DECAY`, no attempt starts once less than :data:`MIN_ATTEMPT` is left beyond that reserve, and Python's
-garbage collector waits until the step has returned). Its solves run within it; a
-solve that runs out of time ends the step's attempts and counts a deadline hit. The step is then answered, in this
-order of preference, by:
-
-1. the plan of the solve's best iterate, if it has one (``anytime=True``, the default): its accelerations, clipped
-   to the limits, rolled out from the measured state, with the least band (and soft obstacle) slack
-   (:func:`experts.game.rollout.consistent_plans`, with the previous plan's remainder in the same pass), if that
-   keeps both players within their speed limits and, in the hard game, the payload clear of the obstacles (every
-   row within :data:`ANYTIME_FEASIBILITY`; ``"fallback"`` reads a hard iterate through an obstacle as the soft
-   game's, whose plan pays for it), and, if it pays for a penetration, if replaying the previous plan from the
-   same state would penetrate at least as deep. It becomes
-   the step's plan and warm start, and :attr:`ExpertStats.late_iterates` counts it. Its multipliers and
-   stationarity are not asked for: only the plan is applied, and every finite iterate of the soft game has one;
-2. the previous plan's next input (only the warm solves run when there is a plan to fall back on: cold restarts
-   are left to the steps without one);
-3. braking, without a plan (an episode's first step, one after an unrecovered or braking step, or once the plan
-   is used up): both players get the input that stops them fastest within their acceleration limits, and the
-   next step solves again.
-
-Every late soft-game step has such a plan, one from the current state rather than from a step before; on the
-held-out episodes it leaves fewer steps unanswered than replaying the plan, with no more drops
-(``results/bench_realtime.md`` compares both). The step after one that ran out of time starts its warm solves with
-the interior point (``solve_game(interior_first=True)``): from a warm start at least a step staler, the semismooth
-lead tends to creep, and its iterations would leave the interior point too little of the budget; on a slow CPU that
-cascade of replayed plans ended in drops (``results/bench_realtime.md``). Solvers are built on first use (an
-obstacle count's first step builds them before its clock starts); :meth:`GNEExpert.build` builds them all
-beforehand.
+**Deadline** (``deadline=``): every step returns within the wall-time budget; a step that runs out of time is
+answered by the plan of its iterate, the previous plan, or braking (:mod:`experts.deadline`).
 
 **Defaults.** ``GNEExpert()`` plays ``obstacles="fallback"`` without a deadline: in closed-loop scenario 3 (200
 runs per α) and on 600 held-out episodes it dropped no payload where the hard game dropped 165, left 0.00 % of the
 steps unanswered, and its results depend only on the seeds (``results/bench_realtime_default.md``).
 :meth:`GNEExpert.realtime` adds ``deadline=REALTIME_DEADLINE`` (20 ms), which bounds each step's wall time, but how
 well the expert then plays depends on the machine: on a fast one it changed nothing (``results/bench_realtime.md``);
-on one whose steps took 2.1–2.8 times as long its late answers dropped the payload a few times, and its slowest
-steps passed the budget by up to a millisecond (``results/bench_realtime_default.md``).
+on one whose steps took 2.0–2.9 times as long every step kept the budget, but its late answers dropped the
+payload a few times (``results/bench_realtime_default.md``).
 :meth:`GNEExpert.paper` is the paper's expert, the hard game: the reproduction, the datasets, the evaluations and
 the env's game human use it (or their configured formulation).
 
@@ -76,21 +47,18 @@ It follows the project's ``act(obs)`` protocol and plugs in everywhere:
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import gc
 import math
 import time
 import warnings
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 
+from experts.deadline import REALTIME_DEADLINE, StepBudget, collection_deferred, late_plan, remainder
 from experts.expert_stats import ExpertStats
 from experts.game import GameSolution, ObstacleSlack, build_game, solve_game
 from experts.game.model import check_count
-from experts.game.rollout import consistent_plans
 from experts.game.solve import prepare
 from experts.mcp import MCPStatus, SolverConfig
 from experts.responsibility import EstimatorConfig, ResponsibilityEstimator
@@ -100,45 +68,6 @@ from hrc_env.observation import Situation, decode_observation, decode_state
 PLAYERS = {"human": (0,), "robot": (1,), "both": (0, 1)}
 OBSTACLE_FORMULATIONS = ("hard", "soft", "fallback")
 """Values of ``GNEExpert(obstacles=...)`` (see the module docstring)."""
-REALTIME_DEADLINE = 0.02
-"""A real-time per-step budget [s], a fifth of the control period ``dt = 0.1`` (:meth:`GNEExpert.realtime`).
-
-It is not the default (see the module docstring). ``results/bench_realtime.md`` measures each obstacle formulation
-with and without it on scenario 3 and on held-out episodes: there every ``act()`` ended within the budget (the
-solver stops before a stretch of work that would overrun its share, and the reserve covers what follows). On a
-machine whose steps took two to three times as long (``results/bench_realtime_default.md``) the slowest steps
-passed it by up to a millisecond. The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a
-machine's tail."""
-
-ANYTIME_FEASIBILITY = 1e-4
-"""The largest violation [m] of a scaled speed or hard obstacle row by the consistent plan of a late iterate that
-still answers its step (``GNEExpert(anytime=True)``, :func:`experts.game.rollout.consistent_plan`): an obstacle
-row ``(‖q − c‖² − r²)/(2r)`` of −1e-4 m is a penetration of about 0.1 mm."""
-
-LATE_RESERVE = 0.3
-"""The least share of ``GNEExpert(deadline=...)`` that a step's solves leave for the work after them: the packing
-of the last result and, on a late step, the iterate's consistent plan (the *tail*), and a stall of the process on
-top. The reserve is the larger of it and the longest tail of the late steps so far (:data:`TAIL_DECAY`). Both parts
-are measured: on the machine of ``results/bench_realtime_default.md`` the tails of late steps took up to about 2 ms
-and the scheduler took the CPU away for up to 4 ms at a time, a few times a minute (the page's stall probe,
-:func:`experts.experiment.stalls.probe_stalls`); a share of 15 % covered the tail but not a stall in it."""
-
-MIN_ATTEMPT = 0.05
-"""The least share of the budget that a further attempt of a step (after its first solve) needs to start: below
-it, its setup and packing alone take as long as what is left, and its result is its warm start (no iteration)."""
-
-TAIL_DECAY = 0.9
-"""Per late step, the factor on the remembered longest tail: the wall time from the point where the step's last
-solve was to stop (its time limit, or its end if it stopped sooner) to the step's return. A late step's solve
-then stops that much earlier. The tail is measured on this machine, as the solver measures its own stretches
-(:data:`experts.mcp.solver.FIRST_STRETCH_DECAY`): the same work takes 2–3 times as long on a slow CPU as on a
-fast one, so no fixed share fits both; it also grows with the obstacle count (the plan's clearance rows). It is
-remembered per process, formulation and obstacle count, shared by every expert (a new episode's expert starts
-with what the last one measured); the decay lets one preempted step go."""
-
-_TAILS: dict[tuple[str, int], float] = {}
-"""The longest tail [s] per obstacle formulation and obstacle count (see :data:`TAIL_DECAY`)."""
-
 CONTINUATION = (1e-2, 1e-3)
 """The factors on the soft game's penalty slope ``λ_o`` of its last resort, a continuation in the penalty: a cold
 solve with the milder slope ``factor·λ_o`` (a flatter merit, whose iterates may cut through an obstacle on the
@@ -200,9 +129,9 @@ class GNEExpert:
         deadline: Wall-time budget of a control step [s], in ``(0, dt]`` (e.g. :data:`REALTIME_DEADLINE`);
             ``None`` (the default): no deadline, and the results depend only on the seeds, not on the machine.
         anytime: Past the deadline, answer with the consistent plan of the solve's best iterate when it has one
-            (:data:`ANYTIME_FEASIBILITY`) before falling back on the previous plan; ``False`` always falls back.
-            So is a step of the soft game (``"soft"``, ``"fallback"``) whose solves all failed answered; for the
-            hard game without a deadline it changes nothing.
+            (:data:`experts.deadline.ANYTIME_FEASIBILITY`) before falling back on the previous plan; ``False``
+            always falls back. So is a step of the soft game (``"soft"``, ``"fallback"``) whose solves all failed
+            answered; for the hard game without a deadline it changes nothing.
         adapt: Estimate the human's responsibility (α, β) online from its observed accelerations
             (:mod:`experts.responsibility`) and play the game with the estimate, starting from the nominal
             weights of the observation; only for ``players="robot"``.
@@ -350,7 +279,6 @@ class GNEExpert:
         self._last: tuple[Situation, np.ndarray] | None = None
         self._played: GameSolution | None = None  # the converged solve of the previous step (for the estimator)
         self._late = False  # whether the previous step ran out of its deadline (its successor starts interior-first)
-        self._stop = 0.0  # the perf_counter() at which the step's last solve was to stop (the tail's start)
         self._weights: tuple[float, float] | None = None  # the (α, β) the game is played with when adapting
 
     @property
@@ -408,16 +336,16 @@ class GNEExpert:
             for soft in self._formulations:
                 self._prepare(len(situation.obstacles), soft)
             self._built.add(len(situation.obstacles))
-        with _collection_deferred(self.deadline is not None):
+        with collection_deferred(self.deadline is not None):
             return self._step(situation)
 
     def _step(self, situation: Situation) -> np.ndarray:
         """One control step of :meth:`act_situation`: its solves, its answer and its statistics."""
-        start = time.perf_counter()
+        budget = StepBudget(self.deadline, (self.obstacles, len(situation.obstacles)))
         self.stats.steps += 1
         if self.adapt:
             self._estimate(situation)
-        solution, late = self._answer(situation, start)
+        solution, late = self._answer(situation, budget)
         self._late = late
         self._played = solution if solution.converged else None
         if solution.converged:
@@ -449,12 +377,7 @@ class GNEExpert:
             accelerations = np.nan_to_num(solution.accelerations[:, 0])
         actions = self._normalize(accelerations)
         self._last = (situation, actions)
-        end = time.perf_counter()
-        if late:
-            tail = end - self._stop
-            key = (self.obstacles, len(situation.obstacles))
-            _TAILS[key] = max(TAIL_DECAY * _TAILS.get(key, 0.0), tail)
-        self.stats.step_times.append(end - start)
+        self.stats.step_times.append(budget.close(late))
         return actions
 
     def _estimate(self, situation: Situation) -> None:
@@ -469,7 +392,7 @@ class GNEExpert:
         self._weights = self.estimator.played
         self.stats.estimates.append(self.estimator.estimate)
 
-    def _answer(self, situation: Situation, start: float) -> tuple[GameSolution, bool]:
+    def _answer(self, situation: Situation, budget: StepBudget) -> tuple[GameSolution, bool]:
         """The step's solves in order until one converges or the deadline passes.
 
         Hard (or soft) warm start, then: ``"fallback"`` the soft game from the same warm start (directly, while
@@ -497,36 +420,34 @@ class GNEExpert:
         # reason to change formulation). With a plan to fall back on only the warm attempts run: the cold
         # restarts (about 5 ms each, far longer in the tail) are left to the steps without one (an episode's
         # first, one after an unrecovered or braking step, or once the plan is used up).
-        budget = self.deadline
-        if budget is not None and warm is not None and self._plan_offset + 1 < self.horizon:
+        if self.deadline is not None and warm is not None and self._plan_offset + 1 < self.horizon:
             attempts = [attempt for attempt in attempts if attempt[1] == "warm"]
         best: GameSolution | None = None  # the soft game's failed solve with the least residual
         spent = False  # whether an attempt was left out because the budget had nothing left for it
         for index, (use_soft, kind) in enumerate(attempts):
-            if index and budget is not None and self._limit(len(situation.obstacles), start) < MIN_ATTEMPT * budget:
+            if index and not budget.allows_attempt():
                 spent = True
                 break
             if kind == "warm":
                 shifted = self._shifted(warm, use_soft)  # type: ignore[arg-type]  # warm attempts need a warm start
-                solution = self._timed(situation, start, shifted, soft=use_soft, pivots=warm.pivots)  # type: ignore[union-attr]
+                solution = self._timed(situation, budget, shifted, soft=use_soft, pivots=warm.pivots)  # type: ignore[union-attr]
             elif kind == "cold":
                 self.stats.cold_restarts += bool(index)
-                solution = self._timed(situation, start, None, soft=use_soft)
+                solution = self._timed(situation, budget, None, soft=use_soft)
             else:
                 self.stats.continuations += 1
-                solution = self._continuation(situation, start, best)
+                solution = self._continuation(situation, budget, best)
             if solution.converged or solution.status is MCPStatus.TIME_LIMIT:
                 break
             if solution.soft and kind != "continuation" and (best is None or solution.residual < best.residual):
                 best = solution
         if solution.converged:
             return solution, False
-        timed_out = solution.status is MCPStatus.TIME_LIMIT or time.perf_counter() - start >= (budget or math.inf)
-        late = budget is not None and (spent or timed_out)
+        late = self.deadline is not None and (spent or solution.status is MCPStatus.TIME_LIMIT or budget.passed())
         self.stats.deadline_hits += late
         return (solution if late or best is None else best), late
 
-    def _continuation(self, situation: Situation, start: float, best: GameSolution | None) -> GameSolution:
+    def _continuation(self, situation: Situation, budget: StepBudget, best: GameSolution | None) -> GameSolution:
         """The soft game's continuation in its penalty (:data:`CONTINUATION`).
 
         Returns:
@@ -537,80 +458,32 @@ class GNEExpert:
             milder = dataclasses.replace(self.obstacle_slack, weight=factor * self.obstacle_slack.weight)
             with warnings.catch_warnings():  # its exactness does not matter: only its solution is used, as a start
                 warnings.filterwarnings("ignore", "soft obstacle penalty near its exactness bound", RuntimeWarning)
-                solution = self._timed(situation, start, None, soft=True, slack=milder,
+                solution = self._timed(situation, budget, None, soft=True, slack=milder,
                                        config=self._continuation_solver)  # fmt: skip
             if solution.converged:
-                solution = self._timed(situation, start, solution.z, soft=True, config=self._continuation_solver)
+                solution = self._timed(situation, budget, solution.z, soft=True, config=self._continuation_solver)
                 if solution.converged:
                     return solution
                 if best is None or solution.residual < best.residual:
                     best = solution
-            late = self.deadline is not None and time.perf_counter() - start >= self.deadline
-            if solution.status is MCPStatus.TIME_LIMIT or late:
+            if solution.status is MCPStatus.TIME_LIMIT or budget.passed():
                 return solution
         return solution if best is None else best
 
-    def _timed(self, situation: Situation, start: float, warm_start: Any, **options: Any) -> GameSolution:
-        """One solve of the step that started at ``start``, within what its deadline leaves (``None``: none)."""
-        limit = None if self.deadline is None else max(self._limit(len(situation.obstacles), start), 1e-6)
+    def _timed(self, situation: Situation, budget: StepBudget, warm_start: Any, **options: Any) -> GameSolution:
+        """One solve of the step, within what its budget leaves."""
+        limit = budget.solve_limit()
         called = time.perf_counter()
         solution = self._solve(situation, warm_start, time_limit=limit, **options)
-        # where the solve was to stop (or did): what follows it is the step's tail
-        self._stop = called + (solution.solve_time if limit is None else min(solution.solve_time, limit))
+        budget.solved(called, solution.solve_time, limit)
         return solution
 
-    def _limit(self, count: int, start: float) -> float:
-        """What the deadline leaves a solve of the step that started at ``start`` [s] (``inf``: no deadline).
-
-        Below :data:`MIN_ATTEMPT` of the budget no further attempt starts (its setup and packing alone would take
-        what is left). The solver stops before an iteration that would overrun; its result is then packed and a
-        late step rebuilds the iterate's plan: the longest such tail measured so far (:data:`TAIL_DECAY`), and at
-        least :data:`LATE_RESERVE` of the budget, is kept in hand.
-        """
-        if self.deadline is None:
-            return math.inf
-        reserve = max(LATE_RESERVE * self.deadline, _TAILS.get((self.obstacles, count), 0.0))
-        return self.deadline - (time.perf_counter() - start) - reserve
-
     def _late_plan(self, solution: GameSolution) -> GameSolution | None:
-        """The plan that answers a late step (``None``: none, the previous plan is replayed).
-
-        ``"fallback"`` reads a hard iterate through an obstacle as the soft game's: the step would have switched
-        to that game had it had the time. A plan that pays for a penetration answers only if replaying the previous
-        plan from the same state would penetrate at least as deep over the steps it covers: an unconverged iterate
-        is no reason to enter an obstacle that the last converged plan keeps clear of. Both plans are rolled out
-        together (:func:`~experts.game.rollout.consistent_plans`): this is the work a late step does after its
-        solve, inside its budget.
-        """
+        """The plan that answers a late step from ``solution``, its last solve (:func:`experts.deadline.late_plan`)."""
+        offset = self._plan_offset + 1
+        rest = remainder(self.solution, offset, solution)
         slack = self.obstacle_slack if self.obstacles == "fallback" else None
-        remainder = self._remainder(solution)
-        sequences = solution.accelerations[None] if remainder is None else np.stack((solution.accelerations, remainder))
-        plans = consistent_plans(solution, sequences, ANYTIME_FEASIBILITY, slack)
-        plan = plans[0]
-        if plan is None or not plan.soft or float(plan.obstacle_slack.max(initial=0.0)) <= ANYTIME_FEASIBILITY:
-            return plan
-        # the plan pays for a penetration: the previous plan's remainder, from the same state, may not
-        replay = plans[-1] if remainder is not None else None
-        if replay is not None:
-            window = self.horizon - self._plan_offset - 1  # the steps the remainder covers
-            if replay.obstacle_slack[:, :window].max(initial=0.0) < plan.obstacle_slack[:, :window].max(initial=0.0):
-                return None
-        return plan
-
-    def _remainder(self, solution: GameSolution) -> np.ndarray | None:
-        """The previous plan's remaining inputs ``(2, N, 2)``, zero past their end, to replay from this step.
-
-        ``None`` if there is none to replay (no plan, used up, or of another obstacle count); only the remainder's
-        steps are compared (:meth:`_late_plan`).
-        """
-        previous, offset = self.solution, self._plan_offset + 1
-        if previous is None or offset >= self.horizon:
-            return None
-        if previous.structure.n_obstacles != solution.structure.n_obstacles:
-            return None
-        accelerations = np.zeros_like(solution.accelerations)
-        accelerations[:, : self.horizon - offset] = previous.accelerations[:, offset:]
-        return accelerations
+        return late_plan(solution, rest, self.horizon - offset, slack)
 
     def _shifted(self, previous: GameSolution, soft: bool) -> np.ndarray:
         """The previous solution shifted one step, in the layout of the hard or soft structure."""
@@ -669,25 +542,6 @@ class _AgentView:
         """This agent's normalized action."""
         situation = decode_observation(obs, self.agent, self.expert.config.max_obstacles)
         return self.expert.act_situation(situation)[self.agent]
-
-
-@contextlib.contextmanager
-def _collection_deferred(defer: bool) -> Iterator[None]:
-    """Keep Python's cyclic garbage collector from running inside the block (if ``defer`` and it is enabled).
-
-    A collection starts at whatever allocation crosses its threshold, and in a process that holds the game's
-    solvers (about 10⁵ tracked objects) one of the oldest generation scans them all: longer than a real-time
-    step's budget (``gc.callbacks`` times them). A step with a deadline defers it to the first allocation after the
-    step; nothing is left uncollected.
-    """
-    paused = defer and gc.isenabled()
-    if paused:
-        gc.disable()
-    try:
-        yield
-    finally:
-        if paused:
-            gc.enable()
 
 
 def canonical(situation: Situation) -> Situation:

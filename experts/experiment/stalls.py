@@ -2,7 +2,7 @@
 
 A deadline holds only if the process runs when it is due. On a shared or virtual machine the scheduler (the
 hypervisor's, or the kernel's for another task) can take the CPU away for a tick or more at a time, whatever the
-code does; a real-time budget must keep such a stall in hand (:data:`experts.expert.LATE_RESERVE`). The probe
+code does; a real-time budget must keep such a stall in hand (:data:`experts.deadline.LATE_RESERVE`). The probe
 measures it the simple way: a loop that only reads the clock, where any gap between two readings longer than a
 threshold is time the process did not run. ``scripts/bench_realtime.py`` runs it beside its episodes, so its page
 says what the machine's scheduler did during the run.

@@ -133,7 +133,7 @@ def test_a_late_step_answers_with_a_feasible_iterate(monkeypatch, anytime: bool,
     """Past the deadline the consistent plan of the iterate (:func:`experts.game.rollout.consistent_plan`)
     answers the step and becomes the plan; an iterate without one, or ``anytime=False``, falls back on the
     previous plan."""
-    from experts.expert import ANYTIME_FEASIBILITY
+    from experts.deadline import ANYTIME_FEASIBILITY
 
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
@@ -316,6 +316,7 @@ def test_the_default_expert_answers_the_hard_case() -> None:
 def test_a_late_steps_measured_tail_is_kept_in_hand_by_the_next_solves(monkeypatch) -> None:
     """The reserve a step's solves leave is the longest tail of the late steps so far (decaying), at least
     ``LATE_RESERVE`` of the budget."""
+    import experts.deadline as deadline_module
     import experts.expert as expert_module
 
     limits: list[float] = []
@@ -326,7 +327,7 @@ def test_a_late_steps_measured_tail_is_kept_in_hand_by_the_next_solves(monkeypat
         return original(*args, **kwargs)
 
     monkeypatch.setattr(expert_module, "solve_game", spy)
-    monkeypatch.setattr(expert_module, "_TAILS", {})
+    monkeypatch.setattr(deadline_module, "_TAILS", {})
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
     expert = GNEExpert("both", obstacles="hard", deadline=0.1)
@@ -340,19 +341,19 @@ def test_a_late_steps_measured_tail_is_kept_in_hand_by_the_next_solves(monkeypat
         return limits[0]
 
     first = step()  # no late step yet: the fixed share
-    assert 0.1 - expert_module.LATE_RESERVE * 0.1 - 0.01 < first <= 0.1 - expert_module.LATE_RESERVE * 0.1
-    assert expert_module._TAILS == {}  # an answered step measures nothing
+    assert 0.1 - deadline_module.LATE_RESERVE * 0.1 - 0.01 < first <= 0.1 - deadline_module.LATE_RESERVE * 0.1
+    assert deadline_module._TAILS == {}  # an answered step measures nothing
     expert.deadline = 1e-6
     step()  # out of time: its tail (packing, the iterate's plan) is measured
     key = ("hard", len(scenario.obstacles))  # per formulation and obstacle count
-    tail = expert_module._TAILS[key]
+    tail = deadline_module._TAILS[key]
     assert 0 < tail < 0.05 and expert.stats.deadline_hits == 1
-    expert_module._TAILS[key] = 0.05  # as if a step had taken 50 ms after its solve's limit
+    deadline_module._TAILS[key] = 0.05  # as if a step had taken 50 ms after its solve's limit
     expert.deadline = 0.1
     assert 0.04 < step() <= 0.05  # the next solve leaves those 50 ms in hand
     expert.deadline = 1e-6
     step()  # a short tail does not erase the long one at once: it decays
-    assert expert_module._TAILS[key] == pytest.approx(expert_module.TAIL_DECAY * 0.05)
+    assert deadline_module._TAILS[key] == pytest.approx(deadline_module.TAIL_DECAY * 0.05)
 
 
 # A closed-loop scenario-3 step (α = 0.5) where the fast robot has carried the payload out of the band beside the
@@ -459,6 +460,7 @@ def test_no_attempt_starts_without_time_for_it(monkeypatch, left: float, attempt
     the budget, what the hard warm solve leaves of its limit."""
     import time
 
+    import experts.deadline as deadline_module
     import experts.expert as expert_module
     from experts.mcp import MCPStatus
 
@@ -475,7 +477,7 @@ def test_no_attempt_starts_without_time_for_it(monkeypatch, left: float, attempt
         solution = original(*args, **kwargs)
         if kwargs["obstacle_slack"] is not None:
             return solution
-        keep = left * expert_module.MIN_ATTEMPT * expert.deadline
+        keep = left * deadline_module.MIN_ATTEMPT * expert.deadline
         time.sleep(max(kwargs["time_limit"] - keep - solution.solve_time, 0.0))
         return dataclasses.replace(solution, status=MCPStatus.INFEASIBLE, converged=False)
 

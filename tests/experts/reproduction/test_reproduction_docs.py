@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
+
+from experts.deadline import LATE_RESERVE, MIN_ATTEMPT
 
 ROOT = Path(__file__).resolve().parents[3]
 PAGE = (ROOT / "REPRODUCTION.md").read_text()
@@ -170,6 +173,11 @@ def _default_claims() -> tuple[list[str], str]:
         " / ")[0] for a in ALPHAS], strict=True)]  # fmt: skip
     slower.append(float(held_paper[5].split(" / ")[0]) / float(fast_held[("hard", "–")][5].split(" / ")[0]))
     hits = [100 * int(r[HITS]) / int(r[5]) for r in budget]
+    hard_budget = [cells[(a, "hard", "20 ms", "iterate")] for a in ALPHAS]
+    held_hard_budget = held[("hard", "iterate")]
+    stalls = (ROOT / "results" / name).read_text().split("## Scheduler stalls")[1]
+    counts = sorted(int(n) for n in re.findall(r"(\d+) stalls > 1 ms in 30 s", stalls))
+    longest = max(re.findall(r"longest (\d+\.\d+) ms", stalls), key=float)
     claims = [
         f"this machine's steps took {min(slower):.1f}–{max(slower):.1f} times as long as in the run above",
         f"drops the payload {' / '.join(col(paper, DROPS))} times and leaves {_span(col(paper, UNANSWERED), ' %')} "
@@ -181,7 +189,12 @@ def _default_claims() -> tuple[list[str], str]:
         f"{' / '.join(col(default, ITERATES))} of its steps ({held_default[HELD_ITERATES]} held out) are answered by "
         "the plan of the soft game's best iterate",
         f"With the 20 ms budget its slowest step took {_span(times(budget, 2), ' ms')} "
-        f"({held_budget[5].split(' / ')[2]} ms held out)",
+        f"({held_budget[5].split(' / ')[2]} ms held out), and the hard game's {_span(times(hard_budget, 2), ' ms')} "
+        f"({held_hard_budget[5].split(' / ')[2]} ms held out): the reserve for the work after a late solve is at "
+        f"least {100 * LATE_RESERVE:.0f} % of the budget",
+        f"no further attempt starts with less than {100 * MIN_ATTEMPT:.0f} % of the budget left beyond it",
+        f"the page's probe saw the scheduler take the CPU away for up to {longest} ms at a time, "
+        f"{counts[0]}–{counts[-1]} times in 30 s",
         f"The budget binds on {min(hits):.1f}–{max(hits):.1f} % of the steps "
         f"({100 * int(held_budget[HELD_HITS]) / int(held_budget[4]):.1f} % held out), and the late answers drop the "
         f"payload {' / '.join(col(budget, DROPS))} times and {held_budget[HELD_DROPS]} times held out, where success "
