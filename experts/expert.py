@@ -292,8 +292,39 @@ class GNEExpert:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Normalized action(s) for an observation of the controlled player (the robot's for ``"both"``)."""
-        agent = 0 if self.players == "human" else 1
-        actions = self.act_situation(decode_observation(obs, agent, self.config.max_obstacles))
+        return self._own(self.act_situation(self._decode(obs)))
+
+    def prime(self, obs: np.ndarray) -> np.ndarray:
+        """Solve the step of ``obs`` without the deadline, before a real-time loop starts; its action(s) as :meth:`act`.
+
+        A receding-horizon controller starts from a converged solve of its first problem, found while the system
+        waits at rest: a cold solve of a game with obstacles can take longer than a real-time budget, and an
+        episode started from an unconverged iterate's plan warm-starts every next step from it. ``act(obs)``
+        with the same observation then returns this answer at once (it is that step's, :meth:`act_situation`),
+        and the next steps warm-start from its plan. The solve counts in :attr:`stats` like any step's, but its
+        wall time goes to ``stats.prime_times``, not ``step_times`` (the steps a loop waits for). Without a
+        deadline it is :meth:`act`.
+        """
+        return self._own(self.prime_situation(self._decode(obs)))
+
+    def prime_situation(self, situation: Situation) -> np.ndarray:
+        """:meth:`prime` from the physical situation: both players' normalized actions ``(2, 2)``."""
+        deadline, timed = self.deadline, len(self.stats.step_times)
+        self.deadline = None
+        try:
+            actions = self.act_situation(situation)
+        finally:
+            self.deadline = deadline
+        if len(self.stats.step_times) > timed:  # a new step (not the answer of this situation already given)
+            self.stats.prime_times.append(self.stats.step_times.pop())
+        return actions
+
+    def _decode(self, obs: np.ndarray) -> Situation:
+        """The situation of an observation of the controlled player (the robot's for ``"both"``)."""
+        return decode_observation(obs, 0 if self.players == "human" else 1, self.config.max_obstacles)
+
+    def _own(self, actions: np.ndarray) -> np.ndarray:
+        """The actions of the controlled player(s) from both players' ``(2, 2)``."""
         return actions if self.players == "both" else actions[PLAYERS[self.players][0]]
 
     def label(self, state: np.ndarray | Situation) -> np.ndarray:

@@ -41,6 +41,8 @@ class ExpertStats:
         continuations: Steps that ran the soft game's continuation (:data:`CONTINUATION`), after every other solve
             of the step failed.
         step_times: Wall time of every control step, all its solves together [s].
+        prime_times: Wall time of every step solved by :meth:`GNEExpert.prime` before a real-time loop [s]
+            (counted in ``steps``, not in ``step_times``).
         penalty_ratios: :attr:`~experts.game.solve.GameSolution.penalty_ratio` of every converged soft solve.
         estimates: The ``(α̂, β̂)`` each step played with (``adapt=True``; empty otherwise).
     """
@@ -63,6 +65,7 @@ class ExpertStats:
     continuations: int = 0
     failed_iterates: int = 0
     step_times: list[float] = field(default_factory=list)
+    prime_times: list[float] = field(default_factory=list)
     penalty_ratios: list[float] = field(default_factory=list)
     estimates: list[tuple[float, float]] = field(default_factory=list)
 

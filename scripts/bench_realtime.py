@@ -78,7 +78,9 @@ def main() -> None:
                + ("" if len(names) == len(SETTINGS) else f" --settings {' '.join(names)}")
                + ("" if args.stall_probe == 30.0 else f" --stall-probe {args.stall_probe:g}"))  # fmt: skip
     text = (f"Closed-loop scenario 3, {args.runs} runs per cell, seed {args.seed}, one process on "
-            f"{machine_label()} (`{command}`).\n\n{realtime_markdown(rows)}")  # fmt: skip
+            f"{machine_label()} (`{command}`). With a deadline the expert solves each episode's first step before "
+            "the loop, without the budget (`GNEExpert.prime`): the act() times are those of the steps after it, "
+            f"the other columns count every step.\n\n{realtime_markdown(rows)}")  # fmt: skip
     if args.heldout:
         seeds = range(DEFAULT_EVAL_SEED, DEFAULT_EVAL_SEED + args.heldout)
         held = realtime_heldout([(f, d, a) for f in formulations for d, a in settings], seeds)

@@ -355,6 +355,9 @@ class EpisodeRunner:
             safety.reset()
         obs, _ = env.reset(seed=spec.seed, options=spec.options())
         need_expert = robot is None or label or beta_mix > 0 or (human is None and spec.human == "expert")
+        if need_expert and getattr(self.expert, "deadline", None) is not None:
+            # a real-time expert starts from a converged first plan, solved before the loop (GNEExpert.prime)
+            self.expert.prime_situation(core.situation())  # type: ignore[attr-defined]
         rows: list[tuple[Any, ...]] = []
         plan_of = getattr(self.expert, "plan", None)
         no_plan = np.full((2, int(getattr(self.expert, "horizon", 0)), 2), np.nan)

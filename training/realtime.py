@@ -9,7 +9,9 @@ the step times are those of one core (start it on an otherwise idle machine).
 
 For each ``(obstacles, deadline, anytime)`` setting a row pools every ``act()`` of the episodes:
 
-* ``step_median``, ``step_p99``, ``step_max`` [s], the wall time of one control step, all its solves together;
+* ``steps``, the control steps, and ``step_median``, ``step_p99``, ``step_max`` [s], the wall time of one, all its
+  solves together (with a deadline, of the steps after each episode's first, which the expert solves before the
+  loop: :meth:`experts.expert.GNEExpert.prime`);
 * ``unanswered``, the share of steps with no answer from the step's own game (the previous plan replayed, the
   players braked, or a failed iterate applied);
 * ``deadline_hits`` and ``late_iterates`` (the steps the plan of an unconverged iterate answered: late steps, and
@@ -53,7 +55,8 @@ def realtime_heldout(
         expert = GNEExpert("both", config=distribution.config, margin=distribution.expert_margin,
                            obstacles=obstacles, deadline=deadline, anytime=anytime).build()  # fmt: skip
         runner = EpisodeRunner(dataclasses.replace(distribution, expert_obstacles=obstacles), expert=expert)
-        times: list[float] = []
+        times: list[float] = []  # a primed first step (with a deadline) is not timed, but counted in ``steps``
+        count = 0
         counts = dict.fromkeys(("unanswered", "deadline_hits", "late_iterates", "drops", "collisions", "success",
                                 "goal"), 0)  # fmt: skip
         try:
@@ -61,6 +64,7 @@ def realtime_heldout(
                 record = runner.run(distribution.draw(seed), None, label=False)
                 stats, metrics = expert.stats, record.metrics  # the runner clears the stats for every episode
                 times += stats.step_times
+                count += stats.steps
                 counts["unanswered"] += stats.fallbacks + stats.unrecovered + stats.braked
                 counts["deadline_hits"] += stats.deadline_hits
                 counts["late_iterates"] += stats.late_iterates + stats.failed_iterates
@@ -73,9 +77,9 @@ def realtime_heldout(
         steps = np.asarray(times)
         out.append({
             "obstacles": obstacles, "deadline": deadline, "anytime": anytime, "episodes": len(seeds),
-            "steps": int(steps.size), "step_median": float(np.median(steps)),
+            "steps": count, "step_median": float(np.median(steps)),
             "step_p99": float(np.percentile(steps, 99)), "step_max": float(steps.max()),
-            **counts, "unanswered": counts["unanswered"] / steps.size,
+            **counts, "unanswered": counts["unanswered"] / count,
         })  # fmt: skip
     return out
 

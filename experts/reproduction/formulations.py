@@ -117,11 +117,12 @@ def realtime(
     """
     out = []
     for condition in conditions:
-        times, results, braked, iterates = [], [], 0.0, 0.0
+        times, results, braked, iterates, count = [], [], 0.0, 0.0, 0
         for run in range(runs):
             result = run_scenario3(condition, run, run_seed(seed, condition.alpha, run), config, max_steps)
-            times.append(result["step_times"])
+            times.append(result["step_times"])  # a primed first step (with a deadline) is not timed
             results.append(run_row(result, config))
+            count += int(result["solver"]["solver_steps"])
             braked += result["solver"]["solver_braked"]
             iterates += result["solver"]["solver_late_iterates"] + result["solver"]["solver_failed_iterates"]
         steps = np.concatenate(times)
@@ -129,9 +130,9 @@ def realtime(
         out.append({
             "alpha": condition.alpha, "obstacles": condition.obstacles, "deadline": condition.deadline,
             "anytime": condition.anytime, "late_iterates": int(iterates), "runs": runs,
-            "steps": int(steps.size), "step_median": float(np.median(steps)),
+            "steps": count, "step_median": float(np.median(steps)),
             "step_p99": float(np.percentile(steps, 99)), "step_max": float(steps.max()),
-            "unanswered": float(unanswered / steps.size), "deadline_hits": int(sum(r["solver_deadline_hits"]
+            "unanswered": float(unanswered / count), "deadline_hits": int(sum(r["solver_deadline_hits"]
                                                                                      for r in results)),
             "drops": int(sum(r["dropped"] for r in results)), "success": int(sum(r["success"] for r in results)),
         })  # fmt: skip

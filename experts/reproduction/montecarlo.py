@@ -137,7 +137,8 @@ def run_scenario3(
     Returns:
         ``condition``, ``run``, ``seed``, the ``trajectory``, the expert's ``solver`` summary, the wall time of
         every ``act()`` (``step_times`` [s]) and the episode ``wall_time`` and ``cpu_time`` (of this process,
-        unaffected by other load on the machine) [s].
+        unaffected by other load on the machine) [s]. With a deadline the expert's first step is solved before
+        the loop (:meth:`~experts.expert.GNEExpert.prime`), so ``step_times`` holds the steps after it.
     """
     start, cpu = time.perf_counter(), time.process_time()
     sigma = condition.noise_scale * config.a_max[HUMAN] / 5.0
@@ -150,6 +151,8 @@ def run_scenario3(
         anytime=condition.anytime,
     )  # fmt: skip
     obs, _ = env.reset(seed=seed)
+    if condition.deadline is not None:
+        expert.prime(obs)  # a real-time expert starts from a converged first plan, solved before the loop
     done = False
     while not done:
         obs, _, terminated, truncated, _ = env.step(expert.act(obs))

@@ -489,3 +489,32 @@ def test_no_attempt_starts_without_time_for_it(monkeypatch, left: float, attempt
     if len(attempts) == 1:
         assert stats.deadline_hits == 1 and stats.late_iterates + stats.fallbacks == 1
     assert stats.step_times[-1] < 0.1
+
+
+def test_prime_solves_the_first_step_without_the_deadline_and_act_answers_from_it() -> None:
+    """With a budget no solve fits (1 µs), the primed first step still converges; ``act`` on the same observation
+    returns its answer without a new step, and the deadline holds again for the next one."""
+    env = payload_carry_v0.parallel_env(scenario=paper_scenario(2), alpha=0.5, max_cycles=5)
+    expert = GNEExpert("both", deadline=1e-6)
+    obs, _ = env.reset(seed=0)
+    primed = expert.prime(obs["robot"])
+    stats = expert.stats
+    assert expert.deadline == 1e-6 and stats.deadline_hits == 0 and stats.steps == 1
+    assert expert.solution is not None and expert.solution.converged
+    assert len(stats.prime_times) == 1 and stats.step_times == []  # not a step the loop waits for
+    np.testing.assert_array_equal(expert.act(obs["robot"]), primed)
+    assert stats.steps == 1 and stats.step_times == []  # the answer of that step, not a new one
+    obs, *_ = env.step({"human": primed[0], "robot": primed[1]})
+    expert.act(obs["robot"])
+    assert stats.steps == 2 and stats.deadline_hits == 1 and len(stats.step_times) == 1
+    assert stats.late_iterates + stats.fallbacks == 1  # late, answered by the primed plan's iterate or remainder
+
+
+def test_prime_without_a_deadline_is_act() -> None:
+    env = payload_carry_v0.parallel_env(scenario=paper_scenario(2), alpha=0.5, max_cycles=5)
+    obs, _ = env.reset(seed=0)
+    robot = GNEExpert("robot")
+    primed = robot.prime(obs["robot"])
+    assert primed.shape == (2,)
+    np.testing.assert_array_equal(primed, GNEExpert("robot").act(obs["robot"]))
+    assert robot.stats.steps == 1 and len(robot.stats.prime_times) == 1 and robot.stats.step_times == []

@@ -25,6 +25,9 @@ def test_rows_pool_the_experts_own_counts_per_setting(monkeypatch) -> None:
         e = self.expert
         m = record.metrics
         seen.append((e.obstacles, e.deadline, e.anytime, e.stats.steps, m["success"], m["reached_goal"], m["dropped"]))
+        assert len(e.stats.prime_times) == (e.deadline is not None)  # GNEExpert.prime, before the loop
+        if e.deadline is not None:  # the first step is the primed one's answer: converged, whatever the budget
+            assert record.solver_status[0] == STATUS["converged"]
         # the records' per-step codes name what the expert's statistics count
         codes = record.solver_status[record.solver_status != STATUS["none"]]
         assert (codes == STATUS["late_iterate"]).sum() == e.stats.late_iterates
@@ -44,10 +47,12 @@ def test_rows_pool_the_experts_own_counts_per_setting(monkeypatch) -> None:
         assert (row["success"], row["goal"], row["drops"]) == tuple(sum(s[i] for s in mine) for i in (4, 5, 6))
     free, iterate, plan = rows
     assert free["deadline_hits"] == free["late_iterates"] == 0 and free["unanswered"] == 0.0
-    assert iterate["deadline_hits"] == plan["deadline_hits"] == plan["steps"] == iterate["steps"]
-    assert plan["late_iterates"] == 0 and plan["unanswered"] == 1.0  # brakes or replays, never its own game
+    # every step but each episode's first (primed, before the loop) runs out of its 1 µs
+    assert iterate["deadline_hits"] == plan["deadline_hits"] == plan["steps"] - 3 == iterate["steps"] - 3
+    # past the primed steps it brakes or replays, never its own game
+    assert plan["late_iterates"] == 0 and plan["unanswered"] == pytest.approx(1 - 3 / plan["steps"])
     assert iterate["late_iterates"] > 0 and iterate["unanswered"] < 1.0
-    assert iterate["unanswered"] == pytest.approx(1 - iterate["late_iterates"] / iterate["steps"])
+    assert iterate["unanswered"] == pytest.approx(1 - (iterate["late_iterates"] + 3) / iterate["steps"])
     table = realtime_heldout_markdown(rows)
     assert table.count("\n") == 5 and "| soft | 0.001 ms | iterate | 3 |" in table
     assert "| hard | none | – | 3 |" in table

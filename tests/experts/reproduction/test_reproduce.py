@@ -234,3 +234,13 @@ def test_reproduce_adaptive_part_smoke(tmp_path):
     assert (tmp_path / "adaptive_estimates.png").stat().st_size > 1000
     rows = (tmp_path / "adaptive_runs.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 and "adapt" in rows[0]
+
+
+@pytest.mark.parametrize("deadline", [None, 0.02])
+def test_a_real_time_scenario3_run_primes_its_first_step(deadline):
+    """With a deadline the first step is solved before the loop (GNEExpert.prime): the solver counts it, the
+    step times do not."""
+    condition = montecarlo.Condition(0.5, 0.5, 1.0, "fallback", deadline)
+    run = montecarlo.run_scenario3(condition, 0, 0, montecarlo.episode_config(), max_steps=3)
+    primed = deadline is not None
+    assert len(run["step_times"]) == 3 - primed and run["solver"]["solver_steps"] == 3
