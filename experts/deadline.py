@@ -29,7 +29,9 @@ the interior point (``solve_game(interior_first=True)``): from a warm start at l
 lead tends to creep, and its iterations would leave the interior point too little of the budget; on a slow CPU that
 cascade of replayed plans ended in drops (``results/bench_realtime.md``). Solvers are built on first use (an
 obstacle count's first step builds them before its clock starts); :meth:`experts.expert.GNEExpert.build` builds
-them all beforehand.
+them all beforehand. An episode's first step has no plan to warm-start from, and a cold solve of a game with
+obstacles can take longer than the budget: :meth:`experts.expert.GNEExpert.prime` solves it before the loop
+starts, without the budget, as a receding-horizon controller starts from a converged first plan.
 
 This module holds the budget's parts: :class:`StepBudget`, the clock of one step (what each solve may use, whether
 a further attempt may start, the tail it measures), :func:`late_plan`, the answer of a late step from its
@@ -60,7 +62,7 @@ It is not the default (see :mod:`experts.expert`). ``results/bench_realtime.md``
 with and without it on scenario 3 and on held-out episodes: there every ``act()`` ended within the budget (the
 solver stops before a stretch of work that would overrun its share, and the reserve covers what follows), and so
 on a machine whose steps took two to three times as long (``results/bench_realtime_default.md``), where the
-slowest took 18.4 ms. The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's
+slowest took 19.4 ms. The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's
 tail and its scheduler's stalls."""
 
 ANYTIME_FEASIBILITY = 1e-4

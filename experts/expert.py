@@ -20,14 +20,15 @@ second-order check (a saddle of a player's problem is solved again). ``"hard"`` 
 as measured in the reproduction.
 
 **Deadline** (``deadline=``): every step returns within the wall-time budget; a step that runs out of time is
-answered by the plan of its iterate, the previous plan, or braking (:mod:`experts.deadline`).
+answered by the plan of its iterate, the previous plan, or braking (:mod:`experts.deadline`). :meth:`GNEExpert.prime`
+solves an episode's first step before a real-time loop starts, without the budget.
 
 **Defaults.** ``GNEExpert()`` plays ``obstacles="fallback"`` without a deadline: in closed-loop scenario 3 (200
 runs per α) and on 600 held-out episodes it dropped no payload where the hard game dropped 165, left 0.00 % of the
 steps unanswered, and its results depend only on the seeds (``results/bench_realtime_default.md``).
 :meth:`GNEExpert.realtime` adds ``deadline=REALTIME_DEADLINE`` (20 ms), which bounds each step's wall time, but how
 well the expert then plays depends on the machine: on a fast one it changed nothing (``results/bench_realtime.md``);
-on one whose steps took 2.0–2.9 times as long every step kept the budget, but its late answers dropped the
+on one whose steps took 2.1–2.5 times as long every step kept the budget, but its late answers dropped the
 payload a few times (``results/bench_realtime_default.md``).
 :meth:`GNEExpert.paper` is the paper's expert, the hard game: the reproduction, the datasets, the evaluations and
 the env's game human use it (or their configured formulation).

@@ -44,6 +44,11 @@ def _realtime(name: str = "bench_realtime.md") -> dict[tuple[str, str, str, str]
     return cells
 
 
+def _times(count: str) -> str:
+    """``once``, ``twice`` or ``n times``."""
+    return {"1": "once", "2": "twice"}.get(count, f"{count} times")
+
+
 def _span(values: list[str], unit: str = "") -> str:
     """``low–high`` with the unit, or the one value if all are equal."""
     numbers = sorted(values, key=float)
@@ -197,7 +202,7 @@ def _default_claims() -> tuple[list[str], str]:
         f"{counts[0]}–{counts[-1]} times in 30 s",
         f"The budget binds on {min(hits):.1f}–{max(hits):.1f} % of the steps "
         f"({100 * int(held_budget[HELD_HITS]) / int(held_budget[4]):.1f} % held out), and the late answers drop the "
-        f"payload {' / '.join(col(budget, DROPS))} times and {held_budget[HELD_DROPS]} times held out, where success "
+        f"payload {' / '.join(col(budget, DROPS))} times and {_times(held_budget[HELD_DROPS])} held out, where success "
         f"goes from {held_success(held_default)} to {held_success(held_budget)} episodes",
         f"so {_span(col(budget, UNANSWERED), ' %')} of the steps ({held_budget[HELD_UNANSWERED]} held out) replay it",
     ]
@@ -234,6 +239,10 @@ def test_the_default_expert_is_benchmarked_against_the_papers():
     assert row in " ".join((ROOT / "README.md").read_text().split())
     docstring = " ".join((ROOT / "experts" / "expert.py").read_text().split())
     assert claims[0].split("took ")[1].split(" as long")[0] in docstring  # "2.4–2.8 times"
+    budget = [r[TIMES].split(" / ")[2] for a, r in cells.items() if a[2] == "20 ms"]
+    budget += [r[5].split(" / ")[2] for a, r in _held_out("bench_realtime_default.md").items() if a[1] == "iterate"]
+    deadline_doc = " ".join((ROOT / "experts" / "deadline.py").read_text().split())
+    assert f"slowest took {max(budget, key=float)} ms" in deadline_doc  # REALTIME_DEADLINE's docstring
     paper_drops = sum(int(cells[(a, "hard", "none", "–")][DROPS]) for a in ALPHAS)
     held = _held_out("bench_realtime_default.md")[("fallback", "–")]
     unanswered = _span([r[UNANSWERED].replace(" %", "") for a, r in cells.items() if a[1:] == ("fallback", "none", "–")]
