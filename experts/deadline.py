@@ -27,20 +27,32 @@ held-out episodes it leaves fewer steps unanswered than replaying the plan, with
 (``results/bench_realtime.md`` compares both). The step after one that ran out of time starts its warm solves with
 the interior point (``solve_game(interior_first=True)``): from a warm start at least a step staler, the semismooth
 lead tends to creep, and its iterations would leave the interior point too little of the budget; on a slow CPU that
-cascade of replayed plans ended in drops (``results/bench_realtime.md``). Solvers are built on first use (an
-obstacle count's first step builds them before its clock starts); :meth:`experts.expert.GNEExpert.build` builds
-them all beforehand. An episode's first step has no plan to warm-start from, and a cold solve of a game with
-obstacles can take longer than the budget: :meth:`experts.expert.GNEExpert.prime` solves it before the loop
+cascade of replayed plans ended in drops (``results/bench_realtime.md``). So do the soft game's warm solves and,
+for :data:`LEAD_SKIP` steps, those after a step whose semismooth lead failed: such leads mostly fail again, and
+each failure costs several milliseconds of the budget.
+
+None of the three answers is the game's answer to the measured state, so a late step's answer then passes the
+safety filter (``late_filter=True``, the default; :class:`LateFilter`, :mod:`experts.safety`): each controlled
+player's action is replaced by the nearest one that keeps the predicted payload clear of the obstacles and its
+length within half the drop distance, and :attr:`~experts.expert_stats.ExpertStats.late_filtered` counts the
+steps it changed.
+
+Solvers are built on first use (an obstacle count's first step builds them before its clock starts);
+:meth:`experts.expert.GNEExpert.build` builds them all beforehand. An episode's first step has no plan to
+warm-start from, and a cold solve of a game with obstacles can take longer than the budget:
+:meth:`experts.expert.GNEExpert.prime` solves it before the loop
 starts, without the budget, as a receding-horizon controller starts from a converged first plan.
 
 This module holds the budget's parts: :class:`StepBudget`, the clock of one step (what each solve may use, whether
 a further attempt may start, the tail it measures), :func:`late_plan`, the answer of a late step from its
-iterate, and :func:`collection_deferred`, which keeps the garbage collector out of the step.
+iterate, :class:`LateFilter`, its safety filter, and :func:`collection_deferred`, which keeps the garbage
+collector out of the step.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import gc
 import math
 import time
@@ -50,9 +62,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from experts.game.rollout import consistent_plans
+from experts.safety import PASSED, SafetyFilter, SafetyFilterConfig
+from hrc_env.config import TaskConfig
+from hrc_env.observation import encode_observations
 
 if TYPE_CHECKING:
     from experts.game import GameSolution, ObstacleSlack
+    from hrc_env.observation import Situation
 
 REALTIME_DEADLINE = 0.02
 """A real-time per-step budget [s], a fifth of the control period ``dt = 0.1``
@@ -90,6 +106,17 @@ then stops that much earlier. The tail is measured on this machine, as the solve
 fast one, so no fixed share fits both; it also grows with the obstacle count (the plan's clearance rows). It is
 remembered per process, formulation and obstacle count, shared by every expert (a new episode's expert starts
 with what the last one measured); the decay lets one preempted step go."""
+
+LEAD_SKIP = 3
+"""Steps after one whose warm semismooth lead failed during which a deadline step's warm solves start with the
+interior point (``solve_game(interior_first=True)``); warm solves of the soft game always do.
+
+A warm solve runs semismooth Newton first, for up to ``warm_semismooth_iter`` (30) iterations, and hands over to
+the interior point if it has not converged: a failed lead costs all 30, several milliseconds on a slow machine.
+In closed-loop scenario 3 a lead that follows a failed one mostly fails too, and most of the soft game's leads
+fail; started with the interior point, those solves leave more of the budget to converge in
+(``results/bench_realtime_default.md``). Without a deadline the order is the solver's, and the results depend only
+on the seeds."""
 
 _TAILS: dict[tuple[str, int], float] = {}
 """The longest tail [s] per obstacle formulation and obstacle count (see :data:`TAIL_DECAY`)."""
@@ -196,6 +223,51 @@ def remainder(previous: GameSolution | None, offset: int, solution: GameSolution
     accelerations = np.zeros_like(solution.accelerations)
     accelerations[:, : horizon - offset] = previous.accelerations[:, offset:]
     return accelerations
+
+
+class LateFilter:
+    """The safety filter of a late step's answer (:mod:`experts.safety`).
+
+    Each controlled player's action is replaced by the nearest one that keeps the predicted payload clear of the
+    obstacles and its length within the band. A late step is answered by an unconverged iterate's plan, the
+    previous plan or braking: none of them is the game's answer to the measured state, and a chain of such steps
+    can let the payload's length drift until it drops. The filter reads only the player's own observation, rebuilt
+    from the situation (:func:`hrc_env.observation.encode_observations`), and answers in microseconds, inside the
+    step's reserve (:data:`LATE_RESERVE`).
+
+    Args:
+        config: The task the observations are encoded for.
+        players: The controlled players (0 human, 1 robot).
+        settings: The filter's settings (``None``: :class:`~experts.safety.SafetyFilterConfig()`); its ``agent`` is
+            set per player.
+    """
+
+    def __init__(self, config: TaskConfig, players: tuple[int, ...], settings: SafetyFilterConfig | None = None):
+        base = settings if settings is not None else SafetyFilterConfig()
+        self.config = config
+        self.filters = {agent: SafetyFilter(None, dataclasses.replace(base, agent=agent), config) for agent in players}
+
+    def __call__(self, situation: Situation, actions: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The filtered normalized actions ``(2, 2)`` of both players, and whether the filter changed one.
+
+        The rows of players that are not controlled are returned as given.
+        """
+        x0 = situation.x0
+        human, robot = x0[0, :2], x0[1, :2]
+        error = float(np.hypot(*(human - robot))) - self.config.payload_length
+        observations = encode_observations(
+            tuple(x0.ravel().tolist()), tuple(situation.targets.ravel().tolist()),
+            [tuple(o) for o in situation.obstacles.tolist()], self.config.max_obstacles, error,
+            (situation.alpha, situation.beta, situation.time_left),
+        )  # fmt: skip
+        out, changed = actions, False
+        for agent, shield in self.filters.items():
+            action = shield.filter(observations[agent], actions[agent])
+            if shield.last_status != PASSED:
+                if not changed:
+                    out, changed = actions.copy(), True
+                out[agent] = action
+        return out, changed
 
 
 @contextlib.contextmanager

@@ -20,7 +20,8 @@ second-order check (a saddle of a player's problem is solved again). ``"hard"`` 
 as measured in the reproduction.
 
 **Deadline** (``deadline=``): every step returns within the wall-time budget; a step that runs out of time is
-answered by the plan of its iterate, the previous plan, or braking (:mod:`experts.deadline`). :meth:`GNEExpert.prime`
+answered by the plan of its iterate, the previous plan, or braking, through the safety filter, and warm solves
+whose semismooth lead is likely to fail start with the interior point (:mod:`experts.deadline`). :meth:`GNEExpert.prime`
 solves an episode's first step before a real-time loop starts, without the budget.
 
 **Defaults.** ``GNEExpert()`` plays ``obstacles="fallback"`` without a deadline: in closed-loop scenario 3 (200
@@ -56,7 +57,15 @@ from typing import Any
 
 import numpy as np
 
-from experts.deadline import REALTIME_DEADLINE, StepBudget, collection_deferred, late_plan, remainder
+from experts.deadline import (
+    LEAD_SKIP,
+    REALTIME_DEADLINE,
+    LateFilter,
+    StepBudget,
+    collection_deferred,
+    late_plan,
+    remainder,
+)
 from experts.expert_stats import ExpertStats
 from experts.game import GameSolution, ObstacleSlack, build_game, solve_game
 from experts.game.model import check_count
@@ -133,6 +142,8 @@ class GNEExpert:
             (:data:`experts.deadline.ANYTIME_FEASIBILITY`) before falling back on the previous plan; ``False``
             always falls back. So is a step of the soft game (``"soft"``, ``"fallback"``) whose solves all failed
             answered; for the hard game without a deadline it changes nothing.
+        late_filter: Pass the answer of a step that ran out of its deadline through the safety filter
+            (:class:`experts.deadline.LateFilter`); ``False`` applies it as it is. Without a deadline no step is late.
         adapt: Estimate the human's responsibility (α, β) online from its observed accelerations
             (:mod:`experts.responsibility`) and play the game with the estimate, starting from the nominal
             weights of the observation; only for ``players="robot"``.
@@ -155,6 +166,7 @@ class GNEExpert:
         obstacle_slack: ObstacleSlack | None = None,
         deadline: float | None = None,
         anytime: bool = True,
+        late_filter: bool = True,
         adapt: bool = False,
         estimator: EstimatorConfig | None = None,
     ) -> None:
@@ -186,6 +198,9 @@ class GNEExpert:
         if not isinstance(anytime, bool):
             raise ValueError(f"anytime must be a bool (True or False), got {anytime!r}")
         self.anytime = anytime
+        if not isinstance(late_filter, bool):
+            raise ValueError(f"late_filter must be a bool (True or False), got {late_filter!r}")
+        self._late_filter = LateFilter(self.config, PLAYERS[players]) if late_filter else None
         spacing = (self.config.payload_length + self.config.band_tolerance) / segment_samples
         self._half_spacing2 = (0.5 * spacing) ** 2 if inflate else 0.0
         # One structure per present-obstacle count M ≤ K: absent slots would only add dead rows to every Newton
@@ -280,6 +295,8 @@ class GNEExpert:
         self._last: tuple[Situation, np.ndarray] | None = None
         self._played: GameSolution | None = None  # the converged solve of the previous step (for the estimator)
         self._late = False  # whether the previous step ran out of its deadline (its successor starts interior-first)
+        self._lead_skip = 0  # steps left whose warm solves start interior-first (experts.deadline.LEAD_SKIP)
+        self._lead_failed = False  # whether a warm semismooth lead of this step failed
         self._weights: tuple[float, float] | None = None  # the (α, β) the game is played with when adapting
 
     @property
@@ -342,9 +359,9 @@ class GNEExpert:
         """The plan behind the last action: both players' normalized inputs ``(2, horizon, 2)`` from now on.
 
         Row ``[:, 0]`` is what :meth:`act_situation` just returned (after a fallback: the previous plan's next
-        input, so the plan is that solution's remainder); the rows past the plan's end (after fallbacks) and the
-        whole plan after an unrecovered step are NaN. For supervising a policy with the expert's intent beyond
-        its first action (action chunking).
+        input, so the plan is that solution's remainder; a late step's filtered answer may differ from it); the
+        rows past the plan's end (after fallbacks) and the whole plan after an unrecovered step are NaN. For
+        supervising a policy with the expert's intent beyond its first action (action chunking).
         """
         out = np.full((2, self.horizon, 2), np.nan)
         if self.solution is not None:
@@ -377,8 +394,10 @@ class GNEExpert:
         self.stats.steps += 1
         if self.adapt:
             self._estimate(situation)
+        self._lead_failed = False
         solution, late = self._answer(situation, budget)
         self._late = late
+        self._lead_skip = LEAD_SKIP if self._lead_failed else max(self._lead_skip - 1, 0)
         self._played = solution if solution.converged else None
         if solution.converged:
             self.solution, self._plan_offset = solution, 0
@@ -408,6 +427,9 @@ class GNEExpert:
             self.solution, self._plan_offset = None, 0
             accelerations = np.nan_to_num(solution.accelerations[:, 0])
         actions = self._normalize(accelerations)
+        if late and self._late_filter is not None:
+            actions, changed = self._late_filter(situation, actions)
+            self.stats.late_filtered += changed
         self._last = (situation, actions)
         self.stats.step_times.append(budget.close(late))
         return actions
@@ -543,15 +565,23 @@ class GNEExpert:
         weights = self.obstacle_slack if slack is None else slack
         obstacles = situation.obstacles.copy()
         obstacles[:, 2] = np.sqrt(obstacles[:, 2] ** 2 + self._half_spacing2) + self.margin
+        solver = config or (self.solver if soft else self._hard_solver)
+        # with a deadline, a warm solve whose semismooth lead is likely to fail starts with the interior point: after
+        # a deadline hit, in the soft game, and for LEAD_SKIP steps after a failed lead (experts.deadline.LEAD_SKIP)
+        timed = self.deadline is not None and warm_start is not None
+        interior = timed and (self._late or soft or self._lead_skip > 0)
         solution = solve_game(
             situation.x0, situation.targets, obstacles, alpha, beta, config=self.config, horizon=self.horizon,
             segment_samples=self.segment_samples, warm_start=warm_start, max_obstacles=len(obstacles),
-            solver=config or (self.solver if soft else self._hard_solver), obstacle_slack=weights if soft else None,
+            solver=solver, obstacle_slack=weights if soft else None,
             time_limit=time_limit, second_order=None if self.obstacles == "fallback" else False, pivots=pivots,
             screen_obstacles=False,  # the full game: warm solves gain nothing from the screening (docs/solver.md)
-            interior_first=self._late and warm_start is not None,  # after a deadline hit (the module docstring)
+            interior_first=interior,
         )  # fmt: skip
         self.stats.record(solution, warm_start is not None)
+        self.stats.interior_first += interior
+        # a warm lead that has not converged hands over after its cap: a warm solve past it ran the interior point
+        self._lead_failed |= timed and not interior and solution.iterations > solver.warm_semismooth_iter
         return solution
 
     def _normalize(self, accelerations: np.ndarray) -> np.ndarray:

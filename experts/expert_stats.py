@@ -40,6 +40,10 @@ class ExpertStats:
             game's best iterate (``obstacles="soft"`` or ``"fallback"``, ``anytime=True``), as a late step is.
         continuations: Steps that ran the soft game's continuation (:data:`CONTINUATION`), after every other solve
             of the step failed.
+        late_filtered: Late steps (``deadline_hits``) whose answer the safety filter changed for at least one
+            controlled player (:class:`experts.deadline.LateFilter`).
+        interior_first: Warm solves of a deadline step that started with the interior point instead of the
+            semismooth lead (:data:`experts.deadline.LEAD_SKIP`).
         step_times: Wall time of every control step, all its solves together [s].
         prime_times: Wall time of every step solved by :meth:`GNEExpert.prime` before a real-time loop [s]
             (counted in ``steps``, not in ``step_times``).
@@ -64,6 +68,8 @@ class ExpertStats:
     infeasible: int = 0
     continuations: int = 0
     failed_iterates: int = 0
+    late_filtered: int = 0
+    interior_first: int = 0
     step_times: list[float] = field(default_factory=list)
     prime_times: list[float] = field(default_factory=list)
     penalty_ratios: list[float] = field(default_factory=list)
@@ -102,6 +108,8 @@ class ExpertStats:
             "braked": self.braked,
             "continuations": self.continuations,
             "failed_iterates": self.failed_iterates,
+            "late_filtered": self.late_filtered,
+            "interior_first": self.interior_first,
             "step_time_median": float(np.median(steps)),
             "step_time_p99": float(np.percentile(steps, 99)),
             "step_time_max": float(steps.max()),

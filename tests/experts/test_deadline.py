@@ -9,10 +9,13 @@ import numpy as np
 import pytest
 
 import experts.deadline as deadline_module
-from experts.deadline import LATE_RESERVE, MIN_ATTEMPT, TAIL_DECAY, StepBudget, remainder
+from experts.deadline import LATE_RESERVE, MIN_ATTEMPT, TAIL_DECAY, LateFilter, StepBudget, remainder
 from experts.game import solve_game
+from experts.safety import SafetyFilterConfig
 from hrc_env import paper_scenario
 from hrc_env.config import TaskConfig
+from hrc_env.dynamics import segment_point_distance
+from hrc_env.observation import Situation
 
 KEY = ("fallback", 2)
 
@@ -86,3 +89,44 @@ def test_the_remainder_is_the_previous_plan_from_its_offset_zero_past_its_end() 
     assert remainder(previous, horizon, previous) is None and remainder(None, 1, previous) is None
     other = solve_game(x0, targets, np.zeros((0, 3)), 0.5, 0.5)
     assert remainder(previous, 1, other) is None  # another obstacle count
+
+
+def _situation(velocity: float, obstacles: list[tuple[float, float, float]]) -> Situation:
+    """The human at the origin, the robot ``d`` ahead on the x axis, both moving along it at ``velocity``."""
+    d = TaskConfig().payload_length
+    x0 = np.array([[0.0, 0.0, velocity, 0.0], [d, 0.0, velocity, 0.0]])
+    return Situation(x0=x0, targets=np.array([[5.0, 0.0], [8.0, 0.0]]), obstacles=np.array(obstacles).reshape(-1, 3),
+                     alpha=0.5, beta=0.5, time_left=1.0)  # fmt: skip
+
+
+def _next_robot(situation: Situation, action: np.ndarray) -> np.ndarray:
+    """The robot's position after one step of ``action`` (normalized), without the speed clip."""
+    config = TaskConfig()
+    p, v = situation.x0[1, :2], situation.x0[1, 2:]
+    return p + config.dt * v + 0.5 * config.dt**2 * config.a_max[1] * np.asarray(action)
+
+
+def test_the_late_filter_returns_a_safe_answer_as_it_is() -> None:
+    late = LateFilter(TaskConfig(), (0, 1))
+    actions = np.array([[0.2, 0.0], [0.2, 0.0]])
+    out, changed = late(_situation(0.0, [(1.5, 2.0, 0.3)]), actions)
+    assert out is actions and not changed
+
+
+def test_the_late_filter_brakes_the_robot_short_of_an_obstacle_and_leaves_other_players_alone() -> None:
+    """The payload heads for an obstacle just beyond the robot's end: full throttle would hit it next step."""
+    obstacle = (3.45, 0.06, 0.1)
+    situation = _situation(3.0, [obstacle])
+    actions = np.array([[1.0, 0.0], [1.0, 0.0]])
+    config = TaskConfig()
+    human = situation.x0[0, :2] + config.dt * situation.x0[0, 2:]  # where the robot's filter predicts the human
+    centre = np.array(obstacle[:2])
+    assert segment_point_distance(human, _next_robot(situation, actions[1]), centre) < obstacle[2]
+    margin = SafetyFilterConfig().margin
+    for players in ((1,), (0, 1)):
+        out, changed = LateFilter(config, players)(situation, actions)
+        assert changed and out is not actions and actions[1, 0] == 1.0  # the input is not modified
+        clearance = segment_point_distance(human, _next_robot(situation, out[1]), centre)
+        assert clearance >= obstacle[2] + margin - 1e-6 and np.hypot(*out[1]) <= 1.0 + 1e-9
+        if players == (1,):  # a player the expert does not control keeps its row
+            np.testing.assert_array_equal(out[0], actions[0])

@@ -196,6 +196,7 @@ def test_on_feasible_steps_the_soft_expert_acts_like_the_hard_one() -> None:
         ({"deadline": 0.5}, ValueError, "deadline"),
         ({"deadline": -1.0}, ValueError, "deadline"),
         ({"anytime": 1}, ValueError, "anytime must be a bool"),
+        ({"late_filter": "on"}, ValueError, "late_filter must be a bool"),
         ({"obstacle_slack": 1e5}, TypeError, "obstacle_slack must be an ObstacleSlack"),
     ],
 )
@@ -226,8 +227,8 @@ def test_an_unshifted_or_stale_warm_start_converges_with_the_default_options(alp
     assert len(history) > 50
 
 
-def test_the_step_after_a_deadline_hit_starts_interior_first(monkeypatch) -> None:
-    """Only the warm solves of the step right after one that ran out of time skip the semismooth lead."""
+def _spy_solve_order(monkeypatch) -> list[tuple[bool, bool]]:
+    """Record ``(warm-started, interior_first)`` of every solve of the expert from now on."""
     import experts.expert as expert_module
 
     calls: list[tuple[bool, bool]] = []
@@ -238,6 +239,12 @@ def test_the_step_after_a_deadline_hit_starts_interior_first(monkeypatch) -> Non
         return original(*args, **kwargs)
 
     monkeypatch.setattr(expert_module, "solve_game", spy)
+    return calls
+
+
+def test_the_step_after_a_deadline_hit_starts_interior_first(monkeypatch) -> None:
+    """Only the warm solves of the step right after one that ran out of time skip the semismooth lead."""
+    calls = _spy_solve_order(monkeypatch)
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
     expert = GNEExpert("both", obstacles="hard", deadline=0.1)
@@ -264,6 +271,78 @@ def test_the_step_after_a_deadline_hit_starts_interior_first(monkeypatch) -> Non
     expert.deadline = 0.1
     obs, _ = env.reset(seed=0)
     assert step() == [(False, False)]
+
+
+def _scenario2_steps(expert: GNEExpert, steps: int, on_step=None) -> None:
+    """``steps`` closed-loop steps of scenario 2 (α = 0.5) with ``expert`` driving both players."""
+    env = payload_carry_v0.parallel_env(scenario=paper_scenario(2), alpha=0.5, max_cycles=steps + 1)
+    obs, _ = env.reset(seed=0)
+    for index in range(steps):
+        if on_step is not None:
+            on_step(index)
+        actions = expert.act(obs["robot"])
+        obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+
+
+@pytest.mark.parametrize("deadline", [0.1, None])
+def test_after_a_failed_warm_lead_the_next_steps_start_interior_first(monkeypatch, deadline) -> None:
+    """With a deadline, LEAD_SKIP steps after one whose semismooth lead ran past its cap start interior-first."""
+    import experts.expert as expert_module
+    from experts.deadline import LEAD_SKIP
+
+    calls: list[tuple[int, bool]] = []
+    step = {"index": 0}
+    original = expert_module.solve_game
+
+    def spy(*args, **kwargs):
+        calls.append((step["index"], kwargs["interior_first"]))
+        solution = original(*args, **kwargs)
+        if step["index"] == 2:  # this step's lead "failed": its solve ran past the lead's cap
+            cap = kwargs["solver"].warm_semismooth_iter
+            solution = dataclasses.replace(solution, iterations=cap + 1 + solution.iterations)
+        return solution
+
+    monkeypatch.setattr(expert_module, "solve_game", spy)
+    expert = GNEExpert("both", obstacles="hard", deadline=deadline)
+    _scenario2_steps(expert, 4 + LEAD_SKIP, lambda index: step.update(index=index))
+    assert {index for index, _ in calls} == set(range(4 + LEAD_SKIP))
+    interior = [index for index, first in calls if first]
+    assert sorted(set(interior)) == (list(range(3, 3 + LEAD_SKIP)) if deadline else [])
+    assert expert.stats.interior_first == len(interior) and expert.stats.deadline_hits == 0
+
+
+@pytest.mark.parametrize("deadline", [0.1, None])
+def test_with_a_deadline_the_soft_games_warm_solves_start_interior_first(monkeypatch, deadline) -> None:
+    calls = _spy_solve_order(monkeypatch)
+    expert = GNEExpert("both", obstacles="soft", deadline=deadline)
+    _scenario2_steps(expert, 4)
+    assert calls == [(False, False)] + [(True, deadline is not None)] * 3
+    assert expert.stats.soft_steps == 4 and expert.stats.deadline_hits == 0
+
+
+def test_a_late_steps_answer_passes_the_late_filter(monkeypatch) -> None:
+    """Only the answer of a step that ran out of time goes through the filter, and the filtered one is returned."""
+    expert = GNEExpert("both", obstacles="hard", deadline=0.1)
+    assert GNEExpert("both", late_filter=False)._late_filter is None
+    assert set(expert._late_filter.filters) == {0, 1}  # type: ignore[union-attr]  # both players are controlled
+    assert set(GNEExpert("robot")._late_filter.filters) == {1}  # type: ignore[union-attr]
+    seen: list[np.ndarray] = []
+
+    def shield(situation, actions):
+        seen.append(actions.copy())
+        return actions * 0.5, True
+
+    monkeypatch.setattr(expert, "_late_filter", shield)
+    returned: list[np.ndarray] = []
+    env = payload_carry_v0.parallel_env(scenario=paper_scenario(2), alpha=0.5, max_cycles=5)
+    obs, _ = env.reset(seed=0)
+    for deadline in (0.1, 0.1, 1e-6, 0.1):
+        expert.deadline = deadline
+        actions = expert.act(obs["robot"])
+        returned.append(actions)
+        obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+    assert len(seen) == 1 and expert.stats.deadline_hits == 1 and expert.stats.late_filtered == 1
+    np.testing.assert_array_equal(returned[2], 0.5 * seen[0])  # the late step's answer, filtered
 
 
 def test_the_default_is_the_fallback_game_and_paper_the_papers() -> None:
