@@ -1,7 +1,7 @@
 """The receding-horizon GNE expert (``docs/formulation.md`` §3): solve from the measured state, apply the first input.
 
 Every step the expert rebuilds the physical situation from an observation (or the env state), with its obstacles
-in one fixed order (:func:`canonical`; each agent's observation lists them nearest first), solves the
+in one fixed order (:func:`experts.situations.canonical`; each agent's observation lists them nearest first), solves the
 non-normalized GNE (:func:`experts.game.solve.solve_game`) warm-started from the previous solution shifted by one
 step (primal and dual), and returns the first acceleration of the players it controls, normalized by
 ``a_max``. A failed solve is never a crash: the expert retries (from a re-initialised guess, or with the soft
@@ -72,6 +72,7 @@ from experts.game.model import check_count
 from experts.game.solve import prepare
 from experts.mcp import MCPStatus, SolverConfig
 from experts.responsibility import EstimatorConfig, ResponsibilityEstimator
+from experts.situations import canonical, same_step
 from hrc_env.config import TaskConfig, check_range
 from hrc_env.observation import Situation, decode_observation, decode_state
 
@@ -378,7 +379,7 @@ class GNEExpert:
     def act_situation(self, situation: Situation) -> np.ndarray:
         """Both players' normalized actions ``(2, 2)`` from the physical situation (with warm start)."""
         situation = canonical(situation)
-        if self._last is not None and _same(self._last[0], situation):
+        if self._last is not None and same_step(self._last[0], situation):
             return self._last[1]
         if self.deadline is not None and len(situation.obstacles) not in self._built:
             # building is setup, not control: the step's budget starts once its solvers exist
@@ -604,36 +605,3 @@ class _AgentView:
         """This agent's normalized action."""
         situation = decode_observation(obs, self.agent, self.expert.config.max_obstacles)
         return self.expert.act_situation(situation)[self.agent]
-
-
-def canonical(situation: Situation) -> Situation:
-    """The situation with its obstacles in one fixed order: by centre x, then centre y, then radius.
-
-    Each agent's observation lists the obstacles nearest first (:mod:`hrc_env.observation`), so the order differs
-    between the two agents of a step and changes along an episode as the observer moves. The game's slots are
-    ordered, and its solution warm-starts the next step slot by slot: in the observation's order a re-ranking would
-    hand each obstacle another's multipliers and slacks, and the two agents' views of one step would not be the
-    same step (:func:`_same`). The key is rounded to 1 mm, far coarser than the float32 rounding of the
-    observation, so a step's obstacles keep their order however they are observed.
-    """
-    obstacles = situation.obstacles
-    if len(obstacles) < 2:
-        return situation
-    key = np.round(obstacles, 3)
-    order = np.lexsort((key[:, 2], key[:, 1], key[:, 0]))
-    if np.array_equal(order, np.arange(len(order))):
-        return situation
-    return dataclasses.replace(situation, obstacles=obstacles[order])
-
-
-def _same(a: Situation, b: Situation, tol: float = 1e-4) -> bool:
-    """Whether two decoded situations are the same step (observations are float32, so not bit-equal)."""
-    return (
-        a.obstacles.shape == b.obstacles.shape
-        and abs(a.time_left - b.time_left) < 1e-6
-        and abs(a.alpha - b.alpha) < 1e-6
-        and abs(a.beta - b.beta) < 1e-6
-        and bool(np.all(np.abs(a.x0 - b.x0) < tol))
-        and bool(np.all(np.abs(a.targets - b.targets) < tol))
-        and bool(np.all(np.abs(a.obstacles - b.obstacles) < tol))
-    )

@@ -112,18 +112,6 @@ def test_policies_share_one_solve_per_step_whatever_order_each_agent_sees():
     assert expert.stats.steps == 5 and len(expert.stats.solve_times) == 5
 
 
-@pytest.mark.parametrize("order", [(0, 1, 2), (2, 0, 1), (1, 2, 0), (2, 1, 0)])
-def test_canonical_orders_the_obstacles_whatever_their_order_and_float32_rounding(order):
-    from experts.expert import canonical
-    from hrc_env.observation import Situation
-
-    obstacles = np.array([[1.0, 2.0, 0.5], [1.0, -3.0, 0.4], [-2.0, 0.5, 0.6]])
-    x0, targets = np.zeros((2, 4)), np.ones((2, 2))
-    seen = obstacles[list(order)].astype(np.float32).astype(float) + 1e-7  # as an observation delivers them
-    result = canonical(Situation(x0, targets, seen, 0.3, 0.3, 1.0))
-    assert np.allclose(result.obstacles, obstacles[[2, 1, 0]], atol=1e-6)  # by centre x, then centre y
-
-
 def test_warm_steps_start_from_the_previous_solves_pivots(monkeypatch):
     """Each warm step hands the sparse LU's pivot order of the previous solve to the next (its first system then
     refactorises instead of factorising afresh)."""
