@@ -80,7 +80,9 @@ def main() -> None:
     text = (f"Closed-loop scenario 3, {args.runs} runs per cell, seed {args.seed}, one process on "
             f"{machine_label()} (`{command}`). With a deadline the expert solves each episode's first step before "
             "the loop, without the budget (`GNEExpert.prime`): the act() times are those of the steps after it, "
-            f"the other columns count every step.\n\n{realtime_markdown(rows)}")  # fmt: skip
+            "the other columns count every step. A late step's answer (an iterate's plan, the previous plan or "
+            "braking) passes the safety filter (`GNEExpert(late_filter=True)`, `experts.deadline.LateFilter`)."
+            f"\n\n{realtime_markdown(rows)}")  # fmt: skip
     if args.heldout:
         seeds = range(DEFAULT_EVAL_SEED, DEFAULT_EVAL_SEED + args.heldout)
         held = realtime_heldout([(f, d, a) for f in formulations for d, a in settings], seeds)
