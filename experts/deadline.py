@@ -77,8 +77,8 @@ REALTIME_DEADLINE = 0.02
 It is not the default (see :mod:`experts.expert`). ``results/bench_realtime.md`` measures each obstacle formulation
 with and without it on scenario 3 and on held-out episodes: there every ``act()`` ended within the budget (the
 solver stops before a stretch of work that would overrun its share, and the reserve covers what follows), and so
-on a machine whose steps took two to three times as long (``results/bench_realtime_default.md``), where the
-slowest took 19.4 ms. The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's
+on a machine whose steps took about twice as long (``results/bench_realtime_default.md``), where the
+slowest took 16.9 ms. The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's
 tail and its scheduler's stalls."""
 
 ANYTIME_FEASIBILITY = 1e-4

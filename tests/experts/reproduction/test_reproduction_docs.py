@@ -201,10 +201,17 @@ def _default_claims() -> tuple[list[str], str]:
         f"the page's probe saw the scheduler take the CPU away for up to {longest} ms at a time, "
         f"{counts[0]}–{counts[-1]} times in 30 s",
         f"The budget binds on {min(hits):.1f}–{max(hits):.1f} % of the steps "
-        f"({100 * int(held_budget[HELD_HITS]) / int(held_budget[4]):.1f} % held out), and the late answers drop the "
-        f"payload {' / '.join(col(budget, DROPS))} times and {_times(held_budget[HELD_DROPS])} held out, where success "
-        f"goes from {held_success(held_default)} to {held_success(held_budget)} episodes",
+        f"({100 * int(held_budget[HELD_HITS]) / int(held_budget[4]):.1f} % held out). The late answers, through the "
+        f"safety filter, drop the payload {' / '.join(col(budget, DROPS))} times and "
+        f"{_times(held_budget[HELD_DROPS])} held out, and succeed in {success(budget)} runs against "
+        f"{success(default)} without the budget, and in {held_success(held_budget)} held-out episodes against "
+        f"{held_success(held_default)} (goal {held_budget[HELD_GOAL].split(' / ')[0]} against "
+        f"{held_default[HELD_GOAL].split(' / ')[0]})",
         f"so {_span(col(budget, UNANSWERED), ' %')} of the steps ({held_budget[HELD_UNANSWERED]} held out) replay it",
+        f"the hard game with the budget drops the payload {' / '.join(col(hard_budget, DROPS))} times against "
+        f"{' / '.join(col(paper, DROPS))} without",
+        f"but {_span([*col(budget, UNANSWERED), held_budget[HELD_UNANSWERED].replace(' %', '')], ' %')} of its steps "
+        "still replay a plan",
     ]
     paper_drops = sum(int(r[DROPS]) for r in paper)
     row = (
