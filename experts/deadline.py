@@ -13,7 +13,8 @@ step is then answered, in this order of preference, by:
    keeps both players within their speed limits and, in the hard game, the payload clear of the obstacles (every
    row within :data:`ANYTIME_FEASIBILITY`; ``"fallback"`` reads a hard iterate through an obstacle as the soft
    game's, whose plan pays for it), and, if it pays for a penetration, if replaying the previous plan from the
-   same state would penetrate at least as deep (:func:`late_plan`). It becomes the step's plan and warm start, and
+   same state would penetrate at least as deep (:func:`late_plan`; not with ``late_filter=True``, the
+   default, whose filter guards the applied action). It becomes the step's plan and warm start, and
    :attr:`~experts.expert_stats.ExpertStats.late_iterates` counts it. Its multipliers and stationarity are not
    asked for: only the plan is applied, and every finite iterate of the soft game has one;
 2. the previous plan's next input (only the warm solves run when there is a plan to fall back on: cold restarts

@@ -406,7 +406,7 @@ class GNEExpert:
             if solution.soft:
                 self.stats.soft_steps += 1
                 self.stats.soft_violations += bool(solution.obstacle_slack.max(initial=0.0) > self.solver.tol)
-        elif (late or solution.soft) and self.anytime and (plan := self._late_plan(solution)) is not None:
+        elif (late or solution.soft) and self.anytime and (plan := self._late_plan(solution, late)) is not None:
             # a plan of this step's game, unconverged but feasible: fresher than the previous plan's remainder (the
             # soft game's, when all its solves failed, is its least-violation plan from this state)
             self.stats.late_iterates += late
@@ -533,10 +533,14 @@ class GNEExpert:
         budget.solved(called, solution.solve_time, limit)
         return solution
 
-    def _late_plan(self, solution: GameSolution) -> GameSolution | None:
-        """The plan that answers a late step from ``solution``, its last solve (:func:`experts.deadline.late_plan`)."""
+    def _late_plan(self, solution: GameSolution, late: bool) -> GameSolution | None:
+        """The plan that answers a step from ``solution``, its last solve (:func:`experts.deadline.late_plan`).
+
+        A late step whose answer passes the safety filter is not compared with replaying the previous plan: the
+        filter keeps the applied action clear of the obstacles, and the fresher plan answers.
+        """
         offset = self._plan_offset + 1
-        rest = remainder(self.solution, offset, solution)
+        rest = None if late and self._late_filter is not None else remainder(self.solution, offset, solution)
         slack = self.obstacle_slack if self.obstacles == "fallback" else None
         return late_plan(solution, rest, self.horizon - offset, slack)
 

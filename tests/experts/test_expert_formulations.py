@@ -463,9 +463,10 @@ def test_the_soft_games_continuation_answers_a_step_its_cold_solve_does_not() ->
     assert all(0 < factor < 1 for factor in CONTINUATION)
 
 
-def test_a_late_plan_through_an_obstacle_answers_only_if_replaying_would_not_keep_clear(monkeypatch) -> None:
-    """An unconverged iterate that drives the payload into an obstacle does not displace the previous plan's
-    remainder that keeps clear of it; without a plan to replay, its (least-violation) plan answers."""
+def _into_an_obstacle(monkeypatch, late_filter: bool):
+    """A soft expert with a deadline, one step on time beside an obstacle, then solves that run out of time with
+    an iterate that drives both players into it at full acceleration; returns the expert, the env, its
+    observation, the last actions and the on-time plan."""
     import experts.expert as expert_module
     from experts.mcp import MCPStatus
 
@@ -474,7 +475,7 @@ def test_a_late_plan_through_an_obstacle_answers_only_if_replaying_would_not_kee
     centre = middle + 0.9 * np.array([np.sqrt(0.5), -np.sqrt(0.5)])  # 0.4 m beside the payload
     scenario = dataclasses.replace(base, obstacles=np.array([[*centre, 0.5]]), name="beside")
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=15)
-    expert = GNEExpert("both", obstacles="soft", deadline=0.1)
+    expert = GNEExpert("both", obstacles="soft", deadline=0.1, late_filter=late_filter)
     obs, _ = env.reset(seed=0)
     actions = expert.act(obs["robot"])  # on time: a plan that keeps clear
     plan = expert.solution
@@ -489,6 +490,14 @@ def test_a_late_plan_through_an_obstacle_answers_only_if_replaying_would_not_kee
         return dataclasses.replace(solution, status=MCPStatus.TIME_LIMIT, converged=False, accelerations=accelerations)
 
     monkeypatch.setattr(expert_module, "solve_game", into_the_obstacle)
+    return expert, env, obs, actions, plan
+
+
+def test_a_late_plan_through_an_obstacle_answers_only_if_replaying_would_not_keep_clear(monkeypatch) -> None:
+    """Without the late filter, an unconverged iterate that drives the payload into an obstacle does not displace
+    the previous plan's remainder that keeps clear of it; without a plan to replay, its (least-violation) plan
+    answers."""
+    expert, env, obs, actions, plan = _into_an_obstacle(monkeypatch, late_filter=False)
     obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
     actions = expert.act(obs["robot"])
     assert expert.stats.deadline_hits == 1 and expert.stats.fallbacks == 1 and expert.stats.late_iterates == 0
@@ -498,6 +507,24 @@ def test_a_late_plan_through_an_obstacle_answers_only_if_replaying_would_not_kee
     expert.act(obs["robot"])
     assert expert.stats.late_iterates == 1 and expert.solution is not None
     assert expert.solution.obstacle_slack.max() > 0.01
+
+
+def test_with_the_late_filter_the_iterates_plan_answers_through_the_filter(monkeypatch) -> None:
+    """With the filter (the default) the late step takes the fresher plan, however deep it penetrates, and the
+    action applied is the filter's on the player's own observation."""
+    from experts.safety import PASSED, SafetyFilter
+
+    expert, env, obs, actions, plan = _into_an_obstacle(monkeypatch, late_filter=True)
+    obs, *_ = env.step({"human": actions[0], "robot": actions[1]})
+    actions = expert.act(obs["robot"])
+    stats = expert.stats
+    assert stats.deadline_hits == 1 and stats.fallbacks == 0 and stats.late_iterates == 1
+    assert expert.solution is not plan and expert.solution is not None
+    assert expert.solution.obstacle_slack.max() > 0.01  # the plan pays for a penetration
+    proposed = expert._normalize(expert.solution.accelerations[:, 0])
+    shield = SafetyFilter(task=CONFIG)  # the robot's filter on its own observation gives the same action
+    np.testing.assert_allclose(actions[1], shield.filter(obs["robot"], proposed[1]), atol=1e-5)
+    assert stats.late_filtered == (shield.last_status != PASSED)
 
 
 @pytest.mark.parametrize("deadline", [None, 0.1])
