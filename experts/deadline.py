@@ -79,8 +79,8 @@ It is not the default (see :mod:`experts.expert`). ``results/bench_realtime.md``
 with and without it on scenario 3 and on held-out episodes: there every ``act()`` ended within the budget (the
 solver stops before a stretch of work that would overrun its share, and the reserve covers what follows), and so
 on a machine whose steps took about twice as long (``results/bench_realtime_default.md``), where the
-slowest took 16.9 ms. The budget must fit the machine: ``python scripts/bench_realtime.py`` measures a machine's
-tail and its scheduler's stalls."""
+slowest step of the real-time expert took 18.6 ms (the hard game's 22.0 ms). The budget must fit the
+machine: ``python scripts/bench_realtime.py`` measures a machine's tail and its scheduler's stalls."""
 
 ANYTIME_FEASIBILITY = 1e-4
 """The largest violation [m] of a scaled speed or hard obstacle row by the consistent plan of a late iterate that

@@ -29,8 +29,9 @@ runs per α) and on 600 held-out episodes it dropped no payload where the hard g
 steps unanswered, and its results depend only on the seeds (``results/bench_realtime_default.md``).
 :meth:`GNEExpert.realtime` adds ``deadline=REALTIME_DEADLINE`` (20 ms), which bounds each step's wall time, but how
 the expert then plays depends on the machine and its load: on a fast one it changed nothing
-(``results/bench_realtime.md``); on one whose steps took 1.7–2.4 times as long every step kept the budget, and its
-late answers, through the safety filter, dropped no payload (``results/bench_realtime_default.md``).
+(``results/bench_realtime.md``); on one whose steps took 1.8–2.4 times as long every step kept the budget, and its
+late answers, through the safety filter, dropped no payload and left none unanswered
+(``results/bench_realtime_default.md``).
 :meth:`GNEExpert.paper` is the paper's expert, the hard game: the reproduction, the datasets, the evaluations and
 the env's game human use it (or their configured formulation).
 

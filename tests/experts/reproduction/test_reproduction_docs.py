@@ -207,11 +207,12 @@ def _default_claims() -> tuple[list[str], str]:
         f"{success(default)} without the budget, and in {held_success(held_budget)} held-out episodes against "
         f"{held_success(held_default)} (goal {held_budget[HELD_GOAL].split(' / ')[0]} against "
         f"{held_default[HELD_GOAL].split(' / ')[0]})",
-        f"so {_span(col(budget, UNANSWERED), ' %')} of the steps ({held_budget[HELD_UNANSWERED]} held out) replay it",
+        f"so {_span(col(budget, UNANSWERED), ' %')} of the steps ({held_budget[HELD_UNANSWERED]} held out) replay a "
+        "plan",
         f"the hard game with the budget drops the payload {' / '.join(col(hard_budget, DROPS))} times against "
         f"{' / '.join(col(paper, DROPS))} without",
-        f"but {_span([*col(budget, UNANSWERED), held_budget[HELD_UNANSWERED].replace(' %', '')], ' %')} of its steps "
-        "still replay a plan",
+        f"dropped no payload and left {_span([*col(budget, UNANSWERED), held_budget[HELD_UNANSWERED][:-2]], ' %')} of "
+        "its steps unanswered on the slower day above",
     ]
     paper_drops = sum(int(r[DROPS]) for r in paper)
     row = (
@@ -219,6 +220,7 @@ def _default_claims() -> tuple[list[str], str]:
         f"{sum(int(r[DROPS]) for r in default)} drops in {sum(int(r[4]) for r in default)} runs; held-out: "
         f"{held_default[HELD_UNANSWERED]}, {held_default[HELD_DROPS]} drops; with a 20 ms budget: max "
         f"{_span(times(budget, 2), ' ms')} (held-out {held_budget[5].split(' / ')[2]} ms), "
+        f"{_span(col(budget, UNANSWERED), ' %')} unanswered (held-out {held_budget[HELD_UNANSWERED]}), "
         f"{sum(int(r[DROPS]) for r in budget)} drops (held-out {held_budget[HELD_DROPS]}) | the paper's expert "
         f"(hard game, no budget): {_span(col(paper, UNANSWERED), ' %')}, {paper_drops} drops; held-out: "
         f"{held_paper[HELD_UNANSWERED]}, {held_paper[HELD_DROPS]} drops | drops {paper_drops} → "
@@ -246,10 +248,14 @@ def test_the_default_expert_is_benchmarked_against_the_papers():
     assert row in " ".join((ROOT / "README.md").read_text().split())
     docstring = " ".join((ROOT / "experts" / "expert.py").read_text().split())
     assert claims[0].split("took ")[1].split(" as long")[0] in docstring  # "2.4–2.8 times"
-    budget = [r[TIMES].split(" / ")[2] for a, r in cells.items() if a[2] == "20 ms"]
-    budget += [r[5].split(" / ")[2] for a, r in _held_out("bench_realtime_default.md").items() if a[1] == "iterate"]
+    realtime = [r[TIMES].split(" / ")[2] for a, r in cells.items() if a[1:3] == ("fallback", "20 ms")]
+    held_out = _held_out("bench_realtime_default.md")
+    realtime.append(held_out[("fallback", "iterate")][5].split(" / ")[2])
+    hard = [r[TIMES].split(" / ")[2] for a, r in cells.items() if a[1:3] == ("hard", "20 ms")]
+    hard.append(held_out[("hard", "iterate")][5].split(" / ")[2])
     deadline_doc = " ".join((ROOT / "experts" / "deadline.py").read_text().split())
-    assert f"slowest took {max(budget, key=float)} ms" in deadline_doc  # REALTIME_DEADLINE's docstring
+    slowest = f"slowest step of the real-time expert took {max(realtime, key=float)} ms"
+    assert f"{slowest} (the hard game's {max(hard, key=float)} ms)" in deadline_doc  # REALTIME_DEADLINE's docstring
     paper_drops = sum(int(cells[(a, "hard", "none", "–")][DROPS]) for a in ALPHAS)
     held = _held_out("bench_realtime_default.md")[("fallback", "–")]
     unanswered = _span([r[UNANSWERED].replace(" %", "") for a, r in cells.items() if a[1:] == ("fallback", "none", "–")]
