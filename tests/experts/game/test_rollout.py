@@ -140,8 +140,8 @@ def test_only_fallback_answers_a_late_hard_iterate_through_an_obstacle() -> None
 
     inst = _straddling()
     hard = _solve(inst, beta=inst["beta"])
-    assert GNEExpert("both", obstacles="hard")._late_plan(hard) is None  # the paper's game: no such plan
-    plan = GNEExpert("both", obstacles="fallback")._late_plan(hard)
+    assert GNEExpert("both", obstacles="hard")._late_plan(hard, True) is None  # the paper's game: no such plan
+    plan = GNEExpert("both", obstacles="fallback")._late_plan(hard, True)
     assert plan is not None and plan.soft and plan.obstacle_slack.max() > 0.2
 
 
