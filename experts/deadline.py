@@ -72,14 +72,13 @@ if TYPE_CHECKING:
     from hrc_env.observation import Situation
 
 REALTIME_DEADLINE = 0.02
-"""A real-time per-step budget [s], a fifth of the control period ``dt = 0.1``
-(:meth:`experts.expert.GNEExpert.realtime`).
+"""The expert's default per-step budget [s] (``GNEExpert(deadline=...)``), a fifth of the control period ``dt = 0.1``.
 
-It is not the default (see :mod:`experts.expert`). ``results/bench_realtime.md`` measures each obstacle formulation
-with and without it on scenario 3 and on held-out episodes: there every ``act()`` ended within the budget (the
-solver stops before a stretch of work that would overrun its share, and the reserve covers what follows), and so
-on a machine whose steps took about twice as long (``results/bench_realtime_default.md``), where the
-slowest step of the real-time expert took 18.6 ms (the hard game's 22.0 ms). The budget must fit the
+``deadline=None`` runs without one (see :mod:`experts.expert`). ``results/bench_realtime.md`` measures each
+obstacle formulation with and without it on scenario 3 and on held-out episodes: there every ``act()`` ended
+within the budget (the solver stops before a stretch of work that would overrun its share, and the reserve covers
+what follows), and so on a machine whose steps took about twice as long (``results/bench_realtime_default.md``),
+where the slowest step of the real-time expert took 18.6 ms (the hard game's 22.0 ms). The budget must fit the
 machine: ``python scripts/bench_realtime.py`` measures a machine's tail and its scheduler's stalls."""
 
 ANYTIME_FEASIBILITY = 1e-4

@@ -24,16 +24,16 @@ answered by the plan of its iterate, the previous plan, or braking, through the 
 whose semismooth lead is likely to fail start with the interior point (:mod:`experts.deadline`). :meth:`GNEExpert.prime`
 solves an episode's first step before a real-time loop starts, without the budget.
 
-**Defaults.** ``GNEExpert()`` plays ``obstacles="fallback"`` without a deadline: in closed-loop scenario 3 (200
-runs per α) and on 600 held-out episodes it dropped no payload where the hard game dropped 165, left 0.00 % of the
-steps unanswered, and its results depend only on the seeds (``results/bench_realtime_default.md``).
-:meth:`GNEExpert.realtime` adds ``deadline=REALTIME_DEADLINE`` (20 ms), which bounds each step's wall time, but how
-the expert then plays depends on the machine and its load: on a fast one it changed nothing
-(``results/bench_realtime.md``); on one whose steps took 1.8–2.4 times as long every step kept the budget, and its
-late answers, through the safety filter, dropped no payload and left none unanswered
-(``results/bench_realtime_default.md``).
-:meth:`GNEExpert.paper` is the paper's expert, the hard game: the reproduction, the datasets, the evaluations and
-the env's game human use it (or their configured formulation).
+**Defaults.** ``GNEExpert()`` plays ``obstacles="fallback"`` with ``deadline=REALTIME_DEADLINE`` (20 ms, a fifth
+of the control period), its late answers through the safety filter. In closed-loop scenario 3 (200 runs per α)
+and on 600 held-out episodes it left 0.00 % of the steps unanswered and dropped no payload, where the hard game
+without a budget dropped 165 in scenario 3, and its slowest step took 15.2–18.6 ms
+(``results/bench_realtime_default.md``). With a budget the expert stops where the clock says, so its results depend
+on the machine's speed and load as well as on the seeds; with ``deadline=None`` they depend only on the seeds.
+:meth:`GNEExpert.realtime` is the default expert with every solver built before its first step, and
+:meth:`GNEExpert.prime` solves an episode's first step before the loop starts. :meth:`GNEExpert.paper` is the
+paper's expert, the hard game without a budget: the reproduction, the datasets, the evaluations and the env's game
+human run it (or their configured formulation) without a budget.
 
 **Adaptive responsibility** (``adapt=True``, robot only): the expert estimates the human's weights from its
 observed accelerations (:mod:`experts.responsibility`) and plays the game with them instead of the nominal α, β
@@ -138,8 +138,8 @@ class GNEExpert:
             learned copy penetrates it about half the time.
         obstacles: ``"hard"`` (the paper), ``"soft"`` or ``"fallback"`` (the default; see the module docstring).
         obstacle_slack: Weights of the soft game (``None``: :class:`~experts.game.slack.ObstacleSlack()`).
-        deadline: Wall-time budget of a control step [s], in ``(0, dt]`` (e.g. :data:`REALTIME_DEADLINE`);
-            ``None`` (the default): no deadline, and the results depend only on the seeds, not on the machine.
+        deadline: Wall-time budget of a control step [s], in ``(0, dt]``; the default :data:`REALTIME_DEADLINE` is
+            20 ms. ``None``: no deadline, and the results depend only on the seeds, not on the machine.
         anytime: Past the deadline, answer with the consistent plan of the solve's best iterate when it has one
             (:data:`experts.deadline.ANYTIME_FEASIBILITY`) before falling back on the previous plan; ``False``
             always falls back. So is a step of the soft game (``"soft"``, ``"fallback"``) whose solves all failed
@@ -166,7 +166,7 @@ class GNEExpert:
         margin: float = 0.0,
         obstacles: str = "fallback",
         obstacle_slack: ObstacleSlack | None = None,
-        deadline: float | None = None,
+        deadline: float | None = REALTIME_DEADLINE,
         anytime: bool = True,
         late_filter: bool = True,
         adapt: bool = False,
@@ -250,23 +250,23 @@ class GNEExpert:
 
     @classmethod
     def paper(cls, players: str = "both", config: TaskConfig | None = None, **options: Any) -> GNEExpert:
-        """The paper's expert: the hard obstacle game, without a deadline.
+        """The paper's expert: the hard obstacle game, without a deadline (its results depend only on the seeds).
 
         ``GNEExpert.paper(players, config, **options)`` is ``GNEExpert(players, config, obstacles="hard",
-        **options)``; ``options`` are the other keyword arguments of :class:`GNEExpert`.
+        deadline=None, **options)``; ``options`` are the other keyword arguments of :class:`GNEExpert`.
         """
-        return cls(players, config, obstacles="hard", **options)
+        return cls(players, config, **{"obstacles": "hard", "deadline": None, **options})
 
     @classmethod
     def realtime(cls, players: str = "both", config: TaskConfig | None = None, **options: Any) -> GNEExpert:
-        """The real-time expert: the default ``"fallback"`` game with the :data:`REALTIME_DEADLINE` budget, built.
+        """The default expert (``"fallback"``, the :data:`REALTIME_DEADLINE` budget) with every solver built.
 
-        ``GNEExpert.realtime(players, config, **options)`` is ``GNEExpert(players, config,
-        deadline=REALTIME_DEADLINE, **options).build()``: every solver is built before the first step, so no step
-        pays for it. Its results depend on the machine's speed and load, not only on the seeds (the module
-        docstring); measure the machine first (``python scripts/bench_realtime.py``).
+        ``GNEExpert.realtime(players, config, **options)`` is ``GNEExpert(players, config, **options).build()``:
+        every solver is built (or fetched from the caches) before the first step, so no step pays for it. Its
+        results depend on the machine's speed and load, not only on the seeds (the module docstring);
+        ``python scripts/bench_realtime.py`` measures the machine.
         """
-        return cls(players, config, **{"deadline": REALTIME_DEADLINE, **options}).build()
+        return cls(players, config, **options).build()
 
     def build(self) -> GNEExpert:
         """Build (and compile, or load from the disk cache) every solver this expert can use; returns ``self``.

@@ -189,11 +189,11 @@ def test_a_soft_step_whose_solves_all_fail_is_answered_by_its_iterates_plan():
     applies it, unless replaying the previous plan would keep clearer of the obstacle."""
     scenario = paper_scenario(2)
     env = payload_carry_v0.parallel_env(scenario=scenario, alpha=0.5, max_cycles=12)
-    good = GNEExpert("both", obstacles="soft")
+    good = GNEExpert("both", obstacles="soft", deadline=None)
     obs, _ = env.reset(seed=0)
     for _ in range(3):
         obs, *_ = env.step({a: good.policies()[a].act(obs[a]) for a in env.agents})
-    starved = GNEExpert("both", obstacles="soft", solver=SolverConfig(max_iter=1))  # no plan to replay at first
+    starved = GNEExpert("both", obstacles="soft", solver=SolverConfig(max_iter=1), deadline=None)  # no plan at first
     while env.agents:
         before = starved.stats.failed_iterates
         actions = starved.act(obs["robot"])

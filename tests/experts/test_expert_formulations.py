@@ -345,17 +345,20 @@ def test_a_late_steps_answer_passes_the_late_filter(monkeypatch) -> None:
     np.testing.assert_array_equal(returned[2], 0.5 * seen[0])  # the late step's answer, filtered
 
 
-def test_the_default_is_the_fallback_game_and_paper_the_papers() -> None:
+def test_the_default_is_the_fallback_game_with_the_realtime_budget_and_paper_the_papers() -> None:
     from experts.expert import REALTIME_DEADLINE
 
     default, paper = GNEExpert("robot"), GNEExpert.paper("robot", margin=0.1)
-    assert (default.obstacles, default.deadline, default.anytime) == ("fallback", None, True)
+    assert (default.obstacles, default.deadline, default.anytime) == ("fallback", REALTIME_DEADLINE, True)
+    assert default._late_filter is not None and default.config.dt / 5 >= REALTIME_DEADLINE  # well below dt
+    assert GNEExpert("robot", deadline=None).deadline is None  # no budget: results depend only on the seeds
     assert (paper.obstacles, paper.deadline, paper.players, paper.margin) == ("hard", None, "robot", 0.1)
-    assert GNEExpert.paper("robot", deadline=REALTIME_DEADLINE).deadline == REALTIME_DEADLINE < default.config.dt
+    assert GNEExpert.paper("robot", deadline=REALTIME_DEADLINE).deadline == REALTIME_DEADLINE
+    assert GNEExpert.paper("robot", obstacles="soft").obstacles == "soft"  # its options override its own
     small = dataclasses.replace(CONFIG, max_obstacles=1)  # the builds of one obstacle slot only
     realtime = GNEExpert.realtime("robot", small)
     assert (realtime.obstacles, realtime.deadline, realtime.players) == ("fallback", REALTIME_DEADLINE, "robot")
-    assert realtime._built == {0, 1}  # built before its first step
+    assert realtime._built == {0, 1} and default._built == set()  # built before its first step
     assert GNEExpert.realtime("robot", small, obstacles="soft", deadline=0.05).deadline == 0.05
 
 
@@ -385,8 +388,8 @@ def test_a_steps_budget_starts_once_its_solvers_are_built(monkeypatch) -> None:
     assert expert.stats.deadline_hits == 0 and expert.stats.step_times[0] < 0.3  # the build was not in the step
 
 
-def test_the_default_expert_answers_the_hard_case() -> None:
-    expert = GNEExpert("robot", config=CONFIG)
+def test_the_fallback_game_answers_the_hard_case() -> None:
+    expert = GNEExpert("robot", config=CONFIG, deadline=None)
     env = _scenario3(expert, *HARD_CASE)
     stats = expert.stats
     assert stats.steps == env.unwrapped.core.t and stats.unrecovered == 0 and stats.soft_steps > 0
@@ -450,7 +453,7 @@ def test_the_soft_games_continuation_answers_a_step_its_cold_solve_does_not() ->
     from hrc_env.observation import Situation
 
     situation = Situation(*(np.array(STUCK_STEP[k]) for k in ("x0", "targets", "obstacles")), 0.5, 0.5, 0.87)
-    expert = GNEExpert("both", config=CONFIG, obstacles="fallback")
+    expert = GNEExpert("both", config=CONFIG, obstacles="fallback", deadline=None)
     cold = expert._solve(situation, None, soft=True)
     assert not cold.converged  # the case is one: the soft game's cold solve alone fails
     expert.stats.clear()
@@ -619,8 +622,8 @@ def test_prime_solves_the_first_step_without_the_deadline_and_act_answers_from_i
 def test_prime_without_a_deadline_is_act() -> None:
     env = payload_carry_v0.parallel_env(scenario=paper_scenario(2), alpha=0.5, max_cycles=5)
     obs, _ = env.reset(seed=0)
-    robot = GNEExpert("robot")
+    robot = GNEExpert("robot", deadline=None)
     primed = robot.prime(obs["robot"])
     assert primed.shape == (2,)
-    np.testing.assert_array_equal(primed, GNEExpert("robot").act(obs["robot"]))
+    np.testing.assert_array_equal(primed, GNEExpert("robot", deadline=None).act(obs["robot"]))
     assert robot.stats.steps == 1 and len(robot.stats.prime_times) == 1 and robot.stats.step_times == []

@@ -247,7 +247,6 @@ def test_the_default_expert_is_benchmarked_against_the_papers():
         assert claim in page, claim
     assert row in " ".join((ROOT / "README.md").read_text().split())
     docstring = " ".join((ROOT / "experts" / "expert.py").read_text().split())
-    assert claims[0].split("took ")[1].split(" as long")[0] in docstring  # "2.4–2.8 times"
     realtime = [r[TIMES].split(" / ")[2] for a, r in cells.items() if a[1:3] == ("fallback", "20 ms")]
     held_out = _held_out("bench_realtime_default.md")
     realtime.append(held_out[("fallback", "iterate")][5].split(" / ")[2])
@@ -256,8 +255,13 @@ def test_the_default_expert_is_benchmarked_against_the_papers():
     deadline_doc = " ".join((ROOT / "experts" / "deadline.py").read_text().split())
     slowest = f"slowest step of the real-time expert took {max(realtime, key=float)} ms"
     assert f"{slowest} (the hard game's {max(hard, key=float)} ms)" in deadline_doc  # REALTIME_DEADLINE's docstring
+    # the module docstring's defaults: GNEExpert() is the fallback game with the 20 ms budget
     paper_drops = sum(int(cells[(a, "hard", "none", "–")][DROPS]) for a in ALPHAS)
-    held = _held_out("bench_realtime_default.md")[("fallback", "–")]
-    unanswered = _span([r[UNANSWERED].replace(" %", "") for a, r in cells.items() if a[1:] == ("fallback", "none", "–")]
-                       + [held[HELD_UNANSWERED].replace(" %", "")], " %")  # fmt: skip
-    assert f"where the hard game dropped {paper_drops}, left {unanswered} of the steps unanswered" in docstring
+    budget = [r for a, r in cells.items() if a[1:] == ("fallback", "20 ms", "iterate")]
+    held = held_out[("fallback", "iterate")]
+    unanswered = _span([r[UNANSWERED].replace(" %", "") for r in budget] + [held[HELD_UNANSWERED].replace(" %", "")],
+                       " %")  # fmt: skip
+    drops = sum(int(r[DROPS]) for r in budget) + int(held[HELD_DROPS])
+    assert f"left {unanswered} of the steps unanswered and dropped {'no' if drops == 0 else drops} payload" in docstring
+    assert f"where the hard game without a budget dropped {paper_drops} in scenario 3" in docstring
+    assert f"its slowest step took {_span(realtime, ' ms')}" in docstring
