@@ -216,15 +216,15 @@ def _default_claims() -> tuple[list[str], str]:
     ]
     paper_drops = sum(int(r[DROPS]) for r in paper)
     row = (
-        f"| the default (`fallback`, no budget): {_span(col(default, UNANSWERED), ' %')} of steps unanswered, "
-        f"{sum(int(r[DROPS]) for r in default)} drops in {sum(int(r[4]) for r in default)} runs; held-out: "
-        f"{held_default[HELD_UNANSWERED]}, {held_default[HELD_DROPS]} drops; with a 20 ms budget: max "
-        f"{_span(times(budget, 2), ' ms')} (held-out {held_budget[5].split(' / ')[2]} ms), "
-        f"{_span(col(budget, UNANSWERED), ' %')} unanswered (held-out {held_budget[HELD_UNANSWERED]}), "
-        f"{sum(int(r[DROPS]) for r in budget)} drops (held-out {held_budget[HELD_DROPS]}) | the paper's expert "
-        f"(hard game, no budget): {_span(col(paper, UNANSWERED), ' %')}, {paper_drops} drops; held-out: "
-        f"{held_paper[HELD_UNANSWERED]}, {held_paper[HELD_DROPS]} drops | drops {paper_drops} → "
-        f"{sum(int(r[DROPS]) for r in default)} |"
+        f"| the default (`fallback`, 20 ms budget): max {_span(times(budget, 2), ' ms')} (held-out "
+        f"{held_budget[5].split(' / ')[2]} ms), {_span(col(budget, UNANSWERED), ' %')} of steps unanswered, "
+        f"{sum(int(r[DROPS]) for r in budget)} drops in {sum(int(r[4]) for r in budget)} runs; held-out: "
+        f"{held_budget[HELD_UNANSWERED]}, {held_budget[HELD_DROPS]} drops; without the budget "
+        f"(`deadline=None`): {_span(col(default, UNANSWERED), ' %')} unanswered (held-out "
+        f"{held_default[HELD_UNANSWERED]}), {sum(int(r[DROPS]) for r in default)} drops (held-out "
+        f"{held_default[HELD_DROPS]}) | the paper's expert (hard game, no budget): "
+        f"{_span(col(paper, UNANSWERED), ' %')}, {paper_drops} drops; held-out: {held_paper[HELD_UNANSWERED]}, "
+        f"{held_paper[HELD_DROPS]} drops | drops {paper_drops} → {sum(int(r[DROPS]) for r in budget)} |"
     )
     return claims, row
 
