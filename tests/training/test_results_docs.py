@@ -74,6 +74,8 @@ def test_readme_rl_findings_quote_the_table():
     findings = text[start : text.index("* **With 0–2 obstacles", start)]
     # the 20 M-step runs are not in the table: test_the_longer_scratch_runs_are_their_evaluation checks them
     findings = re.sub(r"to 20 M steps, all three seeds reach it in [\d.–]+ %", "", " ".join(findings.split()))
+    # so is the evaluation on the current code: test_the_readme_quotes_the_current_code_evaluation
+    findings = re.sub(r"on the current code the expert reaches .*? its goal rate", "", findings)
     quoted = re.findall(r"(\d+\.\d) %", findings)
     assert len(quoted) >= 4
     for number in quoted:
@@ -760,3 +762,59 @@ def test_the_longer_scratch_runs_are_their_evaluation():
     assert f"from 15 M steps on reach the goal in {100 * min(late):.0f}–{100 * max(late):.0f} % of their" in flat
     readme = " ".join((ROOT / "README.md").read_text().split())
     assert f"to 20 M steps, all three seeds reach it in {min(goals, key=float)}–{max(goals, key=float)} %" in readme
+
+
+def test_the_current_code_section_is_its_evaluation():
+    """The shipped networks on the current code: the summary, the ratios and the table by obstacle count."""
+    import csv
+
+    text = (RL / "README.md").read_text()
+    flat = " ".join(text.split())
+    stored = json.loads((RL / "current" / "summary.json").read_text())
+    assert stored["seeds"] == [1_000_000, 1_000_600] and stored["distribution"]["obstacles"] == [0, 3]
+    rows = _table(text, "| on the current code | success [%] | goal [%] | mean distance error [m] |")
+    names = {"GNE expert": "expert", 'robot` (`load_pretrained("robot")`, the soup)': "robot",
+             "robot-safe` (`bc_ppo_s0`)": "robot_safe"}  # fmt: skip
+    assert set(rows) == set(names)
+    for label, name in names.items():
+        s = stored["summary"][name]
+        assert rows[label] == [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}",
+                               f"{s['mean_distance_error']:.4f}"]  # fmt: skip
+    expert, robot = stored["summary"]["expert"], stored["summary"]["robot"]
+    ratios = (robot["success"] / expert["success"], robot["reached_goal"] / expert["reached_goal"])
+    assert f"reaches {ratios[0]:.2f}× the expert's success and {ratios[1]:.2f}× its goal rate" in flat
+    with (RL / "current" / "episodes.csv").open() as handle:
+        episodes = list(csv.DictReader(handle))
+    counts: dict[tuple[str, str, int], list[int]] = {}
+    for e in episodes:
+        cell = counts.setdefault((e["controller"], e["human"], int(e["n_obstacles"])), [0, 0, 0])
+        cell[0] += 1
+        cell[1] += float(e["success"]) == 1
+        cell[2] += float(e["reached_goal"]) == 1
+    for name in names.values():  # the episodes are the summary's
+        assert sum(c[1] for k, c in counts.items() if k[0] == name) == round(600 * stored["summary"][name]["success"])
+    table = _table(text, "| controller | human | 0 obstacles | 1 | 2 | 3 |")
+    assert len(table) == 3  # one row per first cell: the game human's rows are checked below in full
+    lines = [line for line in text.splitlines() if line.startswith(("| GNE expert | ", "| `robot")) and " of " in line]
+    short = {"GNE expert": "expert", "robot": "robot", "robot-safe": "robot_safe"}
+    assert len(lines) == 6
+    for line in lines:
+        cells = [c.strip().strip("`") for c in line.strip("|").split("|")]
+        name, human = short[cells[0]], {"game": "expert", "virtual-target": "virtual_target"}[cells[1]]
+        for n, cell in enumerate(cells[2:]):
+            total, successes, goals = counts[(name, human, n)]
+            assert cell == f"{successes} / {goals} of {total}"
+    r3, e3 = counts[("robot", "expert", 3)], counts[("expert", "expert", 3)]
+    assert (f"with three it succeeds in {r3[1]} of {r3[0]} episodes and reaches the goal in {r3[2]}, where the "
+            f"expert succeeds in all {e3[1]} and reaches it in {e3[2]}") in flat  # fmt: skip
+    assert e3[1] == e3[0]
+
+
+def test_the_readme_quotes_the_current_code_evaluation():
+    stored = json.loads((RL / "current" / "summary.json").read_text())["summary"]
+    expert, robot = stored["expert"], stored["robot"]
+    flat = " ".join((ROOT / "README.md").read_text().split())
+    assert (f"the expert reaches {100 * expert['success']:.1f} % / {100 * expert['reached_goal']:.1f} % and "
+            f"`load_pretrained(\"robot\")` {100 * robot['success']:.1f} % / {100 * robot['reached_goal']:.1f} %, "
+            f"{robot['success'] / expert['success']:.2f}× the expert's success and "
+            f"{robot['reached_goal'] / expert['reached_goal']:.2f}× its goal rate") in flat  # fmt: skip
