@@ -823,16 +823,17 @@ def test_the_readme_quotes_the_current_code_evaluation():
 def test_the_learned_v3_partner_table_is_its_evaluation():
     text = (RL / "README.md").read_text()
     folder = RL / "soup" / "partner_v3"
-    runs = json.loads((folder / "validation.json").read_text())
-    soups = json.loads((folder / "validation_soups.json").read_text())
-    for stored in (runs, soups):
+    runs, *more = (json.loads((folder / f"{name}.json").read_text())
+                   for name in ("validation", "validation_soups", "validation_seeds"))  # fmt: skip
+    same = ("success", "reached_goal", "mean_distance_error")  # one expert on the same episodes, timed each time
+    for stored in (runs, *more):
         assert stored["seeds"] == [7_000_000, 7_000_600] and stored["distribution"]["obstacles"] == [0, 3]
-    same = ("success", "reached_goal", "mean_distance_error")  # one expert on the same episodes, timed twice
-    assert all(runs["summary"]["expert"][k] == soups["summary"]["expert"][k] for k in same)
-    summary, outcomes = {**runs["summary"], **soups["summary"]}, {**runs["outcomes"], **soups["outcomes"]}
+        assert all(runs["summary"]["expert"][k] == stored["summary"]["expert"][k] for k in same)
+    summary = {k: v for stored in (*more, runs) for k, v in stored["summary"].items()}
+    outcomes = {k: v for stored in (*more, runs) for k, v in stored["outcomes"].items()}
     expert = summary["expert"]
     rows = _table(text, "| controller, validation | success [%] | goal [%] | game human: goal / collision / stalled")
-    assert set(rows) == {"GNE expert", "soup4", "v2", "v3", "soup_v3", "soup_v23"}
+    assert set(rows) == {"GNE expert", "soup4", "v2", "v3", "soup_v3", "soup_v23", "soup_v3x3", "soup_v3x4"}
     ratios = {}
     for label, cells in rows.items():
         name = "expert" if label == "GNE expert" else label
@@ -842,5 +843,5 @@ def test_the_learned_v3_partner_table_is_its_evaluation():
         assert cells == [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}",
                          f"{o['goal']} / {o['collision']} / {o['stalled short']}", ratio], label  # fmt: skip
     assert max((r, n) for n, r in ratios.items() if n != "expert")[1] == "soup4"  # the shipped network stays
-    for run in ("v2_s1", "v3_s1"):
+    for run in ("v2_s1", "v3_s1", "v3_s2", "v3_s3"):
         assert int(_eval_rows(folder / f"{run}.csv")[-1]["steps"]) == 5_996_544, run
