@@ -188,7 +188,7 @@ def sample_scenarios(
     s = sampler if sampler is not None else _default_sampler()
     cfg = s.config
     fixed = s.n_obstacles
-    counts = rng.integers(0, s.count_limit + 1, n) if fixed is None else np.full(n, fixed)
+    counts = s.draw_counts(rng, n) if fixed is None else np.full(n, fixed)
     draws = _sample_pose_batch(rng, s, n, oversample)
     poses = _poses(draws, cfg.payload_length)
     obstacles = _sample_obstacle_batch(rng, s, poses, counts, oversample)

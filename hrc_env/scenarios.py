@@ -173,7 +173,7 @@ class ScenarioSampler:
         workspace: ``(x_min, x_max, y_min, y_max)`` holding both players at start and goal [m].
         travel: ``(min, max)`` distance from the human start to the human target [m].
         radius: ``(min, max)`` obstacle radius [m].
-        n_obstacles: Fixed obstacle count, or ``None`` for uniform in ``[0, max_count]``.
+        n_obstacles: Fixed obstacle count, or ``None`` for a random one (:attr:`count_weights`).
         margin: Least clearance of the payload from every obstacle at the start and goal poses [m].
         config: The task configuration scenarios are checked against.
         max_count: Largest random obstacle count, in ``[0, config.max_obstacles]``; ``None`` is
@@ -182,6 +182,10 @@ class ScenarioSampler:
             [rad], within ``[0, π]``, its sign drawn evenly; ``None``: the goal heading is uniform, independent
             of the start's. With a short ``travel`` it gives final approaches: both players start a few
             centimetres to decimetres from their targets (the robot about ``d·|Δheading|`` from its own).
+        count_weights: Relative weights of the random obstacle counts ``0, 1, …`` (entry ``c`` weighs count
+            ``c``; counts past the tuple or past :attr:`count_limit` have weight 0), normalised over
+            ``[0, count_limit]``; ``None`` is uniform in ``[0, count_limit]``. It over-samples the hard counts
+            without changing what each count's scenarios look like.
     """
 
     workspace: tuple[float, float, float, float] = (-6.0, 10.0, -6.0, 10.0)
@@ -192,6 +196,7 @@ class ScenarioSampler:
     margin: float = 0.3
     config: TaskConfig = field(default_factory=TaskConfig)
     heading_change: tuple[float, float] | None = None
+    count_weights: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         x_min, x_max, y_min, y_max = self.workspace
@@ -217,6 +222,20 @@ class ScenarioSampler:
         ):
             raise ValueError(f"heading_change must satisfy 0 <= min <= max <= pi (radians) or be None, got "
                              f"{self.heading_change!r}")  # fmt: skip
+        if self.count_weights is not None:
+            self._check_count_weights(self.count_weights)
+
+    def _check_count_weights(self, weights: tuple[float, ...]) -> None:
+        K = self.config.max_obstacles
+        if not 1 <= len(weights) <= K + 1:
+            raise ValueError(f"count_weights must have 1 to max_obstacles + 1 = {K + 1} entries, got {weights!r}")
+        if not all(isinstance(w, int | float) and math.isfinite(w) and w >= 0 for w in weights):
+            raise ValueError(f"count_weights: every weight must be in [0, inf), got {weights!r}")
+        if sum(weights[: self.count_limit + 1]) <= 0:
+            raise ValueError(
+                f"count_weights: the weights of the counts 0 to count_limit={self.count_limit} must not all be 0, "
+                f"got {weights!r}"
+            )
 
     def goal_heading(self, start: Any, uniform: Any) -> Any:
         """The goal heading [rad] from the start heading and a draw of ``U(−π, π)`` (arrays or floats).
@@ -236,6 +255,28 @@ class ScenarioSampler:
     def count_limit(self) -> int:
         """The largest random obstacle count: ``max_count``, or ``config.max_obstacles``."""
         return self.config.max_obstacles if self.max_count is None else self.max_count
+
+    def count_probabilities(self) -> np.ndarray:
+        """``(count_limit + 1,)`` probabilities of the random obstacle counts ``0 … count_limit``."""
+        n = self.count_limit + 1
+        if self.count_weights is None:
+            return np.full(n, 1.0 / n)
+        weights = np.zeros(n)
+        head = self.count_weights[:n]
+        weights[: len(head)] = head
+        return weights / weights.sum()
+
+    def draw_counts(self, rng: np.random.Generator, n: int | None = None) -> Any:
+        """Random obstacle counts: one ``int`` (``n=None``) or an ``(n,)`` array, from ``rng``.
+
+        Uniform counts draw with ``rng.integers``, so a sampler without :attr:`count_weights` gives the same
+        stream as before weights existed.
+        """
+        if self.count_weights is None:
+            counts = rng.integers(0, self.count_limit + 1, n)
+        else:
+            counts = rng.choice(self.count_limit + 1, size=n, p=self.count_probabilities())
+        return int(counts) if n is None else counts
 
     def __call__(self, rng: np.random.Generator) -> Scenario:
         """Sample one scenario (see :func:`random_scenario`)."""
@@ -296,14 +337,14 @@ def random_scenario(
 
     Args:
         rng: The only source of randomness.
-        n_obstacles: Obstacle count; overrides ``sampler.n_obstacles``; ``None`` draws it uniformly in
-            ``[0, K]``.
+        n_obstacles: Obstacle count; overrides ``sampler.n_obstacles``; ``None`` draws it from
+            ``sampler.count_weights`` (uniform in ``[0, count_limit]`` by default).
         sampler: The distribution; defaults to :class:`ScenarioSampler()`.
     """
     s = sampler or ScenarioSampler()
     count = n_obstacles if n_obstacles is not None else s.n_obstacles
     if count is None:
-        count = int(rng.integers(0, s.count_limit + 1))
+        count = s.draw_counts(rng)
     if not 0 <= count <= s.config.max_obstacles:
         raise ValueError(f"n_obstacles must be in [0, {s.config.max_obstacles}], got {count}")
     human, heading0, target, heading_f = _sample_poses(rng, s)

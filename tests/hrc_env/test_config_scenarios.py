@@ -181,6 +181,43 @@ def test_max_count_caps_the_random_obstacle_count_and_the_default_is_unchanged()
         ScenarioSampler(max_count=4)
 
 
+def test_count_weights_set_the_obstacle_count_frequencies_in_both_samplers():
+    from hrc_env.sampling import sample_scenarios
+
+    weighted = ScenarioSampler(count_weights=(1.0, 0.0, 1.0, 2.0))
+    np.testing.assert_allclose(weighted.count_probabilities(), [0.25, 0.0, 0.25, 0.5])
+    counts = sample_scenarios(np.random.default_rng(0), 4000, weighted).n_obstacles
+    np.testing.assert_allclose(np.bincount(counts, minlength=4) / 4000, [0.25, 0.0, 0.25, 0.5], atol=0.03)
+    singles = [random_scenario(np.random.default_rng(s), sampler=weighted).n_obstacles for s in range(300)]
+    assert 1 not in singles and 0.4 < np.mean(np.array(singles) == 3) < 0.6
+    # a shorter tuple gives the missing counts weight 0; max_count renormalises over the counts it allows
+    np.testing.assert_allclose(ScenarioSampler(count_weights=(1.0, 3.0)).count_probabilities(), [0.25, 0.75, 0, 0])
+    np.testing.assert_allclose(ScenarioSampler(max_count=2, count_weights=(1, 1, 2, 9)).count_probabilities(),
+                               [0.25, 0.25, 0.5])  # fmt: skip
+
+
+def test_without_count_weights_the_counts_keep_their_stream():
+    from hrc_env.sampling import sample_scenarios
+
+    rng = np.random.default_rng(5)
+    expected = rng.integers(0, 4, 64)
+    np.testing.assert_array_equal(sample_scenarios(np.random.default_rng(5), 64).n_obstacles, expected)
+    assert random_scenario(np.random.default_rng(5)).n_obstacles == int(np.random.default_rng(5).integers(0, 4))
+    np.testing.assert_allclose(ScenarioSampler().count_probabilities(), [0.25] * 4)
+
+
+@pytest.mark.parametrize(
+    ("weights", "match"),
+    [((1.0,) * 5, "1 to max_obstacles"), ((), "1 to max_obstacles"), ((1.0, -1.0), r"\[0, inf\)"),
+     ((1.0, math.nan), r"\[0, inf\)"), ((0.0, 0.0, 0.0, 0.0), "must not all be 0")],
+)  # fmt: skip
+def test_count_weights_validation_names_the_field(weights, match):
+    with pytest.raises(ValueError, match=f"count_weights.*{match}|{match}.*count_weights"):
+        ScenarioSampler(count_weights=weights)
+    with pytest.raises(ValueError, match="count_limit=1"):
+        ScenarioSampler(max_count=1, count_weights=(0.0, 0.0, 1.0))
+
+
 def _signed_turn(start: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return (np.asarray(goal) - np.asarray(start) + math.pi) % (2 * math.pi) - math.pi
 

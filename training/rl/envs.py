@@ -60,7 +60,8 @@ class RLEnvConfig:
     """Mix of batched human models (names of ``hrc_env.humans.HUMAN_MODELS``, or ``"game"`` for the game human)
     and their shares of the batch."""
     obstacles: int = 3
-    """Largest obstacle count, in [0, 3]: counts are uniform in [0, obstacles]."""
+    """Largest obstacle count, in [0, 3]: counts are drawn in [0, obstacles] (uniformly, or by
+    ``obstacle_weights``)."""
     alpha: tuple[float, float] = (0.05, 0.5)
     """(low, high) range of α, drawn uniformly per episode."""
     curriculum_steps: int = 0
@@ -80,6 +81,10 @@ class RLEnvConfig:
     learner's own discount the shaping telescopes exactly, and so pays a robot that stalls ``(1 − γ)·D`` per
     step as much as one that carries the payload to the goal (its value is ``D`` either way); 1.0 pays
     progress only, at the price of a small bias of the discounted objective."""
+    obstacle_weights: tuple[float, ...] | None = None
+    """Relative weights of the obstacle counts 0, 1, …, obstacles (one each, in [0, inf)), e.g. ``1 1 1 3`` to
+    train on three obstacles half of the time; ``None`` is uniform. A curriculum's stages and the final
+    approaches keep the weights of the counts they allow."""
 
     def __post_init__(self) -> None:
         if not self.humans:
@@ -104,6 +109,22 @@ class RLEnvConfig:
         check_range("approach_share", self.approach_share, 0.0, 1.0, closed=True)
         if self.shaping_gamma is not None and not 0.0 < self.shaping_gamma <= 1.0:
             raise ValueError(f"shaping_gamma must be in (0, 1] or None, got {self.shaping_gamma!r}")
+        if self.obstacle_weights is not None:
+            self._check_obstacle_weights(self.obstacle_weights)
+
+    def _check_obstacle_weights(self, weights: tuple[float, ...]) -> None:
+        if len(weights) != self.obstacles + 1:
+            raise ValueError(
+                f"obstacle_weights must have obstacles + 1 = {self.obstacles + 1} entries (counts 0 to "
+                f"{self.obstacles}), got {weights!r}"
+            )
+        if not all(math.isfinite(w) and w >= 0 for w in weights) or sum(weights) <= 0:
+            raise ValueError(f"obstacle_weights must be in [0, inf) and not all 0, got {weights!r}")
+        if self.curriculum_steps > 0 and weights[0] <= 0:
+            raise ValueError(
+                f"obstacle_weights[0] must be in (0, inf) with a curriculum (its first stage has no obstacles), "
+                f"got {weights!r}"
+            )
 
     @property
     def reward(self) -> RewardV1Config:
@@ -119,21 +140,24 @@ class RLEnvConfig:
         """The scenario distribution after ``steps`` environment steps of training."""
         config = config or TaskConfig()
         if self.curriculum_steps == 0 or steps >= self.curriculum_steps:
-            return ScenarioSampler(travel=FULL_TRAVEL, max_count=self.obstacles, config=config)
+            return ScenarioSampler(travel=FULL_TRAVEL, max_count=self.obstacles, config=config,
+                                   count_weights=self.obstacle_weights)  # fmt: skip
         progress = steps / self.curriculum_steps
         count = min(self.obstacles, int(progress * (self.obstacles + 1)))
         if self.curriculum_start == "approach":
             low, high = (a ** (1 - progress) * b**progress for a, b in zip(APPROACH_TRAVEL, FULL_TRAVEL, strict=True))
             turn = (APPROACH_TURN[0] * (1 - progress), APPROACH_TURN[1] ** (1 - progress) * math.pi**progress)
-            return ScenarioSampler(travel=(low, high), heading_change=turn, max_count=count, config=config)
+            return ScenarioSampler(travel=(low, high), heading_change=turn, max_count=count, config=config,
+                                   count_weights=self.obstacle_weights)  # fmt: skip
         low = NEAR_TRAVEL[0] + progress * (FULL_TRAVEL[0] - NEAR_TRAVEL[0])
         high = NEAR_TRAVEL[1] + progress * (FULL_TRAVEL[1] - NEAR_TRAVEL[1])
-        return ScenarioSampler(travel=(low, high), max_count=count, config=config)
+        return ScenarioSampler(travel=(low, high), max_count=count, config=config,
+                               count_weights=self.obstacle_weights)  # fmt: skip
 
     def approach_sampler(self, config: TaskConfig | None = None) -> ScenarioSampler:
-        """The final approaches: :data:`APPROACH_TRAVEL`, :data:`APPROACH_TURN`, 0 to ``obstacles`` obstacles."""
+        """The final approaches: :data:`APPROACH_TRAVEL`, :data:`APPROACH_TURN`, the full distribution's counts."""
         return ScenarioSampler(travel=APPROACH_TRAVEL, heading_change=APPROACH_TURN, max_count=self.obstacles,
-                               config=config or TaskConfig())  # fmt: skip
+                               config=config or TaskConfig(), count_weights=self.obstacle_weights)  # fmt: skip
 
     def approach(self, seed: int, update: int) -> bool:
         """Whether the episodes that start after update ``update`` of a run with ``seed`` are final approaches."""

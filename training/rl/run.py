@@ -97,8 +97,10 @@ def ppo(run: PPORunConfig, config: PPOConfig, env: RLEnvConfig, network: PolicyC
                             "alpha": list(env.alpha), "curriculum_steps": env.curriculum_steps,
                             "curriculum_start": env.curriculum_start,
                             "success_bonus": env.reward.success_bonus, "shaping_gamma": env.reward.gamma,
-                            "approach_share": env.approach_share}  # fmt: skip
-    full = replace(env, curriculum_steps=0)  # the evaluation's episodes: the full distribution
+                            "approach_share": env.approach_share,
+                            "obstacle_weights": env.obstacle_weights and list(env.obstacle_weights)}  # fmt: skip
+    # the evaluation's episodes: the full distribution, its counts uniform as in the held-out evaluations
+    full = replace(env, curriculum_steps=0, obstacle_weights=None)
     workers = run.game_workers
     trainer = PPO(lambda: make_vector_env(env, config.num_envs, game_workers=workers), config, actor, run.out,
                   demonstrations(run), Curriculum(env, config.seed),

@@ -50,6 +50,28 @@ def test_the_hook_starts_final_approaches_in_their_updates_and_the_full_distribu
     assert seen == {True, False}
 
 
+def test_obstacle_weights_reach_the_training_episodes_and_the_final_approaches():
+    config = RLEnvConfig(obstacle_weights=(1.0, 1.0, 1.0, 5.0), humans=(("virtual_target", 1.0),))
+    assert config.sampler(0).count_weights == config.approach_sampler().count_weights == (1.0, 1.0, 1.0, 5.0)
+    env = make_vector_env(config, 400)
+    env.reset(seed=3)
+    counts = env.core.present.sum(axis=0)  # (K, B) presence of the slots
+    assert 0.5 < np.mean(counts == 3) < 0.75  # 5/8 of the episodes, against a uniform 1/4
+    staged = RLEnvConfig(obstacle_weights=(1.0, 0.0, 2.0, 1.0), curriculum_steps=1000)
+    np.testing.assert_allclose(staged.sampler(600).count_probabilities(), [1 / 3, 0.0, 2 / 3])  # stage: 0–2
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [({"obstacle_weights": (1.0, 1.0)}, "obstacles \\+ 1 = 4 entries"),
+     ({"obstacle_weights": (1.0, -1.0), "obstacles": 1}, r"\[0, inf\)"),
+     ({"obstacle_weights": (0.0, 1.0, 1.0, 1.0), "curriculum_steps": 10}, r"obstacle_weights\[0\]")],
+)  # fmt: skip
+def test_obstacle_weights_validation_names_the_field(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        RLEnvConfig(**kwargs)
+
+
 def test_approach_share_must_be_a_share():
     with pytest.raises(ValueError, match="approach_share"):
         RLEnvConfig(approach_share=1.5)
