@@ -7,8 +7,8 @@ weights; the normalisation buffers (the observation statistics of the cloned net
 be identical, since an average of two normalisations is the normalisation of neither. ``hrc soup`` writes the
 result as a checkpoint with its TorchScript and numpy exports.
 
-The shipped ``training.load_pretrained("robot")`` is such a soup (``results/rl/README.md``, "A soup of the
-fine-tuned networks").
+The shipped ``training.load_pretrained("robot")`` is such a soup, of six continuations of an earlier soup
+(``results/rl/README.md``, "A soup of the fine-tuned networks" and "Final approaches beside learned_v3").
 """
 
 from __future__ import annotations

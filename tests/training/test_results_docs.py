@@ -6,6 +6,8 @@ import json
 import re
 from pathlib import Path
 
+import pytest
+
 from training.rl import report
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -172,17 +174,21 @@ def test_the_shipped_robot_is_the_run_the_results_name():
     from training import load_pretrained
 
     robot = load_pretrained("robot", env_id="hrc_env/PayloadCarry-v1")
-    # a soup of h2_from_bcset and the three continuations of the soup section, uniform; the rest of the
-    # metadata is its first member's
+    # the uniform soup of six continuations of soup4 (the section on final approaches beside learned_v3); the
+    # rest of the metadata is its first member's
+    text = " ".join((RL / "README.md").read_text().split())
+    assert "`soup_v3a6` (`v3a_s1`–`v3a_s6`)" in text
+    assert '`soup_v3a6`, the validation\'s pick, ships as `training.load_pretrained("robot")`' in text
     assert robot.meta["trained_by"] == "training.soup"
     members = {m["path"].removesuffix(".pt"): m["weight"] for m in robot.meta["soup"]}
-    assert members == dict.fromkeys(_table((RL / "README.md").read_text(), "| member | what it is | log |"), 0.25)
-    assert next(iter(members)) == "h2_from_bcset"
-    log = _eval_rows(RL / "partner" / "h2_from_bcset.csv")
+    assert members == {f"v3a_s{k}": pytest.approx(1 / 6) for k in range(1, 7)}
+    assert next(iter(members)) == "v3a_s1"
+    log = _eval_rows(RL / "soup" / "approach_v3" / "v3a_s1.csv")
     assert robot.meta["rl"]["update"] * robot.meta["rl"]["num_envs"] * robot.meta["rl"]["rollout_steps"] == int(
         log[-1]["steps"]
     )
-    assert robot.meta["rl_env"]["humans"] == [["virtual_target", 0.5], ["learned_v2", 0.5]]
+    assert robot.meta["rl_env"]["humans"] == [["virtual_target", 0.5], ["learned_v3", 0.5]]
+    assert robot.meta["rl_env"]["approach_share"] == 0.25 and robot.meta["rl"]["seed"] == 1
     assert robot.meta["rl_env"]["success_bonus"] == 300.0 and robot.meta["rl"]["init_log_std"] == -4.0
     safe = load_pretrained("robot-safe", env_id="hrc_env/PayloadCarry-v1")
     assert safe.meta["rl"]["steps"] == int(_eval_rows(RL / "bc_ppo" / "seed0.csv")[-1]["steps"])
@@ -845,3 +851,82 @@ def test_the_learned_v3_partner_table_is_its_evaluation():
     assert max((r, n) for n, r in ratios.items() if n != "expert")[1] == "soup4"  # the shipped network stays
     for run in ("v2_s1", "v3_s1", "v3_s2", "v3_s3"):
         assert int(_eval_rows(folder / f"{run}.csv")[-1]["steps"]) == 5_996_544, run
+
+
+def test_the_learned_v3_approach_tables_are_their_evaluations():
+    import csv
+
+    text = (RL / "README.md").read_text()
+    flat = " ".join(text.split())
+    folder = RL / "soup" / "approach_v3"
+    names = ("validation", "validation_seeds", "validation_more", "validation_weights")
+    stored = [json.loads((folder / f"{name}.json").read_text()) for name in names]
+    stored.append(json.loads((RL / "soup" / "partner_v3" / "validation.json").read_text()))  # soup4's row
+    same = ("success", "reached_goal", "mean_distance_error")  # one expert on the same episodes, timed each time
+    for run in stored:
+        assert run["seeds"] == [7_000_000, 7_000_600] and run["distribution"]["obstacles"] == [0, 3]
+        assert all(stored[0]["summary"]["expert"][k] == run["summary"]["expert"][k] for k in same)
+    summary = {k: v for run in reversed(stored) for k, v in run["summary"].items()}
+    outcomes = {k: v for run in reversed(stored) for k, v in run["outcomes"].items()}
+
+    def cells(name: str, source: dict, outcome: dict, expert: dict) -> list[str]:
+        s, o = source[name], outcome[name]["expert"]
+        ratio = min(s["success"] / expert["success"], s["reached_goal"] / expert["reached_goal"])
+        shown = "–" if name == "expert" else f"{ratio:.3f}"
+        return [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}",
+                f"{o['goal']} / {o['collision']} / {o['stalled short']}", shown]  # fmt: skip
+
+    rows = _table(text, "| candidate | success [%] | goal [%] | game human: goal / collision / stalled short |")
+    runs = {f"v3a_s{k}" for k in range(1, 7)} | {"v3aw_s1", "v3aw_s2"}
+    soups = {"soup_v3a3", "soup_v3a4", "soup_v3a5", "soup_v3a6", "soup_w2", "soup_v3a4w2"}
+    assert set(rows) == {"GNE expert", "soup4"} | runs | soups
+    for label, row in rows.items():
+        name = "expert" if label == "GNE expert" else label
+        assert row == cells(name, summary, outcomes, summary["expert"]), label
+    ratio = {n: float(rows[n][3]) for n in rows if n != "GNE expert"}
+    assert max(ratio, key=ratio.get) == "soup_v3a6"  # the validation's pick, shipped
+    for run in runs:
+        assert int(_eval_rows(folder / f"{run}.csv")[-1]["steps"]) == 5_996_544, run
+
+    held = json.loads((folder / "evaluation.json").read_text())
+    current = json.loads((RL / "current" / "summary.json").read_text())
+    for run in (held, current):
+        assert run["seeds"] == [1_000_000, 1_000_600]
+        assert all(held["summary"]["expert"][k] == current["summary"]["expert"][k] for k in same)
+    episodes = []
+    sources = ((folder / "episodes.csv", ("soup4", "soup_v3a4")), (RL / "current" / "episodes.csv", ("robot",)))
+    for path, keep in sources:
+        with path.open() as handle:
+            episodes += [e for e in csv.DictReader(handle) if e["controller"] in keep]
+    summary = {**held["summary"], "robot": current["summary"]["robot"]}
+    outcomes = {**held["outcomes"], "robot": current["outcomes"]["robot"]}
+    expert = summary["expert"]
+    rows = _table(text, "| held out | success [%] | goal [%] | game human: goal / collision / stalled short |")
+    assert set(rows) == {"GNE expert", "soup4", "soup_v3a4", "robot (soup_v3a6)"}
+    paired = {}
+    for label, row in rows.items():
+        name = {"GNE expert": "expert", "robot (soup_v3a6)": "robot"}.get(label, label)
+        assert row[:4] == cells(name, summary, outcomes, expert), label
+        if name in ("expert", "soup4"):
+            assert row[4:] == ["–", "–"], label
+            continue
+        paired[name] = {key: _versus(episodes, name, "soup4", key) for key in ("success", "reached_goal")}
+        for cell, key in zip(row[4:], ("success", "reached_goal"), strict=True):
+            first, second, p = paired[name][key]
+            assert cell == f"{first} / {second} (p = {p:.3f})", (label, key)
+    goal, success = paired["robot"]["reached_goal"], paired["robot"]["success"]
+    assert (f"reaches the goal in {goal[0]} episodes that `soup4` does not and misses it in {goal[1]} that it reaches "
+            f"(p = {goal[2]:.3f}, exact McNemar test); it succeeds in {success[0]} that `soup4` does not and fails "
+            f"in {success[1]} that it passes (p = {success[2]:.3f})") in flat  # fmt: skip
+    r, s4 = (summary[n]["success"] / expert["success"] for n in ("robot", "soup4"))
+    g, g4 = (summary[n]["reached_goal"] / expert["reached_goal"] for n in ("robot", "soup4"))
+    assert (f"That is {r:.2f}× the expert's success and {g:.2f}× its goal rate, against `soup4`'s "
+            f"{s4:.2f}× and {g4:.2f}×") in flat  # fmt: skip
+    assert (
+        f"stalls beside the game human fall from {outcomes['soup4']['expert']['stalled short']} to "
+        f"{outcomes['robot']['expert']['stalled short']}"
+    ) in flat
+    assert (
+        f"collisions beside the game human ({outcomes['robot']['expert']['collision']} against the expert's "
+        f"{outcomes['expert']['expert']['collision']})"
+    ) in flat

@@ -18,8 +18,8 @@ PRETRAINED: dict[str, tuple[str, str]] = {
     "robot": (
         "robot.npz",
         "the robot's bare policy closest to the GNE expert on both success and goal: the average of the weights "
-        "of the cloned set network fine-tuned with PPO against the learned_v2 human and of three continuations "
-        "of that run (results/rl/, the soup section)",
+        "of six PPO continuations, beside the learned_v3 human with final approaches, of soup4, itself a soup "
+        "of the cloned set network fine-tuned with PPO (results/rl/, 'Final approaches beside learned_v3')",
     ),
     "robot-safe": (
         "robot_safe.npz",

@@ -170,7 +170,7 @@ LABELS = {
     "bc_ppo": "BC → PPO fine-tuning",
     "marl": "MARL, parameter-sharing SB3 PPO",
     "h2": "BC → PPO, learned_v2 partner, bonus 300",
-    "soup": "BC → PPO soup: seed 0 and 3 continuations, weights averaged (shipped)",
+    "soup": "BC → PPO soup: seed 0 and 3 continuations, weights averaged (soup4)",
     "h2_from_bcset": "BC → PPO, learned_v2 partner, bonus 300, seed 0",
     "h2_from_b300": "BC → PPO, bonus 300, then learned_v2 partner",
 }
