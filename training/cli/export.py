@@ -17,6 +17,6 @@ def add_arguments(parser: argparse.ArgumentParser, defaults: dict[str, Any]) -> 
 def run(args: argparse.Namespace) -> int:
     """Validate, then write every format and print the paths."""
     config = build(ExportConfig, args)
-    for name, path in export(config.policy, config.out, config.formats).items():
+    for name, path in export(config.policy, config.out, config.formats, config.obstacle_margin).items():
         print(f"{name}: {path}")
     return 0

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from hrc_env.config import check_range
 from hrc_env.registration import ENV_ID
 
 FORMATS = ("onnx", "ts", "npz", "c")
@@ -41,10 +42,15 @@ class ExportConfig:
     """Output folder for ``policy.onnx``, ``policy.ts``, ``policy.npz`` (and ``policy.c`` with ``policy.h``)."""
     formats: tuple[Literal["onnx", "ts", "npz", "c"], ...] = DEFAULT_FORMATS  # type: ignore[assignment]
     """The formats to write."""
+    obstacle_margin: float | None = None
+    """δ [m] added to the radius of every present obstacle the exports see, in [0, 1], folded into them;
+    ``None`` keeps the checkpoint's own."""
 
     def __post_init__(self) -> None:
         if not self.formats or set(self.formats) - set(FORMATS):
             raise ValueError(f"formats must be one or more of {FORMATS}, got {list(self.formats)}")
+        if self.obstacle_margin is not None:
+            check_range("obstacle_margin", self.obstacle_margin, 0.0, 1.0, closed=True)
         if not Path(self.policy).is_file():
             raise FileNotFoundError(f"policy: no checkpoint at {self.policy}")
 
@@ -116,8 +122,15 @@ def save_deployment(policy: Any, directory: str | Path) -> Path:
     return path
 
 
-def export(policy_path: str | Path, out: str | Path, formats: tuple[str, ...] = DEFAULT_FORMATS) -> dict[str, Path]:
+def export(
+    policy_path: str | Path,
+    out: str | Path,
+    formats: tuple[str, ...] = DEFAULT_FORMATS,
+    obstacle_margin: float | None = None,
+) -> dict[str, Path]:
     """Write the exports ``formats`` (names in :data:`FORMATS`) of checkpoint ``policy_path`` into ``out``.
+
+    ``obstacle_margin`` replaces the checkpoint's margin δ [m] in the exports (``None`` keeps it).
 
     Raises:
         ValueError: an unknown format.
@@ -131,7 +144,7 @@ def export(policy_path: str | Path, out: str | Path, formats: tuple[str, ...] = 
     unknown = [f for f in formats if f not in FORMATS]
     if unknown or not formats:
         raise ValueError(f"formats must be one or more of {FORMATS}, got {list(formats)}")
-    policy = load_policy(policy_path)
+    policy = load_policy(policy_path, obstacle_margin=obstacle_margin)
     out = Path(out)
     writers = {"onnx": export_onnx, "ts": export_torchscript, "npz": export_numpy, "c": export_c}
     return {f: writers[f](policy, out / f"policy.{f}") for f in formats}

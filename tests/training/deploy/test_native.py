@@ -166,3 +166,18 @@ def test_layers_that_do_not_chain_or_are_not_finite_are_refused():
     broken.__dict__.update(deployed.__dict__, encoder=encoder)
     with pytest.raises(ValueError, match="encoder layer 0: weights must be finite"):
         c_source(broken)
+
+
+def test_hrc_export_folds_an_obstacle_margin_into_the_exports(tmp_path, capsys):
+    from training.deploy import load_controller
+
+    checkpoint = save_policy(trained_like(3), tmp_path / "ckpt" / "policy.pt")
+    assert hrc(["export", str(checkpoint), str(tmp_path / "out"), "--formats", "npz", "--obstacle-margin", "0.03"]) == 0
+    exported = load_controller(tmp_path / "out" / "policy.npz")
+    assert exported.meta["obstacle_margin"] == pytest.approx(0.03)
+    obs = observations(3)
+    wider = load_controller(checkpoint, obstacle_margin=0.03)
+    np.testing.assert_allclose(exported.act_batch(obs), wider.act_batch(obs), atol=2e-6)
+    assert not np.allclose(exported.act_batch(obs), load_controller(checkpoint).act_batch(obs), atol=1e-4)
+    assert hrc(["export", str(checkpoint), str(tmp_path / "bad"), "--obstacle-margin", "2"]) != 0
+    assert "obstacle_margin" in capsys.readouterr().err
