@@ -859,7 +859,7 @@ def test_the_learned_v3_approach_tables_are_their_evaluations():
     text = (RL / "README.md").read_text()
     flat = " ".join(text.split())
     folder = RL / "soup" / "approach_v3"
-    names = ("validation", "validation_seeds", "validation_more", "validation_weights")
+    names = ("validation", "validation_seeds", "validation_more", "validation_weights", "validation_mix")
     stored = [json.loads((folder / f"{name}.json").read_text()) for name in names]
     stored.append(json.loads((RL / "soup" / "partner_v3" / "validation.json").read_text()))  # soup4's row
     same = ("success", "reached_goal", "mean_distance_error")  # one expert on the same episodes, timed each time
@@ -878,7 +878,7 @@ def test_the_learned_v3_approach_tables_are_their_evaluations():
 
     rows = _table(text, "| candidate | success [%] | goal [%] | game human: goal / collision / stalled short |")
     runs = {f"v3a_s{k}" for k in range(1, 7)} | {"v3aw_s1", "v3aw_s2"}
-    soups = {"soup_v3a3", "soup_v3a4", "soup_v3a5", "soup_v3a6", "soup_w2", "soup_v3a4w2"}
+    soups = {"soup_v3a3", "soup_v3a4", "soup_v3a5", "soup_v3a6", "soup_w2", "soup_v3a4w2", "soup_mix9"}
     assert set(rows) == {"GNE expert", "soup4"} | runs | soups
     for label, row in rows.items():
         name = "expert" if label == "GNE expert" else label
@@ -930,3 +930,17 @@ def test_the_learned_v3_approach_tables_are_their_evaluations():
         f"collisions beside the game human ({outcomes['robot']['expert']['collision']} against the expert's "
         f"{outcomes['expert']['expert']['collision']})"
     ) in flat
+    margins = [json.loads((folder / f"{name}.json").read_text()) for name in ("validation_margin", "evaluation_margin")]
+    shipped = ((stored[2], "soup_v3a6"), (current, "robot"))  # validation_more.json and current/
+    rows = _table(text, "| obstacle margin δ [m] | validation: success / goal [%] |")
+    assert set(rows) == {"0 (shipped)", "0.015", "0.03"}
+    for label, row in rows.items():
+        sources = shipped if label == "0 (shipped)" else tuple((run, f"robotm_m{label}") for run in margins)
+        for (run, _), reference in zip(sources, (stored[0], current), strict=True):
+            assert run["seeds"] == reference["seeds"]
+            assert all(run["summary"]["expert"][k] == reference["summary"]["expert"][k] for k in same)
+        held, h = sources[1]
+        rates = [
+            f"{100 * r['summary'][n]['success']:.1f} / {100 * r['summary'][n]['reached_goal']:.1f}" for r, n in sources
+        ]
+        assert row == [*rates, str(held["outcomes"][h]["expert"]["collision"])], label
