@@ -859,7 +859,14 @@ def test_the_learned_v3_approach_tables_are_their_evaluations():
     text = (RL / "README.md").read_text()
     flat = " ".join(text.split())
     folder = RL / "soup" / "approach_v3"
-    names = ("validation", "validation_seeds", "validation_more", "validation_weights", "validation_mix")
+    names = (
+        "validation",
+        "validation_seeds",
+        "validation_more",
+        "validation_weights",
+        "validation_mix",
+        "validation_eight",
+    )
     stored = [json.loads((folder / f"{name}.json").read_text()) for name in names]
     stored.append(json.loads((RL / "soup" / "partner_v3" / "validation.json").read_text()))  # soup4's row
     same = ("success", "reached_goal", "mean_distance_error")  # one expert on the same episodes, timed each time
@@ -878,14 +885,14 @@ def test_the_learned_v3_approach_tables_are_their_evaluations():
 
     rows = _table(text, "| candidate | success [%] | goal [%] | game human: goal / collision / stalled short |")
     runs = {f"v3a_s{k}" for k in range(1, 7)} | {"v3aw_s1", "v3aw_s2"}
-    soups = {"soup_v3a3", "soup_v3a4", "soup_v3a5", "soup_v3a6", "soup_w2", "soup_v3a4w2", "soup_mix9"}
+    soups = {"soup_v3a3", "soup_v3a4", "soup_v3a5", "soup_v3a6", "soup_v3a8", "soup_w2", "soup_v3a4w2", "soup_mix9"}
     assert set(rows) == {"GNE expert", "soup4"} | runs | soups
     for label, row in rows.items():
         name = "expert" if label == "GNE expert" else label
         assert row == cells(name, summary, outcomes, summary["expert"]), label
     ratio = {n: float(rows[n][3]) for n in rows if n != "GNE expert"}
     assert max(ratio, key=ratio.get) == "soup_v3a6"  # the validation's pick, shipped
-    for run in runs:
+    for run in runs | {"v3a_s7", "v3a_s8"}:  # the last two only in soup_v3a8
         assert int(_eval_rows(folder / f"{run}.csv")[-1]["steps"]) == 5_996_544, run
 
     held = json.loads((folder / "evaluation.json").read_text())
