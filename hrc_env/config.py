@@ -130,6 +130,11 @@ class RewardV1Config:
     """Weight w_u of the control cost ``w_u·‖u‖²`` on the agent's own normalized action [-]."""
     failure_penalty: float = 10.0
     """Constant P0 of the failure penalty ``P(k) = P0 + c_max·(T − k)`` [-]; > 0 makes failing strictly worse."""
+    clearance_weight: float = 0.0
+    """Weight w_c of the obstacle-clearance cost ``w_c·max(0, 1 − c/c_m)²``, c the least clearance of the payload
+    segment from the obstacles after the step [-]; 0 (the default) leaves the term out."""
+    clearance_margin: float = 0.1
+    """Clearance c_m below which the clearance cost is paid [m]."""
 
     def __post_init__(self) -> None:
         check_range("gamma", self.gamma, 0.0, 1.0, closed=True)
@@ -138,7 +143,8 @@ class RewardV1Config:
         check_positive("progress_scale", self.progress_scale)
         check_positive("max_distance", self.max_distance)
         check_positive("failure_penalty", self.failure_penalty)
-        for name in ("success_bonus", "band_weight", "out_of_band_weight", "control_weight"):
+        check_positive("clearance_margin", self.clearance_margin)
+        for name in ("success_bonus", "band_weight", "out_of_band_weight", "control_weight", "clearance_weight"):
             value = getattr(self, name)
             check_finite(name, value)
             if value < 0:
@@ -154,9 +160,9 @@ class RewardV1Config:
         return 0.5 * sum(v * dt + 0.5 * a * dt * dt for v, a in zip(task.v_max, task.a_max, strict=True))
 
     def step_cost_bound(self, task: TaskConfig) -> float:
-        """c_max: the most any step that does not fail can lose, ``w_b + w_o + w_u + γ·Δ_max/L``."""
+        """c_max: the most any step that does not fail can lose, ``w_b + w_o + w_u + w_c + γ·Δ_max/L``."""
         progress = self.gamma * self.max_progress_step(task) / self.progress_scale
-        return self.band_weight + self.out_of_band_weight + self.control_weight + progress
+        return self.band_weight + self.out_of_band_weight + self.control_weight + self.clearance_weight + progress
 
     def step_gain_bound(self, task: TaskConfig) -> float:
         """The most any step can gain, ``B + γ·Δ_max/L + (1 − γ)·D_max/L``."""

@@ -33,11 +33,16 @@ w_u = 0.05 (u_i the projected normalized action) and ``success_bonus`` B = 10. O
 failure (the payload penetrates an obstacle or is dropped) both agents get ``−P(k)`` instead, with
 ``P(k) = P0 + c_max·(T − k)``, ``failure_penalty`` P0 = 10 and T the step budget (100).
 
+With ``clearance_weight`` w_c > 0 the shared part also pays the obstacle-clearance cost
+``w_c·max(0, 1 − c/c_m)²`` of the least payload clearance c after the step (``clearance_margin`` c_m = 0.1 m):
+a cost for riding the obstacle boundaries that leaves no margin for the partner's or the own action errors.
+By default w_c = 0 and the term is absent.
+
 * Progress is potential-based shaping (Ng, Harada & Russell, 1999): Φ depends on the state alone, so the
   shaping changes no optimal policy of the γ-discounted task; set γ to the learner's discount. Its
   discounted sum telescopes; an undiscounted return (what ``Monitor`` reports) keeps ``−(1 − γ)·Φ`` of every
   step, at most ``(1 − γ)·D_max/L`` (0.15) per step.
-* Every step that does not fail loses at most ``c_max = w_b + w_o + w_u + γ·Δ_max/L`` (1.447 with the
+* Every step that does not fail loses at most ``c_max = w_b + w_o + w_u + w_c + γ·Δ_max/L`` (1.447 with the
   defaults), Δ_max = ``mean_i(v_max,i·dt + ½·a_max,i·dt²)`` (0.3 m) being the most D moves in a step; and
   gains at most ``B + γ·Δ_max/L + (1 − γ)·D_max/L`` (10.447).
 * Failing early never pays. Take two runs with the same first k steps (rewards summing to S). One fails on

@@ -139,7 +139,9 @@ class BatchCore:
         self.stage_cost[0], self.stage_cost[1] = costs
         phi = rewards.potential(x1, x2, t1, t2, rc)
         failed = self.collision | self.dropped
-        shared = rewards.v1_shared_reward(self.phi, phi, error, goal, failed, self.horizon - self.t + 1, rc, cfg)
+        shared = rewards.v1_shared_reward(
+            self.phi, phi, error, goal, failed, self.horizon - self.t + 1, rc, cfg, clearance
+        )
         u_squared = ux * ux + uy * uy
         self.rewards[0], self.rewards[1] = rewards.v1_rewards(shared, (u_squared[0], u_squared[1]), failed, rc)
         self.phi[:] = phi

@@ -8,7 +8,8 @@ reward in one place (the versioned modules document it).
   ``info["stage_cost"]``.
 * :func:`v0_rewards`: the negative stage cost plus the v0 penalties.
 * :func:`potential`, :func:`v1_shared_reward`: the v1 learning reward (potential-based progress, success
-  bonus, normalized band cost, failure penalty); each agent then pays its own :func:`control_cost`.
+  bonus, normalized band cost, an optional obstacle-clearance cost, failure penalty); each agent then pays its
+  own :func:`control_cost`.
 """
 
 from __future__ import annotations
@@ -69,6 +70,20 @@ def potential(x1: Any, x2: Any, t1: Any, t2: Any, reward: RewardV1Config) -> Any
     return -_minimum(mean, reward.max_distance) / reward.progress_scale
 
 
+def clearance_cost(clearance: Any, reward: RewardV1Config) -> Any:
+    """``w_c·max(0, 1 − c/c_m)²`` of the least payload clearance c [m] (``inf`` without obstacles), in ``[0, w_c]``.
+
+    It is 0 from the margin c_m on and grows to w_c as the payload touches an obstacle, so a policy learns to
+    keep a margin that its own action errors and its partner's cannot close; a penetrating step fails and pays
+    the failure penalty instead.
+    """
+    if isinstance(clearance, float):
+        gap = max(0.0, 1.0 - max(clearance, 0.0) / reward.clearance_margin)
+    else:
+        gap = np.maximum(0.0, 1.0 - np.maximum(clearance, 0.0) / reward.clearance_margin)
+    return reward.clearance_weight * gap * gap
+
+
 def control_cost(u_squared: Any, reward: RewardV1Config) -> Any:
     """``w_u·‖u‖²`` of one agent's normalized (projected) action, ``u_squared = ‖u‖² ≤ 1``."""
     return reward.control_weight * u_squared
@@ -83,6 +98,7 @@ def v1_shared_reward(
     steps_left: Any,
     reward: RewardV1Config,
     config: TaskConfig,
+    clearance: Any = math.inf,
 ) -> Any:
     """The part of the v1 reward both agents share; a failing step gets ``−P(k)`` and nothing else.
 
@@ -95,6 +111,8 @@ def v1_shared_reward(
         steps_left: ``T − k`` for step k (0-based), the steps from this one to the end of the horizon.
         reward: The v1 weights.
         config: The task (``ε``, the drop distance and the bounds of ``c_max``).
+        clearance: Least clearance of the payload segment from the obstacles after the step [m] (``inf``
+            without obstacles); read only when ``reward.clearance_weight`` > 0.
 
     Returns:
         The shared reward; the caller subtracts each agent's :func:`control_cost` where ``failed`` is false.
@@ -103,6 +121,8 @@ def v1_shared_reward(
     band = reward.band_weight * _minimum(relative * relative, 1.0)
     band += reward.out_of_band_weight * (abs(distance_error) > config.band_tolerance)
     shared = reward.gamma * phi_next - phi - band + reward.success_bonus * goal_reached
+    if reward.clearance_weight > 0.0:
+        shared = shared - clearance_cost(clearance, reward)
     penalty = reward.failure_penalty + reward.step_cost_bound(config) * steps_left
     if isinstance(shared, float):
         return -penalty if failed else shared

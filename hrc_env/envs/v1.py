@@ -100,8 +100,9 @@ class PayloadCoreV1(PayloadCore):
         failed = self.collision or self.dropped
         steps_left = self.horizon - self.t + 1  # T − k for the step k = t − 1 just taken
         shared = rewards.v1_shared_reward(
-            self.phi, phi, self.distance_error, self.success, failed, steps_left, self.reward, self.config
-        )
+            self.phi, phi, self.distance_error, self.success, failed, steps_left, self.reward, self.config,
+            self.min_clearance,
+        )  # fmt: skip
         a_max = self.config.a_max
         u_squared = (
             (a[0] * a[0] + a[1] * a[1]) / (a_max[0] * a_max[0]),

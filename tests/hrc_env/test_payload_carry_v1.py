@@ -80,6 +80,44 @@ def test_reward_is_the_documented_formula():
     assert rc.step_cost_bound(cfg) == pytest.approx(1.0 + 0.1 + 0.05 + 0.99 * 0.3)
 
 
+def _rollout_rewards(reward, seed=3, steps=60):
+    """Robot rewards and infos of one random three-obstacle episode under fixed random actions."""
+    env = payload_carry_v1.parallel_env(scenario=ScenarioSampler(n_obstacles=3), config=NO_FAILURE, reward=reward)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(steps):
+        if not env.agents:
+            break
+        _, rewards, _, _, infos = env.step({a: rng.uniform(-0.15, 0.15, 2) for a in env.agents})
+        out.append((rewards["robot"], infos["robot"]))
+    return out
+
+
+def test_clearance_cost_is_the_documented_formula():
+    """w_c·max(0, 1 − c/c_m)² is the only difference a clearance weight makes, and 0 by default."""
+    plain = _rollout_rewards(RewardV1Config())
+    # the median clearance of the episode's safe steps as the margin: it exercises both branches
+    margin = float(np.median([i["min_clearance"] for _, i in plain if not (i["collision"] or i["dropped"])]))
+    costly = _rollout_rewards(RewardV1Config(clearance_weight=2.0, clearance_margin=margin))
+    assert len(plain) == len(costly)
+    inside = outside = 0
+    for k, ((r0, info), (r1, info1)) in enumerate(zip(plain, costly, strict=True)):
+        assert info["min_clearance"] == info1["min_clearance"]  # the reward changes no dynamics
+        if info["collision"] or info["dropped"]:  # P(k) = P0 + c_max·(T − k), and c_max holds w_c
+            assert r0 - r1 == pytest.approx(2.0 * (100 - k), abs=1e-9)
+            continue
+        c = info["min_clearance"]
+        expected = 2.0 * max(0.0, 1.0 - max(c, 0.0) / margin) ** 2
+        assert r0 - r1 == pytest.approx(expected, abs=1e-12)
+        inside += expected > 0
+        outside += expected == 0
+    assert inside > 0 and outside > 0
+    rc = RewardV1Config(clearance_weight=2.0)
+    assert rc.step_cost_bound(TaskConfig()) == pytest.approx(RewardV1Config().step_cost_bound(TaskConfig()) + 2.0)
+    assert all(r >= -rc.step_cost_bound(NO_FAILURE) - 1e-9 for r, i in costly if not (i["collision"] or i["dropped"]))
+
+
 def _yank_return(k, max_steps=100):
     """Both agents still until step k, then the robot accelerates straight away from the human."""
     env = PayloadCarryRobotEnvV1(scenario=1, human="goal_seeking", max_cycles=max_steps)
@@ -191,6 +229,10 @@ def test_bad_arguments():
         RewardV1Config(failure_penalty=0.0)
     with pytest.raises(ValueError, match="control_weight"):
         RewardV1Config(control_weight=-1.0)
+    with pytest.raises(ValueError, match=r"clearance_weight must be in \[0, inf\)"):
+        RewardV1Config(clearance_weight=-0.5)
+    with pytest.raises(ValueError, match=r"clearance_margin must be in \(0, inf\)"):
+        RewardV1Config(clearance_margin=0.0)
 
 
 def test_reward_numbers_in_the_docstring():

@@ -85,6 +85,11 @@ class RLEnvConfig:
     """Relative weights of the obstacle counts 0, 1, …, obstacles (one each, in [0, inf)), e.g. ``1 1 1 3`` to
     train on three obstacles half of the time; ``None`` is uniform. A curriculum's stages and the final
     approaches keep the weights of the counts they allow."""
+    clearance_weight: float | None = None
+    """Weight of the reward's obstacle-clearance cost (:class:`~hrc_env.config.RewardV1Config`
+    ``clearance_weight``), in [0, 100]; ``None`` is v1's default (0, no such cost)."""
+    clearance_margin: float | None = None
+    """Payload clearance [m] below which that cost is paid, in (0, 1]; ``None`` is v1's default (0.1 m)."""
 
     def __post_init__(self) -> None:
         if not self.humans:
@@ -104,13 +109,20 @@ class RLEnvConfig:
             raise ValueError(f"curriculum_steps must be an integer in [0, 1e11], got {self.curriculum_steps!r}")
         if self.curriculum_start not in CURRICULUM_STARTS:
             raise ValueError(f"curriculum_start must be one of {CURRICULUM_STARTS}, got {self.curriculum_start!r}")
-        if self.success_bonus is not None:
-            check_range("success_bonus", self.success_bonus, 0.0, 1e4, closed=True)
         check_range("approach_share", self.approach_share, 0.0, 1.0, closed=True)
-        if self.shaping_gamma is not None and not 0.0 < self.shaping_gamma <= 1.0:
-            raise ValueError(f"shaping_gamma must be in (0, 1] or None, got {self.shaping_gamma!r}")
+        self._check_reward_overrides()
         if self.obstacle_weights is not None:
             self._check_obstacle_weights(self.obstacle_weights)
+
+    def _check_reward_overrides(self) -> None:
+        if self.success_bonus is not None:
+            check_range("success_bonus", self.success_bonus, 0.0, 1e4, closed=True)
+        if self.shaping_gamma is not None and not 0.0 < self.shaping_gamma <= 1.0:
+            raise ValueError(f"shaping_gamma must be in (0, 1] or None, got {self.shaping_gamma!r}")
+        if self.clearance_weight is not None:
+            check_range("clearance_weight", self.clearance_weight, 0.0, 100.0, closed=True)
+        if self.clearance_margin is not None and not 0.0 < self.clearance_margin <= 1.0:
+            raise ValueError(f"clearance_margin must be in (0, 1] m or None, got {self.clearance_margin!r}")
 
     def _check_obstacle_weights(self, weights: tuple[float, ...]) -> None:
         if len(weights) != self.obstacles + 1:
@@ -134,6 +146,10 @@ class RLEnvConfig:
             overrides["success_bonus"] = self.success_bonus
         if self.shaping_gamma is not None:
             overrides["gamma"] = self.shaping_gamma
+        if self.clearance_weight is not None:
+            overrides["clearance_weight"] = self.clearance_weight
+        if self.clearance_margin is not None:
+            overrides["clearance_margin"] = self.clearance_margin
         return RewardV1Config(**overrides)
 
     def sampler(self, steps: int, config: TaskConfig | None = None) -> ScenarioSampler:

@@ -98,7 +98,9 @@ def ppo(run: PPORunConfig, config: PPOConfig, env: RLEnvConfig, network: PolicyC
                             "curriculum_start": env.curriculum_start,
                             "success_bonus": env.reward.success_bonus, "shaping_gamma": env.reward.gamma,
                             "approach_share": env.approach_share,
-                            "obstacle_weights": env.obstacle_weights and list(env.obstacle_weights)}  # fmt: skip
+                            "obstacle_weights": env.obstacle_weights and list(env.obstacle_weights),
+                            "clearance_weight": env.reward.clearance_weight,
+                            "clearance_margin": env.reward.clearance_margin}  # fmt: skip
     # the evaluation's episodes: the full distribution, its counts uniform as in the held-out evaluations
     full = replace(env, curriculum_steps=0, obstacle_weights=None)
     workers = run.game_workers

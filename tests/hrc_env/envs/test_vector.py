@@ -7,6 +7,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from scipy import stats
 
 from hrc_env import ScenarioSampler, TaskConfig, dynamics, payload_carry_v1, random_scenario
+from hrc_env.config import RewardV1Config
 from hrc_env.envs.v1 import METRICS, PayloadCarryRobotEnvV1
 from hrc_env.envs.vector import PayloadCarryVectorEnv
 from hrc_env.humans import GoalSeekingHuman, VirtualTargetHuman
@@ -63,25 +64,32 @@ def test_equal_to_sync_vector_env_of_single_envs_over_many_episodes(mode, human)
 
 
 @pytest.mark.parametrize("human", ["goal_seeking", "virtual_target"])
-def test_sub_env_i_is_the_single_env_seeded_with_seed_plus_i(human):
-    """With weight ranges the seeded reset draws sub-env i's weights as the single env with seed s + i does."""
-    kwargs = {"scenario": 3, "alpha": (0.05, 0.9), "beta": (0.1, 0.6)}
+@pytest.mark.parametrize("clearance", [0.0, 1.0], ids=["v1", "clearance_cost"])
+def test_sub_env_i_is_the_single_env_seeded_with_seed_plus_i(human, clearance):
+    """With weight ranges the seeded reset draws sub-env i's weights as the single env with seed s + i does.
+
+    With a clearance cost (a 3 m margin, so that scenario 3's obstacles exercise it) the rewards agree too.
+    """
+    reward = RewardV1Config(clearance_weight=clearance, clearance_margin=3.0)
+    kwargs = {"scenario": 3, "alpha": (0.05, 0.9), "beta": (0.1, 0.6), "reward": reward}
     vec = gym.make_vec(ENV_ID_V1, num_envs=B, vectorization_mode="vector_entry_point", human=HUMANS[human](), **kwargs)
     singles = [PayloadCarryRobotEnvV1(human=HUMANS[human](), **kwargs) for _ in range(B)]
     obs, _ = vec.reset(seed=100)
     for i, env in enumerate(singles):
         np.testing.assert_allclose(obs[i], env.reset(seed=100 + i)[0], atol=1e-6)
     assert len(set(obs[:, -3].tolist())) == B  # the weights differ between sub-envs
-    live = np.ones(B, dtype=bool)
+    live, exercised = np.ones(B, dtype=bool), False
     rng = np.random.default_rng(1)
     for _ in range(40):
         actions = rng.uniform(-0.3, 0.3, (B, 2)).astype(np.float32)
         obs, rewards, terms, truncs, _ = vec.step(actions)
         for i in np.flatnonzero(live):
-            o, r, term, trunc, _ = singles[i].step(actions[i])
+            o, r, term, trunc, info = singles[i].step(actions[i])
+            exercised |= info["min_clearance"] < 3.0
             np.testing.assert_allclose(obs[i], o, atol=1e-5)
             assert rewards[i] == pytest.approx(r, rel=1e-6, abs=1e-6) and (terms[i], truncs[i]) == (term, trunc)
             live[i] = not (term or trunc)
+    assert exercised
     vec.close()
 
 

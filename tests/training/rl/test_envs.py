@@ -72,6 +72,18 @@ def test_obstacle_weights_validation_names_the_field(kwargs, match):
         RLEnvConfig(**kwargs)
 
 
+def test_the_clearance_cost_reaches_the_training_envs_reward():
+    config = RLEnvConfig(clearance_weight=0.5, clearance_margin=0.2, humans=(("virtual_target", 1.0),))
+    assert (config.reward.clearance_weight, config.reward.clearance_margin) == (0.5, 0.2)
+    assert RLEnvConfig().reward.clearance_weight == 0.0  # v1's reward by default
+    env = make_vector_env(config, 8)
+    assert env.episodes.core.reward == config.reward
+    with pytest.raises(ValueError, match=r"clearance_weight must be in \[0.0, 100.0\]"):
+        RLEnvConfig(clearance_weight=-1.0)
+    with pytest.raises(ValueError, match=r"clearance_margin must be in \(0, 1\] m"):
+        RLEnvConfig(clearance_margin=0.0)
+
+
 def test_approach_share_must_be_a_share():
     with pytest.raises(ValueError, match="approach_share"):
         RLEnvConfig(approach_share=1.5)
