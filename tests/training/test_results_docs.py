@@ -78,6 +78,7 @@ def test_readme_rl_findings_quote_the_table():
     findings = re.sub(r"to 20 M steps, all three seeds reach it in [\d.–]+ %", "", " ".join(findings.split()))
     # so is the evaluation on the current code: test_the_readme_quotes_the_current_code_evaluation
     findings = re.sub(r"on the current code the expert reaches .*? its goal rate", "", findings)
+    findings = re.sub(r"behind the safety filter it reaches [\d.]+ % / [\d.]+ %", "", findings)
     quoted = re.findall(r"(\d+\.\d) %", findings)
     assert len(quoted) >= 4
     for number in quoted:
@@ -816,6 +817,36 @@ def test_the_current_code_section_is_its_evaluation():
     assert e3[1] == e3[0]
 
 
+def test_the_filtered_rows_of_the_current_code_section_are_its_evaluation():
+    """The shipped networks behind the safety filter: each row, its ratios and paired tests, and the sentence."""
+    text = (RL / "README.md").read_text()
+    stored = json.loads((RL / "current" / "summary.json").read_text())
+    summary, paired = stored["summary"], stored["paired_with_expert"]
+    expert = summary["expert"]
+    rows = _table(text, "| behind the safety filter | success [%] | goal [%] |")
+    names = {"GNE expert + filter": "expert+filter", "robot` + filter": "robot+filter",
+             "robot-safe` + filter": "robot_safe+filter"}  # fmt: skip
+    assert set(rows) == set(names)
+    for label, name in names.items():
+        s, p = summary[name], paired[name]
+        cells = [
+            f"{100 * s['success']:.1f}",
+            f"{100 * s['reached_goal']:.1f}",
+            f"{s['success'] / expert['success']:.2f}× / {s['reached_goal'] / expert['reached_goal']:.2f}×",
+        ]
+        cells += [f"{p[k]['only_it']} / {p[k]['only_expert']} (p = {p[k]['p_value']:.2g})"
+                  for k in ("success", "reached_goal")]  # fmt: skip
+        assert rows[label] == cells
+    robot = summary["robot+filter"]
+    flat = " ".join(text.split())
+    assert (
+        f"Behind the filter the shipped network succeeds in {100 * robot['success']:.1f} % of the episodes, "
+        f"{robot['success'] / expert['success']:.2f}× the bare expert, and reaches the goal in "
+        f"{100 * robot['reached_goal']:.1f} %, {robot['reached_goal'] / expert['reached_goal']:.2f}×"
+    ) in flat
+    assert paired["robot+filter"]["reached_goal"]["p_value"] > 0.05  # "within noise"
+
+
 def test_the_readme_quotes_the_current_code_evaluation():
     stored = json.loads((RL / "current" / "summary.json").read_text())["summary"]
     expert, robot = stored["expert"], stored["robot"]
@@ -824,6 +855,10 @@ def test_the_readme_quotes_the_current_code_evaluation():
             f"`load_pretrained(\"robot\")` {100 * robot['success']:.1f} % / {100 * robot['reached_goal']:.1f} %, "
             f"{robot['success'] / expert['success']:.2f}× the expert's success and "
             f"{robot['reached_goal'] / expert['reached_goal']:.2f}× its goal rate") in flat  # fmt: skip
+    shielded = stored["robot+filter"]
+    assert (f"behind the safety filter it reaches {100 * shielded['success']:.1f} % / "
+            f"{100 * shielded['reached_goal']:.1f} %, {shielded['success'] / expert['success']:.2f}× and "
+            f"{shielded['reached_goal'] / expert['reached_goal']:.2f}×") in flat  # fmt: skip
 
 
 def test_the_learned_v3_partner_table_is_its_evaluation():
