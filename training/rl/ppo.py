@@ -15,6 +15,9 @@ entropy bonus, gradient clipping and an early stop on the approximate KL diverge
   reward does not say otherwise. The squared error is taken in ``bc_loss_space``, as behaviour cloning's
   (:func:`training.bc.action_error`): in the actions themselves, or with the symlog term that keeps the
   expert's small actions near the goal.
+* **Shield distillation** (:mod:`training.rl.shield`): with ``shield_coef > 0`` every minibatch also adds
+  ``shield_coef·‖μ(s) − f(s)‖²`` on the rollout states where the safety filter ``f`` changes the collecting
+  actor's mean action, so the actor learns the filter's corrections and runs without it.
 * **Reward scaling** by a running standard deviation of the discounted return (what SB3's ``VecNormalize``
   and CleanRL's ``NormalizeReward`` do), so the value targets stay O(1) whatever the reward's units.
 * **Truncation** bootstraps: an episode cut by the time limit adds ``γ·V(s_T)`` of its final observation (the
@@ -48,6 +51,7 @@ from torch import nn
 from training.bc import LOSS_SPACES, LossSpace, action_error
 from training.policy import AnyPolicy
 from training.rl.envs import partner_onehot
+from training.rl.shield import ShieldTargets
 
 
 @dataclass(frozen=True)
@@ -108,6 +112,10 @@ class PPOConfig:
     ``"mixed"`` adds the symlog term of behaviour cloning's default, which keeps them."""
     bc_loss_scale: float = 0.02
     """The symlog scale ``c`` of ``bc_loss_space``, in (0, 1]."""
+    shield_coef: float = 0.0
+    """Weight of the shield-distillation loss (:mod:`training.rl.shield`), in [0, 10⁴]: the squared error to
+    the safety filter's action on the rollout states where the filter (its default settings) changes the
+    actor's mean action; 0 is none. The actor still runs bare."""
     seed: int = 0
     """Seed of the env, the networks and the minibatch order, in [0, inf)."""
     checkpoint_every: int = 10
@@ -131,7 +139,8 @@ class PPOConfig:
             if not lo < getattr(self, name) < hi:
                 raise ValueError(f"{name} must be in ({lo}, {hi}), got {getattr(self, name)!r}")
         for name, lo, hi in (("gae_lambda", 0.0, 1.0), ("entropy", 0.0, 1.0), ("value_coef", 0.0, 10.0),
-                             ("init_log_std", -10.0, 2.0), ("bc_coef", 0.0, 1e4)):  # fmt: skip
+                             ("init_log_std", -10.0, 2.0), ("bc_coef", 0.0, 1e4),
+                             ("shield_coef", 0.0, 1e4)):  # fmt: skip
             if not lo <= getattr(self, name) <= hi:
                 raise ValueError(f"{name} must be in [{lo}, {hi}], got {getattr(self, name)!r}")
         if not 0.0 < self.gamma <= 1.0:
@@ -303,6 +312,8 @@ class PPO:
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.env = make_env()
+        # the filter predicts with the env's own task (dt, limits, payload length, obstacle slots)
+        self._shield = ShieldTargets(getattr(self.env, "config", None)) if config.shield_coef > 0 else None
         self.log_std = nn.Parameter(torch.full((2,), config.init_log_std), requires_grad=config.final_log_std is None)
         self._partner = partner_onehot(self.env) if config.critic_partner else np.zeros((config.num_envs, 0))
         self.critic = Critic(actor.obs_dim + self._partner.shape[1], config.critic_hidden)
@@ -375,6 +386,7 @@ class PPO:
             "obs": np.zeros((T, B, n_obs), np.float32), "actions": np.zeros((T, B, 2), np.float32),
             "logp": np.zeros((T, B), np.float32), "rewards": np.zeros((T, B), np.float32),
             "dones": np.zeros((T, B), np.float32), "values": np.zeros((T, B), np.float32),
+            "mean": np.zeros((T, B, 2), np.float32),
         }  # fmt: skip
         episodes: list[dict[str, float]] = []
         for t in range(T):
@@ -385,7 +397,7 @@ class PPO:
                 action = mean + noise
                 buf["logp"][t] = _log_prob(action, mean, self.log_std).numpy()
                 buf["values"][t] = self.critic(self._critic_input(obs)).numpy()
-            buf["obs"][t], buf["actions"][t] = self.obs, action.numpy()
+            buf["obs"][t], buf["actions"][t], buf["mean"][t] = self.obs, action.numpy(), mean.numpy()
             self.obs, reward, terminated, truncated, infos = self.env.step(action.numpy())
             reward = np.array(reward, dtype=np.float64)
             self._returns += reward
@@ -415,6 +427,9 @@ class PPO:
             last = delta + cfg.gamma * cfg.gae_lambda * live * last
             advantages[t] = last
         batch = {k: torch.as_tensor(v.reshape(T * B, *v.shape[2:])) for k, v in buf.items()}
+        if self._shield is not None:
+            targets, mask = self._shield(batch["obs"].numpy(), batch["mean"].numpy())
+            batch["shield_target"], batch["shield_mask"] = torch.as_tensor(targets), torch.as_tensor(mask)
         batch["advantages"] = torch.as_tensor(advantages.reshape(-1))
         batch["returns"] = batch["advantages"] + batch["values"]
         return batch, episodes
@@ -424,6 +439,8 @@ class PPO:
         warming = self.update < cfg.critic_warmup  # the critic alone: the actor keeps its behaviour
         size = cfg.batch // cfg.minibatches
         stats = {"policy_loss": 0.0, "value_loss": 0.0, "bc_loss": 0.0, "kl": 0.0, "clip_fraction": 0.0}
+        if self._shield is not None:
+            stats["shield_loss"] = 0.0
         count = 0
         for _ in range(cfg.epochs):
             order = torch.as_tensor(self.rng.permutation(cfg.batch))
@@ -447,6 +464,10 @@ class PPO:
                     bc_loss = self._bc_error(predicted, torch.as_tensor(self.demos.actions[rows])).mean()
                     loss = loss + self.bc_coef * bc_loss
                     stats["bc_loss"] += float(bc_loss.detach())
+                if not warming and self._shield is not None:
+                    shield_loss = self._shield_loss(mean, batch, idx)
+                    loss = loss + cfg.shield_coef * shield_loss
+                    stats["shield_loss"] += float(shield_loss.detach())
                 self.optimizer.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_([*self.actor.parameters(), self.log_std, *self.critic.parameters()],
@@ -462,7 +483,18 @@ class PPO:
                 count += 1
             if cfg.target_kl is not None and kl > cfg.target_kl:
                 break
-        return {k: v / max(count, 1) for k, v in stats.items()}
+        out = {k: v / max(count, 1) for k, v in stats.items()}
+        if self._shield is not None:
+            out["shield_fraction"] = float(batch["shield_mask"].float().mean())
+        return out
+
+    @staticmethod
+    def _shield_loss(mean: torch.Tensor, batch: dict[str, torch.Tensor], idx: torch.Tensor) -> torch.Tensor:
+        """``‖μ(s) − f(s)‖²`` averaged over the minibatch's states that the filter changed (0 if none)."""
+        mask = batch["shield_mask"][idx]
+        if not bool(mask.any()):
+            return mean.sum() * 0.0
+        return ((mean[mask] - batch["shield_target"][idx][mask]) ** 2).sum(-1).mean()
 
     def evaluate(self) -> dict[str, float]:
         """The deterministic actor (the mean action) on ``eval_envs`` episodes with fixed seeds.
