@@ -986,3 +986,41 @@ def test_the_learned_v3_approach_tables_are_their_evaluations():
             f"{100 * r['summary'][n]['success']:.1f} / {100 * r['summary'][n]['reached_goal']:.1f}" for r, n in sources
         ]
         assert row == [*rates, str(held["outcomes"][h]["expert"]["collision"])], label
+
+
+def test_the_safety_levers_table_is_its_evaluations():
+    """Clearance cost and shield distillation: every row from the validation files, every run a full one."""
+    text = (RL / "README.md").read_text()
+    folder = RL / "safety"
+    files = [RL / "soup" / "approach_v3" / "validation.json"]
+    files += [folder / f"{name}.json" for name in ("validation", "validation_shield", "validation_soup")]
+    files.append(RL / "soup" / "approach_v3" / "validation_more.json")  # the shipped soup_v3a6
+    stored = [json.loads(path.read_text()) for path in files]
+    same = ("success", "reached_goal", "mean_distance_error")
+    for run in stored:
+        assert run["seeds"] == [7_000_000, 7_000_600] and run["distribution"]["obstacles"] == [0, 3]
+        assert all(stored[0]["summary"]["expert"][k] == run["summary"]["expert"][k] for k in same)
+    summary = {k: v for run in stored for k, v in run["summary"].items()}
+    outcomes = {k: v for run in stored for k, v in run["outcomes"].items()}
+    expert = summary["expert"]
+    rows = _table(text, "| safety lever | success [%] | goal [%] | game human: goal / collision / stalled short |")
+    runs = {"c03_s1", "c1_s1", "sh02_s1", "sh1_s1", "sh1_s2", "sh1_s3"}
+    assert set(rows) == {"GNE expert", "v3a_s1", "soup_sh3", "soup_mixsh9"} | runs
+    for label, row in rows.items():
+        name = "expert" if label == "GNE expert" else label
+        s, o = summary[name], outcomes[name]["expert"]
+        ratio = min(s["success"] / expert["success"], s["reached_goal"] / expert["reached_goal"])
+        assert row == [f"{100 * s['success']:.1f}", f"{100 * s['reached_goal']:.1f}",
+                       f"{o['goal']} / {o['collision']} / {o['stalled short']}",
+                       "–" if name == "expert" else f"{ratio:.3f}"], label  # fmt: skip
+    for run in runs:
+        assert int(_eval_rows(folder / f"{run}.csv")[-1]["steps"]) == 5_996_544, run
+    ratio = {n: float(r[3]) for n, r in rows.items() if n != "GNE expert"}
+    shipped = summary["soup_v3a6"]
+    shipped_ratio = min(shipped["success"] / expert["success"], shipped["reached_goal"] / expert["reached_goal"])
+    best = max(ratio, key=ratio.get)
+    assert best == "soup_mixsh9" and ratio[best] > shipped_ratio
+    flat = " ".join(text.split())
+    assert f"largest min ratio, {ratio[best]:.3f} against the shipped soup's {shipped_ratio:.3f}" in flat
+    collisions = outcomes["soup_mixsh9"]["expert"]["collision"], outcomes["soup_v3a6"]["expert"]["collision"]
+    assert f"with {collisions[0]} collisions beside the game human against its {collisions[1]}" in flat
