@@ -1024,3 +1024,34 @@ def test_the_safety_levers_table_is_its_evaluations():
     assert f"largest min ratio, {ratio[best]:.3f} against the shipped soup's {shipped_ratio:.3f}" in flat
     collisions = outcomes["soup_mixsh9"]["expert"]["collision"], outcomes["soup_v3a6"]["expert"]["collision"]
     assert f"with {collisions[0]} collisions beside the game human against its {collisions[1]}" in flat
+
+
+def test_the_safety_soups_held_out_numbers_are_its_evaluation():
+    import csv
+
+    flat = " ".join((RL / "README.md").read_text().split())
+    held = json.loads((RL / "safety" / "evaluation.json").read_text())
+    current = json.loads((RL / "current" / "summary.json").read_text())
+    assert held["seeds"] == [1_000_000, 1_000_600]
+    same = ("success", "reached_goal", "mean_distance_error")  # the same episodes; the timings differ
+    assert all(held["summary"]["robot"][k] == current["summary"]["robot"][k] for k in same)
+    episodes = []
+    for path, keep in ((RL / "safety" / "episodes.csv", "soup_mixsh9"), (RL / "current" / "episodes.csv", "robot")):
+        with path.open() as handle:
+            episodes += [e for e in csv.DictReader(handle) if e["controller"] == keep]
+    mix, robot = held["summary"]["soup_mixsh9"], held["summary"]["robot"]
+    success = _versus(episodes, "soup_mixsh9", "robot", "success")
+    goal = _versus(episodes, "soup_mixsh9", "robot", "reached_goal")
+    assert (
+        f"`soup_mixsh9` reaches {100 * mix['success']:.1f} % / {100 * mix['reached_goal']:.1f} %, against the "
+        f"shipped soup's {100 * robot['success']:.1f} % / {100 * robot['reached_goal']:.1f} %: it succeeds in "
+        f"{success[0]} episodes the shipped soup fails and fails in {success[1]} it passes (p = {success[2]:.3f}), "
+        f"and reaches the goal in {goal[0]} it misses and misses {goal[1]} it reaches (p = {goal[2]:.3f})"
+    ) in flat
+    assert (
+        f"leads on the validation episodes and not held out ({100 * mix['success']:.1f} % / "
+        f"{100 * mix['reached_goal']:.1f} % against {100 * robot['success']:.1f} % / "
+        f"{100 * robot['reached_goal']:.1f} %)"
+    ) in flat  # the finding's bullet
+    collisions = [held["outcomes"][n]["expert"]["collision"] for n in ("soup_mixsh9", "robot")]
+    assert f"Beside the game human it collides {collisions[0]} times, against {collisions[1]}." in flat
