@@ -8,7 +8,7 @@ from typing import Any
 from training.cli.args import add_config, build
 from training.policy import PolicyConfig
 from training.rl.envs import RLEnvConfig
-from training.rl.ppo import PPOConfig
+from training.rl.ppo_config import PPOConfig
 from training.rl.run import PPORunConfig
 
 PRESETS: dict[str, dict[str, Any]] = {

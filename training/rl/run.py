@@ -18,7 +18,8 @@ from hrc_env.registration import ENV_ID_V1
 from training.labels import check_labels, with_labels
 from training.policy import AnyPolicy, PolicyConfig, load_policy, make_policy
 from training.rl.envs import Curriculum, RLEnvConfig, make_vector_env, set_game_workers
-from training.rl.ppo import PPO, Demonstrations, PPOConfig
+from training.rl.ppo import PPO, Demonstrations
+from training.rl.ppo_config import PPOConfig
 
 
 @dataclass(frozen=True)

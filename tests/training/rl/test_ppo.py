@@ -12,7 +12,8 @@ from hrc_env.observation import observation_size
 from training.deploy import load_controller
 from training.policy import PolicyConfig, make_policy
 from training.rl.envs import Curriculum, RLEnvConfig, make_vector_env, set_game_workers
-from training.rl.ppo import PPO, Demonstrations, PPOConfig
+from training.rl.ppo import PPO, Demonstrations
+from training.rl.ppo_config import PPOConfig
 
 ENV = RLEnvConfig(humans=(("goal_seeking", 1.0), ("virtual_target", 1.0)), curriculum_steps=400)
 TINY = PPOConfig(total_steps=8 * 16 * 3, num_envs=8, rollout_steps=16, epochs=2, minibatches=2,

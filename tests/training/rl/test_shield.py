@@ -9,7 +9,8 @@ import torch
 from experts.safety import PASSED, SafetyFilter
 from tests.training.rl.test_ppo import TINY, actor
 from training.rl.envs import Curriculum, RLEnvConfig, make_vector_env
-from training.rl.ppo import PPO, PPOConfig
+from training.rl.ppo import PPO
+from training.rl.ppo_config import PPOConfig
 from training.rl.shield import ShieldTargets
 
 THREE = RLEnvConfig(humans=(("virtual_target", 1.0),), obstacle_weights=(0.0, 0.0, 0.0, 1.0))
